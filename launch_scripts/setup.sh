@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# One-time, idempotent set-up of the native libraries this workspace links against.
+#
+#   libtorch 2.13.0 for `tch` 0.26        <- PyPI wheel torch==2.13.0 (torch/lib, torch/include)
+#   libmujoco 3.17.0 for `mujoco-rs` 7.0  <- PyPI wheel mujoco==3.17.0 (mujoco/libmujoco.so.3.17.0)
+#
+# Everything goes under .deps/ (git-ignored). .cargo/config.toml points LIBTORCH and
+# MUJOCO_DYNAMIC_LINK_DIR there and bakes an rpath into every binary, so nothing has to be
+# exported by the user. A stamp file makes a second run take well under a second.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+deps="$root/.deps"
+py="$deps/py"
+torch_version=2.13.0
+mujoco_version=3.17.0
+stamp="$deps/.installed-torch-$torch_version-mujoco-$mujoco_version"
+
+if [[ -f "$stamp" && -f "$py/torch/lib/libtorch_cpu.so" && -e "$deps/mujoco/libmujoco.so" ]]; then
+  exit 0
+fi
+
+python="${PYTHON:-python3}"
+command -v "$python" >/dev/null || { echo "setup.sh: need python3 with pip to fetch libtorch and libmujoco" >&2; exit 1; }
+
+echo "setup.sh: installing torch==$torch_version and mujoco==$mujoco_version into $py (a few minutes, once)" >&2
+mkdir -p "$py"
+"$python" -m pip install --quiet --disable-pip-version-check --no-warn-script-location \
+  --target "$py" --upgrade "torch==$torch_version" "mujoco==$mujoco_version"
+
+# mujoco-rs wants a folder holding a plain `libmujoco.so`; the wheel ships only the versioned name.
+mkdir -p "$deps/mujoco"
+ln -sfn "../py/mujoco/libmujoco.so.$mujoco_version" "$deps/mujoco/libmujoco.so"
+ln -sfn "../py/mujoco/libmujoco.so.$mujoco_version" "$deps/mujoco/libmujoco.so.$mujoco_version"
+test -f "$py/torch/lib/libtorch_cpu.so" || { echo "setup.sh: torch wheel has no lib/libtorch_cpu.so under $py/torch" >&2; exit 1; }
+test -e "$deps/mujoco/libmujoco.so" || { echo "setup.sh: mujoco wheel has no libmujoco.so.$mujoco_version" >&2; exit 1; }
+touch "$stamp"
+echo "setup.sh: done" >&2

@@ -1,0 +1,105 @@
+//! The environment trait: what the in-process runner, the mock sim and the MuJoCo sim share.
+//!
+//! An episode is `reset(episode)` then up to `horizon` calls of `step(joint)`. Reaching the
+//! horizon is a *time-limit truncation*, not a terminal state: the step that reaches it returns
+//! `truncated = true, terminal = false`, and the learner still bootstraps from the next state
+//! (Pardo et al. 2018, "Time Limits in Reinforcement Learning"). `terminal = true` is reserved
+//! for a real end of the task (none of our environments has one), where the target is r alone.
+
+use serde::{Deserialize, Serialize};
+
+/// Static description of an environment, fixed for a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvSpec {
+    /// Short name, e.g. "table1" or "two_arm_lift".
+    pub name: String,
+    /// k_i: number of discrete actions of agent i.
+    pub action_sizes: Vec<usize>,
+    /// Human-readable label of each action of each agent, e.g. "(-0.1, 0)".
+    pub action_labels: Vec<Vec<String>>,
+    /// Dimension of the state vector (12 joint angles for the arms).
+    pub state_dim: usize,
+    /// Names of the state entries (joint names for the arms).
+    pub state_names: Vec<String>,
+    /// Control steps per episode.
+    pub horizon: u64,
+    /// Names of the additive reward terms; `StepResult::reward_terms[i]` follows this order and
+    /// sums to `rewards[i]`.
+    pub reward_terms: Vec<String>,
+    /// Names of the diagnostics reported beside the state (pot height, tilt, ...).
+    pub diagnostics: Vec<String>,
+}
+
+impl EnvSpec {
+    pub fn n_agents(&self) -> usize {
+        self.action_sizes.len()
+    }
+}
+
+/// The outcome of one control step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepResult {
+    /// s_{t+1}.
+    pub state: Vec<f32>,
+    /// r^i_{t+1}, one per agent.
+    pub rewards: Vec<f32>,
+    /// Per agent, the reward terms in `EnvSpec::reward_terms` order.
+    pub reward_terms: Vec<Vec<f32>>,
+    /// Real end of the task: no bootstrapping from `state`.
+    pub terminal: bool,
+    /// Horizon reached: the episode ends but `state` is not terminal.
+    pub truncated: bool,
+    /// Values in `EnvSpec::diagnostics` order.
+    pub diagnostics: Vec<f64>,
+}
+
+impl StepResult {
+    pub fn done(&self) -> bool {
+        self.terminal || self.truncated
+    }
+}
+
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[error("{0}")]
+pub struct EnvError(pub String);
+
+impl EnvError {
+    pub fn new(msg: impl Into<String>) -> Self {
+        Self(msg.into())
+    }
+}
+
+/// A multi-agent environment with discrete per-agent actions. Deterministic given the seed it
+/// was built with and the episode number passed to `reset`.
+pub trait Environment {
+    fn spec(&self) -> &EnvSpec;
+    /// Start episode `episode` and return s_0.
+    fn reset(&mut self, episode: u64) -> Result<Vec<f32>, EnvError>;
+    /// Apply the joint action (one action index per agent).
+    fn step(&mut self, joint: &[usize]) -> Result<StepResult, EnvError>;
+    /// Diagnostics of the current state (the same names as `StepResult::diagnostics`).
+    fn diagnostics(&self) -> Vec<f64> {
+        Vec::new()
+    }
+}
+
+/// Checks a joint action against a spec: the error names the bad value and what was expected.
+pub fn check_joint_action(spec: &EnvSpec, joint: &[usize]) -> Result<(), EnvError> {
+    if joint.len() != spec.n_agents() {
+        return Err(EnvError(format!(
+            "joint action {joint:?} has {} components; {} expects one per agent ({})",
+            joint.len(),
+            spec.name,
+            spec.n_agents()
+        )));
+    }
+    for (i, (&a, &k)) in joint.iter().zip(&spec.action_sizes).enumerate() {
+        if a >= k {
+            return Err(EnvError(format!(
+                "agent {i}'s action {a} is out of range; {} gives agent {i} actions 0..{k}",
+                spec.name
+            )));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,31 @@
+//! The Q-vector learning core of qvec-arms (Luo, Chen, Welsh, "Multi-agent Reinforcement
+//! Learning with Deep Networks for Diverse Q-Vectors").
+//!
+//! Pure and deterministic given a seed: no network, no files, no clocks. The distributed agent
+//! nodes and the in-process [`runner`] call the same functions in the same order, which is what
+//! makes the two bitwise identical.
+//!
+//! Module map, in the order of the paper:
+//! - [`space`]: the joint action space of n agents with k_i actions each.
+//! - [`operators`]: the action-selection operators P_max, P_nash, P_mm (section II).
+//! - [`draw`]: the shared, stateless random draws every agent reproduces (ties, exploration, replay).
+//! - [`net`]: per-agent dueling (or plain) Q-network.
+//! - [`dqn`]: hyper-parameters, replay buffer, the agent's update (section III, steps 1-7).
+//! - [`env`]: the environment trait the runner, the mock sim and the MuJoCo sim implement.
+//! - [`games`]: matrix-game environments (the paper's Tables I-III, or any n-player TOML game).
+//! - [`runner`]: all agents and an environment in one process: the reference implementation.
+
+pub mod checkpoint;
+pub mod dqn;
+pub mod draw;
+pub mod env;
+pub mod games;
+pub mod net;
+pub mod operators;
+pub mod runner;
+pub mod space;
+
+pub use dqn::{Agent, Config};
+pub use env::{EnvSpec, Environment, StepResult};
+pub use operators::{Operator, Outcome, OutcomeKind};
+pub use space::JointSpace;
