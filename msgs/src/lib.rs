@@ -1,0 +1,1 @@
+//! Message types (filled in by the node-system work).

@@ -1,0 +1,1 @@
+//! The two-arm pot-lift environment (filled in by the scene work).
