@@ -1,0 +1,216 @@
+//! The action-selection operators P of section II: a* = P{Q(s, .)}.
+//!
+//! A Q-vector for one state is n tables, `q[i][j]` = Q^i(s, joint action j), joint actions
+//! numbered as in [`JointSpace`]. Every operator returns one joint action, and how it got there.
+//!
+//! **Ties.** Where several joint actions are optimal (several argmax entries, several maximin
+//! actions, several pure equilibria) the choice is uniform among them, as in the paper, but the
+//! uniform draw is [`DrawKey::below`] with purpose [`Purpose::TieBreak`]: a hash of run seed,
+//! episode, step and sample index. Every agent holds the same key, so every process picks the
+//! same joint action without exchanging anything beyond the Q-values. Candidates are listed in
+//! ascending joint-index order before the draw, so the pick does not depend on iteration order.
+//! Values are compared exactly (no epsilon) for Max and Maximin; Nash takes a tolerance.
+//!
+//! **No pure equilibrium** (matching pennies): P_nash falls back to the joint action of least
+//! maximum regret, argmin_a max_i [max_{a'_i} Q^i(a'_i, a_-i) - Q^i(a)], i.e. the pure profile
+//! that is an epsilon-equilibrium for the smallest epsilon (ties drawn as above). It always
+//! exists, costs the same O(n |A|) as the equilibrium search, and equals a pure Nash
+//! equilibrium whenever one exists, so the fallback is the same rule with the tolerance relaxed.
+//! The outcome's kind says [`OutcomeKind::NoPureNash`] so that callers count and log it.
+
+use crate::draw::{DrawKey, Purpose};
+use crate::space::JointSpace;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Operator {
+    /// P_max: agent i takes its own component of argmax_a Q^i(a).
+    Max,
+    /// P_nash: a pure-strategy Nash equilibrium of the stage game Q.
+    Nash,
+    /// P_mm: a*_i = argmax_{a_i} min_{a_-i} Q^i(a_i, a_-i).
+    Maximin,
+}
+
+impl Operator {
+    pub const ALL: [Operator; 3] = [Operator::Max, Operator::Nash, Operator::Maximin];
+    pub fn name(self) -> &'static str {
+        match self {
+            Operator::Max => "max",
+            Operator::Nash => "nash",
+            Operator::Maximin => "maximin",
+        }
+    }
+}
+
+impl fmt::Display for Operator {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Operator {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "max" => Ok(Operator::Max),
+            "nash" => Ok(Operator::Nash),
+            "maximin" | "mm" => Ok(Operator::Maximin),
+            other => Err(format!("unknown operator {other:?}; expected one of max, nash, maximin")),
+        }
+    }
+}
+
+/// How an operator reached its joint action.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutcomeKind {
+    /// Exactly one optimal choice everywhere it mattered.
+    Unique,
+    /// Several optimal choices; one was drawn with the shared tie-break.
+    Tie,
+    /// P_nash only: the stage game has no pure equilibrium; least-maximum-regret fallback.
+    NoPureNash,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Outcome {
+    /// The selected joint action (index into the joint space).
+    pub joint: usize,
+    pub kind: OutcomeKind,
+    /// For Nash: number of pure equilibria (0 when falling back). For Max and Maximin: the
+    /// largest number of tied candidates any agent drew from.
+    pub candidates: usize,
+}
+
+/// a* = P{q} for one state. `q[i]` is agent i's table over all joint actions.
+pub fn select(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey, nash_tolerance: f32) -> Outcome {
+    debug_assert_eq!(q.len(), space.n_agents());
+    debug_assert!(q.iter().all(|t| t.len() == space.len()));
+    match op {
+        Operator::Max => select_max(space, q, key),
+        Operator::Nash => select_nash(space, q, key, nash_tolerance),
+        Operator::Maximin => select_maximin(space, q, key),
+    }
+}
+
+/// Batched form for training targets: `q[i]` is agent i's [batch, |A|] row-major table; sample
+/// b uses `key.with_sample(b)`. Returns one joint action per sample.
+pub fn select_batch(
+    op: Operator,
+    space: &JointSpace,
+    q: &[&[f32]],
+    batch: usize,
+    key: DrawKey,
+    nash_tolerance: f32,
+) -> Vec<Outcome> {
+    let m = space.len();
+    let mut rows: Vec<&[f32]> = Vec::with_capacity(q.len());
+    (0..batch)
+        .map(|b| {
+            rows.clear();
+            rows.extend(q.iter().map(|t| &t[b * m..(b + 1) * m]));
+            select(op, space, &rows, key.with_sample(b as u64), nash_tolerance)
+        })
+        .collect()
+}
+
+/// Uniform pick among `candidates` (ascending) with the shared tie-break draw.
+fn pick(candidates: &[usize], key: DrawKey, sub: u64) -> usize {
+    match candidates {
+        [only] => *only,
+        _ => candidates[key.below(Purpose::TieBreak, sub, candidates.len())],
+    }
+}
+
+/// Indices of the maximum of `values` (exact comparison), ascending. NaN never wins; if every
+/// value is NaN (which the nodes reject before it gets here) all indices tie, so no caller panics.
+fn argmax_all(values: impl Iterator<Item = f32>, out: &mut Vec<usize>) {
+    out.clear();
+    let mut best = f32::NEG_INFINITY;
+    let mut count = 0;
+    for (j, v) in values.enumerate() {
+        count += 1;
+        if v > best {
+            best = v;
+            out.clear();
+            out.push(j);
+        } else if v == best {
+            out.push(j);
+        }
+    }
+    if out.is_empty() {
+        out.extend(0..count);
+    }
+}
+
+fn select_max(space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Outcome {
+    let mut joint = 0;
+    let mut widest = 1;
+    let mut best = Vec::new();
+    for (i, table) in q.iter().enumerate() {
+        argmax_all(table.iter().copied(), &mut best);
+        widest = widest.max(best.len());
+        let a_max_i = pick(&best, key, i as u64);
+        joint = space.with_component(joint, i, space.component(a_max_i, i));
+    }
+    Outcome { joint, kind: if widest > 1 { OutcomeKind::Tie } else { OutcomeKind::Unique }, candidates: widest }
+}
+
+fn select_maximin(space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Outcome {
+    let mut joint = 0;
+    let mut widest = 1;
+    let mut best = Vec::new();
+    for (i, table) in q.iter().enumerate() {
+        let k = space.sizes()[i];
+        let mut worst = vec![f32::INFINITY; k];
+        for (j, &v) in table.iter().enumerate() {
+            let a_i = space.component(j, i);
+            worst[a_i] = worst[a_i].min(v);
+        }
+        argmax_all(worst.into_iter(), &mut best);
+        widest = widest.max(best.len());
+        joint = space.with_component(joint, i, pick(&best, key, i as u64));
+    }
+    Outcome { joint, kind: if widest > 1 { OutcomeKind::Tie } else { OutcomeKind::Unique }, candidates: widest }
+}
+
+/// Regret of each joint action: max_i [best response value of i against a_-i - Q^i(a)].
+pub fn max_regret(space: &JointSpace, q: &[&[f32]]) -> Vec<f32> {
+    let m = space.len();
+    let mut regret = vec![0.0f32; m];
+    for (i, table) in q.iter().enumerate() {
+        let k = space.sizes()[i];
+        let stride = space.stride(i);
+        // Visit each line {a : a_-i fixed} once, from its member with a_i = 0.
+        for base in (0..m).filter(|&j| space.component(j, i) == 0) {
+            let best = (0..k).map(|a| table[base + a * stride]).fold(f32::NEG_INFINITY, f32::max);
+            for a in 0..k {
+                let j = base + a * stride;
+                regret[j] = regret[j].max(best - table[j]);
+            }
+        }
+    }
+    regret
+}
+
+fn select_nash(space: &JointSpace, q: &[&[f32]], key: DrawKey, tolerance: f32) -> Outcome {
+    let regret = max_regret(space, q);
+    let equilibria: Vec<usize> = (0..space.len()).filter(|&j| regret[j] <= tolerance).collect();
+    if !equilibria.is_empty() {
+        let kind = if equilibria.len() > 1 { OutcomeKind::Tie } else { OutcomeKind::Unique };
+        return Outcome { joint: pick(&equilibria, key, 0), kind, candidates: equilibria.len() };
+    }
+    let mut least = Vec::new();
+    argmax_all(regret.iter().map(|r| -r), &mut least);
+    Outcome { joint: pick(&least, key, 0), kind: OutcomeKind::NoPureNash, candidates: 0 }
+}
+
+/// Every pure equilibrium (regret <= tolerance), ascending. For tests, probes and logs.
+pub fn pure_equilibria(space: &JointSpace, q: &[&[f32]], tolerance: f32) -> Vec<usize> {
+    let regret = max_regret(space, q);
+    (0..space.len()).filter(|&j| regret[j] <= tolerance).collect()
+}
