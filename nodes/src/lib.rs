@@ -1,1 +1,67 @@
-//! DDS wiring shared by the nodes (filled in by the node-system work).
+//! DDS nodes of qvec-arms: the wiring every node shares, and the agent and mock-sim programs.
+//!
+//! - [`dds`]: domain, namespace, topic names and QoS (defined once), the node and its inbox.
+//! - [`protocol`]: message validation, counters, the Q-value store and its ordering.
+//! - [`session`]: a node of a run: status/heartbeats, peers, shutdown on SIGINT/SIGTERM, and the
+//!   "gather every agent's Q-values for (run, episode, step, round)" wait with its timeout.
+//! - [`agent`], [`sim`]: the two sides of the lock-step protocol (see `docs/` and each module).
+//!
+//! The binaries in `src/bin/` are thin: argument parsing, then [`agent::run`] / [`sim::run`].
+
+pub mod agent;
+pub mod dds;
+pub mod protocol;
+pub mod session;
+pub mod sim;
+
+pub use dds::{resolve_domain_id, run_topics, DdsNode, Topic};
+pub use session::Session;
+
+use qvec_msgs::{AgentAction, EpisodeControl, NodeStatus, QValues, SimState};
+
+/// Everything a node can receive, in arrival order.
+#[derive(Clone, Debug)]
+pub enum Incoming {
+    Sim(SimState),
+    Action(AgentAction),
+    Q(QValues),
+    Control(EpisodeControl),
+    Status(NodeStatus),
+    /// A sample that did not decode as its topic's type.
+    Undecodable { topic: String, error: String },
+}
+
+/// FNV-1a 64 of some bytes, as 16 hex digits (config digests).
+pub fn digest_hex(bytes: &[u8]) -> String {
+    format!("{:016x}", fnv1a(bytes))
+}
+
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// Digest of a replay batch's sample indices: every agent must report the same.
+pub fn batch_digest(update: u64, indices: &[usize]) -> u64 {
+    let mut bytes = update.to_le_bytes().to_vec();
+    for &i in indices {
+        bytes.extend((i as u64).to_le_bytes());
+    }
+    fnv1a(&bytes)
+}
+
+/// Logging to stderr; `RUST_LOG` overrides the default level (info).
+pub fn init_logging(prefix: &str) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,rustdds=warn,ros2_client=warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+    tracing::debug!("{prefix} logging started");
+}

@@ -1,0 +1,75 @@
+//! `mock_sim --game table1 --episodes N`: the sim side of a run, driven by a matrix game
+//! (the paper's Tables I-III or a TOML game file) instead of MuJoCo. Same topics and protocol
+//! as the MuJoCo bridge.
+use clap::Parser;
+use qvec_core::games::{MatrixGame, StageGame, TableParams};
+use qvec_nodes::sim::{run, SimArgs};
+
+#[derive(Parser, Debug)]
+#[command(name = "mock_sim", about = "Matrix-game stand-in for the MuJoCo sim bridge, over DDS.")]
+struct Args {
+    /// Preset game: table1, table2, table3, pd, pennies.
+    #[arg(long, default_value = "table1", conflicts_with = "game_file")]
+    game: String,
+    /// A game file (TOML; see qvec_core::games).
+    #[arg(long)]
+    game_file: Option<std::path::PathBuf>,
+    /// Elevation costs "c1,c2" for the paper's tables (overrides the preset's).
+    #[arg(long)]
+    costs: Option<String>,
+    /// Steps per episode (default: the game's).
+    #[arg(long)]
+    horizon: Option<u64>,
+    #[command(flatten)]
+    sim: SimArgs,
+}
+
+fn build(args: &Args) -> anyhow::Result<MatrixGame> {
+    if let Some(p) = &args.game_file {
+        let text = std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?;
+        let g = MatrixGame::from_toml_str(&text)?;
+        return Ok(match args.horizon {
+            Some(h) => MatrixGame::new(g.stage_game().clone(), h)?,
+            None => g,
+        });
+    }
+    let horizon = args.horizon.unwrap_or(qvec_core::games::DEFAULT_HORIZON);
+    let stage = match &args.costs {
+        Some(c) => {
+            let v: Vec<f32> = c
+                .split(',')
+                .map(|x| x.trim().parse::<f32>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| anyhow::anyhow!("--costs {c:?}: expected two numbers, e.g. -5,-5"))?;
+            anyhow::ensure!(v.len() == 2, "--costs {c:?}: expected two numbers, e.g. -5,-5");
+            let base = match args.game.as_str() {
+                "table1" => TableParams::default(),
+                "table2" => TableParams { costs: [0.0, -5.0], ..TableParams::default() },
+                "table3" => TableParams { costs: [0.0, -5.0], delta: 5.0, ..TableParams::default() },
+                other => anyhow::bail!("--costs applies to table1, table2, table3, not {other:?}"),
+            };
+            StageGame::table(&args.game, &TableParams { costs: [v[0], v[1]], ..base })
+        }
+        None => StageGame::preset(&args.game)?,
+    };
+    Ok(MatrixGame::new(stage, horizon)?)
+}
+
+fn main() -> std::process::ExitCode {
+    qvec_nodes::init_logging("mock_sim");
+    let args = Args::parse();
+    let mut env = match build(&args) {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    match run(args.sim, &mut env, "mock_sim") {
+        Ok(_) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

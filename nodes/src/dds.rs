@@ -1,0 +1,254 @@
+//! DDS wiring in one place: domain, namespace, topic names, QoS, and a node whose subscriptions
+//! all feed one inbox the node's (synchronous) main loop reads with timeouts.
+//!
+//! Facts this follows (see `../shared/notes/dds.md`): ros2-client reads no environment, so the
+//! domain comes from `--domain-id` or `ROS_DOMAIN_ID` here; topics are Reliable + KeepLast (a
+//! KeepAll writer stalls on a SIGKILLed reader); the node's spinner must run (it runs on the
+//! node's executor thread); dropping the node and context on exit tells peers at once.
+
+use crate::Incoming;
+use futures::StreamExt;
+use qvec_msgs::RosMessage;
+use ros2_client::{
+    qos::{Durability, History, WhenFull},
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
+};
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Environment variable ROS 2 uses for the domain id.
+pub const ROS_DOMAIN_ID_ENV: &str = "ROS_DOMAIN_ID";
+/// Namespace of every topic unless `--namespace` says otherwise.
+pub const DEFAULT_NAMESPACE: &str = "/qvec";
+
+/// The topics of a run, relative to its namespace. Every node and the recorder use this table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Topic {
+    SimState,
+    AgentAction,
+    QValues,
+    EpisodeControl,
+    NodeStatus,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 5] = [Topic::SimState, Topic::AgentAction, Topic::QValues, Topic::EpisodeControl, Topic::NodeStatus];
+
+    /// Base name under the run's namespace.
+    pub fn base_name(self) -> &'static str {
+        match self {
+            Topic::SimState => "sim_state",
+            Topic::AgentAction => "agent_action",
+            Topic::QValues => "q_values",
+            Topic::EpisodeControl => "episode_control",
+            Topic::NodeStatus => "node_status",
+        }
+    }
+
+    /// ROS 2 type name, "pkg/msg/Type".
+    pub fn ros_type(self) -> String {
+        use qvec_msgs::*;
+        match self {
+            Topic::SimState => SimState::ros_name(),
+            Topic::AgentAction => AgentAction::ros_name(),
+            Topic::QValues => QValues::ros_name(),
+            Topic::EpisodeControl => EpisodeControl::ros_name(),
+            Topic::NodeStatus => NodeStatus::ros_name(),
+        }
+    }
+
+    /// Fully qualified ROS 2 topic name under `namespace`, e.g. "/qvec/q_values".
+    pub fn full_name(self, namespace: &str) -> String {
+        format!("{}/{}", namespace.trim_end_matches('/'), self.base_name())
+    }
+
+    /// History depth: deep enough that a reader that takes at once never loses a sample of a
+    /// lock-step run (per step: 1 sim state, n actions, n acting and n training Q-values).
+    pub fn depth(self) -> usize {
+        match self {
+            Topic::QValues => 64,
+            Topic::AgentAction => 32,
+            Topic::SimState => 16,
+            Topic::EpisodeControl => 16,
+            Topic::NodeStatus => 32,
+        }
+    }
+
+    /// The QoS of this topic, for writers and readers alike: Reliable, KeepLast(depth), Volatile.
+    pub fn qos(self) -> QosProfile {
+        QosProfile::publisher_default()
+            .reliability_reliable(WhenFull::Wait(Duration::from_millis(100)))
+            .durability(Durability::Volatile)
+            .history(History::KeepLast { depth: self.depth() })
+    }
+}
+
+/// Every topic of a run as (full topic name, ROS 2 type name): what a recorder subscribes to.
+pub fn run_topics(namespace: &str) -> Vec<(String, String)> {
+    Topic::ALL.iter().map(|t| (t.full_name(namespace), t.ros_type())).collect()
+}
+
+/// `--domain-id` if given, else `ROS_DOMAIN_ID`, else 0.
+pub fn resolve_domain_id(cli: Option<u16>) -> anyhow::Result<u16> {
+    if let Some(d) = cli {
+        return check_domain(d);
+    }
+    match std::env::var(ROS_DOMAIN_ID_ENV) {
+        Ok(v) if !v.trim().is_empty() => {
+            let d: u16 = v.trim().parse().map_err(|_| {
+                anyhow::anyhow!("{ROS_DOMAIN_ID_ENV}={v:?} is not a domain id; expected an integer 0..=232")
+            })?;
+            check_domain(d)
+        }
+        _ => Ok(0),
+    }
+}
+
+fn check_domain(d: u16) -> anyhow::Result<u16> {
+    // RTPS port mapping: 7400 + 250 * domain must fit a u16 port with room for participants.
+    anyhow::ensure!(d <= 232, "domain id {d} out of range; expected 0..=232");
+    Ok(d)
+}
+
+/// A ROS 2 node with an executor thread (spinner + one forwarding task per subscription) that
+/// delivers every received message to one inbox.
+pub struct DdsNode {
+    pub domain_id: u16,
+    pub namespace: String,
+    pub node_name: String,
+    node: Option<Node>,
+    context: Option<Context>,
+    executor: Option<Arc<smol::Executor<'static>>>,
+    stop_tx: Option<smol::channel::Sender<()>>,
+    thread: Option<JoinHandle<()>>,
+    inbox_tx: mpsc::Sender<Incoming>,
+    inbox_rx: mpsc::Receiver<Incoming>,
+}
+
+impl DdsNode {
+    /// A node named `name` in `namespace` on `domain_id`.
+    pub fn new(domain_id: u16, namespace: &str, name: &str) -> anyhow::Result<Self> {
+        anyhow::ensure!(namespace.starts_with('/'), "namespace {namespace:?} must start with '/'");
+        let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
+            .map_err(|e| anyhow::anyhow!("cannot create DDS context on domain {domain_id}: {e:?}"))?;
+        let node_name = NodeName::new(namespace, name)
+            .map_err(|e| anyhow::anyhow!("bad node name {namespace:?}/{name:?}: {e:?}"))?;
+        let mut node = context
+            .new_node(node_name, NodeOptions::new().enable_rosout(false))
+            .map_err(|e| anyhow::anyhow!("cannot create node {name}: {e:?}"))?;
+        let spinner = node.spinner().map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
+        let executor = Arc::new(smol::Executor::new());
+        let (stop_tx, stop_rx) = smol::channel::bounded::<()>(1);
+        executor.spawn(async move {
+            if let Err(e) = spinner.spin().await {
+                tracing::warn!("spinner stopped: {e:?}");
+            }
+        })
+        .detach();
+        let ex = executor.clone();
+        let thread = std::thread::Builder::new()
+            .name("dds-executor".into())
+            .spawn(move || {
+                smol::block_on(ex.run(async move {
+                    let _ = stop_rx.recv().await;
+                }));
+                // `ex` (the last reference once the node dropped its own) goes here, dropping
+                // the spinner and every subscription before the context.
+            })?;
+        let (inbox_tx, inbox_rx) = mpsc::channel();
+        Ok(Self {
+            domain_id,
+            namespace: namespace.to_string(),
+            node_name: name.to_string(),
+            node: Some(node),
+            context: Some(context),
+            executor: Some(executor),
+            stop_tx: Some(stop_tx),
+            thread: Some(thread),
+            inbox_tx,
+            inbox_rx,
+        })
+    }
+
+    fn ros_topic<T: RosMessage>(&mut self, topic: Topic) -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
+        let name = Name::new(&self.namespace, topic.base_name())
+            .map_err(|e| anyhow::anyhow!("bad topic name {}: {e:?}", topic.base_name()))?;
+        let node = self.node.as_mut().expect("node alive");
+        node.create_topic(&name, MessageTypeName::new(T::PACKAGE, T::NAME), &topic.qos())
+            .map_err(|e| anyhow::anyhow!("cannot create topic {}: {e:?}", topic.full_name(&self.namespace)))
+    }
+
+    /// A publisher on `topic` with the topic's QoS.
+    pub fn publisher<T: RosMessage>(&mut self, topic: Topic) -> anyhow::Result<Publisher<T>> {
+        let t = self.ros_topic::<T>(topic)?;
+        let node = self.node.as_mut().expect("node alive");
+        node.create_publisher::<T>(&t, Some(topic.qos()))
+            .map_err(|e| anyhow::anyhow!("cannot create publisher on {}: {e:?}", topic.full_name(&self.namespace)))
+    }
+
+    /// Subscribe to `topic`; every sample goes to the inbox through `wrap`.
+    pub fn subscribe<T: RosMessage>(&mut self, topic: Topic, wrap: fn(T) -> Incoming) -> anyhow::Result<()> {
+        let t = self.ros_topic::<T>(topic)?;
+        let node = self.node.as_mut().expect("node alive");
+        let sub = node
+            .create_subscription::<T>(&t, Some(topic.qos()))
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e:?}", topic.full_name(&self.namespace)))?;
+        let tx = self.inbox_tx.clone();
+        let full = topic.full_name(&self.namespace);
+        self.executor
+            .as_ref()
+            .expect("executor alive")
+            .spawn(async move {
+                let stream = sub.async_stream();
+                futures::pin_mut!(stream);
+                while let Some(item) = stream.next().await {
+                    let msg = match item {
+                        Ok((m, _info)) => wrap(m),
+                        // A sample that does not decode: report it, keep going.
+                        Err(e) => Incoming::Undecodable { topic: full.clone(), error: format!("{e:?}") },
+                    };
+                    if tx.send(msg).is_err() {
+                        break;
+                    }
+                }
+            })
+            .detach();
+        Ok(())
+    }
+
+    /// The next message, waiting at most until `deadline`.
+    pub fn recv_until(&self, deadline: Instant) -> Option<Incoming> {
+        let now = Instant::now();
+        if deadline <= now {
+            return self.inbox_rx.try_recv().ok();
+        }
+        self.inbox_rx.recv_timeout(deadline - now).ok()
+    }
+
+    /// Number of matched subscriptions seen on a topic (discovery; best effort).
+    pub fn subscription_count(&self, topic: Topic) -> usize {
+        self.node.as_ref().map(|n| n.subscription_count(&topic.full_name(&self.namespace))).unwrap_or(0)
+    }
+
+    pub fn topic_name(&self, topic: Topic) -> String {
+        topic.full_name(&self.namespace)
+    }
+}
+
+impl Drop for DdsNode {
+    /// Stop the executor (dropping the spinner and subscriptions), then the node, then the
+    /// context, so that the participant says goodbye and peers notice at once.
+    fn drop(&mut self) {
+        if let Some(tx) = self.stop_tx.take() {
+            let _ = tx.try_send(());
+        }
+        self.executor.take();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        self.node.take();
+        self.context.take();
+    }
+}

@@ -1,0 +1,283 @@
+//! What a well-formed message of a run is, and the bookkeeping of messages that are not.
+//!
+//! Ordering. A run is a sequence of positions (episode, step, phase, round): at each step the
+//! training exchange for the transition that led to it (phase 0, round = update number) comes
+//! before the acting exchange (phase 1). A Q-value message for a position before the one an
+//! agent is gathering is *stale*; one for a later position is kept until it is wanted.
+
+use qvec_msgs::{AgentAction, QValues, SimState};
+use std::collections::BTreeMap;
+
+/// Counts of messages that were ignored or rejected, reported in NodeStatus.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counters {
+    pub other_run_ignored: u64,
+    pub stale_ignored: u64,
+    pub duplicates_ignored: u64,
+    pub malformed_rejected: u64,
+}
+
+/// The run's shape, fixed once the sim announced the environment.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Shape {
+    pub n_agents: usize,
+    pub action_sizes: Vec<usize>,
+    pub n_joint: usize,
+    pub state_dim: usize,
+}
+
+impl Shape {
+    pub fn new(action_sizes: &[usize], state_dim: usize) -> Self {
+        Self {
+            n_agents: action_sizes.len(),
+            action_sizes: action_sizes.to_vec(),
+            n_joint: action_sizes.iter().product(),
+            state_dim,
+        }
+    }
+}
+
+pub const PHASE_TRAINING: u8 = 0;
+pub const PHASE_ACTING: u8 = 1;
+
+/// Position of a Q-value exchange in the run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct QKey {
+    pub episode: u64,
+    pub step: u64,
+    pub phase: u8,
+    pub round: u64,
+}
+
+impl QKey {
+    pub fn acting(episode: u64, step: u64) -> Self {
+        Self { episode, step, phase: PHASE_ACTING, round: 0 }
+    }
+    pub fn training(episode: u64, step: u64, update: u64) -> Self {
+        Self { episode, step, phase: PHASE_TRAINING, round: update }
+    }
+    pub fn of(msg: &QValues) -> Self {
+        if msg.kind == QValues::KIND_TRAINING {
+            Self::training(msg.episode, msg.step, msg.round)
+        } else {
+            Self::acting(msg.episode, msg.step)
+        }
+    }
+    pub fn kind_name(&self) -> &'static str {
+        if self.phase == PHASE_TRAINING {
+            "training"
+        } else {
+            "acting"
+        }
+    }
+}
+
+impl std::fmt::Display for QKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.phase == PHASE_TRAINING {
+            write!(f, "episode {} step {} update {}", self.episode, self.step, self.round)
+        } else {
+            write!(f, "episode {} step {}", self.episode, self.step)
+        }
+    }
+}
+
+fn finite(values: &[f32]) -> Result<(), String> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(format!("value {i} is {}; Q-values must be finite", values[i])),
+        None => Ok(()),
+    }
+}
+
+/// Checks a Q-value message against the run's shape; the error says what is wrong.
+pub fn validate_q(msg: &QValues, shape: &Shape, batch_size: usize) -> Result<(), String> {
+    let who = format!("Q-values from agent {} ({} {})", msg.agent_id, kind_str(msg.kind), QKey::of(msg));
+    if msg.agent_id as usize >= shape.n_agents {
+        return Err(format!("{who}: unknown agent id {}; this run has agents 0..{}", msg.agent_id, shape.n_agents));
+    }
+    let expected_batch = match msg.kind {
+        QValues::KIND_ACTING => 1,
+        QValues::KIND_TRAINING => batch_size,
+        k => return Err(format!("{who}: unknown kind {k}; expected 0 (acting) or 1 (training)")),
+    };
+    if msg.n_joint as usize != shape.n_joint {
+        return Err(format!("{who}: n_joint {} but the joint action space has {} actions", msg.n_joint, shape.n_joint));
+    }
+    if msg.batch_size as usize != expected_batch {
+        return Err(format!("{who}: batch_size {} but expected {expected_batch}", msg.batch_size));
+    }
+    let want = expected_batch * shape.n_joint;
+    if msg.values.len() != want {
+        return Err(format!("{who}: {} values but batch_size x n_joint = {want}", msg.values.len()));
+    }
+    finite(&msg.values).map_err(|e| format!("{who}: {e}"))
+}
+
+fn kind_str(kind: u8) -> &'static str {
+    match kind {
+        QValues::KIND_ACTING => "acting",
+        QValues::KIND_TRAINING => "training",
+        _ => "unknown-kind",
+    }
+}
+
+/// Checks an action component against the run's shape.
+pub fn validate_action(msg: &AgentAction, shape: &Shape) -> Result<(), String> {
+    let who = format!("action from agent {} (episode {} step {})", msg.agent_id, msg.episode, msg.step);
+    let i = msg.agent_id as usize;
+    if i >= shape.n_agents {
+        return Err(format!("{who}: unknown agent id {}; this run has agents 0..{}", msg.agent_id, shape.n_agents));
+    }
+    if msg.action as usize >= shape.action_sizes[i] {
+        return Err(format!("{who}: action {} out of range 0..{}", msg.action, shape.action_sizes[i]));
+    }
+    if msg.joint_actions.len() != shape.n_agents {
+        return Err(format!("{who}: joint_actions has {} components; expected {}", msg.joint_actions.len(), shape.n_agents));
+    }
+    if msg.joint_actions[i] != msg.action {
+        return Err(format!("{who}: its own component of joint_actions {:?} is not its action {}", msg.joint_actions, msg.action));
+    }
+    for (j, (&a, &k)) in msg.joint_actions.iter().zip(&shape.action_sizes).enumerate() {
+        if a as usize >= k {
+            return Err(format!("{who}: joint_actions[{j}] = {a} out of range 0..{k}"));
+        }
+    }
+    Ok(())
+}
+
+/// Checks a sim state against the run's shape.
+pub fn validate_sim(msg: &SimState, shape: &Shape) -> Result<(), String> {
+    let who = format!("sim state (episode {} step {})", msg.episode, msg.step);
+    if msg.observation.len() != shape.state_dim {
+        return Err(format!("{who}: observation has {} entries; the state has {}", msg.observation.len(), shape.state_dim));
+    }
+    finite(&msg.observation).map_err(|e| format!("{who}: observation {e}"))?;
+    if msg.step > 0 {
+        if msg.rewards.len() != shape.n_agents {
+            return Err(format!("{who}: {} rewards; expected one per agent ({})", msg.rewards.len(), shape.n_agents));
+        }
+        finite(&msg.rewards).map_err(|e| format!("{who}: rewards {e}"))?;
+        if msg.applied_actions.len() != shape.n_agents {
+            return Err(format!("{who}: applied_actions has {} components; expected {}", msg.applied_actions.len(), shape.n_agents));
+        }
+    }
+    if msg.done != (msg.terminal || msg.truncated) {
+        return Err(format!("{who}: done = {} but terminal = {}, truncated = {}", msg.done, msg.terminal, msg.truncated));
+    }
+    Ok(())
+}
+
+/// What became of a Q-value message offered to the store.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Filed {
+    Stored,
+    Stale,
+    Duplicate,
+    Malformed(String),
+    /// Too far ahead to buffer (a flood of future positions).
+    Overflow,
+}
+
+/// Q-value messages of a run by position and agent, with the stale floor.
+#[derive(Debug)]
+pub struct QStore {
+    pub shape: Shape,
+    pub batch_size: usize,
+    /// Positions before this are stale.
+    pub floor: QKey,
+    slots: BTreeMap<QKey, Vec<Option<QValues>>>,
+    pub max_positions: usize,
+}
+
+impl QStore {
+    pub fn new(shape: Shape, batch_size: usize) -> Self {
+        Self { shape, batch_size, floor: QKey::acting(0, 0), slots: BTreeMap::new(), max_positions: 4096 }
+    }
+
+    /// Offer a message of this run (the run id is checked by the caller).
+    pub fn file(&mut self, msg: QValues) -> Filed {
+        if let Err(e) = validate_q(&msg, &self.shape, self.batch_size) {
+            return Filed::Malformed(e);
+        }
+        let key = QKey::of(&msg);
+        if key < self.floor {
+            return Filed::Stale;
+        }
+        if !self.slots.contains_key(&key) && self.slots.len() >= self.max_positions {
+            return Filed::Overflow;
+        }
+        let n = self.shape.n_agents;
+        let slot = self.slots.entry(key).or_insert_with(|| vec![None; n]);
+        let i = msg.agent_id as usize;
+        if slot[i].is_some() {
+            return Filed::Duplicate;
+        }
+        slot[i] = Some(msg);
+        Filed::Stored
+    }
+
+    /// Raise the stale floor to `key`, dropping everything before it.
+    pub fn advance(&mut self, key: QKey) {
+        if key > self.floor {
+            self.floor = key;
+        }
+        let keep = self.slots.split_off(&self.floor);
+        self.slots = keep;
+    }
+
+    /// Agents whose message for `key` is still missing.
+    pub fn missing(&self, key: &QKey) -> Vec<usize> {
+        match self.slots.get(key) {
+            Some(s) => (0..self.shape.n_agents).filter(|&i| s[i].is_none()).collect(),
+            None => (0..self.shape.n_agents).collect(),
+        }
+    }
+
+    /// Every agent's message for `key`, once all are there (removes them).
+    pub fn take_complete(&mut self, key: &QKey) -> Option<Vec<QValues>> {
+        if !self.missing(key).is_empty() {
+            return None;
+        }
+        self.slots.remove(key).map(|s| s.into_iter().map(|m| m.expect("complete")).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn q(agent: u32, episode: u64, step: u64, values: Vec<f32>) -> QValues {
+        QValues {
+            run_id: "r".into(),
+            agent_id: agent,
+            episode,
+            step,
+            kind: QValues::KIND_ACTING,
+            batch_size: 1,
+            n_joint: values.len() as u32,
+            values,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn store_orders_and_rejects() {
+        let mut s = QStore::new(Shape::new(&[2, 2], 2), 4);
+        assert_eq!(s.file(q(0, 0, 1, vec![0.0; 4])), Filed::Stored);
+        assert_eq!(s.file(q(0, 0, 1, vec![0.0; 4])), Filed::Duplicate);
+        assert!(matches!(s.file(q(2, 0, 1, vec![0.0; 4])), Filed::Malformed(e) if e.contains("unknown agent id 2")));
+        assert!(matches!(s.file(q(1, 0, 1, vec![0.0; 3])), Filed::Malformed(e) if e.contains("n_joint 3")));
+        let mut nan = q(1, 0, 1, vec![0.0; 4]);
+        nan.values[2] = f32::NAN;
+        assert!(matches!(s.file(nan), Filed::Malformed(e) if e.contains("finite")));
+        let k = QKey::acting(0, 1);
+        assert_eq!(s.missing(&k), vec![1]);
+        assert_eq!(s.file(q(1, 0, 1, vec![1.0; 4])), Filed::Stored);
+        assert_eq!(s.take_complete(&k).unwrap().len(), 2);
+        s.advance(QKey::acting(0, 2));
+        assert_eq!(s.file(q(1, 0, 1, vec![1.0; 4])), Filed::Stale);
+        // Training of step 2 comes before acting of step 2.
+        assert!(QKey::training(0, 2, 9) < QKey::acting(0, 2));
+        assert!(QKey::acting(0, 9) < QKey::training(1, 0, 1));
+    }
+}

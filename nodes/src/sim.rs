@@ -1,0 +1,460 @@
+//! The sim side of the lock-step protocol, for any [`Environment`]: the mock sim (matrix games)
+//! uses it, and the MuJoCo bridge can too.
+//!
+//! 1. Publish START (the environment spec) until every agent of the run reports READY.
+//! 2. Per episode: RESET, `env.reset(e)`, SimState(e, 0).
+//! 3. Per step: wait for every agent's AgentAction for (e, t) (resending SimState(e, t) if the
+//!    step stalls), check they computed the same joint action, apply it, publish SimState(e,
+//!    t+1) with the rewards, the flags and the applied joint action.
+//! 4. After the last episode: STOP "finished" until every agent reports STOPPED.
+//! Any failure: STOP with the reason, so that the agents stop too.
+
+use crate::protocol::{validate_action, Shape};
+use crate::session::{RunArgs, Session, WaitError};
+use crate::{Incoming, Topic};
+use qvec_core::env::{EnvSpec, Environment};
+use qvec_core::space::JointSpace;
+use qvec_msgs::{AgentAction, EpisodeControl, Header, JointState, NodeStatus, SimState};
+use ros2_client::Publisher;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// Options of a sim node (mock or MuJoCo).
+#[derive(Clone, Debug, clap::Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Episodes to play.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: u64,
+    /// First episode (continue a run whose agents resume from checkpoints of this many episodes).
+    #[arg(long, default_value_t = 0)]
+    pub start_episode: u64,
+    /// Re-publish the current state if not every action arrived within this time.
+    #[arg(long, default_value_t = 1000)]
+    pub resend_ms: u64,
+    /// Log every applied joint action here (CSV: episode,step,joint,a_0,...,r_0,...).
+    #[arg(long)]
+    pub joint_log: Option<PathBuf>,
+    /// Per-episode CSV of returns (per agent and total).
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Print one progress line per this many episodes (0: none).
+    #[arg(long, default_value_t = 1)]
+    pub progress_every: u64,
+}
+
+pub struct SimNode<'a> {
+    args: SimArgs,
+    env: &'a mut dyn Environment,
+    spec: EnvSpec,
+    space: JointSpace,
+    shape: Shape,
+    s: Session,
+    state_pub: Publisher<SimState>,
+    control_pub: Publisher<EpisodeControl>,
+    joint_log: Option<std::fs::File>,
+    csv: Option<std::fs::File>,
+    /// Actions received for (episode, step), by agent.
+    actions: BTreeMap<(u64, u64), Vec<Option<AgentAction>>>,
+    floor: (u64, u64),
+    pub resends: u64,
+    pub steps_total: u64,
+    started: Option<Instant>,
+    /// Per-step times from publishing a state to holding every action (benchmarks).
+    pub step_latencies_us: Vec<u64>,
+}
+
+fn open(p: &Option<PathBuf>, header: &str) -> anyhow::Result<Option<std::fs::File>> {
+    let Some(p) = p else { return Ok(None) };
+    if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d)?;
+    }
+    let fresh = !p.exists() || std::fs::metadata(p)?.len() == 0;
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(p)?;
+    if fresh {
+        writeln!(f, "{header}")?;
+    }
+    Ok(Some(f))
+}
+
+/// Summary of a finished sim run.
+#[derive(Clone, Debug, Default)]
+pub struct SimReport {
+    pub episodes: u64,
+    pub steps: u64,
+    pub wall_s: f64,
+    pub resends: u64,
+    pub step_latencies_us: Vec<u64>,
+}
+
+/// Run a sim node over `env` until the run ends. `Ok(None)` means interrupted by a signal.
+pub fn run(args: SimArgs, env: &mut dyn Environment, role: &str) -> anyhow::Result<Option<SimReport>> {
+    let spec = env.spec().clone();
+    let space = JointSpace::new(&spec.action_sizes).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let shape = Shape::new(&spec.action_sizes, spec.state_dim);
+    let mut s = Session::new(args.run.clone(), role, -1, role)?;
+    let state_pub = s.dds.publisher::<SimState>(Topic::SimState)?;
+    let control_pub = s.dds.publisher::<EpisodeControl>(Topic::EpisodeControl)?;
+    s.dds.subscribe::<AgentAction>(Topic::AgentAction, Incoming::Action)?;
+    s.dds.subscribe::<EpisodeControl>(Topic::EpisodeControl, Incoming::Control)?;
+    let n = spec.n_agents();
+    let returns_header = (0..n).map(|i| format!("return_{i}")).collect::<Vec<_>>().join(",");
+    let csv = open(&args.csv, &format!("episode,steps,{returns_header},total,wall_s"))?;
+    let joint_header = (0..n).map(|i| format!("a_{i}")).chain((0..n).map(|i| format!("r_{i}"))).collect::<Vec<_>>().join(",");
+    let joint_log = open(&args.joint_log, &format!("episode,step,joint,{joint_header}"))?;
+    let mut node = SimNode {
+        floor: (args.start_episode, 0),
+        args,
+        env,
+        spec,
+        space,
+        shape,
+        s,
+        state_pub,
+        control_pub,
+        joint_log,
+        csv,
+        actions: BTreeMap::new(),
+        resends: 0,
+        steps_total: 0,
+        started: None,
+        step_latencies_us: Vec::new(),
+    };
+    let result = node.main();
+    node.finish(result)
+}
+
+impl<'a> SimNode<'a> {
+    fn control(&self, command: u8, episode: u64, reason: &str) -> EpisodeControl {
+        EpisodeControl {
+            header: Header::now(),
+            run_id: self.s.args.run_id.clone(),
+            command,
+            episode,
+            episodes: self.args.start_episode.max(self.args.episodes),
+            reason: reason.to_string(),
+            env_name: self.spec.name.clone(),
+            action_sizes: self.spec.action_sizes.iter().map(|&k| k as u32).collect(),
+            state_dim: self.spec.state_dim as u32,
+            horizon: self.spec.horizon,
+            spec_json: serde_json::to_string(&self.spec).expect("spec serialises"),
+        }
+    }
+
+    fn publish_control(&mut self, c: EpisodeControl) -> Result<(), WaitError> {
+        self.control_pub
+            .publish(c)
+            .map_err(|e| WaitError::Fatal(format!("cannot publish on {}: {e:?}", self.s.dds.topic_name(Topic::EpisodeControl))))
+    }
+
+    fn main(&mut self) -> Result<(), WaitError> {
+        self.s.set_state(NodeStatus::STATE_WAITING, "waiting for the agents");
+        self.wait_agents()?;
+        self.s.set_state(NodeStatus::STATE_RUNNING, "");
+        self.started = Some(Instant::now());
+        for e in self.args.start_episode..self.args.episodes {
+            self.episode(e)?;
+        }
+        Ok(())
+    }
+
+    fn ready_agents(&self) -> Vec<bool> {
+        (0..self.shape.n_agents)
+            .map(|i| {
+                self.s.peers.get(&("agent".to_string(), i as i32)).is_some_and(|p| p.status.state == NodeStatus::STATE_READY)
+            })
+            .collect()
+    }
+
+    fn wait_agents(&mut self) -> Result<(), WaitError> {
+        let deadline = Instant::now() + self.s.args.start_timeout();
+        let mut last = Instant::now() - Duration::from_secs(1);
+        loop {
+            if last.elapsed() >= Duration::from_millis(200) {
+                let c = self.control(EpisodeControl::START, self.args.start_episode, "");
+                self.publish_control(c)?;
+                last = Instant::now();
+            }
+            let ready = self.ready_agents();
+            if ready.iter().all(|&r| r) {
+                let digests: Vec<&str> = (0..self.shape.n_agents)
+                    .map(|i| self.s.peers[&("agent".to_string(), i as i32)].status.config_digest.as_str())
+                    .collect();
+                if digests.iter().any(|d| *d != digests[0]) {
+                    return Err(WaitError::Fatal(format!(
+                        "the agents were started with different configurations (digests {digests:?}); every agent of a run needs the same one"
+                    )));
+                }
+                tracing::info!("{}: all {} agents ready", self.s.name(), self.shape.n_agents);
+                return Ok(());
+            }
+            if let Some(f) = self.s.failed_peer(&["agent"]) {
+                return Err(WaitError::PeerFailed(f));
+            }
+            match self.s.recv_raw((Instant::now() + Duration::from_millis(50)).min(deadline))? {
+                Some(Incoming::Control(c)) if c.command == EpisodeControl::STOP && c.header.frame_id != "sim" => {
+                    return Err(WaitError::Fatal(format!("stopped by a supervisor before the start: {}", c.reason)))
+                }
+                _ => {}
+            }
+            if Instant::now() >= deadline {
+                let missing: Vec<String> =
+                    ready.iter().enumerate().filter(|(_, r)| !**r).map(|(i, _)| format!("agent {i}")).collect();
+                return Err(WaitError::Timeout(format!(
+                    "timed out after {:.1} s waiting for {} to report ready on {} (run {:?}, domain {})",
+                    self.s.args.start_timeout().as_secs_f64(),
+                    missing.join(", "),
+                    self.s.dds.topic_name(Topic::NodeStatus),
+                    self.s.args.run_id,
+                    self.s.dds.domain_id
+                )));
+            }
+        }
+    }
+
+    fn joint_state(&self, obs: &[f32]) -> JointState {
+        JointState {
+            header: Header::now(),
+            name: self.spec.state_names.clone(),
+            position: obs.iter().map(|&x| x as f64).collect(),
+            velocity: Vec::new(),
+            effort: Vec::new(),
+        }
+    }
+
+    fn episode(&mut self, e: u64) -> Result<(), WaitError> {
+        let c = self.control(EpisodeControl::RESET, e, "");
+        self.publish_control(c)?;
+        let obs = self.env.reset(e).map_err(|err| WaitError::Fatal(format!("reset of episode {e}: {err}")))?;
+        let t_start = Instant::now();
+        let n = self.shape.n_agents;
+        let mut returns = vec![0.0f64; n];
+        let mut msg = SimState {
+            header: Header::now(),
+            run_id: self.s.args.run_id.clone(),
+            episode: e,
+            step: 0,
+            joint_state: self.joint_state(&obs),
+            observation: obs,
+            reward_term_names: self.spec.reward_terms.clone(),
+            diagnostic_names: self.spec.diagnostics.clone(),
+            diagnostics: self.env.diagnostics(),
+            ..Default::default()
+        };
+        let mut step = 0u64;
+        loop {
+            self.s.status.episode = e;
+            self.s.status.step = step;
+            let published = Instant::now();
+            self.publish_state(msg.clone())?;
+            if msg.done {
+                break;
+            }
+            let actions = self.wait_actions(e, step, &msg)?;
+            self.step_latencies_us.push(published.elapsed().as_micros() as u64);
+            let joint: Vec<usize> = actions.iter().map(|a| a.action as usize).collect();
+            let index = self.space.encode(&joint).ok_or_else(|| WaitError::Fatal(format!("joint action {joint:?} outside the joint space")))?;
+            let disagreeing: Vec<String> = actions
+                .iter()
+                .filter(|a| a.joint_index as usize != index)
+                .map(|a| format!("agent {} computed {:?}", a.agent_id, a.joint_actions))
+                .collect();
+            let result = self.env.step(&joint).map_err(|err| WaitError::Fatal(format!("episode {e} step {step}: {err}")))?;
+            step += 1;
+            self.steps_total += 1;
+            self.s.status.steps_total = self.steps_total;
+            for i in 0..n {
+                returns[i] += result.rewards[i] as f64;
+            }
+            if let Some(f) = self.joint_log.as_mut() {
+                let a: Vec<String> = joint.iter().map(|x| x.to_string()).chain(result.rewards.iter().map(|r| r.to_string())).collect();
+                let _ = writeln!(f, "{e},{},{index},{}", step - 1, a.join(","));
+            }
+            let done = result.done() || step >= self.spec.horizon;
+            msg = SimState {
+                header: Header::now(),
+                run_id: self.s.args.run_id.clone(),
+                episode: e,
+                step,
+                joint_state: self.joint_state(&result.state),
+                observation: result.state,
+                applied_actions: joint.iter().map(|&a| a as u32).collect(),
+                applied_joint_index: index as u64,
+                rewards: result.rewards,
+                reward_term_names: self.spec.reward_terms.clone(),
+                reward_terms: result.reward_terms.into_iter().flatten().collect(),
+                done,
+                terminal: result.terminal,
+                truncated: done && !result.terminal,
+                diagnostic_names: self.spec.diagnostics.clone(),
+                diagnostics: result.diagnostics,
+            };
+            if !disagreeing.is_empty() {
+                // Let the agents see what was applied (they stop on it), then stop the run.
+                self.publish_state(msg)?;
+                return Err(WaitError::Fatal(format!(
+                    "agents disagree at episode {e} step {}: applied {joint:?}, but {}",
+                    step - 1,
+                    disagreeing.join("; ")
+                )));
+            }
+        }
+        let total: f64 = returns.iter().sum();
+        if let Some(f) = self.csv.as_mut() {
+            let r: Vec<String> = returns.iter().map(|x| x.to_string()).collect();
+            let _ = writeln!(f, "{e},{step},{},{total},{:.3}", r.join(","), t_start.elapsed().as_secs_f64());
+            let _ = f.flush();
+        }
+        if self.args.progress_every > 0 && (e + 1) % self.args.progress_every == 0 {
+            let el = self.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0).max(1e-9);
+            let r: Vec<String> = returns.iter().map(|x| format!("{x:.2}")).collect();
+            println!(
+                "episode {}/{} returns [{}] total {total:.2} steps {step} | {:.0} steps/s",
+                e + 1,
+                self.args.episodes,
+                r.join(", "),
+                self.steps_total as f64 / el
+            );
+        }
+        Ok(())
+    }
+
+    fn publish_state(&mut self, msg: SimState) -> Result<(), WaitError> {
+        self.state_pub
+            .publish(msg)
+            .map_err(|e| WaitError::Fatal(format!("cannot publish on {}: {e:?}", self.s.dds.topic_name(Topic::SimState))))
+    }
+
+    fn wait_actions(&mut self, e: u64, t: u64, state: &SimState) -> Result<Vec<AgentAction>, WaitError> {
+        let n = self.shape.n_agents;
+        self.floor = (e, t);
+        self.actions = self.actions.split_off(&(e, t));
+        let start = Instant::now();
+        let deadline = start + self.s.args.peer_timeout();
+        let mut next_resend = start + Duration::from_millis(self.args.resend_ms);
+        loop {
+            if let Some(slot) = self.actions.get(&(e, t)) {
+                if slot.iter().all(|a| a.is_some()) {
+                    let slot = self.actions.remove(&(e, t)).expect("present");
+                    return Ok(slot.into_iter().map(|a| a.expect("complete")).collect());
+                }
+            }
+            if let Some(f) = self.s.failed_peer(&["agent"]) {
+                return Err(WaitError::PeerFailed(f));
+            }
+            if Instant::now() >= next_resend {
+                self.resends += 1;
+                tracing::warn!("{}: resending the state of episode {e} step {t} (missing {:?})", self.s.name(), self.missing(e, t));
+                self.publish_state(state.clone())?;
+                next_resend = Instant::now() + Duration::from_millis(self.args.resend_ms);
+            }
+            match self.s.next(deadline.min(next_resend))? {
+                Some(Incoming::Action(a)) => self.file_action(a),
+                Some(Incoming::Control(c)) if c.command == EpisodeControl::STOP && c.header.frame_id != "sim" => {
+                    return Err(WaitError::Fatal(format!("stopped by a supervisor: {}", c.reason)))
+                }
+                Some(_) => {}
+                None if Instant::now() >= deadline => {
+                    let missing: Vec<String> = self.missing(e, t).iter().map(|i| format!("agent {i}")).collect();
+                    return Err(WaitError::Timeout(format!(
+                        "timed out after {:.1} s waiting for {}'s action on {} (run {:?}, episode {e} step {t})",
+                        start.elapsed().as_secs_f64(),
+                        missing.join(", "),
+                        self.s.dds.topic_name(Topic::AgentAction),
+                        self.s.args.run_id
+                    )));
+                }
+                None => {}
+            }
+            let _ = n;
+        }
+    }
+
+    fn missing(&self, e: u64, t: u64) -> Vec<usize> {
+        match self.actions.get(&(e, t)) {
+            Some(s) => (0..self.shape.n_agents).filter(|&i| s[i].is_none()).collect(),
+            None => (0..self.shape.n_agents).collect(),
+        }
+    }
+
+    fn file_action(&mut self, a: AgentAction) {
+        if let Err(reason) = validate_action(&a, &self.shape) {
+            self.s.counters.malformed_rejected += 1;
+            tracing::warn!("{}: rejected {reason}", self.s.name());
+            return;
+        }
+        let pos = (a.episode, a.step);
+        if pos < self.floor {
+            self.s.counters.stale_ignored += 1;
+            return;
+        }
+        if !self.actions.contains_key(&pos) && self.actions.len() > 1024 {
+            self.s.counters.malformed_rejected += 1;
+            return;
+        }
+        let n = self.shape.n_agents;
+        let slot = self.actions.entry(pos).or_insert_with(|| vec![None; n]);
+        let i = a.agent_id as usize;
+        if slot[i].is_some() {
+            self.s.counters.duplicates_ignored += 1;
+        } else {
+            slot[i] = Some(a);
+        }
+    }
+
+    fn finish(mut self, result: Result<(), WaitError>) -> anyhow::Result<Option<SimReport>> {
+        let last = self.s.status.episode;
+        let (reason, out) = match &result {
+            Ok(()) => ("finished".to_string(), Ok(())),
+            Err(WaitError::Interrupted) => ("interrupted by signal".to_string(), Ok(())),
+            Err(e) => (e.to_string(), Err(anyhow::anyhow!("{}: {e}", self.s.name()))),
+        };
+        let mut stop = self.control(EpisodeControl::STOP, last, &reason);
+        stop.header.frame_id = "sim".into();
+        // Repeat STOP until every agent has said it stopped (or a short grace period ends).
+        let deadline = Instant::now() + Duration::from_secs(if result.is_ok() { 5 } else { 2 });
+        let mut last_sent = Instant::now() - Duration::from_secs(1);
+        self.s.shutdown.store(false, std::sync::atomic::Ordering::Relaxed);
+        while Instant::now() < deadline {
+            if last_sent.elapsed() >= Duration::from_millis(200) {
+                let _ = self.control_pub.publish(stop.clone());
+                last_sent = Instant::now();
+            }
+            let all_stopped = (0..self.shape.n_agents).all(|i| {
+                self.s.peers.get(&("agent".to_string(), i as i32)).is_some_and(|p| {
+                    p.status.state == NodeStatus::STATE_STOPPED || p.status.state == NodeStatus::STATE_ERROR
+                })
+            });
+            if all_stopped {
+                break;
+            }
+            let _ = self.s.recv_raw(Instant::now() + Duration::from_millis(50));
+        }
+        let state = if out.is_ok() { NodeStatus::STATE_STOPPED } else { NodeStatus::STATE_ERROR };
+        self.s.set_state(state, &reason);
+        tracing::info!(
+            "{}: {reason}; {} steps, {} resends; ignored {} other-run, {} stale, {} duplicate; rejected {} malformed",
+            self.s.name(),
+            self.steps_total,
+            self.resends,
+            self.s.counters.other_run_ignored,
+            self.s.counters.stale_ignored,
+            self.s.counters.duplicates_ignored,
+            self.s.counters.malformed_rejected
+        );
+        self.s.linger();
+        let report = SimReport {
+            episodes: self.args.episodes - self.args.start_episode,
+            steps: self.steps_total,
+            wall_s: self.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0),
+            resends: self.resends,
+            step_latencies_us: std::mem::take(&mut self.step_latencies_us),
+        };
+        let interrupted = matches!(result, Err(WaitError::Interrupted));
+        drop(self);
+        out.map(|()| if interrupted { None } else { Some(report) })
+    }
+}
