@@ -535,3 +535,15 @@ impl Agent {
             .fold(0x51u64, |h, c| crate::draw::splitmix64(h ^ c.iter().fold(0u64, |w, &b| (w << 8) | b as u64)))
     }
 }
+
+impl std::fmt::Debug for Agent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Agent")
+            .field("id", &self.id)
+            .field("env", &self.spec.name)
+            .field("counters", &self.counters)
+            .field("replay_len", &self.replay.len())
+            .field("weights_digest", &format_args!("{:016x}", self.weights_digest()))
+            .finish()
+    }
+}

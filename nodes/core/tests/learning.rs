@@ -1,0 +1,143 @@
+//! The in-process learner learns each operator's predicted joint action on the paper's stage
+//! games, and is deterministic: same seed, same bits; save/load/continue = uninterrupted.
+
+use qvec_core::games::{MatrixGame, StageGame};
+use qvec_core::operators::{pure_equilibria, select};
+use qvec_core::runner::Runner;
+use qvec_core::{Agent, Config, Environment, Operator};
+
+/// A small, fast configuration for 2x2 repeated games (10 steps an episode).
+pub fn mock_config(op: Operator, seed: u64) -> Config {
+    let mut c = Config { seed, operator: op, ..Config::default() };
+    for kv in [
+        "gamma=0.5",
+        "learning_rate=0.002",
+        "hidden=[32, 32]",
+        "batch_size=32",
+        "buffer_size=5000",
+        "learning_starts=100",
+        "target_every=50",
+        "epsilon_decay_steps=1500",
+        "epsilon_end=0.02",
+    ] {
+        c.set_pair(kv).unwrap();
+    }
+    c
+}
+
+/// The set of joint actions the operator may pick on the stage game itself.
+fn predicted(game: &StageGame, op: Operator) -> Vec<usize> {
+    let q = game.tables();
+    if op == Operator::Nash {
+        return pure_equilibria(&game.space, &q, 0.0);
+    }
+    let mut v: Vec<usize> = (0..64).map(|s| select(op, &game.space, &q, qvec_core::draw::DrawKey::acting(s, 0, 0), 0.0).joint).collect();
+    v.sort();
+    v.dedup();
+    v
+}
+
+const EPISODES: usize = 250; // 2,500 environment steps
+
+#[test]
+fn learns_each_operators_joint_action_on_tables_one_and_two() {
+    let mut failures = Vec::new();
+    for preset in ["table1", "table2"] {
+        for op in Operator::ALL {
+            let expected = predicted(&StageGame::preset(preset).unwrap(), op);
+            for seed in 0..3 {
+                let mut runner = Runner::new(MatrixGame::preset(preset).unwrap(), &mock_config(op, seed)).unwrap();
+                for _ in 0..EPISODES {
+                    runner.train_episode().unwrap();
+                }
+                let log = runner.greedy_episode(10_000).unwrap();
+                // Greedy joint action at every step of the episode, not just the first.
+                if !log.joints.iter().all(|j| expected.contains(j)) {
+                    failures.push(format!("{preset} {op} seed {seed}: greedy {:?}, expected one of {expected:?}", log.joints));
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+fn train(cfg: &Config, episodes: usize) -> Runner<MatrixGame> {
+    let mut r = Runner::new(MatrixGame::preset("table1").unwrap(), cfg).unwrap();
+    for _ in 0..episodes {
+        r.train_episode().unwrap();
+    }
+    r
+}
+
+#[test]
+fn same_seed_gives_bitwise_identical_weights() {
+    let cfg = mock_config(Operator::Nash, 11);
+    let (a, b) = (train(&cfg, 30), train(&cfg, 30));
+    for i in 0..2 {
+        assert_eq!(a.agents[i].weights_bytes(), b.agents[i].weights_bytes(), "agent {i}");
+    }
+    let c = train(&mock_config(Operator::Nash, 12), 30);
+    assert_ne!(a.agents[0].weights_bytes(), c.agents[0].weights_bytes());
+}
+
+#[test]
+fn save_load_continue_equals_uninterrupted() {
+    let cfg = mock_config(Operator::Maximin, 5);
+    let straight = train(&cfg, 40);
+
+    let dir = tempfile::tempdir().unwrap();
+    let half = train(&cfg, 20);
+    let spec = half.env.spec().clone();
+    for (i, a) in half.agents.iter().enumerate() {
+        a.save_checkpoint(&dir.path().join(format!("agent{i}.safetensors"))).unwrap();
+    }
+    drop(half);
+    let agents: Vec<Agent> = (0..2)
+        .map(|i| Agent::load_checkpoint(&dir.path().join(format!("agent{i}.safetensors")), i, &spec, &cfg).unwrap())
+        .collect();
+    let mut resumed = Runner::from_agents(MatrixGame::preset("table1").unwrap(), agents);
+    assert_eq!(resumed.next_episode(), 20);
+    for _ in 20..40 {
+        resumed.train_episode().unwrap();
+    }
+    for i in 0..2 {
+        assert_eq!(straight.agents[i].counters(), resumed.agents[i].counters());
+        assert_eq!(straight.agents[i].weights_bytes(), resumed.agents[i].weights_bytes(), "agent {i}");
+    }
+}
+
+#[test]
+fn checkpoint_with_other_config_or_agent_is_refused() {
+    let cfg = mock_config(Operator::Nash, 1);
+    let r = train(&cfg, 12);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("a0.safetensors");
+    r.agents[0].save_checkpoint(&path).unwrap();
+    let spec = r.env.spec().clone();
+    let other = mock_config(Operator::Max, 1);
+    let e = Agent::load_checkpoint(&path, 0, &spec, &other).unwrap_err().to_string();
+    assert!(e.contains("different configuration") && e.contains("operator"), "{e}");
+    let e = Agent::load_checkpoint(&path, 1, &spec, &cfg).unwrap_err().to_string();
+    assert!(e.contains("expected agent 1"), "{e}");
+    let e = Agent::load_checkpoint(&dir.path().join("missing"), 0, &spec, &cfg).unwrap_err().to_string();
+    assert!(e.contains("missing"), "{e}");
+}
+
+#[test]
+fn config_overrides_name_the_bad_value() {
+    let mut c = Config::default();
+    c.set("operator", "maximin").unwrap();
+    assert_eq!(c.operator, Operator::Maximin);
+    c.set("hidden", "[16, 8]").unwrap();
+    assert_eq!(c.hidden, vec![16, 8]);
+    let e = c.set("gama", "0.9").unwrap_err().to_string();
+    assert!(e.contains("\"gama\"") && e.contains("gamma"), "{e}");
+    let e = c.set("gamma", "1.5").unwrap_err().to_string();
+    assert!(e.contains("gamma = 1.5") && e.contains("[0, 1]"), "{e}");
+    let e = c.set("operator", "minimax").unwrap_err().to_string();
+    assert!(e.contains("minimax"), "{e}");
+    let e = c.set_pair("batch_size").unwrap_err().to_string();
+    assert!(e.contains("key=value"), "{e}");
+    let round = Config::from_toml_str(&c.to_toml_string()).unwrap();
+    assert_eq!(round, c);
+}
