@@ -1,0 +1,66 @@
+//! A misbehaving peer for the robustness tests: it joins a run and, for every sim state it sees,
+//! publishes malformed Q-values (unknown agent id, wrong lengths, NaN/inf, bad kind) and
+//! messages of another run id, then keeps going until killed.
+
+use clap::Parser;
+use qvec_msgs::{Header, QValues};
+use qvec_nodes::{DdsNode, Incoming, Topic};
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+struct Args {
+    #[arg(long)]
+    domain_id: u16,
+    #[arg(long, default_value = "/qvec")]
+    namespace: String,
+    #[arg(long)]
+    run_id: String,
+    /// Joint action space size of the run.
+    #[arg(long, default_value_t = 4)]
+    n_joint: u32,
+    #[arg(long, default_value_t = 60)]
+    seconds: u64,
+}
+
+fn main() -> anyhow::Result<()> {
+    let a = Args::parse();
+    let mut node = DdsNode::new(a.domain_id, &a.namespace, "rogue_peer")?;
+    let q_pub = node.publisher::<QValues>(Topic::QValues)?;
+    node.subscribe::<qvec_msgs::SimState>(Topic::SimState, Incoming::Sim)?;
+    let end = Instant::now() + Duration::from_secs(a.seconds);
+    let mut sent = 0u64;
+    while Instant::now() < end {
+        let Some(Incoming::Sim(s)) = node.recv_until(Instant::now() + Duration::from_millis(200)) else { continue };
+        if s.done {
+            continue;
+        }
+        let m = a.n_joint as usize;
+        let base = QValues {
+            header: Header::now(),
+            run_id: a.run_id.clone(),
+            agent_id: 0,
+            episode: s.episode,
+            step: s.step,
+            round: 0,
+            kind: QValues::KIND_ACTING,
+            batch_digest: 0,
+            batch_size: 1,
+            n_joint: a.n_joint,
+            values: vec![0.0; m],
+        };
+        let mut bad = Vec::new();
+        bad.push(QValues { agent_id: 7, ..base.clone() }); // unknown agent id
+        bad.push(QValues { agent_id: 1, values: vec![1.0; m + 1], ..base.clone() }); // wrong length
+        bad.push(QValues { agent_id: 0, values: vec![f32::NAN; m], ..base.clone() }); // NaN
+        bad.push(QValues { agent_id: 1, values: vec![f32::INFINITY; m], ..base.clone() }); // inf
+        bad.push(QValues { agent_id: 0, n_joint: a.n_joint + 3, ..base.clone() }); // wrong n_joint
+        bad.push(QValues { agent_id: 1, kind: 9, ..base.clone() }); // unknown kind
+        bad.push(QValues { run_id: "someone-else".into(), ..base.clone() }); // other run
+        for b in bad {
+            let _ = q_pub.publish(b);
+            sent += 1;
+        }
+    }
+    eprintln!("rogue_peer: sent {sent} bad messages");
+    Ok(())
+}
