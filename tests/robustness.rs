@@ -63,6 +63,7 @@ fn killed_agent_stops_the_others_naming_it_and_restart_continues() {
     assert!(e >= 10, "no common checkpoint");
     let mut resumed = Run::new(dom, "kill");
     resumed.dir = run.dir.clone();
+    resumed.log_prefix = "resumed-".into();
     let start = e.to_string();
     resumed.start_sim("table1", EPISODES, timeout_ms, &["--start-episode", &start]);
     for i in 0..2 {

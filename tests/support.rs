@@ -132,6 +132,8 @@ pub struct Run {
     pub domain: u16,
     pub run_id: String,
     pub procs: Vec<Proc>,
+    /// Prefix of log file names (to keep the logs of a restarted run apart).
+    pub log_prefix: String,
     _tmp: Option<tempfile::TempDir>,
 }
 
@@ -157,7 +159,7 @@ impl Run {
         let tmp = tempfile::Builder::new().prefix(&format!("qvec-{run_id}-")).tempdir().expect("tempdir");
         let dir = tmp.path().to_path_buf();
         let keep = std::env::var("QVEC_TEST_KEEP").is_ok();
-        Run { dir, domain, run_id: run_id.into(), procs: Vec::new(), _tmp: if keep { std::mem::forget(tmp); None } else { Some(tmp) } }
+        Run { dir, domain, run_id: run_id.into(), procs: Vec::new(), log_prefix: String::new(), _tmp: if keep { std::mem::forget(tmp); None } else { Some(tmp) } }
     }
 
     pub fn path(&self, name: &str) -> PathBuf {
@@ -185,7 +187,7 @@ impl Run {
     }
 
     pub fn start(&mut self, name: &str, program: &str, args: Vec<String>) -> usize {
-        let log = self.path(&format!("{name}.log"));
+        let log = self.path(&format!("{}{name}.log", self.log_prefix));
         let p = Proc::spawn(name, &bin(program), &args, &log);
         self.procs.push(p);
         self.procs.len() - 1

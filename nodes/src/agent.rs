@@ -120,7 +120,6 @@ impl EpisodeStats {
 struct AgentNode {
     args: AgentArgs,
     cfg: Config,
-    s: Session,
     q_pub: Publisher<QValues>,
     action_pub: Publisher<AgentAction>,
     agent: Option<Agent>,
@@ -134,6 +133,8 @@ struct AgentNode {
     csv: Option<std::fs::File>,
     latency: Option<std::fs::File>,
     finished: bool,
+    // Last: dropped after the publishers above.
+    s: Session,
 }
 
 pub enum Outcome {

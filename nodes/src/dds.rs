@@ -241,6 +241,9 @@ impl Drop for DdsNode {
     /// Stop the executor (dropping the spinner and subscriptions), then the node, then the
     /// context, so that the participant says goodbye and peers notice at once.
     fn drop(&mut self) {
+        // The node first, while its spinner still runs to hear the stop; then the executor
+        // (spinner, subscriptions); then the context and its participant.
+        self.node.take();
         if let Some(tx) = self.stop_tx.take() {
             let _ = tx.try_send(());
         }
@@ -248,7 +251,6 @@ impl Drop for DdsNode {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
-        self.node.take();
         self.context.take();
     }
 }

@@ -62,6 +62,7 @@ pub fn init_logging(prefix: &str) {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_target(false)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
     tracing::debug!("{prefix} logging started");
 }

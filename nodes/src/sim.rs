@@ -52,7 +52,6 @@ pub struct SimNode<'a> {
     spec: EnvSpec,
     space: JointSpace,
     shape: Shape,
-    s: Session,
     state_pub: Publisher<SimState>,
     control_pub: Publisher<EpisodeControl>,
     joint_log: Option<std::fs::File>,
@@ -65,6 +64,8 @@ pub struct SimNode<'a> {
     started: Option<Instant>,
     /// Per-step times from publishing a state to holding every action (benchmarks).
     pub step_latencies_us: Vec<u64>,
+    // Last: dropped after the publishers above.
+    s: Session,
 }
 
 fn open(p: &Option<PathBuf>, header: &str) -> anyhow::Result<Option<std::fs::File>> {
@@ -415,7 +416,7 @@ impl<'a> SimNode<'a> {
         let mut stop = self.control(EpisodeControl::STOP, last, &reason);
         stop.header.frame_id = "sim".into();
         // Repeat STOP until every agent has said it stopped (or a short grace period ends).
-        let deadline = Instant::now() + Duration::from_secs(if result.is_ok() { 5 } else { 2 });
+        let deadline = Instant::now() + Duration::from_millis(if result.is_ok() { 5000 } else { 1000 });
         let mut last_sent = Instant::now() - Duration::from_secs(1);
         self.s.shutdown.store(false, std::sync::atomic::Ordering::Relaxed);
         while Instant::now() < deadline {
