@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The whole test suite on a fresh machine: native libraries (once), then every crate's tests,
+# including the multi-process DDS system tests in tests/. Extra arguments go to `cargo test`.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+launch_scripts/setup.sh
+exec cargo test --workspace "$@"
