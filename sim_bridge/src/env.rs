@@ -1,0 +1,412 @@
+//! The two-arm pot lift as a [`qvec_core::env::Environment`].
+
+use std::sync::Arc;
+
+use mujoco_rs::prelude::*;
+use qvec_core::draw::{DrawKey, Purpose};
+use qvec_core::env::{check_joint_action, EnvError, EnvSpec, Environment, StepResult};
+
+use crate::config::SceneConfig;
+
+/// Arm prefixes in agent order: agent 0 is the paper's left arm (i = 1, at y = -0.56).
+pub const ARMS: [&str; 2] = ["left", "right"];
+pub const ARM_JOINTS: [&str; 6] = ["shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"];
+
+/// Actions per arm: index = 2 b1 + b2, b1 = 1 when joint 2 (shoulder lift) gets -0.1 and
+/// b2 = 1 when joint 3 (elbow) gets -0.1. The single source of this mapping.
+pub const ARM_ACTIONS: [(f64, f64); 4] = [(0.0, 0.0), (0.0, -0.1), (-0.1, 0.0), (-0.1, -0.1)];
+
+/// The per-arm action the probe and tests call "lift": joint 2 elevates, joint 3 holds.
+/// Joint 3 also raises the grip, but it swings it 0.25 m toward the pot centre in 12.5 s
+/// (joint 2 alone: < 3 cm), which two arms holding one rigid pot cannot both do.
+pub const LIFT: usize = 2;
+
+/// -0.1 means elevation: at the grasp pose both joints raise the grip point when their angle
+/// *decreases* (measured: joint 2 at -0.05 rad/s lifts the grip 0.25 m in 12.5 s). So the
+/// joint-velocity target is `action / 0.1 * action_speed` with this sign kept.
+fn joint_speed(action: f64, action_speed: f64) -> f64 {
+    action / 0.1 * action_speed
+}
+
+/// Joint angles of the grasp pose, left arm (the right arm is its mirror image, same angles):
+/// grip point on the handle bar's centre (0, -0.16, 0.93), tool axis down, fingers across the
+/// bar. Solved by damped least squares from robosuite's default UR5e pose
+/// [-0.470, -1.735, 2.480, -2.275, -1.590, -1.991], which it stays close to.
+pub const GRASP_POSE: [f64; 6] = [-0.34160523, -1.44427269, 2.40819657, -2.53472021, -1.57079633, -1.91240156];
+
+pub const DIAGNOSTICS: [&str; 10] = [
+    "pot_height",
+    "tilt_deg",
+    "left_grip_dist",
+    "right_grip_dist",
+    "left_grasp",
+    "right_grasp",
+    "left_j2_travel",
+    "right_j2_travel",
+    "left_j3_travel",
+    "right_j3_travel",
+];
+pub const REWARD_TERMS: [&str; 4] = ["height", "angle", "gripper", "action"];
+
+#[derive(Clone, Copy, Debug)]
+struct ArmIndex {
+    qpos: [usize; 6],
+    dof: [usize; 6],
+    motor: [usize; 6],
+    fingers: [usize; 2],
+    grip_site: usize,
+    handle_site: usize,
+    pads: [usize; 2],
+    handle_geom: usize,
+}
+
+/// Controller state of one arm (robosuite's JointVelocityController).
+#[derive(Clone, Debug, Default)]
+struct ArmControl {
+    target: [f64; 6],
+    summed: [f64; 6],
+    last: [f64; 6],
+    saturated: bool,
+    origin: [f64; 6],
+}
+
+/// Everything a step reports besides the state, in SI units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PotReading {
+    /// Rise of the pot's centre above its settled rest height, m.
+    pub height: f64,
+    /// Angle between the pot's axis and the vertical, rad.
+    pub tilt: f64,
+    pub grip_dist: [f64; 2],
+    /// Both pads of the gripper touch its handle and the grip point is near it.
+    pub grasp: [bool; 2],
+    pub j2_travel: [f64; 2],
+    pub j3_travel: [f64; 2],
+}
+
+pub struct TwoArmLift {
+    cfg: SceneConfig,
+    seed: u64,
+    spec: EnvSpec,
+    data: MjData<Arc<MjModel>>,
+    arms: [ArmIndex; 2],
+    pot_body: usize,
+    control: [ArmControl; 2],
+    rest_z: f64,
+    step: u64,
+    episode: Option<u64>,
+}
+
+fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, EnvError> {
+    model
+        .name_to_id(kind, name)
+        .ok_or_else(|| EnvError::new(format!("scene model has no {kind:?} named {name:?}")))
+}
+
+impl TwoArmLift {
+    pub fn new(cfg: SceneConfig, seed: u64) -> Result<Self, EnvError> {
+        cfg.validate()?;
+        let path = cfg.model_path();
+        let mut model = MjModel::from_xml(&path)
+            .map_err(|e| EnvError::new(format!("cannot load scene {}: {e}", path.display())))?;
+        let mut arms = Vec::new();
+        for arm in ARMS {
+            let mut ix = ArmIndex {
+                qpos: [0; 6],
+                dof: [0; 6],
+                motor: [0; 6],
+                fingers: [0; 2],
+                grip_site: id(&model, MjtObjBase::mjOBJ_SITE, &format!("{arm}_grip"))?,
+                handle_site: id(&model, MjtObjBase::mjOBJ_SITE, &format!("handle_{arm}"))?,
+                pads: [
+                    id(&model, MjtObjBase::mjOBJ_GEOM, &format!("{arm}_pad_a"))?,
+                    id(&model, MjtObjBase::mjOBJ_GEOM, &format!("{arm}_pad_b"))?,
+                ],
+                handle_geom: id(&model, MjtObjBase::mjOBJ_GEOM, &format!("handle_{arm}"))?,
+            };
+            for (j, joint) in ARM_JOINTS.iter().enumerate() {
+                let jid = id(&model, MjtObjBase::mjOBJ_JOINT, &format!("{arm}_{joint}"))?;
+                ix.qpos[j] = model.jnt_qposadr()[jid] as usize;
+                ix.dof[j] = model.jnt_dofadr()[jid] as usize;
+                ix.motor[j] = id(&model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{joint}"))?;
+            }
+            for (f, finger) in ["finger_a", "finger_b"].iter().enumerate() {
+                ix.fingers[f] = id(&model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{finger}"))?;
+                let jid = id(&model, MjtObjBase::mjOBJ_JOINT, &format!("{arm}_{finger}"))?;
+                let dof = model.jnt_dofadr()[jid] as usize;
+                // After compiling on purpose: see the finger joint's comment in the MJCF.
+                model.dof_armature_mut()[dof] = cfg.finger_armature;
+            }
+            arms.push(ix);
+        }
+        let pot_body = id(&model, MjtObjBase::mjOBJ_BODY, "pot")?;
+        let model = Arc::new(model);
+        let data = MjData::new(model);
+        let arms = [arms[0], arms[1]];
+        let labels: Vec<String> = ARM_ACTIONS.iter().map(|(a, b)| format!("({a}, {b})")).collect();
+        let state_names =
+            ARMS.iter().flat_map(|arm| ARM_JOINTS.iter().map(move |j| format!("{arm}_{j}"))).collect();
+        let spec = EnvSpec {
+            name: "two_arm_lift".into(),
+            action_sizes: vec![ARM_ACTIONS.len(); 2],
+            action_labels: vec![labels.clone(), labels],
+            state_dim: 12,
+            state_names,
+            horizon: cfg.horizon,
+            reward_terms: REWARD_TERMS.iter().map(|s| s.to_string()).collect(),
+            diagnostics: DIAGNOSTICS.iter().map(|s| s.to_string()).collect(),
+        };
+        Ok(Self {
+            cfg,
+            seed,
+            spec,
+            data,
+            arms,
+            pot_body,
+            control: Default::default(),
+            rest_z: 0.0,
+            step: 0,
+            episode: None,
+        })
+    }
+
+    pub fn config(&self) -> &SceneConfig {
+        &self.cfg
+    }
+
+    pub fn model(&self) -> &MjModel {
+        self.data.model()
+    }
+
+    /// The raw MuJoCo data, for renderers and the replay re-simulator.
+    pub fn data(&self) -> &MjData<Arc<MjModel>> {
+        &self.data
+    }
+
+    /// Control steps taken in the current episode.
+    pub fn steps_taken(&self) -> u64 {
+        self.step
+    }
+
+    fn state(&self) -> Vec<f32> {
+        let qpos = self.data.qpos();
+        self.arms.iter().flat_map(|a| a.qpos.iter().map(move |&i| qpos[i] as f32)).collect()
+    }
+
+    /// One physics step with the joint-velocity controller in front of it.
+    fn substep(&mut self) {
+        let g = &self.cfg.gains;
+        for (a, arm) in self.arms.iter().enumerate() {
+            let ctl = &mut self.control[a];
+            let mut torque = [0.0; 6];
+            let mut clipped = false;
+            for j in 0..6 {
+                let q = self.data.qpos()[arm.qpos[j]];
+                let v = self.data.qvel()[arm.dof[j]];
+                let mut target = ctl.target[j];
+                // Soft limit: a lifting command beyond max_travel holds the joint instead.
+                if target < 0.0 && ctl.origin[j] - q >= self.cfg.max_travel {
+                    target = 0.0;
+                }
+                let err = target - v;
+                let derr = err - ctl.last[j];
+                ctl.last[j] = err;
+                if !ctl.saturated {
+                    ctl.summed[j] += err;
+                }
+                let kp = g.kp[j];
+                let raw = kp * err
+                    + g.ki_ratio * kp * ctl.summed[j]
+                    + g.kd_ratio * kp * derr
+                    + self.data.qfrc_bias()[arm.dof[j]];
+                let lim = g.torque_limit[j];
+                torque[j] = raw.clamp(-lim, lim);
+                clipped |= torque[j] != raw;
+            }
+            ctl.saturated = clipped;
+            let ctrl = self.data.ctrl_mut();
+            for j in 0..6 {
+                ctrl[arm.motor[j]] = torque[j];
+            }
+        }
+        self.data.step();
+    }
+
+    fn close_grippers(&mut self) {
+        let ranges: Vec<[f64; 2]> = self.model().actuator_ctrlrange().to_vec();
+        let arms = self.arms;
+        let ctrl = self.data.ctrl_mut();
+        for arm in arms {
+            for f in arm.fingers {
+                // Past the closed stop: the servo then pushes with its force cap.
+                ctrl[f] = ranges[f][1];
+            }
+        }
+    }
+
+    fn pads_touch(&self, arm: &ArmIndex) -> bool {
+        let mut touch = [false; 2];
+        for c in self.data.contact() {
+            let (g1, g2) = (c.geom[0] as usize, c.geom[1] as usize);
+            for (p, &pad) in arm.pads.iter().enumerate() {
+                if (g1 == pad && g2 == arm.handle_geom) || (g2 == pad && g1 == arm.handle_geom) {
+                    touch[p] = true;
+                }
+            }
+        }
+        touch[0] && touch[1]
+    }
+
+    pub fn reading(&self) -> PotReading {
+        let d = &self.data;
+        let height = d.xpos()[self.pot_body][2] - self.rest_z;
+        let tilt = d.xmat()[self.pot_body][8].clamp(-1.0, 1.0).acos();
+        let mut r = PotReading {
+            height,
+            tilt,
+            grip_dist: [0.0; 2],
+            grasp: [false; 2],
+            j2_travel: [0.0; 2],
+            j3_travel: [0.0; 2],
+        };
+        for (a, arm) in self.arms.iter().enumerate() {
+            let g = d.site_xpos()[arm.grip_site];
+            let h = d.site_xpos()[arm.handle_site];
+            let dist = ((g[0] - h[0]).powi(2) + (g[1] - h[1]).powi(2) + (g[2] - h[2]).powi(2)).sqrt();
+            r.grip_dist[a] = dist;
+            r.grasp[a] = dist < self.cfg.grasp_distance && self.pads_touch(arm);
+            // Positive = elevated (the joint angle went down).
+            r.j2_travel[a] = self.control[a].origin[1] - d.qpos()[arm.qpos[1]];
+            r.j3_travel[a] = self.control[a].origin[2] - d.qpos()[arm.qpos[2]];
+        }
+        r
+    }
+
+    fn diagnostics_of(r: &PotReading) -> Vec<f64> {
+        vec![
+            r.height,
+            r.tilt.to_degrees(),
+            r.grip_dist[0],
+            r.grip_dist[1],
+            r.grasp[0] as u8 as f64,
+            r.grasp[1] as u8 as f64,
+            r.j2_travel[0],
+            r.j2_travel[1],
+            r.j3_travel[0],
+            r.j3_travel[1],
+        ]
+    }
+
+    /// Reward terms of one agent for the state just reached and the action just taken.
+    fn terms(&self, r: &PotReading, agent: usize, action: usize) -> [f64; 4] {
+        let w = &self.cfg.weights;
+        let height = w.height * r.height.clamp(0.0, w.height_cap) / w.height_cap;
+        let angle = -w.angle * r.tilt;
+        let gripper = -w.gripper * r.grip_dist[agent];
+        let lifts_joint2 = ARM_ACTIONS[action].0 != 0.0;
+        let act = if lifts_joint2 { self.cfg.costs[agent] } else { 0.0 };
+        [height, angle, gripper, act]
+    }
+}
+
+impl Environment for TwoArmLift {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, episode: u64) -> Result<Vec<f32>, EnvError> {
+        self.data.reset();
+        let key = DrawKey { seed: self.seed, episode, step: 0, sample: 0 };
+        let arms = self.arms;
+        for (a, arm) in arms.iter().enumerate() {
+            let mut origin = [0.0; 6];
+            for j in 0..6 {
+                // Box-Muller on two shared draws: the same noise for the same (seed, episode)
+                // in any process.
+                let sub = (a * 6 + j) as u64 * 2;
+                let u1 = key.unit(Purpose::EnvReset, sub).max(f64::MIN_POSITIVE);
+                let u2 = key.unit(Purpose::EnvReset, sub + 1);
+                let n = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                origin[j] = GRASP_POSE[j] + self.cfg.reset_noise * n;
+                self.data.qpos_mut()[arm.qpos[j]] = origin[j];
+            }
+            self.control[a] = ArmControl { origin, ..Default::default() };
+        }
+        self.close_grippers();
+        self.data.forward();
+        for _ in 0..self.cfg.settle_steps {
+            self.substep();
+        }
+        // Travel counts from the settled pose, which is where the episode's state starts.
+        for (a, arm) in arms.iter().enumerate() {
+            for j in 0..6 {
+                self.control[a].origin[j] = self.data.qpos()[arm.qpos[j]];
+            }
+        }
+        self.rest_z = self.data.xpos()[self.pot_body][2];
+        self.step = 0;
+        self.episode = Some(episode);
+        Ok(self.state())
+    }
+
+    fn step(&mut self, joint: &[usize]) -> Result<StepResult, EnvError> {
+        check_joint_action(&self.spec, joint)?;
+        if self.episode.is_none() {
+            return Err(EnvError::new("two_arm_lift: step() before reset(); call reset(episode) first"));
+        }
+        if self.step >= self.cfg.horizon {
+            return Err(EnvError::new(format!(
+                "two_arm_lift: step {} is past the horizon {}; call reset(episode) for a new episode",
+                self.step + 1,
+                self.cfg.horizon
+            )));
+        }
+        for (a, &act) in joint.iter().enumerate() {
+            let (j2, j3) = ARM_ACTIONS[act];
+            let ctl = &mut self.control[a];
+            ctl.target = [0.0; 6];
+            ctl.target[1] = joint_speed(j2, self.cfg.action_speed);
+            ctl.target[2] = joint_speed(j3, self.cfg.action_speed);
+        }
+        for _ in 0..self.cfg.substeps {
+            self.substep();
+        }
+        self.step += 1;
+        let reading = self.reading();
+        let mut rewards = Vec::with_capacity(2);
+        let mut reward_terms = Vec::with_capacity(2);
+        for (a, &act) in joint.iter().enumerate() {
+            let t = self.terms(&reading, a, act);
+            let t32: Vec<f32> = t.iter().map(|&x| x as f32).collect();
+            rewards.push(t32.iter().sum());
+            reward_terms.push(t32);
+        }
+        let state = self.state();
+        if state.iter().any(|x| !x.is_finite()) {
+            return Err(EnvError::new(format!(
+                "two_arm_lift: simulation diverged at step {} of episode {:?} (non-finite joint angle)",
+                self.step, self.episode
+            )));
+        }
+        Ok(StepResult {
+            state,
+            rewards,
+            reward_terms,
+            terminal: false,
+            truncated: self.step == self.cfg.horizon,
+            diagnostics: Self::diagnostics_of(&reading),
+        })
+    }
+
+    fn diagnostics(&self) -> Vec<f64> {
+        Self::diagnostics_of(&self.reading())
+    }
+}
+
+/// Raw physics rate on the same model with the same controls: what the environment's
+/// overhead is measured against.
+pub fn raw_steps(env: &mut TwoArmLift, n: u64) {
+    for _ in 0..n {
+        env.data.step();
+    }
+}

@@ -1,0 +1,139 @@
+//! Payoff probe: the empirical 2x2 stage game of the four constant policies (nobody lifts,
+//! left only, right only, both) and what the core's operators pick on it.
+
+use qvec_core::draw::DrawKey;
+use qvec_core::env::{EnvError, Environment};
+use qvec_core::operators::{select, Operator};
+use qvec_core::JointSpace;
+
+use crate::config::SceneConfig;
+use crate::env::{TwoArmLift, LIFT};
+
+/// One constant joint policy over a full episode, averaged over seeds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CellResult {
+    /// (left lifts, right lifts).
+    pub lifts: [bool; 2],
+    /// Mean undiscounted return R^i over the seeds.
+    pub returns: [f64; 2],
+    pub max_height: f64,
+    pub final_height: f64,
+    pub max_tilt_deg: f64,
+    pub final_tilt_deg: f64,
+    /// Fraction of seeds in which each grasp is still held at the last step.
+    pub grasp_held: [f64; 2],
+}
+
+#[derive(Clone, Debug)]
+pub struct StageGame {
+    pub costs: [f64; 2],
+    /// Row-major, left arm most significant: (0,0), (0,L), (L,0), (L,L).
+    pub cells: Vec<CellResult>,
+    /// Joint actions picked (decoded: per arm, true = lift), for Max, Nash, Maximin.
+    pub picks: Vec<(Operator, [bool; 2], usize)>,
+}
+
+pub fn run_cell(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64) -> Result<CellResult, EnvError> {
+    let mut acc = CellResult {
+        lifts,
+        returns: [0.0; 2],
+        max_height: f64::MIN,
+        final_height: 0.0,
+        max_tilt_deg: 0.0,
+        final_tilt_deg: 0.0,
+        grasp_held: [0.0; 2],
+    };
+    let action = |l: bool| if l { LIFT } else { 0 };
+    let joint = [action(lifts[0]), action(lifts[1])];
+    for seed in 0..seeds {
+        let mut env = TwoArmLift::new(cfg.clone(), seed)?;
+        env.reset(0)?;
+        loop {
+            let s = env.step(&joint)?;
+            for i in 0..2 {
+                acc.returns[i] += s.rewards[i] as f64 / seeds as f64;
+            }
+            acc.max_height = acc.max_height.max(s.diagnostics[0]);
+            acc.max_tilt_deg = acc.max_tilt_deg.max(s.diagnostics[1]);
+            if s.done() {
+                acc.final_height += s.diagnostics[0] / seeds as f64;
+                acc.final_tilt_deg += s.diagnostics[1] / seeds as f64;
+                acc.grasp_held[0] += s.diagnostics[4] / seeds as f64;
+                acc.grasp_held[1] += s.diagnostics[5] / seeds as f64;
+                break;
+            }
+        }
+    }
+    Ok(acc)
+}
+
+pub fn stage_game(cfg: &SceneConfig, seeds: u64) -> Result<StageGame, EnvError> {
+    if seeds == 0 {
+        return Err(EnvError::new("probe needs at least one seed"));
+    }
+    let mut cells = Vec::new();
+    for lifts in [[false, false], [false, true], [true, false], [true, true]] {
+        cells.push(run_cell(cfg, lifts, seeds)?);
+    }
+    let space = JointSpace::new(&[2, 2]).map_err(|e| EnvError::new(format!("{e:?}")))?;
+    let q: Vec<Vec<f32>> = (0..2).map(|i| cells.iter().map(|c| c.returns[i] as f32).collect()).collect();
+    let qs: Vec<&[f32]> = q.iter().map(|v| v.as_slice()).collect();
+    let mut picks = Vec::new();
+    for op in [Operator::Max, Operator::Nash, Operator::Maximin] {
+        let out = select(op, &space, &qs, DrawKey::acting(0, 0, 0), 1e-3);
+        let a = space.decode(out.joint);
+        picks.push((op, [a[0] == 1, a[1] == 1], out.candidates));
+    }
+    Ok(StageGame { costs: cfg.costs, cells, picks })
+}
+
+fn label(l: bool) -> &'static str {
+    if l {
+        "-0.1"
+    } else {
+        "0"
+    }
+}
+
+impl StageGame {
+    pub fn pick(&self, op: Operator) -> [bool; 2] {
+        self.picks.iter().find(|p| p.0 == op).map(|p| p.1).expect("all three operators are probed")
+    }
+
+    pub fn render(&self) -> String {
+        let mut s = String::new();
+        s += &format!(
+            "stage game of constant policies, c = ({}, {}); lift = joint 2 at -0.1 (action {LIFT}), returns (R1 left, R2 right)\n",
+            self.costs[0], self.costs[1]
+        );
+        s += "                      right 0                right -0.1\n";
+        for l in [false, true] {
+            let row: Vec<String> = [false, true]
+                .iter()
+                .map(|&r| {
+                    let c = &self.cells[(l as usize) * 2 + r as usize];
+                    format!("({:8.1}, {:8.1})", c.returns[0], c.returns[1])
+                })
+                .collect();
+            s += &format!("left {:>4}   {}   {}\n", label(l), row[0], row[1]);
+        }
+        s += "per cell: max/final pot height (m), max/final tilt (deg), grasps held at end (left, right)\n";
+        for c in &self.cells {
+            s += &format!(
+                "  ({:>4}, {:>4})  height {:.3}/{:.3}  tilt {:5.1}/{:5.1}  held ({:.2}, {:.2})\n",
+                label(c.lifts[0]),
+                label(c.lifts[1]),
+                c.max_height,
+                c.final_height,
+                c.max_tilt_deg,
+                c.final_tilt_deg,
+                c.grasp_held[0],
+                c.grasp_held[1]
+            );
+        }
+        for (op, a, n) in &self.picks {
+            s += &format!("{op:?}: ({}, {})  [candidates {n}]\n", label(a[0]), label(a[1]));
+        }
+        s
+    }
+}
