@@ -345,6 +345,9 @@ impl AgentNode {
                     tracing::info!("agent {}: the sim finished the run after episode {}", self.id(), c.episode);
                     self.finished = true;
                     Ok(())
+                } else if c.reason.starts_with("interrupted") {
+                    tracing::info!("agent {}: the sim was interrupted; stopping", self.id());
+                    Err(WaitError::Interrupted)
                 } else {
                     Err(WaitError::PeerFailed(format!("the sim stopped the run: {}", c.reason)))
                 }
