@@ -62,18 +62,30 @@ fn main() -> Result<()> {
             let cfg = SceneConfig::default();
             let substeps = cfg.substeps as u64;
             let mut env = TwoArmLift::new(cfg, 0)?;
-            // Both arms lifting: the scene's busiest contact set.
+            // Both arms lifting: the scene's busiest contact set. Resets (settle phase) are
+            // timed apart so the ratio compares like with like.
+            let mut reset_s = 0.0;
+            let mut resets = 0u64;
+            let mut t_reset = Instant::now();
             env.reset(0)?;
+            reset_s += t_reset.elapsed().as_secs_f64();
+            resets += 1;
+            let mut in_loop_reset_s = 0.0;
             let t = Instant::now();
             let mut done = 0;
             while done < steps {
                 let s = env.step(&[LIFT, LIFT])?;
                 done += 1;
-                if s.done() {
+                if s.done() && done < steps {
+                    t_reset = Instant::now();
                     env.reset(done)?;
+                    let r = t_reset.elapsed().as_secs_f64();
+                    reset_s += r;
+                    in_loop_reset_s += r;
+                    resets += 1;
                 }
             }
-            let env_s = t.elapsed().as_secs_f64();
+            let env_s = t.elapsed().as_secs_f64() - in_loop_reset_s;
             let mut env2 = TwoArmLift::new(SceneConfig::default(), 0)?;
             env2.reset(0)?;
             for _ in 0..40 {
@@ -84,7 +96,8 @@ fn main() -> Result<()> {
             let raw_s = t.elapsed().as_secs_f64();
             let env_rate = steps as f64 / env_s;
             let raw_rate = (steps * substeps) as f64 / raw_s;
-            println!("environment: {env_rate:.1} control steps/s ({steps} steps incl. resets, {substeps} substeps each)");
+            println!("environment: {env_rate:.1} control steps/s ({steps} steps, {substeps} substeps each)");
+            println!("reset (settle phase): {:.1} ms each ({resets} timed)", 1e3 * reset_s / resets as f64);
             println!("raw mj_step: {raw_rate:.0} steps/s = {:.1} control steps/s", raw_rate / substeps as f64);
             println!("environment / raw: {:.3}", env_rate / (raw_rate / substeps as f64));
         }

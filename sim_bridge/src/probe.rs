@@ -16,6 +16,11 @@ pub struct CellResult {
     pub lifts: [bool; 2],
     /// Mean undiscounted return R^i over the seeds.
     pub returns: [f64; 2],
+    /// The same without the action term, and the mean number of steps in which arm i's
+    /// joint 2 elevated: R^i = gross^i + c^i * lift_steps^i, so any cost vector can be
+    /// evaluated without re-simulating.
+    pub gross: [f64; 2],
+    pub lift_steps: [f64; 2],
     pub max_height: f64,
     pub final_height: f64,
     pub max_tilt_deg: f64,
@@ -37,6 +42,8 @@ pub fn run_cell(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64) -> Result<CellR
     let mut acc = CellResult {
         lifts,
         returns: [0.0; 2],
+        gross: [0.0; 2],
+        lift_steps: [0.0; 2],
         max_height: f64::MIN,
         final_height: 0.0,
         max_tilt_deg: 0.0,
@@ -52,6 +59,9 @@ pub fn run_cell(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64) -> Result<CellR
             let s = env.step(&joint)?;
             for i in 0..2 {
                 acc.returns[i] += s.rewards[i] as f64 / seeds as f64;
+                let action_term = s.reward_terms[i][3] as f64;
+                acc.gross[i] += (s.rewards[i] as f64 - action_term) / seeds as f64;
+                acc.lift_steps[i] += lifts[i] as u8 as f64 / seeds as f64;
             }
             acc.max_height = acc.max_height.max(s.diagnostics[0]);
             acc.max_tilt_deg = acc.max_tilt_deg.max(s.diagnostics[1]);
@@ -75,16 +85,36 @@ pub fn stage_game(cfg: &SceneConfig, seeds: u64) -> Result<StageGame, EnvError> 
     for lifts in [[false, false], [false, true], [true, false], [true, true]] {
         cells.push(run_cell(cfg, lifts, seeds)?);
     }
-    let space = JointSpace::new(&[2, 2]).map_err(|e| EnvError::new(format!("{e:?}")))?;
-    let q: Vec<Vec<f32>> = (0..2).map(|i| cells.iter().map(|c| c.returns[i] as f32).collect()).collect();
-    let qs: Vec<&[f32]> = q.iter().map(|v| v.as_slice()).collect();
-    let mut picks = Vec::new();
-    for op in [Operator::Max, Operator::Nash, Operator::Maximin] {
-        let out = select(op, &space, &qs, DrawKey::acting(0, 0, 0), 1e-3);
-        let a = space.decode(out.joint);
-        picks.push((op, [a[0] == 1, a[1] == 1], out.candidates));
+    StageGame::from_cells(cfg.costs, cells)
+}
+
+impl StageGame {
+    /// The game for cost vector `costs` on already simulated cells (physics does not depend
+    /// on the costs), with the operators' picks.
+    pub fn from_cells(costs: [f64; 2], mut cells: Vec<CellResult>) -> Result<Self, EnvError> {
+        if cells.len() != 4 {
+            return Err(EnvError::new(format!("a 2x2 stage game needs 4 cells, got {}", cells.len())));
+        }
+        for c in &mut cells {
+            for i in 0..2 {
+                c.returns[i] = c.gross[i] + costs[i] * c.lift_steps[i];
+            }
+        }
+        let space = JointSpace::new(&[2, 2]).map_err(|e| EnvError::new(format!("{e:?}")))?;
+        let q: Vec<Vec<f32>> = (0..2).map(|i| cells.iter().map(|c| c.returns[i] as f32).collect()).collect();
+        let qs: Vec<&[f32]> = q.iter().map(|v| v.as_slice()).collect();
+        let mut picks = Vec::new();
+        for op in [Operator::Max, Operator::Nash, Operator::Maximin] {
+            let out = select(op, &space, &qs, DrawKey::acting(0, 0, 0), 1e-3);
+            let a = space.decode(out.joint);
+            picks.push((op, [a[0] == 1, a[1] == 1], out.candidates));
+        }
+        Ok(Self { costs, cells, picks })
     }
-    Ok(StageGame { costs: cfg.costs, cells, picks })
+
+    pub fn with_costs(&self, costs: [f64; 2]) -> Result<Self, EnvError> {
+        Self::from_cells(costs, self.cells.clone())
+    }
 }
 
 fn label(l: bool) -> &'static str {
