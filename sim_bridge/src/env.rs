@@ -95,6 +95,8 @@ pub struct TwoArmLift {
     rest_z: f64,
     step: u64,
     episode: Option<u64>,
+    /// When set, every physics step's ctrl vector is appended (benchmark replay).
+    ctrl_log: Option<Vec<f64>>,
 }
 
 fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, EnvError> {
@@ -167,6 +169,7 @@ impl TwoArmLift {
             rest_z: 0.0,
             step: 0,
             episode: None,
+            ctrl_log: None,
         })
     }
 
@@ -228,6 +231,9 @@ impl TwoArmLift {
             for j in 0..6 {
                 ctrl[arm.motor[j]] = torque[j];
             }
+        }
+        if let Some(log) = &mut self.ctrl_log {
+            log.extend_from_slice(self.data.ctrl());
         }
         self.data.step();
     }
@@ -403,10 +409,19 @@ impl Environment for TwoArmLift {
     }
 }
 
-/// Raw physics rate on the same model with the same controls: what the environment's
-/// overhead is measured against.
-pub fn raw_steps(env: &mut TwoArmLift, n: u64) {
-    for _ in 0..n {
-        env.data.step();
+impl TwoArmLift {
+    /// Starts (or stops, returning it) a log of the ctrl vector of every physics step.
+    pub fn log_ctrl(&mut self, on: bool) -> Option<Vec<f64>> {
+        std::mem::replace(&mut self.ctrl_log, on.then(Vec::new))
+    }
+
+    /// Steps the bare physics with logged ctrl vectors (no controller, no reward): the
+    /// baseline the environment's overhead is measured against, on the same trajectory.
+    pub fn replay_raw(&mut self, ctrl_log: &[f64]) {
+        let nu = self.data.ctrl().len();
+        for c in ctrl_log.chunks_exact(nu) {
+            self.data.ctrl_mut().copy_from_slice(c);
+            self.data.step();
+        }
     }
 }

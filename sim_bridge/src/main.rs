@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::{anyhow, Result};
 use clap::{Parser, Subcommand};
 use qvec_core::env::Environment;
-use qvec_sim::{env::raw_steps, probe, SceneConfig, TwoArmLift, LIFT};
+use qvec_sim::{probe, SceneConfig, TwoArmLift, LIFT};
 
 #[derive(Parser)]
 #[command(about = "Two-arm pot-lift scene: payoff probe and benchmark")]
@@ -30,8 +30,8 @@ enum Cmd {
     },
     /// Control steps/s of the environment vs raw mj_step/s x substeps, single thread.
     Bench {
-        #[arg(long, default_value_t = 400)]
-        steps: u64,
+        #[arg(long, default_value_t = 4)]
+        episodes: u64,
     },
 }
 
@@ -58,48 +58,42 @@ fn main() -> Result<()> {
             print!("{}", game.render());
             println!("({} seeds, {:.1} s)", seeds, t.elapsed().as_secs_f64());
         }
-        Cmd::Bench { steps } => {
+        Cmd::Bench { episodes } => {
             let cfg = SceneConfig::default();
             let substeps = cfg.substeps as u64;
+            let horizon = cfg.horizon;
             let mut env = TwoArmLift::new(cfg, 0)?;
             // Both arms lifting: the scene's busiest contact set. Resets (settle phase) are
-            // timed apart so the ratio compares like with like.
-            let mut reset_s = 0.0;
-            let mut resets = 0u64;
-            let mut t_reset = Instant::now();
-            env.reset(0)?;
-            reset_s += t_reset.elapsed().as_secs_f64();
-            resets += 1;
-            let mut in_loop_reset_s = 0.0;
-            let t = Instant::now();
-            let mut done = 0;
-            while done < steps {
-                let s = env.step(&[LIFT, LIFT])?;
-                done += 1;
-                if s.done() && done < steps {
-                    t_reset = Instant::now();
-                    env.reset(done)?;
-                    let r = t_reset.elapsed().as_secs_f64();
-                    reset_s += r;
-                    in_loop_reset_s += r;
-                    resets += 1;
+            // timed apart. The raw baseline replays each episode's logged ctrl vectors through
+            // bare mj_step from the same reset state, so both see the same trajectory.
+            let (mut env_s, mut raw_s, mut reset_s) = (0.0, 0.0, 0.0);
+            for ep in 0..episodes {
+                let t = Instant::now();
+                env.reset(ep)?;
+                reset_s += t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                for _ in 0..horizon {
+                    env.step(&[LIFT, LIFT])?;
                 }
+                env_s += t.elapsed().as_secs_f64();
+                env.reset(ep)?;
+                env.log_ctrl(true);
+                for _ in 0..horizon {
+                    env.step(&[LIFT, LIFT])?;
+                }
+                let log = env.log_ctrl(false).expect("log was on");
+                env.reset(ep)?;
+                let t = Instant::now();
+                env.replay_raw(&log);
+                raw_s += t.elapsed().as_secs_f64();
             }
-            let env_s = t.elapsed().as_secs_f64() - in_loop_reset_s;
-            let mut env2 = TwoArmLift::new(SceneConfig::default(), 0)?;
-            env2.reset(0)?;
-            for _ in 0..40 {
-                env2.step(&[LIFT, LIFT])?;
-            }
-            let t = Instant::now();
-            raw_steps(&mut env2, steps * substeps);
-            let raw_s = t.elapsed().as_secs_f64();
+            let steps = episodes * horizon;
             let env_rate = steps as f64 / env_s;
             let raw_rate = (steps * substeps) as f64 / raw_s;
             println!("environment: {env_rate:.1} control steps/s ({steps} steps, {substeps} substeps each)");
-            println!("reset (settle phase): {:.1} ms each ({resets} timed)", 1e3 * reset_s / resets as f64);
             println!("raw mj_step: {raw_rate:.0} steps/s = {:.1} control steps/s", raw_rate / substeps as f64);
             println!("environment / raw: {:.3}", env_rate / (raw_rate / substeps as f64));
+            println!("reset (settle phase): {:.1} ms each", 1e3 * reset_s / episodes as f64);
         }
     }
     Ok(())
