@@ -9,7 +9,9 @@
 //! The binaries in `src/bin/` are thin: argument parsing, then [`agent::run`] / [`sim::run`].
 
 pub mod agent;
+pub mod bag;
 pub mod dds;
+pub mod plot;
 pub mod protocol;
 pub mod session;
 pub mod sim;

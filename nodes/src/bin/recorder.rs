@@ -1,0 +1,27 @@
+//! `recorder --output bags/RUN.mcap`: record every topic of a run (see `qvec_nodes::bag::record`).
+use clap::Parser;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+fn main() -> std::process::ExitCode {
+    qvec_nodes::init_logging("recorder");
+    let args = qvec_nodes::bag::record::RecordArgs::parse();
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
+            eprintln!("error: cannot install the signal handler: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    }
+    match qvec_nodes::bag::record::run(args, stop) {
+        Ok(r) => {
+            let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();
+            eprintln!("recorder: {} messages ({}){}", r.messages, topics.join(", "), if r.interrupted { ", stopped by signal" } else { "" });
+            std::process::ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
