@@ -63,10 +63,10 @@ pub enum BagError {
     )]
     Damaged { path: PathBuf, offset: u64, len: u64, detail: String, messages: usize },
     #[error(
-        "{path} ends after {len} bytes without a footer (the recorder was stopped without finishing the file); \
+        "{path} is truncated after {len} bytes ({detail}: the recorder was stopped without finishing the file); \
          the {messages} messages of its complete chunks are readable: `bag recover {path} OUT.mcap` writes them to a complete file"
     )]
-    Truncated { path: PathBuf, len: u64, messages: usize },
+    Truncated { path: PathBuf, len: u64, detail: String, messages: usize },
     #[error("MCAP: {0}")]
     Mcap(#[from] mcap::McapError),
     #[error("{0}")]
@@ -324,7 +324,9 @@ impl Bag {
         let bag = Self::open_lenient(path)?;
         match &bag.damage {
             None => Ok(bag),
-            Some(d) if d.truncated => Err(BagError::Truncated { path: bag.path.clone(), len: bag.len, messages: bag.messages.len() }),
+            Some(d) if d.truncated => {
+                Err(BagError::Truncated { path: bag.path.clone(), len: bag.len, detail: d.detail.clone(), messages: bag.messages.len() })
+            }
             Some(d) => Err(BagError::Damaged {
                 path: bag.path.clone(),
                 offset: d.offset,
