@@ -78,13 +78,17 @@ pub type Result<T, E = BagError> = std::result::Result<T, E>;
 // ---------------------------------------------------------------------------------------------
 // CDR
 
-/// Serialise a message as ROS 2 does on the wire: little-endian CDR header, then the payload.
+/// Serialise a message as RustDDS puts it on the wire: little-endian CDR header, the payload,
+/// zero padding to a multiple of 4 bytes.
 pub fn cdr_encode<T: Serialize>(msg: &T) -> Vec<u8> {
     let payload = ros2_client::dds::rustdds::cdr_encoding::to_vec::<T, byteorder::LittleEndian>(msg)
         .expect("qvec messages always serialise");
-    let mut out = Vec::with_capacity(4 + payload.len());
+    let mut out = Vec::with_capacity(8 + payload.len());
     out.extend_from_slice(&CDR_LE_HEADER);
     out.extend_from_slice(&payload);
+    while out.len() % 4 != 0 {
+        out.push(0);
+    }
     out
 }
 

@@ -1,0 +1,251 @@
+//! Recorder and republish over DDS, as separate processes (domains base+20..base+22):
+//! - a mock-sim run is recorded; every SimState, return and joint action equals what the sim
+//!   logged, and the standard Python MCAP reader decodes every message with the embedded schemas;
+//! - `replay republish` puts a bag's bytes back on the wire unchanged (a second recorder gets the
+//!   same bytes on every topic);
+//! - a recorder killed with SIGKILL leaves a bag that reads as truncated (clear error) and that
+//!   `bag recover` turns into a complete bag of every message of its complete chunks.
+
+use qvec_msgs::{EpisodeControl, NodeStatus, QValues, SimState};
+use qvec_nodes::bag::{self, cdr_decode, Bag, BagError, BagWriter, WriterOptions};
+use qvec_system_tests::*;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn start_recorder(run: &mut Run, name: &str, out: &Path, extra: &[&str]) -> usize {
+    let mut a = vec!["--domain-id".to_string(), run.domain.to_string(), "--run-id".into(), run.run_id.clone()];
+    a.extend(["--output".into(), out.display().to_string()]);
+    a.extend(extra.iter().map(|s| s.to_string()));
+    let i = run.start(name, "recorder", a);
+    // Recorder up and discovered before the run starts (discovery takes ~130-210 ms).
+    std::thread::sleep(Duration::from_millis(700));
+    i
+}
+
+/// Every (episode, step) SimState of a bag, first copy of each.
+fn states(b: &Bag) -> BTreeMap<(u64, u64), SimState> {
+    bag::summary::sim_states(b).unwrap()
+}
+
+/// Check the bag against the sim's own logs: joints.csv (episode, step, joint) and returns.csv.
+fn check_against_sim_logs(b: &Bag, run: &Run, prefix_only: bool) -> usize {
+    let st = states(b);
+    let joints = std::fs::read_to_string(run.path("joints.csv")).unwrap();
+    let mut checked = 0;
+    for line in joints.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (e, t, j): (u64, u64, u64) = (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2].parse().unwrap());
+        // The state after applying the joint action of step t is step t+1.
+        match st.get(&(e, t + 1)) {
+            Some(s) => {
+                assert_eq!(s.applied_joint_index, j, "episode {e} step {t}");
+                let r: Vec<f32> = f[5..].iter().map(|x| x.parse().unwrap()).collect();
+                assert_eq!(s.rewards, r, "episode {e} step {t}");
+                checked += 1;
+            }
+            None if prefix_only => {}
+            None => panic!("bag lacks the state of episode {e} step {}", t + 1),
+        }
+    }
+    checked
+}
+
+/// Decode every message with the PyPI `mcap` + `mcap-ros2-support` packages (installed into
+/// .deps/pytools by launch_scripts/setup_pytools.sh); returns the message count they saw.
+fn python_decode(path: &Path) -> serde_json::Value {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let out = Command::new(root.join("launch_scripts/setup_pytools.sh")).output().expect("run setup_pytools.sh");
+    assert!(out.status.success(), "setup_pytools.sh failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let pypath = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    let out = Command::new("python3")
+        .arg(root.join("launch_scripts/check_bag.py"))
+        .arg("--json")
+        .arg(path)
+        .env("PYTHONPATH", &pypath)
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "the standard MCAP reader failed on {}:\n{}{}",
+        path.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn record_mock_run_reads_back_what_was_published() {
+    let mut run = Run::new(domain(20), "rec20");
+    let cfg = run.write_config(TEST_CONFIG);
+    let out = run.path("run.mcap");
+    start_recorder(&mut run, "recorder", &out, &["--config-file", &cfg.display().to_string(), "--meta", "game=table1"]);
+    run.start_sim("table1", 6, 10_000, &[]);
+    run.start_agent(0, &cfg, 10_000, &[]);
+    run.start_agent(1, &cfg, 10_000, &[]);
+    run.expect_success(Duration::from_secs(120));
+    let b = Bag::open(&out).unwrap_or_else(|e| panic!("{e}"));
+    assert!(b.damage.is_none());
+    // Everything the sim applied and rewarded is in the bag, equal.
+    let n = check_against_sim_logs(&b, &run, false);
+    assert_eq!(n, 60);
+    // Returns per episode equal the sim's returns.csv.
+    let rows = bag::summary::episodes(&b).unwrap();
+    let csv = qvec_nodes::plot::load(&run.path("returns.csv")).unwrap();
+    assert_eq!(rows.len(), 6);
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r.returns, vec![csv.agents[0][i], csv.agents[1][i]]);
+        assert_eq!(r.total, csv.total[i]);
+        assert!(r.complete);
+    }
+    // Every topic was recorded and every message decodes as its type.
+    for (base, min) in [("sim_state", 66), ("agent_action", 120), ("q_values", 120), ("episode_control", 3), ("node_status", 3)] {
+        let c = b.on_topic(base).count();
+        assert!(c >= min, "{base}: {c} messages, expected at least {min}");
+    }
+    b.decode_all::<QValues>("q_values").unwrap();
+    b.decode_all::<NodeStatus>("node_status").unwrap();
+    let ctl = b.decode_all::<EpisodeControl>("episode_control").unwrap();
+    assert!(ctl.iter().any(|(_, c)| c.command == EpisodeControl::START));
+    assert!(ctl.iter().any(|(_, c)| c.command == EpisodeControl::STOP));
+    // Run config and env spec in the metadata.
+    let meta = b.metadata_named(bag::RUN_METADATA).unwrap();
+    assert_eq!(meta["operator"], "nash");
+    assert_eq!(meta["seed"], "7");
+    assert_eq!(meta["config.batch_size"], "16");
+    assert_eq!(meta["game"], "table1");
+    assert_eq!(b.metadata_named(bag::ENV_METADATA).unwrap()["env_name"], "table1");
+    // The standard reader agrees.
+    let py = python_decode(&out);
+    assert_eq!(py["messages"].as_u64().unwrap() as usize, b.messages.len(), "{py}");
+    assert_eq!(py["statistics_message_count"].as_u64().unwrap() as usize, b.messages.len());
+    assert_eq!(py["profile"], "ros2");
+    assert_eq!(py["first"]["/qvec/sim_state"]["schema"], "qvec_msgs/msg/SimState");
+}
+
+#[test]
+fn republish_puts_the_same_bytes_on_the_wire() {
+    let mut run = Run::new(domain(21), "rec21");
+    // A bag with known messages on all five run topics, under /rp, ending with STOP.
+    let src = run.path("src.mcap");
+    let mut w = BagWriter::create(&src, &WriterOptions::default()).unwrap();
+    let t0 = bag::now_ns();
+    let ns = 10_000_000; // 10 ms apart: 0.4 s recorded
+    let mut k = 0u64;
+    let mut at = || {
+        k += 1;
+        t0 + k * ns
+    };
+    for e in 0..2u64 {
+        for t in 0..=9u64 {
+            let s = SimState { run_id: "rp".into(), episode: e, step: t, observation: vec![t as f32], rewards: vec![1.0, 2.0], done: t == 9, ..Default::default() };
+            let ts = at();
+            w.write_message("/rp/sim_state", &s, ts, ts).unwrap();
+            let q = QValues { run_id: "rp".into(), episode: e, step: t, n_joint: 4, values: vec![t as f32; 4], ..Default::default() };
+            let ts = at();
+            w.write_message("/rp/q_values", &q, ts, ts).unwrap();
+        }
+    }
+    let a = qvec_msgs::AgentAction { run_id: "rp".into(), action: 3, ..Default::default() };
+    let ts = at();
+    w.write_message("/rp/agent_action", &a, ts, ts).unwrap();
+    let st = NodeStatus { run_id: "rp".into(), node_name: "x".into(), ..Default::default() };
+    let ts = at();
+    w.write_message("/rp/node_status", &st, ts, ts).unwrap();
+    let stop = EpisodeControl { run_id: "rp".into(), command: EpisodeControl::STOP, reason: "finished".into(), ..Default::default() };
+    let ts = at();
+    w.write_message("/rp/episode_control", &stop, ts, ts).unwrap();
+    w.finish().unwrap();
+
+    let out = run.path("copy.mcap");
+    start_recorder(&mut run, "recorder", &out, &["--namespace", "/rp", "--linger-ms", "800"]);
+    let mut a = vec!["republish".to_string(), src.display().to_string(), "--domain-id".into(), run.domain.to_string()];
+    a.extend(["--speed".into(), "2".into()]);
+    let t = Instant::now();
+    run.start("replay", "replay", a);
+    run.expect_success(Duration::from_secs(60));
+    let took = t.elapsed();
+    let orig = Bag::open(&src).unwrap();
+    let copy = Bag::open(&out).unwrap_or_else(|e| panic!("{e}"));
+    for base in ["sim_state", "q_values", "agent_action", "node_status", "episode_control"] {
+        let x: Vec<&Vec<u8>> = orig.on_topic(base).map(|m| &m.data).collect();
+        let y: Vec<&Vec<u8>> = copy.on_topic(base).map(|m| &m.data).collect();
+        assert_eq!(x, y, "{base}: republished bytes differ");
+    }
+    // The recorded gaps were kept, at twice the speed: 0.22 s of messages, give or take.
+    let span = |b: &Bag| {
+        let v: Vec<u64> = b.messages.iter().map(|m| m.log_time).collect();
+        (v.iter().max().unwrap() - v.iter().min().unwrap()) as f64 * 1e-9
+    };
+    let (so, sc) = (span(&orig), span(&copy));
+    assert!(sc > so / 2.0 * 0.7 && sc < so / 2.0 * 1.5 + 0.05, "recorded {so:.3} s, replayed {sc:.3} s at speed 2");
+    // The publish times are the recorded ones.
+    let p0: Vec<u64> = orig.on_topic("sim_state").map(|m| m.publish_time).collect();
+    let p1: Vec<u64> = copy.on_topic("sim_state").map(|m| m.publish_time).collect();
+    for (a, b) in p0.iter().zip(&p1) {
+        assert!(a.abs_diff(*b) < 1000, "publish time {a} came back as {b}");
+    }
+    assert!(took < Duration::from_secs(30));
+}
+
+#[test]
+fn sigkill_recorder_then_recover_complete_chunks() {
+    let mut run = Run::new(domain(22), "rec22");
+    let cfg = run.write_config(TEST_CONFIG);
+    let out = run.path("killed.mcap");
+    let rec = start_recorder(&mut run, "recorder", &out, &["--flush-ms", "200", "--no-episode-flush"]);
+    run.start_sim("table1", 40, 10_000, &[]);
+    run.start_agent(0, &cfg, 10_000, &[]);
+    run.start_agent(1, &cfg, 10_000, &[]);
+    // Kill the recorder once it has flushed some chunks, mid-run.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0) < 8_000 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(150));
+    run.procs[rec].signal(libc::SIGKILL);
+    run.procs[rec].wait_timeout(Duration::from_secs(5)).expect("recorder gone");
+    let len_at_kill = std::fs::metadata(&out).unwrap().len();
+    // The run itself goes on without the recorder (the sim finishes all its episodes).
+    for p in run.procs.iter_mut().skip(1) {
+        let s = p.wait_timeout(Duration::from_secs(120)).unwrap_or_else(|| panic!("{} hangs:\n{}", p.name, tail(&p.output(), 30)));
+        if p.name == "mock_sim" {
+            assert!(s.success(), "{} failed:\n{}", p.name, tail(&p.output(), 30));
+        } else if !s.success() {
+            eprintln!("note: {} exited with {s} after the run:\n{}", p.name, tail(&p.output(), 5));
+        }
+    }
+    // A clear error, no panic, naming the command that recovers it.
+    let err = Bag::open(&out).unwrap_err();
+    assert!(matches!(err, BagError::Truncated { .. }), "{err}");
+    assert!(err.to_string().contains("bag recover"), "{err}");
+    let lenient = Bag::open_lenient(&out).unwrap();
+    assert!(lenient.chunks >= 2, "only {} chunks in {len_at_kill} bytes", lenient.chunks);
+    // `bag recover IN OUT`.
+    let fixed = run.path("fixed.mcap");
+    let o = Command::new(bin("bag")).arg("recover").arg(&out).arg(&fixed).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let b = Bag::open(&fixed).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(b.messages.len(), lenient.messages.len());
+    for (x, y) in b.messages.iter().zip(&lenient.messages) {
+        assert_eq!((&x.data, x.log_time, x.publish_time), (&y.data, y.log_time, y.publish_time));
+        assert_eq!(b.channels[&x.channel].topic, lenient.channels[&y.channel].topic);
+    }
+    // Everything in it is what the sim published, from the start of the run on.
+    let checked = check_against_sim_logs(&b, &run, true);
+    assert!(checked >= 10, "only {checked} steps recovered");
+    let st = states(&b);
+    let first_missing = (0u64..).find(|&e| !st.contains_key(&(e, 0))).unwrap();
+    for e in 0..first_missing.saturating_sub(1) {
+        for t in 0..=10 {
+            assert!(st.contains_key(&(e, t)), "recovered bag lacks episode {e} step {t} before its last chunk");
+        }
+    }
+    let s: SimState = cdr_decode(&b.on_topic("sim_state").next().unwrap().data).unwrap();
+    assert_eq!((s.episode, s.step), (0, 0));
+    // The standard reader reads the recovered bag too.
+    let py = python_decode(&fixed);
+    assert_eq!(py["messages"].as_u64().unwrap() as usize, b.messages.len());
+}
