@@ -13,6 +13,7 @@
 pub mod config;
 pub mod env;
 pub mod probe;
+pub mod resim;
 
 pub use config::{ControllerGains, RewardWeights, SceneConfig, PRESETS};
 pub use env::{PotReading, TwoArmLift, ARM_ACTIONS, DIAGNOSTICS, GRASP_POSE, LIFT, REWARD_TERMS};

@@ -33,6 +33,32 @@ enum Cmd {
         #[arg(long, default_value_t = 4)]
         episodes: u64,
     },
+    /// Re-simulate a bag: feed its joint actions to the scene from each recorded reset and check
+    /// every recorded state and reward (exit status 1 and the first divergence if one differs).
+    Resim {
+        bag: std::path::PathBuf,
+        /// Scene preset (default: the bag's metadata, else case1).
+        #[arg(long)]
+        preset: Option<String>,
+        /// Costs "c1,c2" or a preset name (default: the bag's metadata).
+        #[arg(long, allow_hyphen_values = true)]
+        costs: Option<String>,
+        /// Env seed (default: the bag's metadata).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Absolute tolerance per state component.
+        #[arg(long, default_value_t = qvec_sim::resim::DEFAULT_STATE_TOL)]
+        state_tol: f64,
+        /// Absolute tolerance per reward.
+        #[arg(long, default_value_t = qvec_sim::resim::DEFAULT_REWARD_TOL)]
+        reward_tol: f64,
+        /// Only these episodes (repeatable).
+        #[arg(long = "episode")]
+        episodes: Vec<u64>,
+        /// Re-simulate a damaged bag up to its damage.
+        #[arg(long)]
+        lenient: bool,
+    },
 }
 
 fn parse_costs(s: &str) -> Result<[f64; 2]> {
@@ -48,6 +74,27 @@ fn parse_costs(s: &str) -> Result<[f64; 2]> {
 
 fn main() -> Result<()> {
     match Cli::parse().cmd {
+        Cmd::Resim { bag, preset, costs, seed, state_tol, reward_tol, episodes, lenient } => {
+            let b = if lenient { qvec_nodes::bag::Bag::open_lenient(&bag)? } else { qvec_nodes::bag::Bag::open(&bag)? };
+            let (cfg, seed) = qvec_sim::resim::scene_of(&b, preset.as_deref(), costs.as_deref(), seed)?;
+            let only = (!episodes.is_empty()).then_some(episodes.as_slice());
+            let r = qvec_sim::resim::resim(&b, cfg, seed, state_tol, reward_tol, only)?;
+            println!(
+                "{}: {} episodes, {} steps re-simulated (seed {seed}); max |state diff| {:.3e} (tol {state_tol:.0e}), max |reward diff| {:.3e} (tol {reward_tol:.0e})",
+                bag.display(),
+                r.episodes,
+                r.steps,
+                r.max_state_diff,
+                r.max_reward_diff
+            );
+            match r.divergence {
+                None => println!("reproduced: every recorded state and reward within tolerance"),
+                Some(d) => {
+                    println!("{d}");
+                    std::process::exit(1);
+                }
+            }
+        }
         Cmd::Probe { costs, preset, seeds } => {
             let mut cfg = SceneConfig::preset(&preset)?;
             if let Some(c) = costs {
