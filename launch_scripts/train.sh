@@ -30,7 +30,7 @@ Run:
   --checkpoint-every N checkpoint every N episodes (default 10)
   --peer-timeout-ms N  per-step wait for a peer before stopping (default 10000)
   --resume             continue runs/NAME from its newest checkpoint common to all agents
-  --no-record          do not start the recorder (when it exists)
+  --no-record          do not record the run to bags/<name>.mcap
   --quiet              no progress lines
   -h, --help           this help
 
@@ -161,6 +161,17 @@ launch() { # name, command...
   names+=("$n")
 }
 
+# The recorder first, so that it hears the run from its START on (bags/<name>.mcap; see docs/bags.md).
+if [[ $record -eq 1 && -x "$bin/recorder" ]]; then
+  mkdir -p "$root/bags"
+  bag_name="$name"; [[ $start_episode -gt 0 ]] && bag_name="$name-from$start_episode" # a resumed run: its own bag
+  rec=("${common[@]}" --output "$root/bags/$bag_name.mcap" --config-file "$run_dir/config.toml"
+    --operator "$operator" --seed "$seed" --meta "sim=${mock:-mujoco}" --meta "agents=$agents")
+  [[ -n "$costs" ]] && rec+=(--costs "$costs")
+  for s in "${sets[@]+"${sets[@]}"}"; do rec+=(--set "$s"); done
+  launch recorder "$bin/recorder" "${rec[@]}"
+  sleep 0.5
+fi
 sim_args=("${common[@]}" --episodes "$episodes" --start-episode "$start_episode" --progress-every 0
   --csv "$run_dir/returns.csv" --joint-log "$run_dir/joints.csv")
 if [[ -n "$mock" ]]; then
@@ -179,10 +190,6 @@ for ((i = 0; i < agents; i++)); do
   [[ -n "$resume_ckpt" ]] && a+=(--resume "$run_dir/checkpoints/agent$i-ep$resume_ckpt.ckpt")
   launch "agent$i" "$bin/agent" "${a[@]}"
 done
-if [[ $record -eq 1 && -x "$bin/recorder" ]]; then
-  mkdir -p "$root/bags"
-  launch recorder "$bin/recorder" "${common[@]}" --output "$root/bags/$name.mcap" --config-file "$run_dir/config.toml"
-fi
 echo "train.sh: run $name on domain $domain: ${names[*]} (pids ${pids[*]}); logs in $run_dir/logs" >&2
 
 # Progress: one line per second from the CSVs.
