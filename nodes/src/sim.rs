@@ -41,6 +41,9 @@ pub struct SimArgs {
     /// Per-episode CSV of returns (per agent and total).
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Per-step latency at the sim (state published -> every action held), microseconds, CSV.
+    #[arg(long)]
+    pub step_latency_csv: Option<PathBuf>,
     /// Print one progress line per this many episodes (0: none).
     #[arg(long, default_value_t = 1)]
     pub progress_every: u64,
@@ -454,6 +457,16 @@ impl<'a> SimNode<'a> {
             resends: self.resends,
             step_latencies_us: std::mem::take(&mut self.step_latencies_us),
         };
+        if let Some(p) = &self.args.step_latency_csv {
+            let mut text = String::from("episode,step,step_us\n");
+            let h = self.spec.horizon.max(1);
+            for (k, us) in report.step_latencies_us.iter().enumerate() {
+                text.push_str(&format!("{},{},{us}\n", self.args.start_episode + k as u64 / h, k as u64 % h));
+            }
+            if let Err(e) = std::fs::write(p, text) {
+                tracing::error!("cannot write {}: {e}", p.display());
+            }
+        }
         let interrupted = matches!(result, Err(WaitError::Interrupted));
         drop(self);
         out.map(|()| if interrupted { None } else { Some(report) })
