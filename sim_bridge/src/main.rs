@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use anyhow::{anyhow, Result};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
 use qvec_core::env::Environment;
 use qvec_sim::{probe, SceneConfig, TwoArmLift, LIFT};
@@ -61,17 +61,6 @@ enum Cmd {
     },
 }
 
-fn parse_costs(s: &str) -> Result<[f64; 2]> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>().map_err(|e| anyhow!("--costs {s:?}: {x:?} is not a number ({e})")))
-        .collect::<Result<_>>()?;
-    match v.as_slice() {
-        [a, b] => Ok([*a, *b]),
-        _ => Err(anyhow!("--costs {s:?} has {} values; expected two, \"c1,c2\"", v.len())),
-    }
-}
-
 fn main() -> Result<()> {
     match Cli::parse().cmd {
         Cmd::Resim { bag, preset, costs, seed, state_tol, reward_tol, episodes, lenient } => {
@@ -98,7 +87,7 @@ fn main() -> Result<()> {
         Cmd::Probe { costs, preset, seeds } => {
             let mut cfg = SceneConfig::preset(&preset)?;
             if let Some(c) = costs {
-                cfg = cfg.with_costs(parse_costs(&c)?);
+                cfg = cfg.with_costs(qvec_sim::config::parse_costs(&c)?);
             }
             let t = Instant::now();
             let game = probe::stage_game(&cfg, seeds)?;

@@ -1,0 +1,61 @@
+//! `sim_bridge_node --preset case1 --episodes N`: the MuJoCo sim side of a run over DDS. Runs
+//! the two-arm pot lift, applies the joint action once it holds every agent's component, and
+//! publishes the next state and each arm's reward: the same topics and protocol as `mock_sim`
+//! (the protocol itself is `qvec_nodes::sim`).
+use clap::Parser;
+use qvec_nodes::sim::{run, SimArgs};
+use qvec_sim::config::SceneConfig;
+use qvec_sim::env::TwoArmLift;
+
+#[derive(Parser, Debug)]
+#[command(name = "sim_bridge_node", about = "MuJoCo two-arm pot-lift sim bridge, over DDS.")]
+struct Args {
+    /// Cost preset: case1 (c = (-5,-5)) or case2 (c = (0,-5)).
+    #[arg(long, default_value = "case1")]
+    preset: String,
+    /// Elevation costs "c1,c2" (overrides the preset's).
+    #[arg(long)]
+    costs: Option<String>,
+    /// Scene configuration (TOML, qvec_sim::config::SceneConfig); preset and costs apply on top.
+    #[arg(long)]
+    scene_config: Option<std::path::PathBuf>,
+    /// Seed of the initial-joint noise (episode e uses (seed, e)).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    sim: SimArgs,
+}
+
+fn build(args: &Args) -> anyhow::Result<TwoArmLift> {
+    let mut cfg = match &args.scene_config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?;
+            toml::from_str::<SceneConfig>(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+        }
+        None => SceneConfig::default(),
+    };
+    cfg.costs = SceneConfig::preset(&args.preset)?.costs;
+    if let Some(c) = &args.costs {
+        cfg.costs = qvec_sim::config::parse_costs(c)?;
+    }
+    Ok(TwoArmLift::new(cfg, args.seed)?)
+}
+
+fn main() -> std::process::ExitCode {
+    qvec_nodes::init_logging("sim_bridge");
+    let args = Args::parse();
+    let mut env = match build(&args) {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    match run(args.sim, &mut env, "sim_bridge") {
+        Ok(_) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
