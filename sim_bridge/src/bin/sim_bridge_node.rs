@@ -13,7 +13,7 @@ struct Args {
     /// Cost preset: case1 (c = (-5,-5)) or case2 (c = (0,-5)).
     #[arg(long, default_value = "case1")]
     preset: String,
-    /// Elevation costs "c1,c2" (overrides the preset's).
+    /// Elevation costs "c1,c2", or a preset name (overrides --preset).
     #[arg(long)]
     costs: Option<String>,
     /// Scene configuration (TOML, qvec_sim::config::SceneConfig); preset and costs apply on top.
@@ -35,8 +35,10 @@ fn build(args: &Args) -> anyhow::Result<TwoArmLift> {
         None => SceneConfig::default(),
     };
     cfg.costs = SceneConfig::preset(&args.preset)?.costs;
-    if let Some(c) = &args.costs {
-        cfg.costs = qvec_sim::config::parse_costs(c)?;
+    match args.costs.as_deref() {
+        Some(c) if qvec_sim::config::PRESETS.contains(&c) => cfg.costs = SceneConfig::preset(c)?.costs,
+        Some(c) => cfg.costs = qvec_sim::config::parse_costs(c)?,
+        None => {}
     }
     Ok(TwoArmLift::new(cfg, args.seed)?)
 }
