@@ -68,7 +68,11 @@ if [[ -n "$mock" ]]; then
   "$bin/mock_sim" "${sim_args[@]}" > "$out/logs/sim.log" 2>&1 &
 else
   [[ -x "$bin/sim_bridge_node" ]] || { echo "eval.sh: the MuJoCo DDS bridge is not built in this checkout yet" >&2; exit 2; }
-  [[ -n "$costs" ]] && sim_args+=(--costs "$costs")
+  case "$costs" in
+    "") ;;
+    case1|case2) sim_args+=(--preset "$costs") ;;
+    *) sim_args+=(--costs "$costs") ;;
+  esac
   "$bin/sim_bridge_node" "${sim_args[@]}" --seed "$seed" > "$out/logs/sim.log" 2>&1 &
 fi
 pids+=("$!")

@@ -180,7 +180,11 @@ if [[ -n "$mock" ]]; then
   [[ -n "$horizon" ]] && sim_args+=(--horizon "$horizon")
   launch sim "$bin/mock_sim" "${sim_args[@]}"
 else
-  [[ -n "$costs" ]] && sim_args+=(--costs "$costs")
+  case "$costs" in
+    "") ;;
+    case1|case2) sim_args+=(--preset "$costs") ;;
+    *) sim_args+=(--costs "$costs") ;;
+  esac
   sim_args+=(--seed "$seed")
   launch sim "$bin/sim_bridge_node" "${sim_args[@]}"
 fi
