@@ -10,6 +10,7 @@
 //! let step = env.step(&[qvec_sim::LIFT, qvec_sim::LIFT]).unwrap();
 //! ```
 
+pub mod behaviour;
 pub mod config;
 pub mod env;
 pub mod probe;

@@ -9,7 +9,7 @@ use qvec_core::env::Environment;
 use qvec_sim::{probe, SceneConfig, TwoArmLift, LIFT};
 
 #[derive(Parser)]
-#[command(about = "Two-arm pot-lift scene: payoff probe and benchmark")]
+#[command(about = "Two-arm pot-lift scene: payoff probe, benchmark, re-simulation, behaviour classification")]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -59,10 +59,108 @@ enum Cmd {
         #[arg(long)]
         lenient: bool,
     },
+    /// Classify the behaviour of an evaluation (qvec_sim::behaviour: no_arm, left, right, both,
+    /// left_then_right, right_then_left) from a bag's SimState diagnostics, or from a sim joint
+    /// log re-simulated in the scene. Prints one JSON line: behaviour, mean final pot height and
+    /// tilt, mean returns per arm, and with --expect CELL the expectation and pass.
+    Classify {
+        /// Evaluation bag (.mcap).
+        bag: Option<std::path::PathBuf>,
+        /// Sim joint log (runs/NAME/eval/joints.csv) instead of a bag; re-simulated with --costs
+        /// and --seed (default: the run's settings.env next to it, else case1 and 0).
+        #[arg(long, conflicts_with = "bag")]
+        joint_log: Option<std::path::PathBuf>,
+        /// Costs "c1,c2" or a preset name, for --joint-log.
+        #[arg(long, allow_hyphen_values = true)]
+        costs: Option<String>,
+        /// Env seed, for --joint-log.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Cell (case1-max, case1-nash, ..., case2-maximin): add the expected behaviour and pass.
+        #[arg(long)]
+        expect: Option<String>,
+        /// Joint-2 travel (rad) at which an arm counts as lifted.
+        #[arg(long, default_value_t = qvec_sim::behaviour::Thresholds::default().lifted)]
+        lifted: f64,
+        /// Joint-2 travel (rad) above which an arm's lift has started.
+        #[arg(long, default_value_t = qvec_sim::behaviour::Thresholds::default().start)]
+        start: f64,
+        /// Share of its largest travel at which an arm's lift has mostly finished.
+        #[arg(long, default_value_t = qvec_sim::behaviour::Thresholds::default().finished)]
+        finished: f64,
+    },
+    /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
+    /// per line: CELL<TAB>description<TAB>accepted codes.
+    Expect { cell: Option<String> },
+    /// The effective scene configuration (TOML) for a cost preset or vector: the weights, gains
+    /// and limits every run of that preset uses.
+    SceneConfig {
+        #[arg(long, allow_hyphen_values = true, default_value = "case1")]
+        costs: String,
+    },
+}
+
+/// Costs and seed of the run a joint log belongs to (runs/NAME/settings.env, written by train.sh).
+fn run_settings(joint_log: &std::path::Path) -> (Option<String>, Option<u64>) {
+    for dir in joint_log.ancestors().skip(1).take(2) {
+        if let Ok(text) = std::fs::read_to_string(dir.join("settings.env")) {
+            let get = |k: &str| {
+                text.lines()
+                    .find_map(|l| l.strip_prefix(&format!("{k}=")))
+                    .map(|v| v.trim_matches(|c| c == '\'' || c == '"').replace('\\', ""))
+                    .filter(|v| !v.is_empty() && v != "''")
+            };
+            return (get("costs"), get("seed").and_then(|s| s.parse().ok()));
+        }
+    }
+    (None, None)
+}
+
+fn scene_for(costs: &str) -> Result<SceneConfig> {
+    Ok(if qvec_sim::PRESETS.contains(&costs) {
+        SceneConfig::preset(costs)?
+    } else {
+        SceneConfig::default().with_costs(qvec_sim::config::parse_costs(costs)?)
+    })
 }
 
 fn main() -> Result<()> {
     match Cli::parse().cmd {
+        Cmd::Classify { bag, joint_log, costs, seed, expect, lifted, start, finished } => {
+            use qvec_sim::behaviour;
+            let th = behaviour::Thresholds { lifted, start, finished };
+            if let Some(cell) = &expect {
+                behaviour::expected(cell)?;
+            }
+            let (source, episodes) = match (bag, joint_log) {
+                (Some(b), _) => {
+                    let bag = qvec_nodes::bag::Bag::open(&b)?;
+                    (b, behaviour::episodes_from_bag(&bag)?)
+                }
+                (None, Some(log)) => {
+                    let (run_costs, run_seed) = run_settings(&log);
+                    let costs = costs.or(run_costs).unwrap_or_else(|| "case1".into());
+                    let seed = seed.or(run_seed).unwrap_or(0);
+                    (log.clone(), behaviour::episodes_from_joint_log(&log, scene_for(&costs)?, seed)?)
+                }
+                (None, None) => anyhow::bail!("classify: give a BAG or --joint-log CSV"),
+            };
+            let mut v = behaviour::report(&episodes, &th, expect.as_deref())?;
+            v["source"] = source.display().to_string().into();
+            println!("{v}");
+        }
+        Cmd::Expect { cell } => match cell {
+            Some(c) => println!("{}", qvec_sim::behaviour::expected(&c)?.0),
+            None => {
+                for (c, d, bs) in qvec_sim::behaviour::EXPECTED {
+                    println!("{c}\t{d}\t{}", bs.iter().map(|b| b.code()).collect::<Vec<_>>().join(","));
+                }
+            }
+        },
+        Cmd::SceneConfig { costs } => {
+            let cfg = scene_for(&costs)?;
+            print!("{}", toml::to_string(&cfg)?);
+        }
         Cmd::Resim { bag, preset, costs, seed, state_tol, reward_tol, episodes, lenient } => {
             let b = if lenient { qvec_nodes::bag::Bag::open_lenient(&bag)? } else { qvec_nodes::bag::Bag::open(&bag)? };
             let (cfg, seed) = qvec_sim::resim::scene_of(&b, preset.as_deref(), costs.as_deref(), seed)?;
