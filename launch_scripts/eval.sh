@@ -14,20 +14,24 @@ Usage: launch_scripts/eval.sh --name NAME [options]
   --checkpoint WHICH   last (default: the exit checkpoint) or an episode number (agent<i>-ep<N>)
   --episodes N         greedy episodes to play (default 5)
   --domain-id N        DDS domain (default $ROS_DOMAIN_ID, else 0)
+  --bag FILE           also record the evaluation episodes to FILE (.mcap)
   -h, --help           this help
 
 Writes runs/NAME/eval/ (returns.csv, joints.csv, logs/) and prints the mean returns and, per
-agent, how often it took each action (for the paper's tables: 0 = stay, 1 = elevate).
+agent, how often it took each action (for the paper's tables: 0 = stay, 1 = elevate). MuJoCo
+runs: instead, the behaviour class of `sim_bridge classify` (qvec_sim::behaviour) as one JSON
+line, also saved to runs/NAME/eval/behaviour.json.
 EOF
 }
 
-name="" which="last" episodes=5 domain="${ROS_DOMAIN_ID:-0}"
+name="" which="last" episodes=5 domain="${ROS_DOMAIN_ID:-0}" bag=""
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --name) name="$2"; shift 2 ;;
     --checkpoint) which="$2"; shift 2 ;;
     --episodes) episodes="$2"; shift 2 ;;
     --domain-id) domain="$2"; shift 2 ;;
+    --bag) bag="$2"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "eval.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -59,6 +63,19 @@ common=(--domain-id "$domain" --run-id "$name-eval")
 pids=()
 on_signal() { for p in "${pids[@]+"${pids[@]}"}"; do kill -TERM "$p" 2>/dev/null || true; done; }
 trap on_signal INT TERM
+
+if [[ -n "$bag" ]]; then
+  # The recorder first, so that it hears the evaluation from its START on; it stops by itself
+  # after the sim's STOP.
+  mkdir -p "$(dirname "$bag")"
+  rec=("${common[@]}" --output "$bag" --config-file "$config" --operator "$operator" --seed "$seed"
+    --meta "sim=${mock:-mujoco}" --meta "agents=$agents" --meta "eval_of=$name" --meta "checkpoint=$which")
+  [[ -n "$costs" ]] && rec+=(--costs "$costs")
+  for s in "${sets[@]+"${sets[@]}"}"; do rec+=(--set "$s"); done
+  "$bin/recorder" "${rec[@]}" > "$out/logs/recorder.log" 2>&1 &
+  pids+=("$!")
+  sleep 0.5
+fi
 
 sim_args=("${common[@]}" --episodes "$episodes" --progress-every 0 --csv "$out/returns.csv" --joint-log "$out/joints.csv")
 if [[ -n "$mock" ]]; then
@@ -98,6 +115,12 @@ awk -F, -v n="$agents" 'NR == 1 {next} {
     t += $(3 + n); print line sprintf("  total %.2f", $(3 + n)) }
   END { line = "mean returns:"; for (i = 0; i < n; i++) line = line sprintf(" %.2f", s[i] / e);
         print line sprintf("  total %.2f", t / e) }' "$out/returns.csv"
+if [[ -z "$mock" ]]; then
+  # The behaviour class, in one place (qvec_sim::behaviour).
+  if [[ -n "$bag" ]]; then cls=("$bag"); else cls=(--joint-log "$out/joints.csv"); fi
+  "$bin/sim_bridge" classify "${cls[@]}" | tee "$out/behaviour.json"
+  exit 0
+fi
 echo "behaviour (share of steps per action):"
 awk -F, -v n="$agents" -v tables="$( [[ "$mock" =~ ^table ]] && echo 1 || echo 0)" 'NR == 1 {next} {
     steps++; for (i = 0; i < n; i++) c[i, $(4 + i)]++; j[$3]++ }
