@@ -120,13 +120,27 @@ run_one() { # cell seed slot
   else
     echo train > "$run_dir/reproduce.phase"
     if [[ -f "$run_dir/returns.csv" ]]; then train+=(--resume); fi
-    step "${train[@]}" || { echo "reproduce.sh: $name: train.sh failed (status $rc)"; return 1; }
+    if ! step "${train[@]}"; then
+      # A node that fails at the very end (see the eval retry below) leaves a complete run.
+      if [[ "$(rows "$run_dir/returns.csv")" -ge "$episodes" && -f "$run_dir/checkpoints/agent0-last.ckpt" && -f "$run_dir/checkpoints/agent1-last.ckpt" ]]; then
+        echo "reproduce.sh: $name: train.sh reported status $rc after the last episode; the run is complete, going on"
+      else
+        echo "reproduce.sh: $name: train.sh failed (status $rc)"; return 1
+      fi
+    fi
     [[ "$(rows "$run_dir/returns.csv")" -ge "$episodes" ]] || { echo "reproduce.sh: $name: training stopped before episode $episodes"; return 1; }
   fi
   t1=$(date +%s)
   echo eval > "$run_dir/reproduce.phase"
-  step "$root/launch_scripts/eval.sh" --name "$name" --episodes "$eval_episodes" --domain-id "$domain" --bag "$root/bags/$name-eval.mcap" \
-    || { echo "reproduce.sh: $name: eval.sh failed (status $rc)"; return 1; }
+  # Up to 3 tries: at the end of a run an agent can see its peer's STOPPED "finished" status
+  # before the sim's STOP and stop with an error (a race between two topics in the nodes).
+  local try
+  for try in 1 2 3; do
+    step "$root/launch_scripts/eval.sh" --name "$name" --episodes "$eval_episodes" --domain-id "$domain" --bag "$root/bags/$name-eval.mcap" && break
+    echo "reproduce.sh: $name: eval.sh failed (status $rc, try $try of 3)"
+    ((try == 3)) && return 1
+    sleep 2
+  done
   t2=$(date +%s)
   local json
   json="$("$bin/sim_bridge" classify "$root/bags/$name-eval.mcap" --expect "$cell")" || { echo "reproduce.sh: $name: classify failed"; return 1; }
