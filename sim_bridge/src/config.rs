@@ -20,16 +20,42 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardWeights {
+    /// Whether a step is rewarded for the state it reaches or for the change it made.
+    pub form: RewardForm,
+    /// Which rise r_height measures.
+    pub height_of: HeightOf,
     pub height: f64,
     pub height_cap: f64,
     pub angle: f64,
+    /// Weight of the tilt squared, per rad^2.
+    pub angle_sq: f64,
     pub gripper: f64,
 }
 
 impl Default for RewardWeights {
     fn default() -> Self {
-        Self { height: 20.0, height_cap: 0.05, angle: 5.0, gripper: 50.0 }
+        Self { form: RewardForm::Level, height_of: HeightOf::Centre, height: 20.0, height_cap: 0.05, angle: 5.0, angle_sq: 0.0, gripper: 50.0 }
     }
+}
+
+/// How the state terms of eq. (1) enter a step's reward.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardForm {
+    /// r_t = f(s_{t+1}): the height, tilt and distance reached.
+    Level,
+    /// r_t = f(s_{t+1}) - f(s_t): the height gained, tilt added, distance closed in the step.
+    Change,
+}
+
+/// The height r_height rewards.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeightOf {
+    /// The pot's centre of mass.
+    Centre,
+    /// The higher of the two handles.
+    HighestHandle,
 }
 
 /// robosuite's JOINT_VELOCITY controller: torque = kp e + ki sum(e) + kd de + bias, where e is

@@ -6,7 +6,7 @@ use mujoco_rs::prelude::*;
 use qvec_core::draw::{DrawKey, Purpose};
 use qvec_core::env::{check_joint_action, EnvError, EnvSpec, Environment, StepResult};
 
-use crate::config::SceneConfig;
+use crate::config::{HeightOf, RewardForm, SceneConfig};
 
 /// Arm prefixes in agent order: agent 0 is the paper's left arm (i = 1, at y = -0.56).
 pub const ARMS: [&str; 2] = ["left", "right"];
@@ -71,7 +71,7 @@ struct ArmControl {
 }
 
 /// Everything a step reports besides the state, in SI units.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PotReading {
     /// Rise of the pot's centre above its settled rest height, m.
     pub height: f64,
@@ -82,6 +82,8 @@ pub struct PotReading {
     pub grasp: [bool; 2],
     pub j2_travel: [f64; 2],
     pub j3_travel: [f64; 2],
+    /// Rise of each handle above its rest height, m.
+    pub handle_rise: [f64; 2],
 }
 
 pub struct TwoArmLift {
@@ -93,6 +95,10 @@ pub struct TwoArmLift {
     pot_body: usize,
     control: [ArmControl; 2],
     rest_z: f64,
+    /// Each handle's height at rest (after the settle phase), m.
+    rest_handle_z: [f64; 2],
+    /// The reading after the last step (or the reset): the "before" of the next step's reward.
+    last_reading: PotReading,
     step: u64,
     episode: Option<u64>,
     /// When set, every physics step's ctrl vector is appended (benchmark replay).
@@ -167,6 +173,8 @@ impl TwoArmLift {
             pot_body,
             control: Default::default(),
             rest_z: 0.0,
+            rest_handle_z: [0.0; 2],
+            last_reading: PotReading::default(),
             step: 0,
             episode: None,
             ctrl_log: None,
@@ -274,12 +282,14 @@ impl TwoArmLift {
             grasp: [false; 2],
             j2_travel: [0.0; 2],
             j3_travel: [0.0; 2],
+            handle_rise: [0.0; 2],
         };
         for (a, arm) in self.arms.iter().enumerate() {
             let g = d.site_xpos()[arm.grip_site];
             let h = d.site_xpos()[arm.handle_site];
             let dist = ((g[0] - h[0]).powi(2) + (g[1] - h[1]).powi(2) + (g[2] - h[2]).powi(2)).sqrt();
             r.grip_dist[a] = dist;
+            r.handle_rise[a] = h[2] - self.rest_handle_z[a];
             r.grasp[a] = dist < self.cfg.grasp_distance && self.pads_touch(arm);
             // Positive = elevated (the joint angle went down).
             r.j2_travel[a] = self.control[a].origin[1] - d.qpos()[arm.qpos[1]];
@@ -303,15 +313,36 @@ impl TwoArmLift {
         ]
     }
 
-    /// Reward terms of one agent for the state just reached and the action just taken.
-    fn terms(&self, r: &PotReading, agent: usize, action: usize) -> [f64; 4] {
+    /// The state-dependent reward terms of agent `agent` at reading `r`: (height, angle,
+    /// gripper), before the action cost.
+    fn potentials(&self, r: &PotReading, agent: usize) -> [f64; 3] {
         let w = &self.cfg.weights;
-        let height = w.height * r.height.clamp(0.0, w.height_cap) / w.height_cap;
-        let angle = -w.angle * r.tilt;
-        let gripper = -w.gripper * r.grip_dist[agent];
+        let rise = match w.height_of {
+            HeightOf::Centre => r.height,
+            HeightOf::HighestHandle => r.handle_rise[0].max(r.handle_rise[1]),
+        };
+        [
+            w.height * rise.clamp(0.0, w.height_cap) / w.height_cap,
+            -w.angle * r.tilt - w.angle_sq * r.tilt * r.tilt,
+            -w.gripper * r.grip_dist[agent],
+        ]
+    }
+
+    /// Reward terms of one agent for the step from `before` to `after` under `action`:
+    /// the potentials at `after` (form = level) or their change over the step (form = change),
+    /// then the action cost.
+    fn terms(&self, before: &PotReading, after: &PotReading, agent: usize, action: usize) -> [f64; 4] {
+        let now = self.potentials(after, agent);
+        let shaped = match self.cfg.weights.form {
+            RewardForm::Level => now,
+            RewardForm::Change => {
+                let was = self.potentials(before, agent);
+                [now[0] - was[0], now[1] - was[1], now[2] - was[2]]
+            }
+        };
         let lifts_joint2 = ARM_ACTIONS[action].0 != 0.0;
         let act = if lifts_joint2 { self.cfg.costs[agent] } else { 0.0 };
-        [height, angle, gripper, act]
+        [shaped[0], shaped[1], shaped[2], act]
     }
 }
 
@@ -350,6 +381,10 @@ impl Environment for TwoArmLift {
             }
         }
         self.rest_z = self.data.xpos()[self.pot_body][2];
+        for (a, arm) in arms.iter().enumerate() {
+            self.rest_handle_z[a] = self.data.site_xpos()[arm.handle_site][2];
+        }
+        self.last_reading = self.reading();
         self.step = 0;
         self.episode = Some(episode);
         Ok(self.state())
@@ -378,11 +413,13 @@ impl Environment for TwoArmLift {
             self.substep();
         }
         self.step += 1;
+        let before = self.last_reading;
         let reading = self.reading();
+        self.last_reading = reading;
         let mut rewards = Vec::with_capacity(2);
         let mut reward_terms = Vec::with_capacity(2);
         for (a, &act) in joint.iter().enumerate() {
-            let t = self.terms(&reading, a, act);
+            let t = self.terms(&before, &reading, a, act);
             let t32: Vec<f32> = t.iter().map(|&x| x as f32).collect();
             rewards.push(t32.iter().sum());
             reward_terms.push(t32);

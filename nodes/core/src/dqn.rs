@@ -444,6 +444,12 @@ impl Agent {
         Decision { joint, actions: self.space.decode(joint), explored, outcome, epsilon }
     }
 
+    /// The greedy decision (epsilon = 0), for evaluation.
+    pub fn decide_greedy(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Decision {
+        let outcome = self.greedy(all_q, episode, step);
+        Decision { joint: outcome.joint, actions: self.space.decode(outcome.joint), explored: false, outcome, epsilon: 0.0 }
+    }
+
     /// Step 4: store the transition with this agent's own reward.
     pub fn observe(&mut self, t: Transition) {
         debug_assert_eq!(t.state.len(), self.spec.state_dim);

@@ -68,35 +68,13 @@ impl<E: Environment> Runner<E> {
 
     /// One training episode.
     pub fn train_episode(&mut self) -> Result<EpisodeLog, RunError> {
-        self.episode(true)
+        let episode = self.next_episode();
+        self.episode(episode, true)
     }
 
     /// One greedy episode (epsilon = 0, nothing stored, no learning, counters untouched).
     pub fn greedy_episode(&mut self, episode: u64) -> Result<EpisodeLog, RunError> {
-        let n = self.agents.len();
-        let mut state = self.env.reset(episode)?;
-        let mut log = self.empty_log(episode);
-        for step in 0..self.env.spec().horizon {
-            let all_q: Vec<Vec<f32>> = self.agents.iter().map(|a| a.q_values(&state)).collect();
-            let outcome = self.agents[0].greedy(&all_q, episode, step);
-            if outcome.kind == crate::OutcomeKind::NoPureNash {
-                log.no_pure_nash += 1;
-            }
-            let actions = self.agents[0].space().decode(outcome.joint);
-            let result = self.env.step(&actions)?;
-            for i in 0..n {
-                log.returns[i] += result.rewards[i] as f64;
-            }
-            log.joints.push(outcome.joint);
-            log.steps += 1;
-            let done = result.done();
-            state = result.state;
-            log.final_diagnostics = result.diagnostics;
-            if done {
-                break;
-            }
-        }
-        Ok(log)
+        self.episode(episode, false)
     }
 
     fn empty_log(&self, episode: u64) -> EpisodeLog {
@@ -114,8 +92,7 @@ impl<E: Environment> Runner<E> {
         }
     }
 
-    fn episode(&mut self, learn: bool) -> Result<EpisodeLog, RunError> {
-        let episode = self.next_episode();
+    fn episode(&mut self, episode: u64, learn: bool) -> Result<EpisodeLog, RunError> {
         let n = self.agents.len();
         let mut state = self.env.reset(episode)?;
         let mut log = self.empty_log(episode);
@@ -123,7 +100,11 @@ impl<E: Environment> Runner<E> {
         for step in 0..self.env.spec().horizon {
             // Steps 1-2: every agent's Q-values, then every agent's own decision.
             let all_q: Vec<Vec<f32>> = self.agents.iter().map(|a| a.q_values(&state)).collect();
-            let decisions: Vec<_> = self.agents.iter().map(|a| a.decide(&all_q, episode, step)).collect();
+            let decisions: Vec<_> = self
+                .agents
+                .iter()
+                .map(|a| if learn { a.decide(&all_q, episode, step) } else { a.decide_greedy(&all_q, episode, step) })
+                .collect();
             let joint = decisions[0].joint;
             if decisions.iter().any(|d| d.joint != joint) {
                 return Err(RunError::Disagreement { episode, step, joints: decisions.iter().map(|d| d.joint).collect() });

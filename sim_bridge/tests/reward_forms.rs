@@ -1,0 +1,51 @@
+//! The optional reward forms of eq. (1): per-step change (potential differences) and the
+//! highest handle as the pot's height. The defaults (level, centre) are covered by scene.rs.
+
+use qvec_core::env::Environment;
+use qvec_sim::config::{HeightOf, RewardForm};
+use qvec_sim::{SceneConfig, TwoArmLift, LIFT};
+
+fn returns(cfg: SceneConfig, joint: [usize; 2]) -> (Vec<[f64; 4]>, TwoArmLift) {
+    let mut env = TwoArmLift::new(cfg, 3).unwrap();
+    env.reset(0).unwrap();
+    let mut sums = vec![[0.0f64; 4]; 2];
+    for _ in 0..40 {
+        let s = env.step(&joint).unwrap();
+        for (i, terms) in s.reward_terms.iter().enumerate() {
+            for (k, t) in terms.iter().enumerate() {
+                sums[i][k] += *t as f64;
+            }
+        }
+    }
+    (sums, env)
+}
+
+#[test]
+fn change_form_telescopes_to_the_final_level() {
+    let mut level = SceneConfig::default();
+    level.weights.height_of = HeightOf::HighestHandle;
+    level.weights.height_cap = 1.0;
+    level.weights.angle_sq = 100.0;
+    let change = {
+        let mut c = level.clone();
+        c.weights.form = RewardForm::Change;
+        c
+    };
+    // Right arm lifts alone: the pot rises on one side and tilts.
+    let (sums, env) = returns(change, [0, LIFT]);
+    let r = env.reading();
+    let w = &level.weights;
+    let rise = r.handle_rise[0].max(r.handle_rise[1]);
+    assert!(rise > 0.05 && r.handle_rise[1] > r.handle_rise[0], "right handle rose {:?}", r.handle_rise);
+    // Sum of per-step height changes = final height potential (it starts at ~0 after settling).
+    let final_height = w.height * rise / w.height_cap;
+    assert!((sums[0][0] - final_height).abs() < 0.05, "height: {} vs {final_height}", sums[0][0]);
+    let final_angle = -w.angle * r.tilt - w.angle_sq * r.tilt * r.tilt;
+    assert!((sums[1][1] - final_angle).abs() < 0.05, "angle: {} vs {final_angle}", sums[1][1]);
+    // The action cost is per step either way.
+    assert_eq!(sums[1][3], -5.0 * 40.0);
+    assert_eq!(sums[0][3], 0.0);
+
+    // The highest handle rises about twice as far as the centre when one arm lifts.
+    assert!(rise > 1.6 * r.height, "highest handle {rise:.3} vs centre {:.3}", r.height);
+}
