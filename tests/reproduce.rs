@@ -1,0 +1,80 @@
+//! Smoke test of `launch_scripts/reproduce.sh` (issue 6): one cell, one seed, two training
+//! episodes on the MuJoCo scene, into a temporary --out; then the same command again must resume,
+//! i.e. find the run's result marker and do nothing but rewrite results.md.
+//!
+//! Uses DDS domain `QVEC_TEST_DOMAIN_BASE` (default 60) + 150 (the other system tests use
+//! offsets below 30) and a run tag unique to this process; removes its runs/ and bags/ files.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+fn reproduce(out: &Path, tag: &str) -> (bool, String) {
+    let domain = qvec_system_tests::domain(150);
+    let o = Command::new(root().join("launch_scripts/reproduce.sh"))
+        .args(["--cells", "case1-maximin", "--seeds", "1", "--episodes", "2", "--jobs", "1"])
+        .args(["--tag", tag, "--domain-base", &domain.to_string(), "--out"])
+        .arg(out)
+        .env_remove("ROS_DOMAIN_ID")
+        .current_dir(root())
+        .output()
+        .expect("run reproduce.sh");
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    (o.status.success(), text)
+}
+
+struct Cleanup(String);
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        let name = format!("{}-case1-maximin-s0-e2", self.0);
+        let _ = std::fs::remove_dir_all(root().join("runs").join(&name));
+        for f in std::fs::read_dir(root().join("bags")).into_iter().flatten().flatten() {
+            if f.file_name().to_string_lossy().starts_with(&name) {
+                let _ = std::fs::remove_file(f.path());
+            }
+        }
+    }
+}
+
+#[test]
+fn reproduce_one_cell_then_resume() {
+    if Command::new("jq").arg("--version").output().is_err() {
+        eprintln!("skipped: jq is not installed (reproduce.sh needs it)");
+        return;
+    }
+    let tag = format!("smoke{}", std::process::id());
+    let _cleanup = Cleanup(tag.clone());
+    let out = tempfile::tempdir().unwrap();
+    let name = format!("{tag}-case1-maximin-s0-e2");
+
+    let (ok, log) = reproduce(out.path(), &tag);
+    assert!(ok, "reproduce.sh failed:\n{log}");
+    assert!(log.contains("1/1 runs done, 0 failed"), "{log}");
+    let md = std::fs::read_to_string(out.path().join("results.md")).expect("results.md written");
+    let row = md.lines().find(|l| l.starts_with("| case1-maximin |")).unwrap_or_else(|| panic!("no case1-maximin row:\n{md}"));
+    let labels = ["no arm", "left", "right", "both", "left then right", "right then left"];
+    assert!(labels.iter().any(|l| row.contains(&format!("s0: {l} "))), "no classified behaviour in {row:?}");
+    assert!(row.contains("/1 |"), "no success count in {row:?}");
+    assert!(md.contains("| case1-max | (-5,-5) | max | no arm | not run |"), "{md}");
+    assert!(md.contains("## Hyper-parameters") && md.contains("learning_rate") && md.contains("[weights]"), "{md}");
+    assert!(md.contains("## Command") && md.contains("launch_scripts/reproduce.sh --cells case1-maximin"), "{md}");
+    let marker = out.path().join("results/runs").join(format!("{name}.json"));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&marker).expect("marker")).unwrap();
+    assert!(v["behaviour"].is_string() && v["pass"].is_boolean() && v["returns"].as_array().unwrap().len() == 2, "{v}");
+    assert!(root().join("bags").join(format!("{name}-eval.mcap")).exists(), "no evaluation bag");
+    let trained = std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap();
+
+    // Again: resumes, nothing to run.
+    let t = Instant::now();
+    let (ok, log) = reproduce(out.path(), &tag);
+    assert!(ok, "second reproduce.sh failed:\n{log}");
+    assert!(log.contains("1 runs (1 done before), 0 to go"), "{log}");
+    assert!(!log.contains("running:"), "the second call ran something:\n{log}");
+    assert_eq!(std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap(), trained);
+    assert!(std::fs::read_to_string(out.path().join("results.md")).unwrap().contains("| case1-maximin |"));
+    eprintln!("second call: {:.1} s", t.elapsed().as_secs_f64());
+}
