@@ -133,6 +133,8 @@ struct AgentNode {
     csv: Option<std::fs::File>,
     latency: Option<std::fs::File>,
     finished: bool,
+    /// The sim said "finished" at this episode count before this agent got there.
+    stop_at: Option<u64>,
     // Last: dropped after the publishers above.
     s: Session,
 }
@@ -171,6 +173,7 @@ pub fn run(args: AgentArgs) -> anyhow::Result<Outcome> {
         csv: None,
         latency,
         finished: false,
+        stop_at: None,
     };
     let result = node.main();
     node.finish(&result)
@@ -231,9 +234,10 @@ impl AgentNode {
                     )));
                 }
             }
-            if let Some(f) = self.s.failed_peer(&["agent", "sim"]) {
+            // Between steps, a peer that finished the run is no failure (the sim's STOP follows).
+            if let Some(e) = self.s.peer_error_where(&["agent", "sim"], "", |s| s.reason != "finished") {
                 if !self.finished {
-                    return Err(WaitError::PeerFailed(f));
+                    return Err(e);
                 }
             }
         }
@@ -342,8 +346,14 @@ impl AgentNode {
         match c.command {
             EpisodeControl::STOP => {
                 if c.reason == "finished" {
-                    tracing::info!("agent {}: the sim finished the run after episode {}", self.id(), c.episode);
-                    self.finished = true;
+                    // STOP and the last state come from two writers: finish only once every
+                    // episode of the run has been played here too.
+                    if self.episodes < c.episodes && !self.args.eval {
+                        self.stop_at = Some(c.episodes);
+                    } else {
+                        tracing::info!("agent {}: the sim finished the run after episode {}", self.id(), c.episode);
+                        self.finished = true;
+                    }
                     Ok(())
                 } else if c.reason.starts_with("interrupted") {
                     tracing::info!("agent {}: the sim was interrupted; stopping", self.id());
@@ -587,6 +597,10 @@ impl AgentNode {
             self.agent.as_mut().expect("started").end_episode();
         }
         self.episodes = e + 1;
+        if self.stop_at.is_some_and(|n| self.episodes >= n) {
+            tracing::info!("agent {}: the sim finished the run after episode {e}", self.id());
+            self.finished = true;
+        }
         let stats = self.stats.take().unwrap_or_else(|| EpisodeStats::new(m.rewards.len()));
         let total: f64 = stats.returns.iter().sum();
         if let Some(f) = self.csv.as_mut() {

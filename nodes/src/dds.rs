@@ -7,13 +7,19 @@
 //! node's executor thread); dropping the node and context on exit tells peers at once.
 
 use crate::Incoming;
-use futures::StreamExt;
+use futures::Future;
 use qvec_msgs::RosMessage;
 use ros2_client::{
     qos::{Durability, History, WhenFull},
-    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
-use std::sync::mpsc;
+
+/// The first of two futures to finish.
+async fn futures_lite_or<T>(a: impl Future<Output = T>, b: impl Future<Output = T>) -> T {
+    use smol::future::FutureExt;
+    a.or(b).await
+}
+use std::pin::Pin;
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -112,8 +118,8 @@ fn check_domain(d: u16) -> anyhow::Result<u16> {
     Ok(d)
 }
 
-/// A ROS 2 node with an executor thread (spinner + one forwarding task per subscription) that
-/// delivers every received message to one inbox.
+/// A ROS 2 node with an executor thread for its spinner (discovery); its subscriptions are read
+/// on the caller's thread by [`DdsNode::recv_until`].
 pub struct DdsNode {
     pub domain_id: u16,
     pub namespace: String,
@@ -123,8 +129,41 @@ pub struct DdsNode {
     executor: Option<Arc<smol::Executor<'static>>>,
     stop_tx: Option<smol::channel::Sender<()>>,
     thread: Option<JoinHandle<()>>,
-    inbox_tx: mpsc::Sender<Incoming>,
-    inbox_rx: mpsc::Receiver<Incoming>,
+    /// Subscriptions, read on the caller's thread (no hop through another thread).
+    subs: Vec<Box<dyn Inbound>>,
+    ready: std::collections::VecDeque<Incoming>,
+}
+
+/// A subscription whose samples become [`Incoming`] messages.
+trait Inbound: Send {
+    /// One sample if one is there.
+    fn try_take(&self) -> Option<Incoming>;
+    /// The next sample, when it comes.
+    fn take_async(&self) -> Pin<Box<dyn Future<Output = Incoming> + '_>>;
+}
+
+struct Sub<T: RosMessage> {
+    sub: Subscription<T>,
+    wrap: fn(T) -> Incoming,
+    topic: String,
+}
+
+impl<T: RosMessage> Inbound for Sub<T> {
+    fn try_take(&self) -> Option<Incoming> {
+        match self.sub.take() {
+            Ok(Some((m, _))) => Some((self.wrap)(m)),
+            Ok(None) => None,
+            Err(e) => Some(Incoming::Undecodable { topic: self.topic.clone(), error: format!("{e:?}") }),
+        }
+    }
+    fn take_async(&self) -> Pin<Box<dyn Future<Output = Incoming> + '_>> {
+        Box::pin(async move {
+            match self.sub.async_take().await {
+                Ok((m, _)) => (self.wrap)(m),
+                Err(e) => Incoming::Undecodable { topic: self.topic.clone(), error: format!("{e:?}") },
+            }
+        })
+    }
 }
 
 impl DdsNode {
@@ -157,7 +196,6 @@ impl DdsNode {
                 // `ex` (the last reference once the node dropped its own) goes here, dropping
                 // the spinner and every subscription before the context.
             })?;
-        let (inbox_tx, inbox_rx) = mpsc::channel();
         Ok(Self {
             domain_id,
             namespace: namespace.to_string(),
@@ -167,8 +205,8 @@ impl DdsNode {
             executor: Some(executor),
             stop_tx: Some(stop_tx),
             thread: Some(thread),
-            inbox_tx,
-            inbox_rx,
+            subs: Vec::new(),
+            ready: Default::default(),
         })
     }
 
@@ -188,43 +226,56 @@ impl DdsNode {
             .map_err(|e| anyhow::anyhow!("cannot create publisher on {}: {e:?}", topic.full_name(&self.namespace)))
     }
 
-    /// Subscribe to `topic`; every sample goes to the inbox through `wrap`.
+    /// Subscribe to `topic`; every sample comes out of [`DdsNode::recv_until`] through `wrap`.
     pub fn subscribe<T: RosMessage>(&mut self, topic: Topic, wrap: fn(T) -> Incoming) -> anyhow::Result<()> {
         let t = self.ros_topic::<T>(topic)?;
         let node = self.node.as_mut().expect("node alive");
         let sub = node
             .create_subscription::<T>(&t, Some(topic.qos()))
             .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e:?}", topic.full_name(&self.namespace)))?;
-        let tx = self.inbox_tx.clone();
-        let full = topic.full_name(&self.namespace);
-        self.executor
-            .as_ref()
-            .expect("executor alive")
-            .spawn(async move {
-                let stream = sub.async_stream();
-                futures::pin_mut!(stream);
-                while let Some(item) = stream.next().await {
-                    let msg = match item {
-                        Ok((m, _info)) => wrap(m),
-                        // A sample that does not decode: report it, keep going.
-                        Err(e) => Incoming::Undecodable { topic: full.clone(), error: format!("{e:?}") },
-                    };
-                    if tx.send(msg).is_err() {
-                        break;
-                    }
-                }
-            })
-            .detach();
+        self.subs.push(Box::new(Sub { sub, wrap, topic: topic.full_name(&self.namespace) }));
         Ok(())
     }
 
-    /// The next message, waiting at most until `deadline`.
-    pub fn recv_until(&self, deadline: Instant) -> Option<Incoming> {
-        let now = Instant::now();
-        if deadline <= now {
-            return self.inbox_rx.try_recv().ok();
+    /// The next message, waiting at most until `deadline`. Samples already there are taken
+    /// topic by topic in subscription order, each topic in its own order.
+    pub fn recv_until(&mut self, deadline: Instant) -> Option<Incoming> {
+        if let Some(m) = self.ready.pop_front() {
+            return Some(m);
         }
-        self.inbox_rx.recv_timeout(deadline - now).ok()
+        for s in &self.subs {
+            // Bounded: a reader that keeps failing must not hold the loop.
+            for _ in 0..1024 {
+                match s.try_take() {
+                    Some(m @ Incoming::Undecodable { .. }) => {
+                        self.ready.push_back(m);
+                        break;
+                    }
+                    Some(m) => self.ready.push_back(m),
+                    None => break,
+                }
+            }
+        }
+        if let Some(m) = self.ready.pop_front() {
+            return Some(m);
+        }
+        let now = Instant::now();
+        if deadline <= now || self.subs.is_empty() {
+            if deadline > now {
+                std::thread::sleep(deadline - now);
+            }
+            return None;
+        }
+        let subs = &self.subs;
+        smol::block_on(async {
+            let any = futures::future::select_all(subs.iter().map(|s| s.take_async()));
+            let any = async move { Some(any.await.0) };
+            let timeout = async {
+                smol::Timer::at(deadline).await;
+                None
+            };
+            futures_lite_or(any, timeout).await
+        })
     }
 
     /// Number of matched subscriptions seen on a topic (discovery; best effort).
@@ -243,6 +294,7 @@ impl Drop for DdsNode {
     fn drop(&mut self) {
         // The node first, while its spinner still runs to hear the stop; then the executor
         // (spinner, subscriptions); then the context and its participant.
+        self.subs.clear();
         self.node.take();
         if let Some(tx) = self.stop_tx.take() {
             let _ = tx.try_send(());

@@ -227,11 +227,31 @@ impl Session {
         Some(msg)
     }
 
+    /// The error to stop with when a needed peer has stopped or failed: a peer stopped by a
+    /// signal (the user stopping the run) is a clean stop here too.
+    pub fn peer_error(&self, roles: &[&str], context: &str) -> Option<WaitError> {
+        self.peer_error_where(roles, context, |_| true)
+    }
+
+    /// [`Session::peer_error`] for the peers `needed` selects: a peer that stopped because the
+    /// run finished is only an error for whoever still waits for it.
+    pub fn peer_error_where(&self, roles: &[&str], context: &str, needed: impl Fn(&NodeStatus) -> bool) -> Option<WaitError> {
+        let f = self.failed_peer_where(roles, needed)?;
+        if f.contains(": interrupted by signal") {
+            return Some(WaitError::Interrupted);
+        }
+        Some(WaitError::PeerFailed(format!("{f}{context}")))
+    }
+
     /// A peer that has stopped or failed while this node still needs it.
     pub fn failed_peer(&self, roles: &[&str]) -> Option<String> {
+        self.failed_peer_where(roles, |_| true)
+    }
+
+    fn failed_peer_where(&self, roles: &[&str], needed: impl Fn(&NodeStatus) -> bool) -> Option<String> {
         self.peers.values().find_map(|p| {
             let s = &p.status;
-            let dead = s.state == NodeStatus::STATE_ERROR || s.state == NodeStatus::STATE_STOPPED;
+            let dead = (s.state == NodeStatus::STATE_ERROR || s.state == NodeStatus::STATE_STOPPED) && needed(s);
             (dead && roles.contains(&s.role.as_str())).then(|| {
                 let who = if s.agent_id >= 0 { format!("agent {}", s.agent_id) } else { s.role.clone() };
                 format!(
@@ -273,11 +293,13 @@ impl Session {
             if let Some(all) = store.take_complete(&key) {
                 return Ok(all);
             }
-            if let Some(f) = self.failed_peer(&["agent"]) {
-                return Err(WaitError::PeerFailed(format!(
-                    "{f} (while waiting for its {} Q-values for {key})",
-                    key.kind_name()
-                )));
+            let missing = store.missing(&key);
+            let context = format!(" (while waiting for its {} Q-values for {key})", key.kind_name());
+            if let Some(e) = self.peer_error_where(&["agent"], &context, |s| {
+                // A peer that finished may still have messages on the way (another writer): wait.
+                s.reason != "finished" && s.agent_id >= 0 && missing.contains(&(s.agent_id as usize))
+            }) {
+                return Err(e);
             }
             match self.recv_raw(deadline)? {
                 Some(Incoming::Q(m)) => self.file_q(store, m),

@@ -195,8 +195,8 @@ impl<'a> SimNode<'a> {
                 tracing::info!("{}: all {} agents ready", self.s.name(), self.shape.n_agents);
                 return Ok(());
             }
-            if let Some(f) = self.s.failed_peer(&["agent"]) {
-                return Err(WaitError::PeerFailed(f));
+            if let Some(e) = self.s.peer_error(&["agent"], "") {
+                return Err(e);
             }
             match self.s.recv_raw((Instant::now() + Duration::from_millis(50)).min(deadline))? {
                 Some(Incoming::Control(c)) if c.command == EpisodeControl::STOP && c.header.frame_id != "sim" => {
@@ -346,8 +346,8 @@ impl<'a> SimNode<'a> {
                     return Ok(slot.into_iter().map(|a| a.expect("complete")).collect());
                 }
             }
-            if let Some(f) = self.s.failed_peer(&["agent"]) {
-                return Err(WaitError::PeerFailed(f));
+            if let Some(e) = self.s.peer_error(&["agent"], "") {
+                return Err(e);
             }
             if Instant::now() >= next_resend {
                 self.resends += 1;
