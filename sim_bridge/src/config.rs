@@ -107,6 +107,10 @@ pub struct SceneConfig {
     /// 0.05 rad/s carries joint 2 through 1.25 rad, past where the two grips can follow the
     /// pot (measured: both arms lose it near step 70).
     pub max_travel: f64,
+    /// The same soft limit for joint 3 (elbow) alone, rad; `None` = `max_travel`. While both
+    /// grippers hold one pot, the elbow swings its grip toward the other arm (0.25 m in 12.5 s,
+    /// docs/scene.md), which a rigid two-handed grasp cannot follow.
+    pub max_travel_elbow: Option<f64>,
     /// Reflected inertia of each finger's drive, kg, set after compiling (see the MJCF).
     pub finger_armature: f64,
     /// A grasp counts as held while the grip point is within this distance of its handle, m.
@@ -127,6 +131,7 @@ impl Default for SceneConfig {
             reset_noise: 0.003,
             action_speed: 0.05,
             max_travel: 0.45,
+            max_travel_elbow: None,
             finger_armature: 0.5,
             grasp_distance: 0.05,
             model_path: None,
@@ -167,13 +172,15 @@ impl SceneConfig {
     pub fn validate(&self) -> Result<(), EnvError> {
         let w = &self.weights;
         let g = &self.gains;
-        let finite: [(&str, f64); 11] = [
+        let finite: [(&str, f64); 13] = [
             ("costs[0]", self.costs[0]),
             ("costs[1]", self.costs[1]),
             ("weights.height", w.height),
             ("weights.height_cap", w.height_cap),
             ("weights.angle", w.angle),
             ("weights.gripper", w.gripper),
+            ("weights.angle_sq", w.angle_sq),
+            ("max_travel_elbow", self.max_travel_elbow.unwrap_or(0.0)),
             ("reset_noise", self.reset_noise),
             ("action_speed", self.action_speed),
             ("max_travel", self.max_travel),
@@ -206,6 +213,7 @@ impl SceneConfig {
             ("reset_noise", self.reset_noise),
             ("action_speed", self.action_speed),
             ("max_travel", self.max_travel),
+            ("max_travel_elbow", self.max_travel_elbow.unwrap_or(0.0)),
             ("finger_armature", self.finger_armature),
         ];
         for (name, v) in non_negative {

@@ -216,7 +216,8 @@ impl TwoArmLift {
                 let v = self.data.qvel()[arm.dof[j]];
                 let mut target = ctl.target[j];
                 // Soft limit: a lifting command beyond max_travel holds the joint instead.
-                if target < 0.0 && ctl.origin[j] - q >= self.cfg.max_travel {
+                let limit = if j == 2 { self.cfg.max_travel_elbow.unwrap_or(self.cfg.max_travel) } else { self.cfg.max_travel };
+                if target < 0.0 && ctl.origin[j] - q >= limit {
                     target = 0.0;
                 }
                 let err = target - v;

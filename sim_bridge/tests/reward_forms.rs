@@ -49,3 +49,20 @@ fn change_form_telescopes_to_the_final_level() {
     // The highest handle rises about twice as far as the centre when one arm lifts.
     assert!(rise > 1.6 * r.height, "highest handle {rise:.3} vs centre {:.3}", r.height);
 }
+
+#[test]
+fn elbow_soft_limit_holds_joint_three() {
+    let mut cfg = SceneConfig::default();
+    cfg.max_travel_elbow = Some(0.05);
+    let mut env = TwoArmLift::new(cfg, 1).unwrap();
+    env.reset(0).unwrap();
+    for _ in 0..40 {
+        env.step(&[1, 1]).unwrap(); // joint 3 elevates on both arms
+    }
+    let r = env.reading();
+    assert!(r.j3_travel.iter().all(|&t| (0.04..0.07).contains(&t)), "joint 3 travel {:?}", r.j3_travel);
+    let mut bad = SceneConfig::default();
+    bad.max_travel_elbow = Some(f64::NAN);
+    let e = TwoArmLift::new(bad, 1).err().expect("NaN limit rejected").to_string();
+    assert!(e.contains("max_travel_elbow"), "{e}");
+}
