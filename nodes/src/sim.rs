@@ -467,6 +467,23 @@ impl<'a> SimNode<'a> {
                 tracing::error!("cannot write {}: {e}", p.display());
             }
         }
+        if out.is_ok() {
+            // One machine-readable line for scripts and bench_nodes.
+            let mut v = report.step_latencies_us.clone();
+            v.sort_unstable();
+            let p = |q: f64| v.get((q * (v.len().max(1) - 1) as f64).round() as usize).copied().unwrap_or(0);
+            println!(
+                "summary: episodes={} steps={} wall_s={:.3} steps_per_s={:.1} step_p50_us={} step_p99_us={} step_max_us={} resends={}",
+                report.episodes,
+                report.steps,
+                report.wall_s,
+                report.steps as f64 / report.wall_s.max(1e-9),
+                p(0.5),
+                p(0.99),
+                v.last().copied().unwrap_or(0),
+                report.resends
+            );
+        }
         let interrupted = matches!(result, Err(WaitError::Interrupted));
         drop(self);
         out.map(|()| if interrupted { None } else { Some(report) })

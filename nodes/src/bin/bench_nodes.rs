@@ -28,6 +28,16 @@ struct Args {
     config: Option<PathBuf>,
     #[arg(long, default_value_t = 45)]
     domain_id: u16,
+    /// Sim binary beside this one for the node system (mock_sim, or sim_bridge_node for MuJoCo:
+    /// then --skip-inproc and time the in-process runner with qvec-sim's train_local example).
+    #[arg(long, default_value = "mock_sim")]
+    sim_bin: String,
+    /// Extra argument for the sim (repeatable), e.g. --sim-arg=--preset --sim-arg=case1.
+    #[arg(long = "sim-arg", allow_hyphen_values = true)]
+    sim_args: Vec<String>,
+    /// Skip the in-process reference (it only knows the matrix games).
+    #[arg(long)]
+    skip_inproc: bool,
     /// Keep the run folder (latency CSVs, logs) here instead of a temporary one.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -82,26 +92,29 @@ fn main() -> anyhow::Result<()> {
     };
 
     // In-process reference.
-    let mut runner = Runner::new(MatrixGame::preset(&args.game)?, &cfg)?;
+    let mock = args.sim_bin == "mock_sim";
     let t = Instant::now();
     let mut steps = 0u64;
     let mut joints = Vec::new();
-    for _ in 0..args.episodes {
-        let log = runner.train_episode()?;
-        steps += log.steps;
-        joints.extend(log.joints);
+    if mock && !args.skip_inproc {
+        let mut runner = Runner::new(MatrixGame::preset(&args.game)?, &cfg)?;
+        for _ in 0..args.episodes {
+            let log = runner.train_episode()?;
+            steps += log.steps;
+            joints.extend(log.joints);
+        }
     }
-    let inproc_s = t.elapsed().as_secs_f64();
+    let inproc_s = t.elapsed().as_secs_f64().max(1e-9);
     let inproc_sps = steps as f64 / inproc_s;
 
     // Node system.
     let common = |v: &mut Vec<String>| {
         v.extend(["--domain-id".into(), args.domain_id.to_string(), "--run-id".into(), "bench".into()]);
     };
-    let mut sim_args = vec![
-        "--game".to_string(),
-        args.game.clone(),
-        "--episodes".into(),
+    let mut sim_args: Vec<String> = if mock { vec!["--game".into(), args.game.clone()] } else { Vec::new() };
+    sim_args.extend(args.sim_args.iter().cloned());
+    sim_args.extend([
+        "--episodes".to_string(),
         args.episodes.to_string(),
         "--progress-every".into(),
         "0".into(),
@@ -109,12 +122,12 @@ fn main() -> anyhow::Result<()> {
         out.join("joints.csv").display().to_string(),
         "--step-latency-csv".into(),
         out.join("step_latency.csv").display().to_string(),
-    ];
+    ]);
     common(&mut sim_args);
     let _ = std::fs::remove_file(out.join("joints.csv"));
     let mut children = Vec::new();
     let log = |n: &str| std::fs::File::create(out.join(format!("{n}.log"))).map(Stdio::from);
-    children.push(("mock_sim", Command::new(bin_dir.join("mock_sim")).args(&sim_args).stdout(log("sim")?).stderr(log("sim.err")?).spawn()?));
+    children.push(("sim", Command::new(bin_dir.join(&args.sim_bin)).args(&sim_args).stdout(log("sim")?).stderr(log("sim.err")?).spawn()?));
     for i in 0..2 {
         let lat = out.join(format!("latency{i}.csv"));
         let _ = std::fs::remove_file(&lat);
@@ -145,15 +158,31 @@ fn main() -> anyhow::Result<()> {
         .filter_map(|l| l.split(',').nth(2)?.parse().ok())
         .collect();
 
-    println!("bench_nodes: game {}, {} episodes ({} steps), operator {}, hidden {:?}, batch {}", args.game, args.episodes, steps, cfg.operator, cfg.hidden, cfg.batch_size);
-    println!("in-process runner                  {inproc_sps:>8.0} steps/s ({inproc_s:.2} s)");
-    println!("node system (mock_sim + 2 agents)  {node_sps:>8.0} steps/s ({:.2} s)  ratio {:.2}x", field("wall_s"), node_sps / inproc_sps);
+    let what = if mock { format!("game {}", args.game) } else { format!("{} {:?}", args.sim_bin, args.sim_args) };
+    println!(
+        "bench_nodes: {what}, {} episodes ({} steps), operator {}, hidden {:?}, batch {}",
+        args.episodes,
+        field("steps"),
+        cfg.operator,
+        cfg.hidden,
+        cfg.batch_size
+    );
+    if steps > 0 {
+        println!("in-process runner                  {inproc_sps:>8.1} steps/s ({inproc_s:.2} s)");
+        println!("node system ({} + 2 agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", args.sim_bin, field("wall_s"), node_sps / inproc_sps);
+    } else {
+        println!("node system ({} + 2 agents)  {node_sps:>8.1} steps/s ({:.2} s)", args.sim_bin, field("wall_s"));
+    }
     let mut neg = Vec::new();
     for i in 0..2 {
         neg.extend(read_latencies(&out.join(format!("latency{i}.csv")), 2));
     }
     stats("negotiation (acting Q exchange)", neg);
     stats("sim step (state -> all actions)", read_latencies(&out.join("step_latency.csv"), 2));
-    println!("resends {}; joint actions identical to in-process: {}", field("resends"), node_joints == joints);
+    if steps > 0 {
+        println!("resends {}; joint actions identical to in-process: {}", field("resends"), node_joints == joints);
+    } else {
+        println!("resends {}", field("resends"));
+    }
     Ok(())
 }

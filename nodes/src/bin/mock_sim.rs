@@ -66,23 +66,7 @@ fn main() -> std::process::ExitCode {
         }
     };
     match run(args.sim, &mut env, "mock_sim") {
-        Ok(report) => {
-            if let Some(r) = report {
-                let mut v = r.step_latencies_us.clone();
-                v.sort_unstable();
-                let p = |q: f64| v.get(((q * (v.len().max(1) - 1) as f64).round()) as usize).copied().unwrap_or(0);
-                println!(
-                    "summary: episodes={} steps={} wall_s={:.3} steps_per_s={:.1} step_p50_us={} step_p99_us={} step_max_us={} resends={}",
-                    r.episodes,
-                    r.steps,
-                    r.wall_s,
-                    r.steps as f64 / r.wall_s.max(1e-9),
-                    p(0.5),
-                    p(0.99),
-                    v.last().copied().unwrap_or(0),
-                    r.resends
-                );
-            }
+        Ok(_) => {
             std::process::ExitCode::SUCCESS
         }
         Err(e) => {
