@@ -50,6 +50,8 @@ for ((i = 0; i < agents; i++)); do
   ckpts+=("$f")
 done
 
+# Until the nodes run, a signal just ends the script (after the current build step).
+trap 'echo "eval.sh: interrupted before the run started" >&2; exit 130' INT TERM
 "$root/launch_scripts/setup.sh"
 packages=(-p qvec-nodes)
 [[ -z "$mock" ]] && packages+=(-p qvec-sim)

@@ -88,6 +88,8 @@ if [[ -e "$run_dir/returns.csv" && $resume -eq 0 ]]; then
   exit 2
 fi
 
+# Until the nodes run, a signal just ends the script (after the current build step).
+trap 'echo "train.sh: interrupted before the run started" >&2; exit 130' INT TERM
 "$root/launch_scripts/setup.sh"
 packages=(-p qvec-nodes)
 [[ -z "$mock" ]] && packages+=(-p qvec-sim)
