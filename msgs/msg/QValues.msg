@@ -17,6 +17,10 @@ uint8 kind
 # A digest of the batch's sample indices (0 for ACTING): every agent must have drawn the same batch.
 uint64 batch_digest
 uint32 batch_size
+# This message holds rows [row_offset, row_offset + rows) of the batch (rows = 0: all of it).
+# TRAINING values are split into messages of about 1 KB: large samples stall the DDS stream.
+uint32 row_offset
+uint32 rows
 # m = prod k_i, the size of the joint action space.
 uint32 n_joint
 # Row-major [batch_size, n_joint]; finite.

@@ -155,6 +155,8 @@ pub struct QValues {
     pub kind: u8,
     pub batch_digest: u64,
     pub batch_size: u32,
+    pub row_offset: u32,
+    pub rows: u32,
     pub n_joint: u32,
     pub values: Vec<f32>,
 }
@@ -162,6 +164,15 @@ pub struct QValues {
 impl QValues {
     pub const KIND_ACTING: u8 = 0;
     pub const KIND_TRAINING: u8 = 1;
+
+    /// The rows this message holds: (first row, number of rows).
+    pub fn row_range(&self) -> (usize, usize) {
+        if self.rows == 0 {
+            (0, self.batch_size as usize)
+        } else {
+            (self.row_offset as usize, self.rows as usize)
+        }
+    }
 }
 
 /// qvec_msgs/msg/EpisodeControl: START / RESET / STOP.

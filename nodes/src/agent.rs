@@ -85,6 +85,9 @@ impl AgentArgs {
     }
 }
 
+/// Values per TRAINING message (about 1 KB of f32).
+pub const TRAINING_MSG_FLOATS: usize = 256;
+
 /// What this agent sent for the latest SimState, re-sent if the sim repeats it.
 struct Sent {
     episode: u64,
@@ -476,21 +479,33 @@ impl AgentNode {
         let Some(batch) = agent.next_update() else { return Ok(()) };
         let values = agent.q_next(&batch);
         let digest = batch_digest(batch.update, &batch.indices);
-        let msg = QValues {
-            header: Header::now(),
-            run_id: self.s.args.run_id.clone(),
-            agent_id: id as u32,
-            episode: m.episode,
-            step: m.step,
-            round: batch.update,
-            kind: QValues::KIND_TRAINING,
-            batch_digest: digest,
-            batch_size: batch.indices.len() as u32,
-            n_joint: agent.space().len() as u32,
-            values,
-        };
+        let n_joint = agent.space().len();
+        let b = batch.indices.len();
+        // About 1 KB per message: larger samples stall RustDDS streams for seconds (docs/nodes.md).
+        let rows_per_msg = (TRAINING_MSG_FLOATS / n_joint).max(1);
+        let mut parts = Vec::new();
+        for first in (0..b).step_by(rows_per_msg) {
+            let rows = rows_per_msg.min(b - first);
+            parts.push(QValues {
+                header: Header::now(),
+                run_id: self.s.args.run_id.clone(),
+                agent_id: id as u32,
+                episode: m.episode,
+                step: m.step,
+                round: batch.update,
+                kind: QValues::KIND_TRAINING,
+                batch_digest: digest,
+                batch_size: b as u32,
+                row_offset: first as u32,
+                rows: rows as u32,
+                n_joint: n_joint as u32,
+                values: values[first * n_joint..(first + rows) * n_joint].to_vec(),
+            });
+        }
         let key = QKey::training(m.episode, m.step, batch.update);
-        self.publish_q(msg)?;
+        for part in parts {
+            self.publish_q(part)?;
+        }
         let timeout = self.s.args.peer_timeout();
         let all = self.s.gather_q(self.store.as_mut().expect("started"), key, timeout)?;
         if let Some(bad) = all.iter().find(|q| q.batch_digest != digest) {
@@ -538,6 +553,8 @@ impl AgentNode {
             kind: QValues::KIND_ACTING,
             batch_digest: 0,
             batch_size: 1,
+            row_offset: 0,
+            rows: 1,
             n_joint: values.len() as u32,
             values,
         };

@@ -106,9 +106,13 @@ pub fn validate_q(msg: &QValues, shape: &Shape, batch_size: usize) -> Result<(),
     if msg.batch_size as usize != expected_batch {
         return Err(format!("{who}: batch_size {} but expected {expected_batch}", msg.batch_size));
     }
-    let want = expected_batch * shape.n_joint;
+    let (first, rows) = msg.row_range();
+    if rows == 0 || first + rows > expected_batch {
+        return Err(format!("{who}: rows {first}..{} outside the batch of {expected_batch}", first + rows));
+    }
+    let want = rows * shape.n_joint;
     if msg.values.len() != want {
-        return Err(format!("{who}: {} values but batch_size x n_joint = {want}", msg.values.len()));
+        return Err(format!("{who}: {} values but rows x n_joint = {want}", msg.values.len()));
     }
     finite(&msg.values).map_err(|e| format!("{who}: {e}"))
 }
@@ -185,7 +189,8 @@ pub struct QStore {
     pub batch_size: usize,
     /// Positions before this are stale.
     pub floor: QKey,
-    slots: BTreeMap<QKey, Vec<Option<QValues>>>,
+    /// Per position and agent, the messages received, by first row.
+    slots: BTreeMap<QKey, Vec<BTreeMap<usize, QValues>>>,
     pub max_positions: usize,
 }
 
@@ -207,13 +212,29 @@ impl QStore {
             return Filed::Overflow;
         }
         let n = self.shape.n_agents;
-        let slot = self.slots.entry(key).or_insert_with(|| vec![None; n]);
-        let i = msg.agent_id as usize;
-        if slot[i].is_some() {
+        let slot = self.slots.entry(key).or_insert_with(|| vec![BTreeMap::new(); n]);
+        let parts = &mut slot[msg.agent_id as usize];
+        let (first, rows) = msg.row_range();
+        // A part overlapping one already held is a repeat (or a conflicting peer): keep the first.
+        if parts.values().any(|p| {
+            let (f, r) = p.row_range();
+            first < f + r && f < first + rows
+        }) {
             return Filed::Duplicate;
         }
-        slot[i] = Some(msg);
+        parts.insert(first, msg);
         Filed::Stored
+    }
+
+    fn rows_held(parts: &BTreeMap<usize, QValues>) -> usize {
+        parts.values().map(|p| p.row_range().1).sum()
+    }
+
+    fn complete(&self, parts: &BTreeMap<usize, QValues>) -> bool {
+        match parts.values().next() {
+            None => false,
+            Some(p) => Self::rows_held(parts) == p.batch_size as usize,
+        }
     }
 
     /// Raise the stale floor to `key`, dropping everything before it.
@@ -228,17 +249,32 @@ impl QStore {
     /// Agents whose message for `key` is still missing.
     pub fn missing(&self, key: &QKey) -> Vec<usize> {
         match self.slots.get(key) {
-            Some(s) => (0..self.shape.n_agents).filter(|&i| s[i].is_none()).collect(),
+            Some(s) => (0..self.shape.n_agents).filter(|&i| !self.complete(&s[i])).collect(),
             None => (0..self.shape.n_agents).collect(),
         }
     }
 
-    /// Every agent's message for `key`, once all are there (removes them).
+    /// Every agent's message for `key`, once all are there (removes them); split messages are
+    /// joined back into one, rows in order.
     pub fn take_complete(&mut self, key: &QKey) -> Option<Vec<QValues>> {
         if !self.missing(key).is_empty() {
             return None;
         }
-        self.slots.remove(key).map(|s| s.into_iter().map(|m| m.expect("complete")).collect())
+        let slot = self.slots.remove(key)?;
+        Some(
+            slot.into_iter()
+                .map(|parts| {
+                    let mut it = parts.into_values();
+                    let mut whole = it.next().expect("complete");
+                    for p in it {
+                        whole.values.extend(p.values);
+                    }
+                    whole.row_offset = 0;
+                    whole.rows = whole.batch_size;
+                    whole
+                })
+                .collect(),
+        )
     }
 }
 
@@ -279,5 +315,34 @@ mod tests {
         // Training of step 2 comes before acting of step 2.
         assert!(QKey::training(0, 2, 9) < QKey::acting(0, 2));
         assert!(QKey::acting(0, 9) < QKey::training(1, 0, 1));
+    }
+
+    #[test]
+    fn split_training_messages_are_joined_in_row_order() {
+        let mut s = QStore::new(Shape::new(&[2, 2], 2), 4);
+        let part = |agent: u32, first: u32, rows: u32, v: f32| QValues {
+            run_id: "r".into(),
+            agent_id: agent,
+            kind: QValues::KIND_TRAINING,
+            step: 1,
+            round: 1,
+            batch_size: 4,
+            row_offset: first,
+            rows,
+            n_joint: 4,
+            values: vec![v; rows as usize * 4],
+            ..Default::default()
+        };
+        let k = QKey::training(0, 1, 1);
+        assert_eq!(s.file(part(0, 2, 2, 2.0)), Filed::Stored);
+        assert_eq!(s.file(part(0, 0, 2, 0.0)), Filed::Stored);
+        assert_eq!(s.file(part(0, 1, 2, 9.0)), Filed::Duplicate);
+        assert!(matches!(s.file(part(1, 3, 2, 0.0)), Filed::Malformed(e) if e.contains("outside the batch")));
+        assert_eq!(s.missing(&k), vec![1]);
+        let whole = QValues { rows: 0, values: vec![1.0; 16], ..part(1, 0, 4, 1.0) }; // rows = 0: all of it
+        assert_eq!(s.file(whole), Filed::Stored);
+        let all = s.take_complete(&k).unwrap();
+        assert_eq!(all[0].values, [vec![0.0; 8], vec![2.0; 8]].concat());
+        assert_eq!(all[1].values.len(), 16);
     }
 }

@@ -45,6 +45,8 @@ fn main() -> anyhow::Result<()> {
             kind: QValues::KIND_ACTING,
             batch_digest: 0,
             batch_size: 1,
+            row_offset: 0,
+            rows: 1,
             n_joint: a.n_joint,
             values: vec![0.0; m],
         };
