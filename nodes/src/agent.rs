@@ -28,18 +28,8 @@ pub struct AgentArgs {
     pub agent_id: usize,
     #[command(flatten)]
     pub run: RunArgs,
-    /// Hyper-parameters (TOML, qvec_core::dqn::Config); defaults where absent.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Override one hyper-parameter: --set key=value (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
-    /// Shortcut for --set operator=...
-    #[arg(long)]
-    pub operator: Option<String>,
-    /// Shortcut for --set seed=...
-    #[arg(long)]
-    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub cfg: crate::config_args::ConfigArgs,
     /// Folder for checkpoints (agent<i>-ep<E>.ckpt after episode E, agent<i>-last.ckpt at exit).
     #[arg(long)]
     pub checkpoint_dir: Option<PathBuf>,
@@ -65,23 +55,7 @@ pub struct AgentArgs {
 
 impl AgentArgs {
     pub fn load_config(&self) -> anyhow::Result<Config> {
-        let mut cfg = match &self.config {
-            Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", p.display()))?;
-                Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
-            }
-            None => Config::default(),
-        };
-        for s in &self.sets {
-            cfg.set_pair(s).map_err(|e| anyhow::anyhow!("--set {s}: {e}"))?;
-        }
-        if let Some(op) = &self.operator {
-            cfg.set("operator", op).map_err(|e| anyhow::anyhow!("--operator {op}: {e}"))?;
-        }
-        if let Some(seed) = self.seed {
-            cfg.set("seed", &seed.to_string()).map_err(|e| anyhow::anyhow!("--seed {seed}: {e}"))?;
-        }
-        Ok(cfg)
+        self.cfg.load()
     }
 }
 

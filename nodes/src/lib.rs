@@ -10,6 +10,7 @@
 
 pub mod agent;
 pub mod bag;
+pub mod config_args;
 pub mod dds;
 pub mod plot;
 pub mod protocol;

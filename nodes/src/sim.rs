@@ -489,3 +489,22 @@ impl<'a> SimNode<'a> {
         out.map(|()| if interrupted { None } else { Some(report) })
     }
 }
+
+/// The end of a sim binary's `main`: run the protocol on the environment it built. Exit code 2
+/// for an environment that could not be built (bad configuration), 1 for a failed run.
+pub fn exit_with<E: Environment>(role: &str, args: SimArgs, env: anyhow::Result<E>) -> std::process::ExitCode {
+    let mut env = match env {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return std::process::ExitCode::from(2);
+        }
+    };
+    match run(args, &mut env, role) {
+        Ok(_) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -33,18 +33,10 @@ pub struct RecordArgs {
     /// The bag to write (default bags/<run-id>.mcap). An existing file is replaced.
     #[arg(long, short)]
     pub output: Option<PathBuf>,
-    /// Hyper-parameter TOML of the run (qvec_core::Config): stored in the metadata.
-    #[arg(long)]
-    pub config_file: Option<PathBuf>,
-    /// Override one hyper-parameter as the agents do (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
-    /// The run's operator (metadata; also --set operator=...).
-    #[arg(long)]
-    pub operator: Option<String>,
-    /// The run's seed (metadata; the MuJoCo sim's seed too).
-    #[arg(long)]
-    pub seed: Option<u64>,
+    /// The run's hyper-parameters, as the agents take them: stored in the metadata (the seed is
+    /// the MuJoCo sim's seed too).
+    #[command(flatten)]
+    pub cfg: crate::config_args::ConfigArgs,
     /// Costs or scene preset of the run (metadata), e.g. "-5,-5" or "case1".
     #[arg(long, allow_hyphen_values = true)]
     pub costs: Option<String>,
@@ -107,24 +99,10 @@ pub fn run_metadata(args: &RecordArgs, domain: u16) -> anyhow::Result<BTreeMap<S
             m.insert("git_commit".into(), String::from_utf8_lossy(&out.stdout).trim().to_string());
         }
     }
-    let mut cfg = match &args.config_file {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("cannot read --config-file {}: {e}", p.display()))?;
-            m.insert("config_file".into(), p.display().to_string());
-            qvec_core::Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("--config-file {}: {e}", p.display()))?
-        }
-        None => qvec_core::Config::default(),
-    };
-    for s in &args.sets {
-        let (k, v) = kv(s)?;
-        cfg.set(&k, &v).map_err(|e| anyhow::anyhow!("--set {s}: {e}"))?;
+    if let Some(p) = &args.cfg.config {
+        m.insert("config_file".into(), p.display().to_string());
     }
-    if let Some(op) = &args.operator {
-        cfg.set("operator", op).map_err(|e| anyhow::anyhow!("--operator {op}: {e}"))?;
-    }
-    if let Some(seed) = args.seed {
-        cfg.set("seed", &seed.to_string()).map_err(|e| anyhow::anyhow!("--seed {seed}: {e}"))?;
-    }
+    let cfg = args.cfg.load()?;
     let toml_text = cfg.to_toml_string();
     // Each hyper-parameter as its own entry (config.<key>), and the whole TOML.
     if let Ok(toml::Value::Table(t)) = toml::from_str::<toml::Value>(&toml_text) {

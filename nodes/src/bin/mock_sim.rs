@@ -3,7 +3,7 @@
 //! as the MuJoCo bridge.
 use clap::Parser;
 use qvec_core::games::{MatrixGame, StageGame, TableParams};
-use qvec_nodes::sim::{run, SimArgs};
+use qvec_nodes::sim::{exit_with, SimArgs};
 
 #[derive(Parser, Debug)]
 #[command(name = "mock_sim", about = "Matrix-game stand-in for the MuJoCo sim bridge, over DDS.")]
@@ -58,20 +58,6 @@ fn build(args: &Args) -> anyhow::Result<MatrixGame> {
 fn main() -> std::process::ExitCode {
     qvec_nodes::init_logging("mock_sim");
     let args = Args::parse();
-    let mut env = match build(&args) {
-        Ok(e) => e,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            return std::process::ExitCode::from(2);
-        }
-    };
-    match run(args.sim, &mut env, "mock_sim") {
-        Ok(_) => {
-            std::process::ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    let env = build(&args);
+    exit_with("mock_sim", args.sim, env)
 }

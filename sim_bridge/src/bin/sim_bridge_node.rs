@@ -3,7 +3,7 @@
 //! publishes the next state and each arm's reward: the same topics and protocol as `mock_sim`
 //! (the protocol itself is `qvec_nodes::sim`).
 use clap::Parser;
-use qvec_nodes::sim::{run, SimArgs};
+use qvec_nodes::sim::{exit_with, SimArgs};
 use qvec_sim::config::SceneConfig;
 use qvec_sim::env::TwoArmLift;
 
@@ -46,18 +46,6 @@ fn build(args: &Args) -> anyhow::Result<TwoArmLift> {
 fn main() -> std::process::ExitCode {
     qvec_nodes::init_logging("sim_bridge");
     let args = Args::parse();
-    let mut env = match build(&args) {
-        Ok(e) => e,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            return std::process::ExitCode::from(2);
-        }
-    };
-    match run(args.sim, &mut env, "sim_bridge") {
-        Ok(_) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    let env = build(&args);
+    exit_with("sim_bridge", args.sim, env)
 }
