@@ -25,6 +25,8 @@ pub struct RewardWeights {
     /// Which rise r_height measures.
     pub height_of: HeightOf,
     pub height: f64,
+    /// Temperature of `HeightOf::SoftMaxHandle`, m.
+    pub height_temperature: f64,
     pub height_cap: f64,
     pub angle: f64,
     /// Weight of the tilt squared, per rad^2.
@@ -34,7 +36,7 @@ pub struct RewardWeights {
 
 impl Default for RewardWeights {
     fn default() -> Self {
-        Self { form: RewardForm::Level, height_of: HeightOf::Centre, height: 20.0, height_cap: 0.05, angle: 5.0, angle_sq: 0.0, gripper: 50.0 }
+        Self { form: RewardForm::Level, height_of: HeightOf::Centre, height: 20.0, height_temperature: 0.005, height_cap: 0.05, angle: 5.0, angle_sq: 0.0, gripper: 50.0 }
     }
 }
 
@@ -56,6 +58,9 @@ pub enum HeightOf {
     Centre,
     /// The higher of the two handles.
     HighestHandle,
+    /// A smooth maximum of the two handle rises, t ln((e^(x/t) + e^(y/t)) / 2) with
+    /// t = `height_temperature`: like the mean for differences well under t, like the max above.
+    SoftMaxHandle,
 }
 
 /// robosuite's JOINT_VELOCITY controller: torque = kp e + ki sum(e) + kd de + bias, where e is
@@ -172,7 +177,7 @@ impl SceneConfig {
     pub fn validate(&self) -> Result<(), EnvError> {
         let w = &self.weights;
         let g = &self.gains;
-        let finite: [(&str, f64); 13] = [
+        let finite: [(&str, f64); 14] = [
             ("costs[0]", self.costs[0]),
             ("costs[1]", self.costs[1]),
             ("weights.height", w.height),
@@ -180,6 +185,7 @@ impl SceneConfig {
             ("weights.angle", w.angle),
             ("weights.gripper", w.gripper),
             ("weights.angle_sq", w.angle_sq),
+            ("weights.height_temperature", w.height_temperature),
             ("max_travel_elbow", self.max_travel_elbow.unwrap_or(0.0)),
             ("reset_noise", self.reset_noise),
             ("action_speed", self.action_speed),
@@ -202,6 +208,7 @@ impl SceneConfig {
         }
         let positive = [
             ("weights.height_cap", w.height_cap),
+            ("weights.height_temperature", w.height_temperature),
             ("grasp_distance", self.grasp_distance),
         ];
         for (name, v) in positive {

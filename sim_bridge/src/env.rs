@@ -321,6 +321,13 @@ impl TwoArmLift {
         let rise = match w.height_of {
             HeightOf::Centre => r.height,
             HeightOf::HighestHandle => r.handle_rise[0].max(r.handle_rise[1]),
+            HeightOf::SoftMaxHandle => {
+                let t = w.height_temperature;
+                let (x, y) = (r.handle_rise[0], r.handle_rise[1]);
+                let m = x.max(y);
+                // log-sum-exp around the max, so large rises cannot overflow.
+                m + t * ((((x - m) / t).exp() + ((y - m) / t).exp()) / 2.0).ln()
+            }
         };
         [
             w.height * rise.clamp(0.0, w.height_cap) / w.height_cap,

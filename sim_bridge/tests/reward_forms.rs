@@ -66,3 +66,27 @@ fn elbow_soft_limit_holds_joint_three() {
     let e = TwoArmLift::new(bad, 1).err().expect("NaN limit rejected").to_string();
     assert!(e.contains("max_travel_elbow"), "{e}");
 }
+
+#[test]
+fn soft_max_height_lies_between_mean_and_max_of_the_handles() {
+    let mut cfg = SceneConfig::default();
+    cfg.weights.height_of = HeightOf::SoftMaxHandle;
+    cfg.weights.height_temperature = 0.01;
+    cfg.weights.height_cap = 1.0;
+    cfg.weights.height = 1.0;
+    let mut env = TwoArmLift::new(cfg, 2).unwrap();
+    env.reset(0).unwrap();
+    let mut last = None;
+    for _ in 0..20 {
+        last = Some(env.step(&[LIFT, 0]).unwrap()); // left alone: its handle rises, the other stays
+    }
+    let height = last.unwrap().reward_terms[0][0] as f64; // level form: the height potential itself
+    let r = env.reading();
+    let (x, y) = (r.handle_rise[0], r.handle_rise[1]);
+    assert!(x > y + 0.02, "left handle should lead: {x} vs {y}");
+    assert!(height > (x + y) / 2.0 && height < x.max(y), "soft max {height} outside ({}, {})", (x + y) / 2.0, x.max(y));
+    let mut bad = SceneConfig::default();
+    bad.weights.height_temperature = 0.0;
+    let e = TwoArmLift::new(bad, 1).err().expect("zero temperature rejected").to_string();
+    assert!(e.contains("height_temperature"), "{e}");
+}
