@@ -27,6 +27,10 @@ enum Cmd {
         preset: String,
         #[arg(long, default_value_t = 3)]
         seeds: u64,
+        /// Play the game from the state after this many left-only lifting steps (the paper's
+        /// Table III: which arm moves next once the left arm has lifted alone).
+        #[arg(long, default_value_t = 0)]
+        after_left: u64,
     },
     /// Control steps/s of the environment vs raw mj_step/s x substeps, single thread.
     Bench {
@@ -182,13 +186,16 @@ fn main() -> Result<()> {
                 }
             }
         }
-        Cmd::Probe { costs, preset, seeds } => {
+        Cmd::Probe { costs, preset, seeds, after_left } => {
             let mut cfg = SceneConfig::preset(&preset)?;
             if let Some(c) = costs {
                 cfg = cfg.with_costs(qvec_sim::config::parse_costs(&c)?);
             }
             let t = Instant::now();
-            let game = probe::stage_game(&cfg, seeds)?;
+            let game = probe::stage_game_after(&cfg, seeds, after_left)?;
+            if after_left > 0 {
+                println!("from the state after {after_left} steps of the left arm lifting alone (returns of the remaining steps)");
+            }
             print!("{}", game.render());
             println!("({} seeds, {:.1} s)", seeds, t.elapsed().as_secs_f64());
         }

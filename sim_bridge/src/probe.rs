@@ -39,6 +39,19 @@ pub struct StageGame {
 }
 
 pub fn run_cell(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64) -> Result<CellResult, EnvError> {
+    run_cell_after(cfg, lifts, seeds, 0)
+}
+
+/// [`run_cell`] from the state reached after `left_lead` steps in which the left arm alone
+/// lifts (not counted): the continuation game of the paper's Table III, where the left arm has
+/// already lifted and the question is which arm should move next.
+pub fn run_cell_after(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64, left_lead: u64) -> Result<CellResult, EnvError> {
+    if left_lead >= cfg.horizon {
+        return Err(EnvError::new(format!(
+            "probe lead-in of {left_lead} steps leaves no step of the {}-step episode",
+            cfg.horizon
+        )));
+    }
     let mut acc = CellResult {
         lifts,
         returns: [0.0; 2],
@@ -55,6 +68,9 @@ pub fn run_cell(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64) -> Result<CellR
     for seed in 0..seeds {
         let mut env = TwoArmLift::new(cfg.clone(), seed)?;
         env.reset(0)?;
+        for _ in 0..left_lead {
+            env.step(&[LIFT, 0])?;
+        }
         loop {
             let s = env.step(&joint)?;
             for i in 0..2 {
@@ -78,12 +94,17 @@ pub fn run_cell(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64) -> Result<CellR
 }
 
 pub fn stage_game(cfg: &SceneConfig, seeds: u64) -> Result<StageGame, EnvError> {
+    stage_game_after(cfg, seeds, 0)
+}
+
+/// The stage game from the state after `left_lead` left-only lifting steps (Table III).
+pub fn stage_game_after(cfg: &SceneConfig, seeds: u64, left_lead: u64) -> Result<StageGame, EnvError> {
     if seeds == 0 {
         return Err(EnvError::new("probe needs at least one seed"));
     }
     let mut cells = Vec::new();
     for lifts in [[false, false], [false, true], [true, false], [true, true]] {
-        cells.push(run_cell(cfg, lifts, seeds)?);
+        cells.push(run_cell_after(cfg, lifts, seeds, left_lead)?);
     }
     StageGame::from_cells(cfg.costs, cells)
 }
