@@ -199,7 +199,7 @@ pub fn max_regret(space: &JointSpace, q: &[&[f32]]) -> Vec<f32> {
 
 fn select_nash(space: &JointSpace, q: &[&[f32]], key: DrawKey, tolerance: f32) -> Outcome {
     let regret = max_regret(space, q);
-    let equilibria: Vec<usize> = (0..space.len()).filter(|&j| regret[j] <= tolerance).collect();
+    let equilibria = within(&regret, tolerance);
     if !equilibria.is_empty() {
         let kind = if equilibria.len() > 1 { OutcomeKind::Tie } else { OutcomeKind::Unique };
         return Outcome { joint: pick(&equilibria, key, 0), kind, candidates: equilibria.len() };
@@ -211,6 +211,10 @@ fn select_nash(space: &JointSpace, q: &[&[f32]], key: DrawKey, tolerance: f32) -
 
 /// Every pure equilibrium (regret <= tolerance), ascending. For tests, probes and logs.
 pub fn pure_equilibria(space: &JointSpace, q: &[&[f32]], tolerance: f32) -> Vec<usize> {
-    let regret = max_regret(space, q);
-    (0..space.len()).filter(|&j| regret[j] <= tolerance).collect()
+    within(&max_regret(space, q), tolerance)
+}
+
+/// Joint actions whose maximum regret is at most `tolerance`, ascending.
+fn within(regret: &[f32], tolerance: f32) -> Vec<usize> {
+    (0..regret.len()).filter(|&j| regret[j] <= tolerance).collect()
 }
