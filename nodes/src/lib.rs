@@ -39,14 +39,7 @@ pub fn digest_hex(bytes: &[u8]) -> String {
     format!("{:016x}", fnv1a(bytes))
 }
 
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
+pub use qvec_core::draw::fnv1a;
 
 /// Digest of a replay batch's sample indices: every agent must report the same.
 pub fn batch_digest(update: u64, indices: &[usize]) -> u64 {

@@ -536,9 +536,7 @@ impl Agent {
 
     /// A short fingerprint of [`Agent::weights_bytes`] for logs.
     pub fn weights_digest(&self) -> u64 {
-        self.weights_bytes()
-            .chunks(8)
-            .fold(0x51u64, |h, c| crate::draw::splitmix64(h ^ c.iter().fold(0u64, |w, &b| (w << 8) | b as u64)))
+        crate::draw::fnv1a(&self.weights_bytes())
     }
 }
 

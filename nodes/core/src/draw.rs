@@ -79,6 +79,16 @@ pub fn splitmix64(x: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// FNV-1a 64 of some bytes: the fingerprint of configs, batches and weights in logs and status.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
 /// A seed derived from the run seed for a named purpose and index (e.g. agent i's init).
 pub fn derive_seed(seed: u64, purpose: Purpose, index: u64) -> u64 {
     DrawKey { seed, episode: 0, step: 0, sample: 0 }.u64(purpose, index)
