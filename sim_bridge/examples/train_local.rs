@@ -29,8 +29,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let costs: Vec<f64> = args.costs.split(',').map(|s| s.trim().parse()).collect::<Result<_, _>>()?;
-    let mut scene = SceneConfig::default().with_costs([costs[0], costs[1]]);
+    let mut scene = SceneConfig::default().with_costs(qvec_sim::config::parse_costs(&args.costs)?);
     if !args.scene.is_empty() {
         let mut table = toml::Table::try_from(&scene)?;
         let patch: toml::Table = toml::from_str(&args.scene.join("\n"))?;
