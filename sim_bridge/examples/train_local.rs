@@ -29,20 +29,9 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let mut scene = SceneConfig::default().with_costs(qvec_sim::config::parse_costs(&args.costs)?);
-    if !args.scene.is_empty() {
-        let mut table = toml::Table::try_from(&scene)?;
-        let patch: toml::Table = toml::from_str(&args.scene.join("\n"))?;
-        for (k, v) in patch {
-            match (table.get_mut(&k), v) {
-                (Some(toml::Value::Table(dst)), toml::Value::Table(src)) => dst.extend(src),
-                (_, v) => {
-                    table.insert(k, v);
-                }
-            }
-        }
-        scene = table.try_into()?;
-    }
+    let scene = SceneConfig::default()
+        .with_costs(qvec_sim::config::parse_costs(&args.costs)?)
+        .patched(&args.scene)?;
     let mut cfg = Config { seed: args.seed, ..Config::default() };
     cfg.set("operator", &args.operator)?;
     for s in &args.sets {

@@ -6,17 +6,23 @@ use std::path::PathBuf;
 use qvec_core::env::EnvError;
 use serde::{Deserialize, Serialize};
 
-/// Weights of the paper's equation (1), r^i = r_height + r_angle + r^i_gripper + r^i_action.
+/// Weights of the paper's equation (1), r^i = r_height + r_angle + r^i_gripper + r^i_action,
+/// by default in the per-step (change) form:
 ///
-/// r_height = height * min(max(h, 0), height_cap) / height_cap   (h: pot rise, m)
-/// r_angle  = -angle * tilt                                      (tilt: rad from vertical)
-/// r_grip^i = -gripper * d_i                                     (d_i: grip point to handle, m)
+/// r_height = height / height_cap * sat(dH),  H = min(max(h, 0), height_cap)  (h: centre rise, m)
+/// r_angle  = -angle * d(tilt)                                                (tilt: rad)
+/// r_grip^i = -gripper * d(d_i)                            (d_i: grip point to handle, m)
 /// r_act^i  = c^i when arm i's joint 2 elevates, else 0
 ///
-/// The height term saturates because the stage game the paper assumes (p1 > 5 with
-/// p2 - p1 < 5) needs one arm alone to earn most of what two arms earn: with a linear height
-/// term one arm's rise (~half of two arms') makes p1 < p2/2 and both conditions cannot hold
-/// at once. The numbers behind the defaults are in docs/scene.md.
+/// where d(x) is the change of x over the step and sat(x) = s tanh(x / s) for x > 0 (a fall
+/// counts in full), s = `rise_per_step`. Why: a DQN agent compares joint actions one control
+/// step at a time, so the paper's Table I (p1 > 5, p2 - p1 < 5) must hold in the one-step game
+/// at every state the agents visit, not only over whole episodes. Two arms raise the centre
+/// about twice as far in a step as one, so any unsaturated height term gives p2 ~ 2 p1; the
+/// per-step saturation pays the second arm's step much less than the first (measured p1 ~ 9,
+/// p2 - p1 ~ 2 along the path). The height cap (7 cm, below the 9 cm one arm reaches at its soft
+/// limit) ends the gain once the pot is up, so a lone arm that has done its part never makes
+/// the other arm's lift worth its cost. Measurements: docs/scene.md, docs/reward-design.md.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardWeights {
@@ -28,6 +34,11 @@ pub struct RewardWeights {
     /// Temperature of `HeightOf::SoftMaxHandle`, m.
     pub height_temperature: f64,
     pub height_cap: f64,
+    /// Form `change` only: the pot rise of one step counts through a soft saturation,
+    /// r_height = height / height_cap * s tanh(dh / s) for dh > 0 (a fall counts in full),
+    /// s = this, m per step; 0 = no saturation. A lift faster than ~s per step earns little more,
+    /// so the second arm's step is worth less than the first's at every state (docs/scene.md).
+    pub rise_per_step: f64,
     pub angle: f64,
     /// Weight of the tilt squared, per rad^2.
     pub angle_sq: f64,
@@ -36,7 +47,20 @@ pub struct RewardWeights {
 
 impl Default for RewardWeights {
     fn default() -> Self {
-        Self { form: RewardForm::Level, height_of: HeightOf::Centre, height: 20.0, height_temperature: 0.005, height_cap: 0.05, angle: 5.0, angle_sq: 0.0, gripper: 50.0 }
+        Self {
+            form: RewardForm::Change,
+            height_of: HeightOf::Centre,
+            // 5600 per metre of centre rise: one arm's step (~2.2 mm, saturated to ~1.6 mm)
+            // earns ~9, against the cost of 5.
+            height: 392.0,
+            height_temperature: 0.005,
+            height_cap: 0.07,
+            rise_per_step: 0.002,
+            // One arm's step tilts the pot ~0.7 deg: ~0.3, small against the margins above.
+            angle: 25.0,
+            angle_sq: 0.0,
+            gripper: 100.0,
+        }
     }
 }
 
@@ -114,7 +138,9 @@ pub struct SceneConfig {
     pub max_travel: f64,
     /// The same soft limit for joint 3 (elbow) alone, rad; `None` = `max_travel`. While both
     /// grippers hold one pot, the elbow swings its grip toward the other arm (0.25 m in 12.5 s,
-    /// docs/scene.md), which a rigid two-handed grasp cannot follow.
+    /// docs/scene.md), which a rigid two-handed grasp cannot follow; and since the paper puts
+    /// no cost on joint 3, an unlimited elbow is a free lift that every operator takes (measured:
+    /// tilted and dropped pots). 0.05 rad = 4 steps of elbow travel.
     pub max_travel_elbow: Option<f64>,
     /// Reflected inertia of each finger's drive, kg, set after compiling (see the MJCF).
     pub finger_armature: f64,
@@ -136,7 +162,7 @@ impl Default for SceneConfig {
             reset_noise: 0.003,
             action_speed: 0.05,
             max_travel: 0.45,
-            max_travel_elbow: None,
+            max_travel_elbow: Some(0.05),
             finger_armature: 0.5,
             grasp_distance: 0.05,
             model_path: None,
@@ -167,6 +193,25 @@ impl SceneConfig {
         self
     }
 
+    /// This config with TOML lines merged over it, one level deep ("horizon = 50",
+    /// "weights = { angle = 2.0 }" keeps the other weights): for tuning tools.
+    pub fn patched(&self, lines: &[String]) -> Result<Self, EnvError> {
+        let bad = |e: &dyn std::fmt::Display| EnvError::new(format!("scene override {lines:?}: {e}"));
+        let mut table = toml::Table::try_from(self).map_err(|e| bad(&e))?;
+        let patch: toml::Table = toml::from_str(&lines.join("\n")).map_err(|e| bad(&e))?;
+        for (k, v) in patch {
+            match (table.get_mut(&k), v) {
+                (Some(toml::Value::Table(dst)), toml::Value::Table(src)) => dst.extend(src),
+                (_, v) => {
+                    table.insert(k, v);
+                }
+            }
+        }
+        let cfg: Self = table.try_into().map_err(|e| bad(&e))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     pub fn model_path(&self) -> PathBuf {
         self.model_path
             .clone()
@@ -177,11 +222,12 @@ impl SceneConfig {
     pub fn validate(&self) -> Result<(), EnvError> {
         let w = &self.weights;
         let g = &self.gains;
-        let finite: [(&str, f64); 14] = [
+        let finite: [(&str, f64); 15] = [
             ("costs[0]", self.costs[0]),
             ("costs[1]", self.costs[1]),
             ("weights.height", w.height),
             ("weights.height_cap", w.height_cap),
+            ("weights.rise_per_step", w.rise_per_step),
             ("weights.angle", w.angle),
             ("weights.gripper", w.gripper),
             ("weights.angle_sq", w.angle_sq),
@@ -222,6 +268,7 @@ impl SceneConfig {
             ("max_travel", self.max_travel),
             ("max_travel_elbow", self.max_travel_elbow.unwrap_or(0.0)),
             ("finger_armature", self.finger_armature),
+            ("weights.rise_per_step", w.rise_per_step),
         ];
         for (name, v) in non_negative {
             if v < 0.0 {

@@ -345,7 +345,13 @@ impl TwoArmLift {
             RewardForm::Level => now,
             RewardForm::Change => {
                 let was = self.potentials(before, agent);
-                [now[0] - was[0], now[1] - was[1], now[2] - was[2]]
+                let w = &self.cfg.weights;
+                let mut height = now[0] - was[0];
+                if w.rise_per_step > 0.0 && height > 0.0 {
+                    let s = w.rise_per_step * w.height / w.height_cap;
+                    height = s * (height / s).tanh();
+                }
+                [height, now[1] - was[1], now[2] - was[2]]
             }
         };
         let lifts_joint2 = ARM_ACTIONS[action].0 != 0.0;

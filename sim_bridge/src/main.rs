@@ -31,6 +31,10 @@ enum Cmd {
         /// Table III: which arm moves next once the left arm has lifted alone).
         #[arg(long, default_value_t = 0)]
         after_left: u64,
+        /// Instead: the one-step game at the state a lead-in reaches (repeatable): `b10` = both
+        /// arms lift 10 steps, `l4` the left alone 4, `r4` the right alone, joined by commas.
+        #[arg(long = "at", value_name = "LEAD_IN")]
+        at: Vec<String>,
     },
     /// Control steps/s of the environment vs raw mj_step/s x substeps, single thread.
     Bench {
@@ -186,12 +190,26 @@ fn main() -> Result<()> {
                 }
             }
         }
-        Cmd::Probe { costs, preset, seeds, after_left } => {
+        Cmd::Probe { costs, preset, seeds, after_left, at } => {
             let mut cfg = SceneConfig::preset(&preset)?;
             if let Some(c) = costs {
                 cfg = cfg.with_costs(qvec_sim::config::parse_costs(&c)?);
             }
             let t = Instant::now();
+            if !at.is_empty() {
+                let leads = at.iter().map(|l| probe::lead_in(l)).collect::<Result<Vec<_>, _>>()?;
+                let mut env = TwoArmLift::new(cfg.clone(), 0)?;
+                println!(
+                    "one-step games, c = ({}, {}): reward (left, right) of one more step of each joint-2 action",
+                    cfg.costs[0], cfg.costs[1]
+                );
+                for (name, lead) in at.iter().zip(&leads) {
+                    let (game, cells) = probe::step_game(&mut env, lead)?;
+                    print!("{}", probe::render_step(name, &game, &cells));
+                }
+                println!("({:.1} s)", t.elapsed().as_secs_f64());
+                return Ok(());
+            }
             let game = probe::stage_game_after(&cfg, seeds, after_left)?;
             if after_left > 0 {
                 println!("from the state after {after_left} steps of the left arm lifting alone (returns of the remaining steps)");

@@ -109,6 +109,81 @@ pub fn stage_game_after(cfg: &SceneConfig, seeds: u64, left_lead: u64) -> Result
     StageGame::from_cells(cfg.costs, cells)
 }
 
+/// A lead-in to a state of the lifting path, as a list of joint actions: `b10` = both arms lift
+/// 10 steps, `l3` = the left alone 3, `r3` = the right alone 3, parts joined by commas; `b0`
+/// is the reset state.
+pub fn lead_in(spec: &str) -> Result<Vec<[usize; 2]>, EnvError> {
+    let mut steps = Vec::new();
+    for part in spec.split(',') {
+        let bad = || EnvError::new(format!("lead-in {spec:?}: part {part:?}; expected b, l or r then a step count"));
+        let who = part.get(..1).ok_or_else(bad)?;
+        let n: usize = part[1..].parse().map_err(|_| bad())?;
+        let a = match who {
+            "b" => [LIFT, LIFT],
+            "l" => [LIFT, 0],
+            "r" => [0, LIFT],
+            _ => return Err(bad()),
+        };
+        steps.extend(std::iter::repeat(a).take(n));
+    }
+    Ok(steps)
+}
+
+/// What one step of a joint-2 joint action does from a lead-in state.
+#[derive(Clone, Debug)]
+pub struct StepCell {
+    pub lifts: [bool; 2],
+    /// Pot centre rise in the step, m; tilt change, deg.
+    pub rise: f64,
+    pub tilt_deg: f64,
+    /// Per arm: the height, angle and gripper terms of the step's reward.
+    pub terms: [[f32; 3]; 2],
+}
+
+/// The one-step game the Q-values are built from (Q^i(s, a) = r^i(s, a) + gamma V^i(s')):
+/// from the state `lead` reaches (from reset of episode 0), each arm's reward for one more
+/// step of each joint-2 action, with the operators' picks. Where the episode-level
+/// [`stage_game`] assumes constant policies, this is the game at one state of the path.
+pub fn step_game(env: &mut TwoArmLift, lead: &[[usize; 2]]) -> Result<(StageGame, Vec<StepCell>), EnvError> {
+    if lead.len() as u64 >= env.config().horizon {
+        return Err(EnvError::new(format!(
+            "lead-in of {} steps leaves no step of the {}-step episode",
+            lead.len(),
+            env.config().horizon
+        )));
+    }
+    let mut cells = Vec::new();
+    let mut detail = Vec::new();
+    for lifts in [[false, false], [false, true], [true, false], [true, true]] {
+        env.reset(0)?;
+        for a in lead {
+            env.step(a)?;
+        }
+        let before = env.reading();
+        let s = env.step(&lifts.map(|l| if l { LIFT } else { 0 }))?;
+        let after = env.reading();
+        let t = &s.reward_terms;
+        detail.push(StepCell {
+            lifts,
+            rise: after.height - before.height,
+            tilt_deg: (after.tilt - before.tilt).to_degrees(),
+            terms: [0, 1].map(|i| [t[i][0], t[i][1], t[i][2]]),
+        });
+        cells.push(CellResult {
+            lifts,
+            returns: [0.0; 2],
+            gross: [0, 1].map(|i| (s.rewards[i] - t[i][3]) as f64),
+            lift_steps: lifts.map(|l| l as u8 as f64),
+            max_height: after.height,
+            final_height: after.height,
+            max_tilt_deg: after.tilt.to_degrees(),
+            final_tilt_deg: after.tilt.to_degrees(),
+            grasp_held: after.grasp.map(|g| g as u8 as f64),
+        });
+    }
+    Ok((StageGame::from_cells(env.config().costs, cells)?, detail))
+}
+
 impl StageGame {
     /// The game for cost vector `costs` on already simulated cells (physics does not depend
     /// on the costs), with the operators' picks.
@@ -136,6 +211,26 @@ impl StageGame {
     pub fn with_costs(&self, costs: [f64; 2]) -> Result<Self, EnvError> {
         Self::from_cells(costs, self.cells.clone())
     }
+}
+
+/// One line per state: the four cells and the picks, then each cell's rise, tilt and terms.
+pub fn render_step(lead: &str, game: &StageGame, cells: &[StepCell]) -> String {
+    let r = &game.cells;
+    let picks: Vec<String> =
+        game.picks.iter().map(|(op, a, _)| format!("{op:?} ({}, {})", label(a[0]), label(a[1]))).collect();
+    let mut s = format!(
+        "{lead:>10}: (0,0) ({:6.2},{:6.2})  (0,-.1) ({:6.2},{:6.2})  (-.1,0) ({:6.2},{:6.2})  (-.1,-.1) ({:6.2},{:6.2})   {}\n",
+        r[0].returns[0], r[0].returns[1], r[1].returns[0], r[1].returns[1],
+        r[2].returns[0], r[2].returns[1], r[3].returns[0], r[3].returns[1],
+        picks.join("  ")
+    );
+    for c in cells {
+        s += &format!(
+            "    ({:>4}, {:>4}): centre {:+.4} m, tilt {:+.2} deg; height/angle/gripper terms left {:+.2?} right {:+.2?}\n",
+            label(c.lifts[0]), label(c.lifts[1]), c.rise, c.tilt_deg, c.terms[0], c.terms[1]
+        );
+    }
+    s
 }
 
 fn label(l: bool) -> &'static str {

@@ -1,5 +1,6 @@
-//! The optional reward forms of eq. (1): per-step change (potential differences) and the
-//! highest handle as the pot's height. The defaults (level, centre) are covered by scene.rs.
+//! The reward forms of eq. (1): level and per-step change (potential differences), the
+//! per-step rise saturation, and the handle-based heights. The default game is covered by
+//! scene.rs.
 
 use qvec_core::env::Environment;
 use qvec_sim::config::{HeightOf, RewardForm};
@@ -23,12 +24,14 @@ fn returns(cfg: SceneConfig, joint: [usize; 2]) -> (Vec<[f64; 4]>, TwoArmLift) {
 #[test]
 fn change_form_telescopes_to_the_final_level() {
     let mut level = SceneConfig::default();
+    level.weights.form = RewardForm::Level;
     level.weights.height_of = HeightOf::HighestHandle;
     level.weights.height_cap = 1.0;
     level.weights.angle_sq = 100.0;
     let change = {
         let mut c = level.clone();
         c.weights.form = RewardForm::Change;
+        c.weights.rise_per_step = 0.0; // the saturation is what breaks telescoping, on purpose
         c
     };
     // Right arm lifts alone: the pot rises on one side and tilts.
@@ -51,9 +54,35 @@ fn change_form_telescopes_to_the_final_level() {
 }
 
 #[test]
+fn rise_saturation_pays_a_fast_step_little_more_than_a_slow_one() {
+    let cfg = SceneConfig::default();
+    let w = cfg.weights.clone();
+    assert_eq!(w.form, RewardForm::Change);
+    let per_metre = w.height / w.height_cap;
+    let height_term = |joint: [usize; 2]| {
+        let mut env = TwoArmLift::new(cfg.clone(), 0).unwrap();
+        env.reset(0).unwrap();
+        for _ in 0..5 {
+            env.step(&[LIFT, LIFT]).unwrap();
+        }
+        let before = env.reading().height;
+        let s = env.step(&joint).unwrap();
+        (env.reading().height - before, s.reward_terms[0][0] as f64)
+    };
+    let (one_rise, one) = height_term([LIFT, 0]);
+    let (both_rise, both) = height_term([LIFT, LIFT]);
+    // Two arms raise the centre about twice as far in a step ...
+    assert!(both_rise > 1.6 * one_rise && one_rise > 0.001, "rises {one_rise:.4} vs {both_rise:.4}");
+    // ... but earn well under twice the height reward, and never more than the saturation.
+    assert!(both < 1.5 * one && both > one, "height terms {one:.2} vs {both:.2}");
+    let s = w.rise_per_step * per_metre;
+    assert!(both < s && one < per_metre * one_rise, "{both} vs cap {s}");
+}
+
+#[test]
 fn elbow_soft_limit_holds_joint_three() {
-    let mut cfg = SceneConfig::default();
-    cfg.max_travel_elbow = Some(0.05);
+    let cfg = SceneConfig::default();
+    assert_eq!(cfg.max_travel_elbow, Some(0.05));
     let mut env = TwoArmLift::new(cfg, 1).unwrap();
     env.reset(0).unwrap();
     for _ in 0..40 {
@@ -70,6 +99,7 @@ fn elbow_soft_limit_holds_joint_three() {
 #[test]
 fn soft_max_height_lies_between_mean_and_max_of_the_handles() {
     let mut cfg = SceneConfig::default();
+    cfg.weights.form = RewardForm::Level;
     cfg.weights.height_of = HeightOf::SoftMaxHandle;
     cfg.weights.height_temperature = 0.01;
     cfg.weights.height_cap = 1.0;

@@ -3,7 +3,7 @@
 
 use qvec_core::env::Environment;
 use qvec_core::Operator;
-use qvec_sim::probe::{stage_game, StageGame};
+use qvec_sim::probe::{lead_in, stage_game, step_game, StageGame};
 use qvec_sim::{SceneConfig, TwoArmLift, LIFT};
 
 const HEIGHT: usize = 0;
@@ -89,20 +89,50 @@ fn assert_picks(game: &StageGame, max: [bool; 2], nash: &[[bool; 2]], maximin: [
 }
 
 #[test]
-fn probe_predicts_the_papers_tables_for_both_presets() {
-    // Physics does not depend on c, so one simulation of the four cells serves both cases.
+fn one_step_games_along_the_path_are_the_papers_tables() {
+    // The game a DQN agent's Q-values are built from is the one-step game at each state it
+    // visits. Physics does not depend on c, so each state is simulated once and re-costed.
+    let case2 = SceneConfig::preset("case2").unwrap().costs;
+    let mut env = TwoArmLift::new(SceneConfig::preset("case1").unwrap(), 0).unwrap();
+    // Reset, part-way up together, the left ahead, the right ahead, the left ahead mid-way.
+    for lead in ["b0", "b10", "l4", "r4", "b8,l6"] {
+        let (g1, _) = step_game(&mut env, &lead_in(lead).unwrap()).unwrap();
+        // Table I: Max (0, 0); Nash one arm, either; Maximin both.
+        assert_picks(&g1, [false, false], &[[true, false], [false, true]], [true, true]);
+        let c = &g1.cells;
+        // The paper's shape: p1 = what the non-lifter gets when one arm lifts, p2 = both (+5).
+        for (p1, p2) in [(c[2].returns[1], c[3].returns[0] + 5.0), (c[1].returns[0], c[3].returns[1] + 5.0)] {
+            assert!(p1 > 5.0 && p2 > p1 && p1 > p2 - 5.0, "at {lead}: p1 {p1:.2}, p2 {p2:.2}\n{}", g1.render());
+        }
+        // Table II: Max (-0.1, 0); Nash (-0.1, 0); Maximin both.
+        assert_picks(&g1.with_costs(case2).unwrap(), [true, false], &[[true, false]], [true, true]);
+    }
+    // Once a lone left arm has raised the centre past the height cap, the right arm's lift is
+    // not worth its cost in either case: a lone lifter is not followed.
+    let (g, _) = step_game(&mut env, &lead_in("l32").unwrap()).unwrap();
+    assert!(g.cells[0].final_height > SceneConfig::default().weights.height_cap, "{}", g.render());
+    assert_picks(&g, [false, false], &[[false, false]], [false, false]);
+    let g2 = g.with_costs(case2).unwrap();
+    assert!(!g2.pick(Operator::Max)[1] && !g2.pick(Operator::Nash)[1], "{}", g2.render());
+    assert!(step_game(&mut env, &lead_in("b100").unwrap()).unwrap_err().to_string().contains("no step"));
+    for bad in ["x3", "b", "l-1", ""] {
+        assert!(lead_in(bad).unwrap_err().to_string().contains("expected b, l or r"), "{bad}");
+    }
+}
+
+#[test]
+fn episode_probe_recosts_one_simulation() {
+    // The episode-level game of constant policies: simulated once, re-costed for case 2.
     let case1 = stage_game(&SceneConfig::preset("case1").unwrap(), 1).unwrap();
-    // Table I: Max (0, 0); Nash one arm, either; Maximin both.
-    assert_picks(&case1, [false, false], &[[true, false], [false, true]], [true, true]);
-    let c = &case1.cells;
-    let per_step = |x: f64| x / 100.0;
-    // The paper's shape, per step: p1 = R^2(left lifts), p2 = R(both) + 5.
-    let p1 = per_step(c[2].returns[1]);
-    let p2 = per_step(c[3].returns[0]) + 5.0;
-    assert!(p2 > p1 && p1 > p2 - 5.0 && p1 > 5.0, "p1 {p1:.2}, p2 {p2:.2}\n{}", case1.render());
     let case2 = case1.with_costs(SceneConfig::preset("case2").unwrap().costs).unwrap();
-    // Table II: Max (-0.1, 0); Nash (-0.1, 0); Maximin both.
-    assert_picks(&case2, [true, false], &[[true, false]], [true, true]);
+    for (a, b) in case1.cells.iter().zip(&case2.cells) {
+        assert_eq!(a.gross, b.gross);
+        assert_eq!(b.returns[0], b.gross[0], "the left arm is free in case 2");
+        assert_eq!(a.returns[1], b.returns[1], "the right arm's cost is the same");
+    }
+    // Both arms lifting the whole episode raise the pot past the cap, level.
+    let both = &case1.cells[3];
+    assert!(both.final_height > 0.1 && both.final_tilt_deg < 5.0, "{}", case1.render());
 }
 
 #[test]

@@ -19,7 +19,7 @@
 use crate::draw::{derive_seed, DrawKey, Purpose};
 use crate::env::EnvSpec;
 use crate::net::{tensor_to_vec, Head, NetShape, QNet};
-use crate::operators::{select, select_batch, Operator, Outcome, OutcomeKind};
+use crate::operators::{select, select_batch, Operator, Outcome, OutcomeKind, TieBreak};
 use crate::space::JointSpace;
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Reduction, Tensor};
@@ -43,6 +43,9 @@ pub struct Config {
     pub operator: Operator,
     /// P_nash accepts a profile if no agent gains more than this by deviating.
     pub nash_tolerance: f32,
+    /// How ties among optimal joint actions are drawn: a fresh draw per state (`per_step`) or
+    /// one random order per run (`per_run`); see [`crate::operators`].
+    pub tie_break: TieBreak,
     /// Discount factor gamma.
     pub gamma: f64,
     /// Adam step size.
@@ -78,6 +81,7 @@ impl Default for Config {
             seed: 0,
             operator: Operator::Nash,
             nash_tolerance: 0.0,
+            tie_break: TieBreak::PerStep,
             gamma: 0.95,
             learning_rate: 5e-4,
             adam_beta1: 0.9,
@@ -430,7 +434,8 @@ impl Agent {
     /// The greedy joint action a* = P{q} for the state of (episode, step).
     pub fn greedy(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Outcome {
         let tables: Vec<&[f32]> = all_q.iter().map(|q| q.as_slice()).collect();
-        select(self.cfg.operator, &self.space, &tables, DrawKey::acting(self.cfg.seed, episode, step), self.cfg.nash_tolerance)
+        let key = self.cfg.tie_break.acting_key(self.cfg.seed, episode, step);
+        select(self.cfg.operator, &self.space, &tables, key, self.cfg.nash_tolerance)
     }
 
     /// Step 2: a* = P{q}, then epsilon-greedy. Both draws are shared, so every agent that
@@ -484,8 +489,9 @@ impl Agent {
         let b = batch.indices.len();
         let d = self.spec.state_dim;
         let tables: Vec<&[f32]> = all_q_next.iter().map(|q| q.as_slice()).collect();
-        let key = DrawKey::training(self.cfg.seed, batch.update, 0);
-        let outcomes = select_batch(self.cfg.operator, &self.space, &tables, b, key, self.cfg.nash_tolerance);
+        let (tie, seed, update) = (self.cfg.tie_break, self.cfg.seed, batch.update);
+        let key_of = |sample| tie.training_key(seed, update, sample);
+        let outcomes = select_batch(self.cfg.operator, &self.space, &tables, b, key_of, self.cfg.nash_tolerance);
         let a_star: Vec<i64> = outcomes.iter().map(|o| o.joint as i64).collect();
 
         let idx = &batch.indices;

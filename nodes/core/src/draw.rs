@@ -47,6 +47,10 @@ impl DrawKey {
     pub fn training(seed: u64, update: u64, sample: u64) -> Self {
         Self { seed, episode: update, step: u64::MAX, sample }
     }
+    /// One key for a whole run (see [`crate::operators::TieBreak::PerRun`]).
+    pub fn per_run(seed: u64) -> Self {
+        Self { seed, episode: u64::MAX, step: u64::MAX - 1, sample: 0 }
+    }
     pub fn with_sample(self, sample: u64) -> Self {
         Self { sample, ..self }
     }

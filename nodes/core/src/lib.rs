@@ -27,5 +27,5 @@ pub mod space;
 
 pub use dqn::{Agent, Config};
 pub use env::{EnvSpec, Environment, StepResult};
-pub use operators::{Operator, Outcome, OutcomeKind};
+pub use operators::{Operator, Outcome, OutcomeKind, TieBreak};
 pub use space::JointSpace;

@@ -4,11 +4,13 @@
 //! numbered as in [`JointSpace`]. Every operator returns one joint action, and how it got there.
 //!
 //! **Ties.** Where several joint actions are optimal (several argmax entries, several maximin
-//! actions, several pure equilibria) the choice is uniform among them, as in the paper, but the
-//! uniform draw is [`DrawKey::below`] with purpose [`Purpose::TieBreak`]: a hash of run seed,
-//! episode, step and sample index. Every agent holds the same key, so every process picks the
-//! same joint action without exchanging anything beyond the Q-values. Candidates are listed in
-//! ascending joint-index order before the draw, so the pick does not depend on iteration order.
+//! actions, several pure equilibria) the choice is random among them, as in the paper: each
+//! candidate j gets the priority [`DrawKey::u64`]`(TieBreak, j)` and the highest wins. Every
+//! agent holds the same key, so every process picks the same joint action without exchanging
+//! anything beyond the Q-values. With a key of (run seed, episode, step, sample)
+//! ([`TieBreak::PerStep`]) the pick is uniform and fresh at every state; with one key per run
+//! ([`TieBreak::PerRun`]) the priorities are one random order of the joint actions, a
+//! convention that picks the same equilibrium wherever the same ones compete.
 //! Values are compared exactly (no epsilon) for Max and Maximin; Nash takes a tolerance.
 //!
 //! **No pure equilibrium** (matching pennies): P_nash falls back to the joint action of least
@@ -33,6 +35,35 @@ pub enum Operator {
     Nash,
     /// P_mm: a*_i = argmax_{a_i} min_{a_-i} Q^i(a_i, a_-i).
     Maximin,
+}
+
+/// Which key ranks tied candidates (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TieBreak {
+    /// A fresh uniform draw at every state (acting) and every batch sample (targets).
+    PerStep,
+    /// One random priority order of the joint actions per run seed. Where a stage game has
+    /// two symmetric equilibria at every state of a path (one arm lifts, either arm), a fresh
+    /// draw per step switches between them step by step; the fixed order follows one.
+    PerRun,
+}
+
+impl TieBreak {
+    /// The key of the draw when acting at (episode, step).
+    pub fn acting_key(self, seed: u64, episode: u64, step: u64) -> DrawKey {
+        match self {
+            TieBreak::PerStep => DrawKey::acting(seed, episode, step),
+            TieBreak::PerRun => DrawKey::per_run(seed),
+        }
+    }
+    /// The key of the draw for sample `sample` of training batch `update`.
+    pub fn training_key(self, seed: u64, update: u64, sample: u64) -> DrawKey {
+        match self {
+            TieBreak::PerStep => DrawKey::training(seed, update, sample),
+            TieBreak::PerRun => DrawKey::per_run(seed),
+        }
+    }
 }
 
 impl Operator {
@@ -98,13 +129,13 @@ pub fn select(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey, nash
 }
 
 /// Batched form for training targets: `q[i]` is agent i's [batch, |A|] row-major table; sample
-/// b uses `key.with_sample(b)`. Returns one joint action per sample.
+/// b uses the draw key `key_of(b)`. Returns one joint action per sample.
 pub fn select_batch(
     op: Operator,
     space: &JointSpace,
     q: &[&[f32]],
     batch: usize,
-    key: DrawKey,
+    key_of: impl Fn(u64) -> DrawKey,
     nash_tolerance: f32,
 ) -> Vec<Outcome> {
     let m = space.len();
@@ -113,16 +144,19 @@ pub fn select_batch(
         .map(|b| {
             rows.clear();
             rows.extend(q.iter().map(|t| &t[b * m..(b + 1) * m]));
-            select(op, space, &rows, key.with_sample(b as u64), nash_tolerance)
+            select(op, space, &rows, key_of(b as u64), nash_tolerance)
         })
         .collect()
 }
 
-/// Uniform pick among `candidates` (ascending) with the shared tie-break draw.
+/// The candidate of highest shared priority; `sub` separates the draws of one selection.
 fn pick(candidates: &[usize], key: DrawKey, sub: u64) -> usize {
     match candidates {
         [only] => *only,
-        _ => candidates[key.below(Purpose::TieBreak, sub, candidates.len())],
+        _ => *candidates
+            .iter()
+            .max_by_key(|&&j| key.u64(Purpose::TieBreak, (sub << 32) | j as u64))
+            .expect("a selection has at least one candidate"),
     }
 }
 

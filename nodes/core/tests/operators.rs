@@ -3,7 +3,7 @@
 use proptest::prelude::*;
 use qvec_core::draw::DrawKey;
 use qvec_core::games::{StageGame, TableParams};
-use qvec_core::operators::{max_regret, pure_equilibria, select, Operator, OutcomeKind};
+use qvec_core::operators::{max_regret, pure_equilibria, select, Operator, OutcomeKind, TieBreak};
 use qvec_core::JointSpace;
 
 const STAY: usize = 0;
@@ -59,6 +59,28 @@ fn prisoners_dilemma() {
     assert_eq!(pick(&g, Operator::Maximin, DrawKey::acting(0, 0, 0)).0, defect);
     // Each player's best cell is the other cooperating while it defects: Max plays (defect, defect).
     assert_eq!(pick(&g, Operator::Max, DrawKey::acting(0, 0, 0)).0, defect);
+}
+
+#[test]
+fn per_run_tie_break_follows_one_equilibrium_per_seed() {
+    let g = StageGame::table("t1", &TableParams { p1: 7.0, p2: 10.0, delta: 0.0, costs: [-5.0, -5.0] });
+    let nash = |key: DrawKey| pick(&g, Operator::Nash, key).0;
+    let mut per_seed = std::collections::BTreeSet::new();
+    for seed in 0..40 {
+        let first = nash(TieBreak::PerRun.acting_key(seed, 0, 0));
+        per_seed.insert(first.clone());
+        let mut per_step = std::collections::BTreeSet::new();
+        for (episode, step) in [(0, 1), (3, 17), (99, 99), (1000, 0)] {
+            assert_eq!(nash(TieBreak::PerRun.acting_key(seed, episode, step)), first, "seed {seed}");
+            assert_eq!(nash(TieBreak::PerRun.training_key(seed, episode, step)), first, "seed {seed}");
+        }
+        for step in 0..40 {
+            per_step.insert(nash(TieBreak::PerStep.acting_key(seed, 0, step)));
+        }
+        assert_eq!(per_step.len(), 2, "per-step draws reach both equilibria (seed {seed})");
+    }
+    // Across seeds the convention is still a fair draw: both equilibria occur.
+    assert_eq!(per_seed, [vec![STAY, LIFT], vec![LIFT, STAY]].into());
 }
 
 #[test]
@@ -192,7 +214,7 @@ proptest! {
         let q: Vec<&[f32]> = stacked.iter().map(|t| t.as_slice()).collect();
         let key = DrawKey::training(seed, 9, 0);
         for op in Operator::ALL {
-            let outs = qvec_core::operators::select_batch(op, &space, &q, batch, key, 0.0);
+            let outs = qvec_core::operators::select_batch(op, &space, &q, batch, |b| key.with_sample(b), 0.0);
             for (b, o) in outs.iter().enumerate() {
                 let m = space.len();
                 let rows: Vec<&[f32]> = q.iter().map(|t| &t[b * m..(b + 1) * m]).collect();
