@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 /// at every state the agents visit, not only over whole episodes. Two arms raise the centre
 /// about twice as far in a step as one, so any unsaturated height term gives p2 ~ 2 p1; the
 /// per-step saturation pays the second arm's step much less than the first (measured p1 ~ 9,
-/// p2 - p1 ~ 2 along the path). The height cap (7 cm, below the 9 cm one arm reaches at its soft
+/// p2 - p1 ~ 2 along the path). The height cap (8 cm, below the 9.1 cm one arm reaches at its soft
 /// limit) ends the gain once the pot is up, so a lone arm that has done its part never makes
 /// the other arm's lift worth its cost. Measurements: docs/scene.md, docs/reward-design.md.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -52,9 +52,9 @@ impl Default for RewardWeights {
             height_of: HeightOf::Centre,
             // 5600 per metre of centre rise: one arm's step (~2.2 mm, saturated to ~1.6 mm)
             // earns ~9, against the cost of 5.
-            height: 392.0,
+            height: 448.0,
             height_temperature: 0.005,
-            height_cap: 0.07,
+            height_cap: 0.08,
             rise_per_step: 0.002,
             // One arm's step tilts the pot ~0.7 deg: ~0.3, small against the margins above.
             angle: 25.0,

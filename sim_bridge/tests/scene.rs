@@ -109,7 +109,7 @@ fn one_step_games_along_the_path_are_the_papers_tables() {
     }
     // Once a lone left arm has raised the centre past the height cap, the right arm's lift is
     // not worth its cost in either case: a lone lifter is not followed.
-    let (g, _) = step_game(&mut env, &lead_in("l32").unwrap()).unwrap();
+    let (g, _) = step_game(&mut env, &lead_in("l34").unwrap()).unwrap();
     assert!(g.cells[0].final_height > SceneConfig::default().weights.height_cap, "{}", g.render());
     assert_picks(&g, [false, false], &[[false, false]], [false, false]);
     let g2 = g.with_costs(case2).unwrap();
