@@ -3,8 +3,9 @@
 #
 #   libtorch 2.13.0 for `tch` 0.26        <- PyPI wheel torch==2.13.0 (torch/lib, torch/include)
 #   libmujoco 3.17.0 for `mujoco-rs` 7.0  <- PyPI wheel mujoco==3.17.0 (mujoco/libmujoco.so.3.17.0)
+#   jq (reproduce.sh's JSON tool)          <- Debian package, only where it is missing
 #
-# Everything goes under .deps/ (git-ignored). .cargo/config.toml points LIBTORCH and
+# The libraries go under .deps/ (git-ignored). .cargo/config.toml points LIBTORCH and
 # MUJOCO_DYNAMIC_LINK_DIR there and bakes an rpath into every binary, so nothing has to be
 # exported by the user. A stamp file makes a second run take well under a second.
 set -euo pipefail
@@ -14,6 +15,19 @@ py="$deps/py"
 torch_version=2.13.0
 mujoco_version=3.17.0
 stamp="$deps/.installed-torch-$torch_version-mujoco-$mujoco_version"
+
+# jq: reproduce.sh reads and writes its per-run results with it (Debian package `jq`).
+if ! command -v jq >/dev/null; then
+  if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null; then
+    echo "setup.sh: installing jq (apt-get)" >&2
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq jq >/dev/null 2>&1 ||
+      { apt-get update -qq >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq jq >/dev/null; } ||
+      { echo "setup.sh: apt-get could not install jq; install it by hand (needed by reproduce.sh)" >&2; exit 1; }
+  else
+    echo "setup.sh: jq is missing and this user cannot apt-get it; install jq (needed by reproduce.sh)" >&2
+    exit 1
+  fi
+fi
 
 if [[ -f "$stamp" && -f "$py/torch/lib/libtorch_cpu.so" && -e "$deps/mujoco/libmujoco.so" ]]; then
   exit 0

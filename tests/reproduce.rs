@@ -42,10 +42,7 @@ impl Drop for Cleanup {
 
 #[test]
 fn reproduce_one_cell_then_resume() {
-    if Command::new("jq").arg("--version").output().is_err() {
-        eprintln!("skipped: jq is not installed (reproduce.sh needs it)");
-        return;
-    }
+    // Not skipped without jq: setup.sh (called by reproduce.sh and test.sh) installs it.
     let tag = format!("smoke{}", std::process::id());
     let _cleanup = Cleanup(tag.clone());
     let out = tempfile::tempdir().unwrap();
