@@ -23,6 +23,9 @@ struct Args {
     #[arg(long = "set")]
     sets: Vec<String>,
     /// Scene config overrides as TOML lines, e.g. 'weights.height = 30' (dotted keys).
+    /// Print each agent's Q table at these steps of the greedy episode (repeatable).
+    #[arg(long = "show-q")]
+    show_q: Vec<usize>,
     #[arg(long = "scene")]
     scene: Vec<String>,
 }
@@ -62,5 +65,22 @@ fn main() -> anyhow::Result<()> {
     let space = runner.agents[0].space().clone();
     let acts: Vec<String> = log.joints.iter().map(|&j| format!("{:?}", space.decode(j))).collect();
     println!("GREEDY joints: {}", acts.join(" "));
+    // Each agent's learned one-step game (rows: left action, columns: right action) at states
+    // of the greedy path: what its operator choice rests on.
+    if !args.show_q.is_empty() {
+        use qvec_core::env::Environment;
+        let mut state = runner.env.reset(1_000_000)?;
+        for (t, &j) in log.joints.iter().enumerate() {
+            if args.show_q.contains(&t) {
+                for (i, a) in runner.agents.iter().enumerate() {
+                    let q = a.q_values(&state);
+                    let n = (q.len() as f64).sqrt() as usize;
+                    let rows: Vec<String> = q.chunks(n).map(|r| r.iter().map(|v| format!("{v:7.2}")).collect::<Vec<_>>().join(" ")).collect();
+                    println!("Q step {t} agent {i}: [{}]", rows.join(" | "));
+                }
+            }
+            state = runner.env.step(&space.decode(j))?.state;
+        }
+    }
     Ok(())
 }

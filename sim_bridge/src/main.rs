@@ -35,6 +35,10 @@ enum Cmd {
         /// arms lift 10 steps, `l4` the left alone 4, `r4` the right alone, joined by commas.
         #[arg(long = "at", value_name = "LEAD_IN")]
         at: Vec<String>,
+        /// TOML patch of the scene configuration (repeatable), e.g.
+        /// `--scene 'weights = { height = 800.0 }'`: the game under a reward being tuned.
+        #[arg(long = "scene", value_name = "TOML")]
+        scene: Vec<String>,
     },
     /// Control steps/s of the environment vs raw mj_step/s x substeps, single thread.
     Bench {
@@ -190,10 +194,13 @@ fn main() -> Result<()> {
                 }
             }
         }
-        Cmd::Probe { costs, preset, seeds, after_left, at } => {
+        Cmd::Probe { costs, preset, seeds, after_left, at, scene } => {
             let mut cfg = SceneConfig::preset(&preset)?;
             if let Some(c) = costs {
                 cfg = cfg.with_costs(qvec_sim::config::parse_costs(&c)?);
+            }
+            if !scene.is_empty() {
+                cfg = cfg.patched(&scene)?;
             }
             let t = Instant::now();
             if !at.is_empty() {

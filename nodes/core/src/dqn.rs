@@ -4,7 +4,7 @@
 //! Adam state. Per environment step (the paper's steps 1-7):
 //!
 //! 1. every agent computes q^i = Q^i_phi(s_t, .)                      [`Agent::q_values`]
-//! 2. from all agents' q: a* = P{q}; epsilon-greedy with a shared draw [`Agent::decide`]
+//! 2. from all agents' q: a* = P{q}; epsilon-greedy with shared draws   [`Agent::decide`]
 //! 3. the environment applies the joint action
 //! 4. (s_t, a_t, r^i, s_{t+1}) -> B                                   [`Agent::observe`]
 //! 5. a batch with the same indices in every agent                     [`Agent::next_update`]
@@ -31,6 +31,20 @@ pub enum Loss {
     Mse,
     /// Huber (smooth L1) with threshold `huber_delta`, as in DQN practice.
     Huber,
+}
+
+/// What an exploring step randomises (the paper: "with a probability of epsilon, select a
+/// random action").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Exploration {
+    /// One epsilon test per step; an exploring step takes a uniform random joint action.
+    Joint,
+    /// One epsilon test per agent: each agent's component is its own uniform random action with
+    /// probability epsilon, else its component of a*. One agent deviating while the others act
+    /// greedily is then ~|A^i| times as frequent as under `Joint`: these are the cells Maximin
+    /// and Nash rank (what the others could do against my greedy action).
+    PerAgent,
 }
 
 /// Every hyper-parameter of a run, with defaults for the two-arm task.
@@ -70,6 +84,7 @@ pub struct Config {
     pub epsilon_start: f64,
     pub epsilon_end: f64,
     pub epsilon_decay_steps: u64,
+    pub exploration: Exploration,
     /// Hidden layer widths of each Q-network.
     pub hidden: Vec<usize>,
     pub head: Head,
@@ -97,6 +112,7 @@ impl Default for Config {
             epsilon_start: 1.0,
             epsilon_end: 0.05,
             epsilon_decay_steps: 5_000,
+            exploration: Exploration::Joint,
             hidden: vec![128, 128],
             head: Head::Dueling,
         }
@@ -438,14 +454,30 @@ impl Agent {
         select(self.cfg.operator, &self.space, &tables, key, self.cfg.nash_tolerance)
     }
 
-    /// Step 2: a* = P{q}, then epsilon-greedy. Both draws are shared, so every agent that
-    /// holds the same Q-vector decides the same joint action.
+    /// Step 2: a* = P{q}, then epsilon-greedy. All draws are shared (keyed by seed, episode,
+    /// step and, per agent, the agent's index), so every agent that holds the same Q-vector
+    /// decides the same joint action.
     pub fn decide(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Decision {
         let key = DrawKey::acting(self.cfg.seed, episode, step);
         let outcome = self.greedy(all_q, episode, step);
         let epsilon = self.cfg.epsilon(self.counters.env_steps);
-        let explored = key.unit(Purpose::Explore, 0) < epsilon;
-        let joint = if explored { key.below(Purpose::RandomAction, 0, self.space.len()) } else { outcome.joint };
+        let (joint, explored) = match self.cfg.exploration {
+            Exploration::Joint => {
+                let explored = key.unit(Purpose::Explore, 0) < epsilon;
+                (if explored { key.below(Purpose::RandomAction, 0, self.space.len()) } else { outcome.joint }, explored)
+            }
+            Exploration::PerAgent => {
+                let mut actions = self.space.decode(outcome.joint);
+                let mut explored = false;
+                for (i, a) in actions.iter_mut().enumerate() {
+                    if key.unit(Purpose::Explore, i as u64) < epsilon {
+                        *a = key.below(Purpose::RandomAction, i as u64, self.space.sizes()[i]);
+                        explored = true;
+                    }
+                }
+                (self.space.encode(&actions).expect("components are in range"), explored)
+            }
+        };
         Decision { joint, actions: self.space.decode(joint), explored, outcome, epsilon }
     }
 

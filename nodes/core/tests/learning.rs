@@ -141,3 +141,46 @@ fn config_overrides_name_the_bad_value() {
     let round = Config::from_toml_str(&c.to_toml_string()).unwrap();
     assert_eq!(round, c);
 }
+
+#[test]
+fn per_agent_exploration_deviates_each_component_on_its_own() {
+    use qvec_core::Exploration;
+    let game = MatrixGame::preset("table1").unwrap();
+    let stage = StageGame::preset("table1").unwrap();
+    let q: Vec<Vec<f32>> = stage.tables().iter().map(|t| t.to_vec()).collect();
+    let steps = 20_000u64;
+    // Share of steps where (only agent 0, only agent 1, both) differ from a* = P{q}.
+    let shares = |exploration: Exploration| {
+        let mut cfg = mock_config(Operator::Maximin, 7);
+        cfg.set_pair("epsilon_end=0.3").unwrap();
+        cfg.set_pair("epsilon_decay_steps=0").unwrap();
+        cfg.exploration = exploration;
+        let agents: Vec<Agent> = (0..2).map(|i| Agent::new(i, game.spec(), &cfg).unwrap()).collect();
+        let mut counts = [0u64; 3];
+        for step in 0..steps {
+            let d: Vec<_> = agents.iter().map(|a| a.decide(&q, 0, step)).collect();
+            assert_eq!(d[0].joint, d[1].joint, "agents disagree at step {step}");
+            let greedy = agents[0].space().decode(d[0].outcome.joint);
+            let off: Vec<bool> = d[0].actions.iter().zip(&greedy).map(|(a, g)| a != g).collect();
+            assert!(d[0].explored || !off.contains(&true), "a deviation without exploring at step {step}");
+            match (off[0], off[1]) {
+                (true, false) => counts[0] += 1,
+                (false, true) => counts[1] += 1,
+                (true, true) => counts[2] += 1,
+                _ => {}
+            }
+        }
+        counts.map(|c| c as f64 / steps as f64)
+    };
+    // Per agent: each component is random (half the time another action) with p = 0.3, so one
+    // agent alone deviates in 0.15 x 0.85 of the steps and both in 0.15^2.
+    let per_agent = shares(Exploration::PerAgent);
+    for (i, want) in [(0, 0.1275), (1, 0.1275), (2, 0.0225)] {
+        assert!((per_agent[i] - want).abs() < 0.012, "per_agent shares {per_agent:?}, expected ~{want} at {i}");
+    }
+    // Joint: one random joint action of 4 in 0.3 of the steps: 0.075 each.
+    let joint = shares(Exploration::Joint);
+    for (i, want) in [(0, 0.075), (1, 0.075), (2, 0.075)] {
+        assert!((joint[i] - want).abs() < 0.012, "joint shares {joint:?}, expected ~{want} at {i}");
+    }
+}
