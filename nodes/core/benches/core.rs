@@ -57,7 +57,7 @@ fn main() {
                 let mut update = 0;
                 let t = time_per_call(budget, || {
                     update += 1;
-                    black_box(select_batch(op, &space, &q, batch, |b| DrawKey::training(1, update, b), 0.0));
+                    black_box(select_batch(op, &space, &q, batch, |b| DrawKey::training(1, update, b), 0.0, None));
                 });
                 if sizes.len() == 2 && batch == 64 {
                     op_time_64.insert(op, t);

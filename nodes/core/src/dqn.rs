@@ -19,7 +19,7 @@
 use crate::draw::{derive_seed, DrawKey, Purpose};
 use crate::env::EnvSpec;
 use crate::net::{tensor_to_vec, Head, NetShape, QNet};
-use crate::operators::{select, select_batch, Operator, Outcome, OutcomeKind, TieBreak};
+use crate::operators::{select_batch, select_led, Operator, Outcome, OutcomeKind, TieBreak};
 use crate::space::JointSpace;
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Reduction, Tensor};
@@ -451,7 +451,8 @@ impl Agent {
     pub fn greedy(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Outcome {
         let tables: Vec<&[f32]> = all_q.iter().map(|q| q.as_slice()).collect();
         let key = self.cfg.tie_break.acting_key(self.cfg.seed, episode, step);
-        select(self.cfg.operator, &self.space, &tables, key, self.cfg.nash_tolerance)
+        let leader = self.cfg.tie_break.leader(self.cfg.seed, self.space.n_agents());
+        select_led(self.cfg.operator, &self.space, &tables, key, self.cfg.nash_tolerance, leader)
     }
 
     /// Step 2: a* = P{q}, then epsilon-greedy. All draws are shared (keyed by seed, episode,
@@ -523,7 +524,8 @@ impl Agent {
         let tables: Vec<&[f32]> = all_q_next.iter().map(|q| q.as_slice()).collect();
         let (tie, seed, update) = (self.cfg.tie_break, self.cfg.seed, batch.update);
         let key_of = |sample| tie.training_key(seed, update, sample);
-        let outcomes = select_batch(self.cfg.operator, &self.space, &tables, b, key_of, self.cfg.nash_tolerance);
+        let leader = self.cfg.tie_break.leader(self.cfg.seed, self.space.n_agents());
+        let outcomes = select_batch(self.cfg.operator, &self.space, &tables, b, key_of, self.cfg.nash_tolerance, leader);
         let a_star: Vec<i64> = outcomes.iter().map(|o| o.joint as i64).collect();
 
         let idx = &batch.indices;

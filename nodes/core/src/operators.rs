@@ -10,7 +10,10 @@
 //! anything beyond the Q-values. With a key of (run seed, episode, step, sample)
 //! ([`TieBreak::PerStep`]) the pick is uniform and fresh at every state; with one key per run
 //! ([`TieBreak::PerRun`]) the priorities are one random order of the joint actions, a
-//! convention that picks the same equilibrium wherever the same ones compete.
+//! convention that picks the same equilibrium wherever the same ones compete. With
+//! [`TieBreak::Leader`] one agent drawn per run chooses among several pure equilibria by its
+//! own values before the order applies ([`select_led`]; the leader sees only the Q-vector every
+//! agent holds, so the choice stays shared).
 //! Values are compared exactly (no epsilon) for Max and Maximin; Nash takes a tolerance.
 //!
 //! **No pure equilibrium** (matching pennies): P_nash falls back to the joint action of least
@@ -47,6 +50,14 @@ pub enum TieBreak {
     /// two symmetric equilibria at every state of a path (one arm lifts, either arm), a fresh
     /// draw per step switches between them step by step; the fixed order follows one.
     PerRun,
+    /// As `PerRun`, and where a state has several pure equilibria, one agent drawn from the run
+    /// seed (the leader) picks the one it values most; the per-run order breaks what is left.
+    /// With several actions per arm, one equilibrium "the left arm lifts" is several joint
+    /// actions (the elbow variants) and which variant the learned Q-values make an equilibrium
+    /// changes from state to state, so a fixed order of joint actions alone switched between
+    /// "left lifts" and "right lifts" along a path. The leader's values tell the two apart by
+    /// the cost of a lift, far above the noise between variants.
+    Leader,
 }
 
 impl TieBreak {
@@ -54,17 +65,24 @@ impl TieBreak {
     pub fn acting_key(self, seed: u64, episode: u64, step: u64) -> DrawKey {
         match self {
             TieBreak::PerStep => DrawKey::acting(seed, episode, step),
-            TieBreak::PerRun => DrawKey::per_run(seed),
+            TieBreak::PerRun | TieBreak::Leader => DrawKey::per_run(seed),
         }
+    }
+    /// The agent whose values choose among equilibria (`Leader`), drawn from the run seed.
+    pub fn leader(self, seed: u64, n_agents: usize) -> Option<usize> {
+        (self == TieBreak::Leader).then(|| DrawKey::per_run(seed).below(Purpose::TieBreak, LEADER_SUB, n_agents))
     }
     /// The key of the draw for sample `sample` of training batch `update`.
     pub fn training_key(self, seed: u64, update: u64, sample: u64) -> DrawKey {
         match self {
             TieBreak::PerStep => DrawKey::training(seed, update, sample),
-            TieBreak::PerRun => DrawKey::per_run(seed),
+            TieBreak::PerRun | TieBreak::Leader => DrawKey::per_run(seed),
         }
     }
 }
+
+/// `sub` of the leader draw, apart from the per-agent tie-break subs (agent indices).
+const LEADER_SUB: u64 = u32::MAX as u64;
 
 impl Operator {
     pub const ALL: [Operator; 3] = [Operator::Max, Operator::Nash, Operator::Maximin];
@@ -119,11 +137,23 @@ pub struct Outcome {
 
 /// a* = P{q} for one state. `q[i]` is agent i's table over all joint actions.
 pub fn select(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey, nash_tolerance: f32) -> Outcome {
+    select_led(op, space, q, key, nash_tolerance, None)
+}
+
+/// [`select`] where `leader` (see [`TieBreak::Leader`]) chooses among several pure equilibria.
+pub fn select_led(
+    op: Operator,
+    space: &JointSpace,
+    q: &[&[f32]],
+    key: DrawKey,
+    nash_tolerance: f32,
+    leader: Option<usize>,
+) -> Outcome {
     debug_assert_eq!(q.len(), space.n_agents());
     debug_assert!(q.iter().all(|t| t.len() == space.len()));
     match op {
         Operator::Max => select_max(space, q, key),
-        Operator::Nash => select_nash(space, q, key, nash_tolerance),
+        Operator::Nash => select_nash(space, q, key, nash_tolerance, leader),
         Operator::Maximin => select_maximin(space, q, key),
     }
 }
@@ -137,6 +167,7 @@ pub fn select_batch(
     batch: usize,
     key_of: impl Fn(u64) -> DrawKey,
     nash_tolerance: f32,
+    leader: Option<usize>,
 ) -> Vec<Outcome> {
     let m = space.len();
     let mut rows: Vec<&[f32]> = Vec::with_capacity(q.len());
@@ -144,7 +175,7 @@ pub fn select_batch(
         .map(|b| {
             rows.clear();
             rows.extend(q.iter().map(|t| &t[b * m..(b + 1) * m]));
-            select(op, space, &rows, key_of(b as u64), nash_tolerance)
+            select_led(op, space, &rows, key_of(b as u64), nash_tolerance, leader)
         })
         .collect()
 }
@@ -231,12 +262,21 @@ pub fn max_regret(space: &JointSpace, q: &[&[f32]]) -> Vec<f32> {
     regret
 }
 
-fn select_nash(space: &JointSpace, q: &[&[f32]], key: DrawKey, tolerance: f32) -> Outcome {
+fn select_nash(space: &JointSpace, q: &[&[f32]], key: DrawKey, tolerance: f32, leader: Option<usize>) -> Outcome {
     let regret = max_regret(space, q);
     let equilibria = within(&regret, tolerance);
     if !equilibria.is_empty() {
         let kind = if equilibria.len() > 1 { OutcomeKind::Tie } else { OutcomeKind::Unique };
-        return Outcome { joint: pick(&equilibria, key, 0), kind, candidates: equilibria.len() };
+        let mut led = Vec::new();
+        let chosen = match leader {
+            Some(l) if equilibria.len() > 1 => {
+                argmax_all(equilibria.iter().map(|&j| q[l][j]), &mut led);
+                led.iter_mut().for_each(|k| *k = equilibria[*k]);
+                &led
+            }
+            _ => &equilibria,
+        };
+        return Outcome { joint: pick(chosen, key, 0), kind, candidates: equilibria.len() };
     }
     let mut least = Vec::new();
     argmax_all(regret.iter().map(|r| -r), &mut least);

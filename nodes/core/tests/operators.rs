@@ -1,9 +1,9 @@
 //! Operators on hand-checked games and, by property tests, against brute force.
 
 use proptest::prelude::*;
-use qvec_core::draw::DrawKey;
+use qvec_core::draw::{DrawKey, Purpose};
 use qvec_core::games::{StageGame, TableParams};
-use qvec_core::operators::{max_regret, pure_equilibria, select, Operator, OutcomeKind, TieBreak};
+use qvec_core::operators::{max_regret, pure_equilibria, select, select_led, Operator, OutcomeKind, TieBreak};
 use qvec_core::JointSpace;
 
 const STAY: usize = 0;
@@ -81,6 +81,65 @@ fn per_run_tie_break_follows_one_equilibrium_per_seed() {
     }
     // Across seeds the convention is still a fair draw: both equilibria occur.
     assert_eq!(per_seed, [vec![STAY, LIFT], vec![LIFT, STAY]].into());
+}
+
+/// Table I with two variants of each action (0, 1 stay; 2, 3 lift), as the arms' elbow makes
+/// them, and small state-dependent noise on every cell, as learned Q-values have.
+fn noisy_variant_game(state: u64) -> StageGame {
+    let (p1, p2, c) = (7.0f32, 10.0f32, -5.0f32);
+    let rows: Vec<[f32; 2]> = (0..16usize)
+        .map(|j| {
+            let lifts = [j / 4 >= 2, j % 4 >= 2];
+            let pay = |i: usize| match (lifts[i], lifts[1 - i]) {
+                (false, false) => 0.0,
+                (true, false) => p1 + c,
+                (false, true) => p1,
+                (true, true) => p2 + c,
+            };
+            let noise = |i: usize| 0.6 * (DrawKey::acting(1000 + state, 0, 0).unit(Purpose::Init, (i * 16 + j) as u64) as f32 - 0.5);
+            [pay(0) + noise(0), pay(1) + noise(1)]
+        })
+        .collect();
+    StageGame::from_rows("variants", &[4, 4], &rows).unwrap()
+}
+
+#[test]
+fn leader_tie_break_keeps_one_equilibrium_across_noisy_variants() {
+    // Which arm lifts (0 left, 1 right) in joint action j.
+    let class = |g: &StageGame, j: usize| {
+        let a = g.space.decode(j);
+        assert_ne!(a[0] >= 2, a[1] >= 2, "an equilibrium has one arm lifting: {a:?}");
+        usize::from(a[1] >= 2)
+    };
+    let lifter = |g: &StageGame, tb: TieBreak, seed: u64| {
+        let o = select_led(Operator::Nash, &g.space, &g.tables(), tb.acting_key(seed, 0, 0), 0.0, tb.leader(seed, 2));
+        class(g, o.joint)
+    };
+    // The states where both classes have an equilibrium (noise can leave one class without).
+    let games: Vec<StageGame> = (0..80)
+        .map(noisy_variant_game)
+        .filter(|g| {
+            let classes: std::collections::BTreeSet<usize> =
+                pure_equilibria(&g.space, &g.tables(), 0.0).into_iter().map(|j| class(g, j)).collect();
+            classes.len() == 2
+        })
+        .collect();
+    assert!(games.len() >= 20, "only {} of 80 states have both equilibria", games.len());
+    let mut leaders = std::collections::BTreeSet::new();
+    let mut per_run_switches = 0;
+    for seed in 0..40 {
+        let leader = TieBreak::Leader.leader(seed, 2).unwrap();
+        leaders.insert(leader);
+        for g in &games {
+            // The leader takes the equilibrium it values most: the other arm lifts.
+            assert_eq!(lifter(g, TieBreak::Leader, seed), 1 - leader, "seed {seed}");
+        }
+        let classes: std::collections::BTreeSet<usize> = games.iter().map(|g| lifter(g, TieBreak::PerRun, seed)).collect();
+        per_run_switches += usize::from(classes.len() > 1);
+    }
+    assert_eq!(leaders.len(), 2, "both agents lead in some runs");
+    // Why Leader exists: one fixed order of the 16 joint actions follows the noisy variants.
+    assert!(per_run_switches > 0, "per_run never switched equilibrium class");
 }
 
 #[test]
@@ -214,7 +273,7 @@ proptest! {
         let q: Vec<&[f32]> = stacked.iter().map(|t| t.as_slice()).collect();
         let key = DrawKey::training(seed, 9, 0);
         for op in Operator::ALL {
-            let outs = qvec_core::operators::select_batch(op, &space, &q, batch, |b| key.with_sample(b), 0.0);
+            let outs = qvec_core::operators::select_batch(op, &space, &q, batch, |b| key.with_sample(b), 0.0, None);
             for (b, o) in outs.iter().enumerate() {
                 let m = space.len();
                 let rows: Vec<&[f32]> = q.iter().map(|t| &t[b * m..(b + 1) * m]).collect();
