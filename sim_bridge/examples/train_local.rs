@@ -22,10 +22,10 @@ struct Args {
     /// Core config overrides key=value.
     #[arg(long = "set")]
     sets: Vec<String>,
-    /// Scene config overrides as TOML lines, e.g. 'weights.height = 30' (dotted keys).
     /// Print each agent's Q table at these steps of the greedy episode (repeatable).
     #[arg(long = "show-q")]
     show_q: Vec<usize>,
+    /// Scene config overrides as TOML lines, e.g. 'weights.height = 30' (dotted keys).
     #[arg(long = "scene")]
     scene: Vec<String>,
 }
@@ -74,8 +74,8 @@ fn main() -> anyhow::Result<()> {
             if args.show_q.contains(&t) {
                 for (i, a) in runner.agents.iter().enumerate() {
                     let q = a.q_values(&state);
-                    let n = (q.len() as f64).sqrt() as usize;
-                    let rows: Vec<String> = q.chunks(n).map(|r| r.iter().map(|v| format!("{v:7.2}")).collect::<Vec<_>>().join(" ")).collect();
+                    let rows: Vec<String> = q
+                        .chunks(space.stride(0)).map(|r| r.iter().map(|v| format!("{v:7.2}")).collect::<Vec<_>>().join(" ")).collect();
                     println!("Q step {t} agent {i}: [{}]", rows.join(" | "));
                 }
             }

@@ -57,8 +57,9 @@ pub struct Config {
     pub operator: Operator,
     /// P_nash accepts a profile if no agent gains more than this by deviating.
     pub nash_tolerance: f32,
-    /// How ties among optimal joint actions are drawn: a fresh draw per state (`per_step`) or
-    /// one random order per run (`per_run`); see [`crate::operators`].
+    /// How ties among optimal joint actions are drawn: a fresh draw per state (`per_step`),
+    /// one random order per run (`per_run`), or that order after a leader drawn per run has
+    /// chosen among several equilibria (`leader`); see [`TieBreak`].
     pub tie_break: TieBreak,
     /// Discount factor gamma.
     pub gamma: f64,
@@ -524,7 +525,7 @@ impl Agent {
         let tables: Vec<&[f32]> = all_q_next.iter().map(|q| q.as_slice()).collect();
         let (tie, seed, update) = (self.cfg.tie_break, self.cfg.seed, batch.update);
         let key_of = |sample| tie.training_key(seed, update, sample);
-        let leader = self.cfg.tie_break.leader(self.cfg.seed, self.space.n_agents());
+        let leader = tie.leader(seed, self.space.n_agents());
         let outcomes = select_batch(self.cfg.operator, &self.space, &tables, b, key_of, self.cfg.nash_tolerance, leader);
         let a_star: Vec<i64> = outcomes.iter().map(|o| o.joint as i64).collect();
 
