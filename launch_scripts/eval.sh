@@ -14,6 +14,7 @@ Usage: launch_scripts/eval.sh --name NAME [options]
   --checkpoint WHICH   last (default: the exit checkpoint) or an episode number (agent<i>-ep<N>)
   --episodes N         greedy episodes to play (default 5)
   --domain-id N        DDS domain (default $ROS_DOMAIN_ID, else 0)
+  --discovery RANGE    localhost (default) | subnet | off, as for train.sh
   --bag FILE           also record the evaluation episodes to FILE (.mcap)
   -h, --help           this help
 
@@ -24,13 +25,14 @@ line, also saved to runs/NAME/eval/behaviour.json.
 EOF
 }
 
-name="" which="last" episodes=5 domain="${ROS_DOMAIN_ID:-0}" bag=""
+name="" which="last" episodes=5 domain="${ROS_DOMAIN_ID:-0}" bag="" discovery_opt=""
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --name) name="$2"; shift 2 ;;
     --checkpoint) which="$2"; shift 2 ;;
     --episodes) episodes="$2"; shift 2 ;;
     --domain-id) domain="$2"; shift 2 ;;
+    --discovery) discovery_opt="$2"; shift 2 ;;
     --bag) bag="$2"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "eval.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
@@ -41,6 +43,8 @@ run_dir="$root/runs/$name"
 [[ -f "$run_dir/settings.env" ]] || { echo "eval.sh: $run_dir/settings.env not found; train with launch_scripts/train.sh first" >&2; exit 2; }
 # shellcheck disable=SC1091
 source "$run_dir/settings.env"
+# The evaluation is a run of its own: its discovery range is this call's, not the training's.
+discovery="$("$root/launch_scripts/discovery.sh" "$discovery_opt" eval.sh)" || exit 2
 
 ckpts=()
 for ((i = 0; i < agents; i++)); do
@@ -61,7 +65,7 @@ bin="$root/target/release"
 out="$run_dir/eval"
 rm -rf "$out"
 mkdir -p "$out/logs"
-common=(--domain-id "$domain" --run-id "$name-eval")
+common=(--domain-id "$domain" --discovery "$discovery" --run-id "$name-eval")
 pids=()
 on_signal() { for p in "${pids[@]+"${pids[@]}"}"; do kill -TERM "$p" 2>/dev/null || true; done; }
 trap on_signal INT TERM

@@ -32,6 +32,7 @@ Usage: launch_scripts/reproduce.sh [options]
                      (DIR/results/runs/NAME.json) go (default docs)
   --tag NAME         run-name prefix (default $TAG): runs/NAME-CELL-sSEED-eEPISODES
   --domain-base N    DDS domain of run slot 0 (default $DOMAIN_BASE; slot k: N + k)
+  --discovery RANGE  DDS discovery of every run: localhost (default; loopback only) | subnet | off
   --set KEY=VALUE    hyper-parameter override passed to train.sh (repeatable; part of the record)
   --redo             discard the selected runs' results and runs/ folders and train them again
   --report-only      only regenerate OUT/results.md from the markers
@@ -45,7 +46,7 @@ EOF
 }
 
 cells_arg="$CELLS" seeds_arg="$SEEDS" episodes="$EPISODES" eval_episodes="$EVAL_EPISODES"
-jobs="$(nproc)" out="$root/docs" tag="$TAG" domain_base="$DOMAIN_BASE" redo=0 report_only=0 quiet=0
+jobs="$(nproc)" out="$root/docs" tag="$TAG" domain_base="$DOMAIN_BASE" discovery="" redo=0 report_only=0 quiet=0
 sets=()
 cmdline="launch_scripts/reproduce.sh$(printf ' %q' "$@")"
 while [[ $# -gt 0 ]]; do
@@ -58,6 +59,7 @@ while [[ $# -gt 0 ]]; do
     --out) out="$2"; shift 2 ;;
     --tag) tag="$2"; shift 2 ;;
     --domain-base) domain_base="$2"; shift 2 ;;
+    --discovery) discovery="$2"; shift 2 ;;
     --set) sets+=("$2"); shift 2 ;;
     --redo) redo=1; shift ;;
     --report-only) report_only=1; shift ;;
@@ -72,6 +74,7 @@ for v in episodes eval_episodes jobs; do
   [[ "${!v}" =~ ^[0-9]+$ ]] && ((${!v} >= 1)) || die "--${v//_/-} ${!v}: expected a positive number"
 done
 [[ "$domain_base" =~ ^[0-9]+$ ]] || die "--domain-base $domain_base: expected a number"
+discovery="$("$root/launch_scripts/discovery.sh" "$discovery" reproduce.sh)" || exit 2
 [[ "$tag" =~ ^[A-Za-z0-9._]+$ ]] || die "--tag $tag: use letters, digits, . _"
 ((domain_base + jobs - 1 <= 232)) || die "--domain-base $domain_base + --jobs $jobs: DDS domains end at 232"
 IFS=, read -r -a cells <<< "$cells_arg"
@@ -114,7 +117,7 @@ run_one() { # cell seed slot
   local setargs=()
   for s in "${sets[@]+"${sets[@]}"}"; do setargs+=(--set "$s"); done
   local train=("$root/launch_scripts/train.sh" --costs "$(costs_of "$cell")" --operator "$(operator_of "$cell")"
-    --seed "$seed" --episodes "$episodes" --name "$name" --domain-id "$domain" --quiet "${setargs[@]+"${setargs[@]}"}")
+    --seed "$seed" --episodes "$episodes" --name "$name" --domain-id "$domain" --discovery "$discovery" --quiet "${setargs[@]+"${setargs[@]}"}")
   if [[ "$(rows "$run_dir/returns.csv")" -ge "$episodes" && -f "$run_dir/checkpoints/agent0-last.ckpt" && -f "$run_dir/checkpoints/agent1-last.ckpt" ]]; then
     echo "reproduce.sh: $name already trained ($episodes episodes)"
   else
@@ -136,7 +139,7 @@ run_one() { # cell seed slot
   # before the sim's STOP and stop with an error (a race between two topics in the nodes).
   local try
   for try in 1 2 3; do
-    step "$root/launch_scripts/eval.sh" --name "$name" --episodes "$eval_episodes" --domain-id "$domain" --bag "$root/bags/$name-eval.mcap" && break
+    step "$root/launch_scripts/eval.sh" --name "$name" --episodes "$eval_episodes" --domain-id "$domain" --discovery "$discovery" --bag "$root/bags/$name-eval.mcap" && break
     echo "reproduce.sh: $name: eval.sh failed (status $rc, try $try of 3)"
     ((try == 3)) && return 1
     sleep 2

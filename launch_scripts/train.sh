@@ -27,6 +27,9 @@ Learning:
 Run:
   --name NAME          run folder runs/NAME (default <game>-<operator>-s<seed>)
   --domain-id N        DDS domain (default $ROS_DOMAIN_ID, else 0)
+  --discovery RANGE    localhost (default: all DDS traffic stays on loopback) | subnet (every
+                       interface: runs across machines) | off; default from
+                       $ROS_AUTOMATIC_DISCOVERY_RANGE, or localhost with $ROS_LOCALHOST_ONLY=1
   --checkpoint-every N checkpoint every N episodes (default 10)
   --peer-timeout-ms N  per-step wait for a peer before stopping (default 10000)
   --resume             continue runs/NAME from its newest checkpoint common to all agents
@@ -42,7 +45,7 @@ EOF
 }
 
 mock="" costs="" horizon="" operator="nash" seed=0 episodes="" config="" name="" agents=2
-domain="${ROS_DOMAIN_ID:-0}" ckpt_every=10 peer_timeout=10000 resume=0 record=1 quiet=0
+domain="${ROS_DOMAIN_ID:-0}" discovery="" ckpt_every=10 peer_timeout=10000 resume=0 record=1 quiet=0
 sets=()
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -57,6 +60,7 @@ while [[ $# -gt 0 ]]; do
     --agents) agents="$2"; shift 2 ;;
     --name) name="$2"; shift 2 ;;
     --domain-id) domain="$2"; shift 2 ;;
+    --discovery) discovery="$2"; shift 2 ;;
     --checkpoint-every) ckpt_every="$2"; shift 2 ;;
     --peer-timeout-ms) peer_timeout="$2"; shift 2 ;;
     --resume) resume=1; shift ;;
@@ -69,6 +73,7 @@ done
 
 case "$operator" in max|nash|maximin) ;; *) echo "train.sh: --operator $operator: expected max, nash or maximin" >&2; exit 2 ;; esac
 [[ "$domain" =~ ^[0-9]+$ ]] || { echo "train.sh: domain id $domain is not a number" >&2; exit 2; }
+discovery="$("$root/launch_scripts/discovery.sh" "$discovery" train.sh)" || exit 2
 
 if [[ -n "$mock" ]]; then
   game_label="$(basename "${mock%.toml}")"
@@ -103,15 +108,15 @@ fi
 
 mkdir -p "$run_dir/logs" "$run_dir/checkpoints"
 run_id="$name"
-common=(--domain-id "$domain" --run-id "$run_id" --peer-timeout-ms "$peer_timeout")
+common=(--domain-id "$domain" --discovery "$discovery" --run-id "$run_id" --peer-timeout-ms "$peer_timeout")
 
 # Effective configuration, saved for eval.sh and the record.
 agent_cfg=(--config "$config" --operator "$operator" --seed "$seed")
 for s in "${sets[@]+"${sets[@]}"}"; do agent_cfg+=(--set "$s"); done
 cp "$config" "$run_dir/config.toml"
 {
-  printf 'mock=%q\ncosts=%q\nhorizon=%q\noperator=%q\nseed=%q\nagents=%q\nconfig=%q\n' \
-    "$mock" "$costs" "$horizon" "$operator" "$seed" "$agents" "$run_dir/config.toml"
+  printf 'mock=%q\ncosts=%q\nhorizon=%q\noperator=%q\nseed=%q\nagents=%q\nconfig=%q\ndiscovery=%q\n' \
+    "$mock" "$costs" "$horizon" "$operator" "$seed" "$agents" "$run_dir/config.toml" "$discovery"
   printf 'sets=(%s)\n' "$(for s in "${sets[@]+"${sets[@]}"}"; do printf '%q ' "$s"; done)"
 } > "$run_dir/settings.env"
 
@@ -196,7 +201,7 @@ for ((i = 0; i < agents; i++)); do
   [[ -n "$resume_ckpt" ]] && a+=(--resume "$run_dir/checkpoints/agent$i-ep$resume_ckpt.ckpt")
   launch "agent$i" "$bin/agent" "${a[@]}"
 done
-echo "train.sh: run $name on domain $domain: ${names[*]} (pids ${pids[*]}); logs in $run_dir/logs" >&2
+echo "train.sh: run $name on domain $domain (discovery $discovery): ${names[*]} (pids ${pids[*]}); logs in $run_dir/logs" >&2
 
 # Progress: one line per second from the CSVs.
 t0=$(date +%s)

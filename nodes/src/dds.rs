@@ -2,16 +2,18 @@
 //! all feed one inbox the node's (synchronous) main loop reads with timeouts.
 //!
 //! Facts this follows (see `../shared/notes/dds.md`): ros2-client reads no environment, so the
-//! domain comes from `--domain-id` or `ROS_DOMAIN_ID` here; topics are Reliable + KeepLast (a
+//! domain comes from `--domain-id` or `ROS_DOMAIN_ID` here, and the discovery range from
+//! [`crate::discovery`] (loopback only unless asked); topics are Reliable + KeepLast (a
 //! KeepAll writer stalls on a SIGKILLed reader); the node's spinner must run (it runs on the
 //! node's executor thread); dropping the node and context on exit tells peers at once.
 
+use crate::discovery::DdsSettings;
 use crate::Incoming;
 use futures::Future;
 use qvec_msgs::RosMessage;
 use ros2_client::{
     qos::{Durability, History, WhenFull},
-    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
 
 /// The first of two futures to finish.
@@ -167,11 +169,11 @@ impl<T: RosMessage> Inbound for Sub<T> {
 }
 
 impl DdsNode {
-    /// A node named `name` in `namespace` on `domain_id`.
-    pub fn new(domain_id: u16, namespace: &str, name: &str) -> anyhow::Result<Self> {
+    /// A node named `name` in `namespace`, on the domain and discovery range of `dds`.
+    pub fn new(dds: &DdsSettings, namespace: &str, name: &str) -> anyhow::Result<Self> {
         anyhow::ensure!(namespace.starts_with('/'), "namespace {namespace:?} must start with '/'");
-        let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
-            .map_err(|e| anyhow::anyhow!("cannot create DDS context on domain {domain_id}: {e:?}"))?;
+        let domain_id = dds.domain_id;
+        let context = dds.context(name)?;
         let node_name = NodeName::new(namespace, name)
             .map_err(|e| anyhow::anyhow!("bad node name {namespace:?}/{name:?}: {e:?}"))?;
         let mut node = context

@@ -1,6 +1,8 @@
 //! DDS nodes of qvec-arms: the wiring every node shares, and the agent and mock-sim programs.
 //!
 //! - [`dds`]: domain, namespace, topic names and QoS (defined once), the node and its inbox.
+//! - [`discovery`]: the discovery range by ROS 2's rules (loopback by default) and the one place
+//!   every DDS participant is built.
 //! - [`protocol`]: message validation, counters, the Q-value store and its ordering.
 //! - [`session`]: a node of a run: status/heartbeats, peers, shutdown on SIGINT/SIGTERM, and the
 //!   "gather every agent's Q-values for (run, episode, step, round)" wait with its timeout.
@@ -12,6 +14,7 @@ pub mod agent;
 pub mod bag;
 pub mod config_args;
 pub mod dds;
+pub mod discovery;
 pub mod plot;
 pub mod protocol;
 pub mod session;

@@ -1,7 +1,7 @@
 //! A node taking part in one run: its DDS node, status and heartbeats, what it knows of its
 //! peers, the counters of ignored messages, and clean shutdown on SIGINT/SIGTERM.
 
-use crate::dds::{resolve_domain_id, DdsNode, Topic, DEFAULT_NAMESPACE};
+use crate::dds::{DdsNode, Topic, DEFAULT_NAMESPACE};
 use crate::protocol::{Counters, Filed, QKey, QStore};
 use crate::Incoming;
 use qvec_msgs::{Header, NodeStatus, QValues};
@@ -14,9 +14,8 @@ use std::time::{Duration, Instant};
 /// Options every node of a run takes.
 #[derive(Clone, Debug, clap::Args)]
 pub struct RunArgs {
-    /// DDS domain id (default: $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    pub domain_id: Option<u16>,
+    #[command(flatten)]
+    pub dds: crate::discovery::DdsArgs,
     /// ROS 2 namespace of the run's topics.
     #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
@@ -92,8 +91,9 @@ pub struct Session {
 impl Session {
     pub fn new(args: RunArgs, role: &str, agent_id: i32, node_name: &str) -> anyhow::Result<Self> {
         let shutdown = shutdown_flag();
-        let domain = resolve_domain_id(args.domain_id)?;
-        let mut dds = DdsNode::new(domain, &args.namespace, node_name)?;
+        let settings = args.dds.resolve()?;
+        let domain = settings.domain_id;
+        let mut dds = DdsNode::new(&settings, &args.namespace, node_name)?;
         let status_pub = dds.publisher::<NodeStatus>(Topic::NodeStatus)?;
         dds.subscribe::<NodeStatus>(Topic::NodeStatus, Incoming::Status)?;
         let status = NodeStatus {

@@ -9,8 +9,9 @@ use std::time::{Duration, Instant};
 
 #[derive(Parser)]
 struct Args {
-    #[arg(long)]
-    domain_id: u16,
+    /// Domain and discovery range, as every node takes them.
+    #[command(flatten)]
+    dds: qvec_nodes::discovery::DdsArgs,
     #[arg(long, default_value = "/qvec")]
     namespace: String,
     #[arg(long)]
@@ -24,7 +25,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    let mut node = DdsNode::new(a.domain_id, &a.namespace, "rogue_peer")?;
+    let mut node = DdsNode::new(&a.dds.resolve()?, &a.namespace, "rogue_peer")?;
     let q_pub = node.publisher::<QValues>(Topic::QValues)?;
     node.subscribe::<qvec_msgs::SimState>(Topic::SimState, Incoming::Sim)?;
     let end = Instant::now() + Duration::from_secs(a.seconds);

@@ -21,9 +21,8 @@ use std::time::{Duration, Instant};
 #[derive(Clone, Debug, clap::Parser)]
 #[command(name = "recorder", about = "Record every topic of a qvec-arms run to an MCAP bag (rosbag2 conventions).")]
 pub struct RecordArgs {
-    /// DDS domain id (default: $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    pub domain_id: Option<u16>,
+    #[command(flatten)]
+    pub dds: crate::discovery::DdsArgs,
     /// ROS 2 namespace of the run's topics.
     #[arg(long, default_value = crate::dds::DEFAULT_NAMESPACE)]
     pub namespace: String,
@@ -84,11 +83,13 @@ fn kv(s: &str) -> anyhow::Result<(String, String)> {
 }
 
 /// The `qvec_run` metadata of these arguments.
-pub fn run_metadata(args: &RecordArgs, domain: u16) -> anyhow::Result<BTreeMap<String, String>> {
+pub fn run_metadata(args: &RecordArgs, dds: &crate::discovery::DdsSettings) -> anyhow::Result<BTreeMap<String, String>> {
     let mut m = BTreeMap::new();
     m.insert("run_id".into(), args.run_id.clone());
     m.insert("namespace".into(), args.namespace.clone());
-    m.insert("domain_id".into(), domain.to_string());
+    m.insert("domain_id".into(), dds.domain_id.to_string());
+    // ROS 2's name of the range the recorder ran with (the run's nodes take the same).
+    m.insert("discovery".into(), dds.discovery.range.ros_name().into());
     m.insert("qvec_version".into(), env!("CARGO_PKG_VERSION").into());
     m.insert("ros2_client_version".into(), "0.12.1".into());
     m.insert("mcap_rs_version".into(), "0.26".into());
@@ -130,10 +131,10 @@ pub fn run_metadata(args: &RecordArgs, domain: u16) -> anyhow::Result<BTreeMap<S
 
 /// Record until stopped. `stop` is set by a signal handler (or a test).
 pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordReport> {
-    let domain = crate::dds::resolve_domain_id(args.domain_id)?;
+    let dds = args.dds.resolve()?;
     anyhow::ensure!(args.namespace.starts_with('/'), "--namespace {:?} must start with '/'", args.namespace);
     let output = args.output.clone().unwrap_or_else(|| PathBuf::from(format!("bags/{}.mcap", args.run_id)));
-    let meta = run_metadata(&args, domain)?;
+    let meta = run_metadata(&args, &dds)?;
     let topics = TopicSpec::run_topics(&args.namespace);
     let opts = WriterOptions { chunk_size: args.chunk_size, compress: !args.no_compression };
     let mut bag = BagWriter::create(&output, &opts)?;
@@ -143,8 +144,8 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
         channels.push(bag.channel(&t.name, &t.ros_type, t.depth)?);
     }
     bag.flush()?;
-    let readers = RawReaders::new(domain, topics.clone())?;
-    tracing::info!("recorder: domain {domain}, {} topics under {}, writing {}", topics.len(), args.namespace, output.display());
+    let readers = RawReaders::new(&dds, topics.clone())?;
+    tracing::info!("recorder: domain {}, {} topics under {}, writing {}", dds.domain_id, topics.len(), args.namespace, output.display());
     let base: Vec<&str> = topics.iter().map(|t| t.name.rsplit('/').next().unwrap_or("")).collect();
     let mut report = RecordReport::default();
     let started = Instant::now();

@@ -13,9 +13,9 @@ use std::time::{Duration, Instant};
 pub struct RepublishArgs {
     /// The bag.
     pub bag: PathBuf,
-    /// DDS domain id (default: $ROS_DOMAIN_ID, else 0). Use a domain no live run uses.
-    #[arg(long)]
-    pub domain_id: Option<u16>,
+    /// DDS domain and discovery (use a domain no live run uses).
+    #[command(flatten)]
+    pub dds: crate::discovery::DdsArgs,
     /// Publish under this namespace instead of the recorded one (e.g. /replay).
     #[arg(long)]
     pub namespace: Option<String>,
@@ -56,7 +56,7 @@ pub struct RepublishReport {
 pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RepublishReport> {
     anyhow::ensure!(args.fast || (args.speed.is_finite() && args.speed > 0.0), "--speed {} must be a positive number", args.speed);
     let bag = if args.lenient { Bag::open_lenient(&args.bag)? } else { Bag::open(&args.bag)? };
-    let domain = crate::dds::resolve_domain_id(args.domain_id)?;
+    let dds = args.dds.resolve()?;
     // Channels to publish, and their topic names on the wire.
     let wanted = |topic: &str| {
         args.topics.is_empty() || args.topics.iter().any(|t| t == topic || topic.rsplit('/').next() == Some(t.trim_start_matches('/')))
@@ -84,7 +84,7 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
     anyhow::ensure!(!specs.is_empty(), "{}: no channel to publish", args.bag.display());
     let mut msgs: Vec<_> = bag.messages.iter().filter(|m| index.contains_key(&m.channel)).collect();
     msgs.sort_by_key(|m| m.log_time); // stable: file order within one time
-    let writers = RawWriters::new(domain, specs.clone())?;
+    let writers = RawWriters::new(&dds, specs.clone())?;
     let t_wait = Instant::now();
     while t_wait.elapsed() < Duration::from_millis(args.wait_ms) && !stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(20));

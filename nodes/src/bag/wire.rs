@@ -10,7 +10,8 @@ use super::now_ns;
 use ros2_client::dds::rustdds::{
     self, bytes::Bytes, no_key, QosPolicies, RepresentationIdentifier, Timestamp,
 };
-use ros2_client::{Context, ContextOptions, MessageTypeName, QosProfile};
+use crate::discovery::DdsSettings;
+use ros2_client::{Context, MessageTypeName, QosProfile};
 use std::sync::mpsc;
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -148,9 +149,8 @@ pub struct RawReaders {
 }
 
 impl RawReaders {
-    pub fn new(domain_id: u16, topics: Vec<TopicSpec>) -> anyhow::Result<Self> {
-        let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
-            .map_err(|e| anyhow::anyhow!("cannot create DDS context on domain {domain_id}: {e:?}"))?;
+    pub fn new(dds: &DdsSettings, topics: Vec<TopicSpec>) -> anyhow::Result<Self> {
+        let context = dds.context("recorder")?;
         let subscriber = context
             .domain_participant()
             .create_subscriber(&QosPolicies::from(&topics.first().map(|t| t.qos.clone()).unwrap_or_else(QosProfile::publisher_default)))
@@ -219,9 +219,8 @@ pub struct RawWriters {
 }
 
 impl RawWriters {
-    pub fn new(domain_id: u16, topics: Vec<TopicSpec>) -> anyhow::Result<Self> {
-        let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
-            .map_err(|e| anyhow::anyhow!("cannot create DDS context on domain {domain_id}: {e:?}"))?;
+    pub fn new(dds: &DdsSettings, topics: Vec<TopicSpec>) -> anyhow::Result<Self> {
+        let context = dds.context("replay")?;
         let publisher = context
             .domain_participant()
             .create_publisher(&QosPolicies::from(&topics.first().map(|t| t.qos.clone()).unwrap_or_else(QosProfile::publisher_default)))
