@@ -14,8 +14,10 @@
 //! - LOCALHOST: `with_only_networks([127.0.0.1])`, so multicast is joined and sent only on
 //!   loopback (which has no MULTICAST flag here: none at all) and only 127.0.0.1 is advertised;
 //!   plus `same_host_loopback(true)`, RustDDS's unicast SPDP to the well-known discovery ports
-//!   of participant ids 0..12 on 127.0.0.1. That is what limits a domain to 12 participants per
-//!   host under LOCALHOST (docs/nodes.md, "Discovery").
+//!   of the first [`SAME_HOST_PARTICIPANT_SLOTS`] participant ids on 127.0.0.1. Upstream
+//!   covers 12 ids, which limited a domain to 12 participants per host (four runs of four nodes
+//!   failed); our vendored RustDDS makes the count a setting (nodes/vendor/rustdds/
+//!   QVEC-PATCHES.md), and we use every id RustDDS can give (docs/nodes.md, "Discovery").
 //! - SUBNET and SYSTEM_DEFAULT: RustDDS's own defaults, every interface (it has no narrower
 //!   notion of a subnet; both mean "as DDS normally does").
 //! - OFF: no interface and no same-host announcements, so the participant discovers no one,
@@ -34,10 +36,10 @@ pub const ROS_AUTOMATIC_DISCOVERY_RANGE_ENV: &str = "ROS_AUTOMATIC_DISCOVERY_RAN
 pub const ROS_LOCALHOST_ONLY_ENV: &str = "ROS_LOCALHOST_ONLY";
 pub const ROS_STATIC_PEERS_ENV: &str = "ROS_STATIC_PEERS";
 
-/// RustDDS's unicast discovery reaches participant ids `0..LOCALHOST_PARTICIPANT_LIMIT` on
-/// 127.0.0.1 (`rustdds::network::constant::SPDP_LOCALHOST_PEER_COUNT`, not public): with
-/// loopback-only discovery, at most this many participants of one domain find each other.
-pub const LOCALHOST_PARTICIPANT_LIMIT: u16 = 12;
+/// How many participant ids on this host our unicast SPDP announcements cover: all 120 that
+/// RustDDS hands out (RTPS 9.6.2.3's port mapping; a 121st participant of a domain on one host
+/// cannot start). Under LOCALHOST this is the limit of participants per domain and host.
+pub const SAME_HOST_PARTICIPANT_SLOTS: u16 = 120;
 
 /// How far a participant looks for peers (ROS 2's `ROS_AUTOMATIC_DISCOVERY_RANGE`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -165,8 +167,14 @@ impl Discovery {
         use ros2_client::dds::rustdds::DomainParticipantBuilder;
         let builder = DomainParticipantBuilder::new(domain_id);
         let builder = match self.range {
-            DiscoveryRange::Localhost => builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]).same_host_loopback(true),
-            DiscoveryRange::Subnet | DiscoveryRange::SystemDefault => builder,
+            DiscoveryRange::Localhost => builder
+                .with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)])
+                .same_host_loopback(true)
+                .same_host_peer_slots(SAME_HOST_PARTICIPANT_SLOTS),
+            // Multicast finds same-host peers too (it loops back), but it is the network's to
+            // carry; the loopback announcements keep a host's own participants together.
+            DiscoveryRange::Subnet => builder.same_host_loopback(true).same_host_peer_slots(SAME_HOST_PARTICIPANT_SLOTS),
+            DiscoveryRange::SystemDefault => builder,
             DiscoveryRange::Off => anyhow::bail!(
                 "discovery range OFF (from {}): the node would discover no peer, not even on this host (ROS 2's OFF), so a \
                  run cannot start; use localhost (the default) or subnet",
