@@ -73,6 +73,10 @@ impl Proc {
         let child = Command::new(program)
             .args(args)
             .env_remove("ROS_DOMAIN_ID")
+            // Every test runs with the nodes' default discovery (LOCALHOST: all on loopback).
+            .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
+            .env_remove("ROS_LOCALHOST_ONLY")
+            .env_remove("ROS_STATIC_PEERS")
             .env("RUST_LOG", std::env::var("QVEC_TEST_LOG").unwrap_or_else(|_| "info,rustdds=warn,ros2_client=warn".into()))
             .stdin(Stdio::null())
             .stdout(out)
@@ -134,6 +138,8 @@ pub struct Run {
     pub procs: Vec<Proc>,
     /// Prefix of log file names (to keep the logs of a restarted run apart).
     pub log_prefix: String,
+    /// A command every node is started under, e.g. `ip netns exec NS` (empty: none).
+    pub wrapper: Vec<String>,
     _tmp: Option<tempfile::TempDir>,
 }
 
@@ -159,7 +165,7 @@ impl Run {
         let tmp = tempfile::Builder::new().prefix(&format!("qvec-{run_id}-")).tempdir().expect("tempdir");
         let dir = tmp.path().to_path_buf();
         let keep = std::env::var("QVEC_TEST_KEEP").is_ok();
-        Run { dir, domain, run_id: run_id.into(), procs: Vec::new(), log_prefix: String::new(), _tmp: if keep { std::mem::forget(tmp); None } else { Some(tmp) } }
+        Run { dir, domain, run_id: run_id.into(), procs: Vec::new(), log_prefix: String::new(), wrapper: Vec::new(), _tmp: if keep { std::mem::forget(tmp); None } else { Some(tmp) } }
     }
 
     pub fn path(&self, name: &str) -> PathBuf {
@@ -188,7 +194,15 @@ impl Run {
 
     pub fn start(&mut self, name: &str, program: &str, args: Vec<String>) -> usize {
         let log = self.path(&format!("{}{name}.log", self.log_prefix));
-        let p = Proc::spawn(name, &bin(program), &args, &log);
+        let p = match self.wrapper.split_first() {
+            None => Proc::spawn(name, &bin(program), &args, &log),
+            Some((w, rest)) => {
+                let mut all: Vec<String> = rest.to_vec();
+                all.push(bin(program).display().to_string());
+                all.extend(args);
+                Proc::spawn(name, Path::new(w), &all, &log)
+            }
+        };
         self.procs.push(p);
         self.procs.len() - 1
     }
