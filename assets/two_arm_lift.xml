@@ -13,9 +13,13 @@
 -->
 <mujoco model="two_arm_lift">
   <compiler angle="radian" autolimits="true"/>
-  <!-- Newton converges in a few iterations on this small problem; the caps bound the worst case
-       without changing the solution (tolerance still ends the solve first). -->
-  <option timestep="0.002" iterations="30" ls_iterations="10" integrator="implicitfast"
+  <!-- Newton solver at MuJoCo's defaults (iterations 100, ls_iterations 50). It converges in
+       under 10 iterations here, but its line search needs up to ~28 evaluations while the pot is
+       squeezed between four pads: a cap of 10 line-search iterations (an earlier setting, for
+       speed) cut 14 % of the solves short, and the unconverged contact forces launched the pot
+       metres up (docs/scene.md, "Physics: causes and fixes"). The defaults cost no measurable
+       time: the solve ends at the tolerance long before the caps. -->
+  <option timestep="0.002" iterations="100" ls_iterations="50" integrator="implicitfast"
           cone="elliptic" impratio="10"/>
 
   <asset>
@@ -93,4 +97,20 @@
       <attach model="arm" body="base" prefix="right_"/>
     </body>
   </worldbody>
+
+  <keyframe>
+    <!-- "grasp", the pose every episode starts from (before the reset noise): the pot resting on
+         the table at its centre; each arm at the grasp pose, grip point on its handle bar's
+         centre (0, -/+0.16, 0.93), tool axis down, fingers across the bar (solved by damped least
+         squares from robosuite's default UR5e pose [-0.470, -1.735, 2.480, -2.275, -1.590,
+         -1.991], which it stays close to; the right arm is the left's mirror image, same angles);
+         each finger at 32.5 mm, where its pad's face meets the 20 mm bar (pad at -46.5 mm, 4 mm
+         half-thick); the finger servos commanded past closed (ctrl 0.1), the arm motors at 0.
+         qpos: pot (x y z, quaternion), then per arm pan, lift, elbow, wrist 1-3, finger a, b. -->
+    <key name="grasp"
+         qpos="0 0 0.87 1 0 0 0
+               -0.34160523 -1.44427269 2.40819657 -2.53472021 -1.57079633 -1.91240156 0.0325 0.0325
+               -0.34160523 -1.44427269 2.40819657 -2.53472021 -1.57079633 -1.91240156 0.0325 0.0325"
+         ctrl="0 0 0 0 0 0 0.1 0.1 0 0 0 0 0 0 0.1 0.1"/>
+  </keyframe>
 </mujoco>

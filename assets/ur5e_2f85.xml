@@ -47,19 +47,20 @@
       <geom contype="0" conaffinity="0" group="2" rgba="0.15 0.15 0.15 1" mass="0"/>
       <!-- Finger slides. The damping stands for the drive's speed limit: at the force cap the
            fingers close at 0.1 m/s (the 2F-85 closes at 20-150 mm/s), so they meet a handle
-           at 0.2 mm per step instead of tunnelling through it.
-           Armature: 0.05 here, and sim_bridge raises it to 0.5 kg (SceneConfig::
-           finger_armature, the drive's reflected inertia) after compiling. The order matters:
-           MuJoCo derives the constraint regularisation (dof_invweight0) at compile time, and
-           measured over 8 seeds the grasp held in every episode when compiled at 0.05 and run
-           at 0.5, but the pot was knocked out at the first squeeze when compiled at 0.5.
+           at 0.2 mm per step instead of tunnelling through it (the reset starts them on the
+           bar, so closing speed matters only for a grasp that opened).
+           Armature 0.5 kg: the drive's reflected inertia (worm gear and linkage) seen at the
+           finger. Earlier this was compiled at 0.05 and raised to 0.5 in Rust after compiling,
+           because compiled at 0.5 the pot was knocked out at the first squeeze; that was the
+           capped line search (scene option), not the armature: with the solver at MuJoCo's
+           defaults, 0.5 compiled here held every grasp of a 100-seed audit (docs/scene.md).
            Each finger travels 65 mm, more than the 42.5 mm half-stroke: on a handle the two
            force-limited fingers then float together +-3 cm along the closing axis. That float
            stands in for the compliance of a real dual-arm grasp (finger flex, wrist
            compliance); without it two stiff arms whose grip points drift a few cm apart or
            together during a lift crush or drop the pot (measured: drops in 2 of 12 one-arm
            lifts with a 42.5 mm travel, none in 16 with 65 mm). -->
-      <joint type="slide" axis="1 0 0" range="0 0.065" armature="0.05" damping="300"/>
+      <joint type="slide" axis="1 0 0" range="0 0.065" armature="0.5" damping="300"/>
       <!-- Position servo commanded past the closed stop: on a handle the force saturates at
            forcerange, a constant 30 N per finger like the 2F-85's force setting, equal on both
            fingers so closing does not shove the pot. (60 N and 100 N grips were less stable:

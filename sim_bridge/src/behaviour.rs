@@ -1,24 +1,35 @@
-//! What the arms did in an evaluation episode, and whether that is what the paper expects.
+//! What the arms did in an evaluation episode, what happened to the pot, and whether that is
+//! what the paper expects.
 //!
 //! The behaviour is read from the per-step time series of the episode (step 0 = the reset state,
-//! then one value per control step), the scene's diagnostics `left_j2_travel`,
-//! `right_j2_travel` (rad of joint-2 elevation from the reset pose), `pot_height` (m) and
-//! `tilt_deg`:
+//! then one value per control step), the scene's diagnostics: joint-2 travel of each arm
+//! (`left_j2_travel`, `right_j2_travel`, rad of elevation from the reset pose), each handle's
+//! rise (`left_handle_rise`, `right_handle_rise`, m), the pot's rise and tilt (`pot_height`,
+//! `tilt_deg`), how far the pot moved in the step (`pot_step_move`, m) and the grasp tests
+//! (`left_grasp`, `right_grasp`). All thresholds are in [`Thresholds`]:
 //!
-//! - an arm **lifted** when its joint-2 travel reaches [`Thresholds::lifted`] (0.1 rad of the
-//!   0.45 rad soft limit: 8 steps of the lift action at 0.0125 rad/step; a holding arm that the
-//!   pot drags moves a few hundredths at most). Joint 3 does not count: the cost c^i is paid
-//!   for joint 2 and joint 3 alone barely raises the grip;
+//! - **dropped** first: the pot was thrown (moved more than [`Thresholds::thrown_step`] in one
+//!   control step), fell (its centre sank more than [`Thresholds::fallen`] below its rest
+//!   height: off the table or through it), tipped past [`Thresholds::tipped_deg`], or a grasp
+//!   was lost by the end of the episode. Such an episode is [`Behaviour::Dropped`] whatever
+//!   the joints did, and no cell expects it;
+//! - an arm **lifted the pot** when its joint-2 travel reaches [`Thresholds::lifted`] (0.1 rad
+//!   of the 0.45 rad soft limit: 8 steps of the lift action; a holding arm that the pot drags
+//!   moves a few hundredths at most) *and* its handle rose at least [`Thresholds::handle_rise`]:
+//!   the pot went up with it. Joint 3 does not count (the cost c^i is paid for joint 2);
 //! - an arm's **lift phase** starts at the first step its travel exceeds
 //!   [`Thresholds::start`] (0.03 rad) and has **mostly finished** at the first step its travel
 //!   reaches [`Thresholds::finished`] (80 %) of the largest travel it reaches in the episode;
 //! - no arm lifted: [`Behaviour::NoArm`]; one: [`Behaviour::Left`] / [`Behaviour::Right`];
-//!   both: [`Behaviour::OneThenOther`] when the later arm's lift starts no earlier than the step
-//!   the earlier arm's lift has mostly finished, else [`Behaviour::Both`] (overlapping phases).
+//!   both, the later arm's lift starting no earlier than the step the earlier arm's has mostly
+//!   finished: [`Behaviour::OneThenOther`]; both, overlapping: [`Behaviour::Both`] when the pot
+//!   ended at least [`Thresholds::both_min_height`] up and never tilted past
+//!   [`Thresholds::both_max_tilt_deg`] (the paper: Maximin lifts the pot "to its highest
+//!   position", as level as possible), else [`Behaviour::Uneven`].
 //!
-//! Pot height and tilt do not enter the class; they are reported beside it. Several episodes:
-//! each is classified, the run's behaviour is the most frequent class (ties: the earliest
-//! episode's).
+//! Several episodes: each is classified, the run's behaviour is the most frequent class (ties:
+//! the earliest episode's), reported with its share ("5/5 both") and the number of dropped
+//! episodes.
 //!
 //! The success rule of issue 6 (the paper's Tables I-III and section IV-B) is [`EXPECTED`], the
 //! one table the reproduction script asks through `sim_bridge classify --expect CELL`.
@@ -65,6 +76,10 @@ pub enum Behaviour {
     Both,
     /// Both lifted, the second only after the first had mostly finished.
     OneThenOther { first: Arm },
+    /// Both lifted together, but the pot ended too low or tilted too far to count as "both".
+    Uneven,
+    /// The pot was thrown, fell, tipped over or slipped out of a grasp.
+    Dropped,
 }
 
 impl Behaviour {
@@ -77,6 +92,8 @@ impl Behaviour {
             Behaviour::Both => "both",
             Behaviour::OneThenOther { first: Arm::Left } => "left_then_right",
             Behaviour::OneThenOther { first: Arm::Right } => "right_then_left",
+            Behaviour::Uneven => "uneven",
+            Behaviour::Dropped => "dropped",
         }
     }
 
@@ -88,7 +105,9 @@ impl Behaviour {
             "both" => Behaviour::Both,
             "left_then_right" => Behaviour::OneThenOther { first: Arm::Left },
             "right_then_left" => Behaviour::OneThenOther { first: Arm::Right },
-            _ => bail!("unknown behaviour {s:?}; expected no_arm, left, right, both, left_then_right or right_then_left"),
+            "uneven" => Behaviour::Uneven,
+            "dropped" => Behaviour::Dropped,
+            _ => bail!("unknown behaviour {s:?}; expected no_arm, left, right, both, left_then_right, right_then_left, uneven or dropped"),
         })
     }
 }
@@ -101,12 +120,18 @@ impl fmt::Display for Behaviour {
             Behaviour::Right => write!(f, "right"),
             Behaviour::Both => write!(f, "both"),
             Behaviour::OneThenOther { first } => write!(f, "{} then {}", first.name(), first.other().name()),
+            Behaviour::Uneven => write!(f, "both, uneven"),
+            Behaviour::Dropped => write!(f, "dropped"),
         }
     }
 }
 
-/// The thresholds of the classification (see the module docs).
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// The thresholds of the classification, all in one place (see the module docs). The pot
+/// figures come from the scene (docs/scene.md, docs/physics.md): both arms lifting tilt it at
+/// most ~5 deg, one arm alone ~31 deg at its soft limit; a lifting step moves it 2-5 mm; the
+/// reward stops paying for height at 8 cm.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Thresholds {
     /// Joint-2 travel (rad) at which an arm counts as lifted.
     pub lifted: f64,
@@ -114,11 +139,49 @@ pub struct Thresholds {
     pub start: f64,
     /// Share of an arm's largest travel at which its lift phase has mostly finished.
     pub finished: f64,
+    /// Rise of an arm's handle (m) for its lift to count: the pot went up with it.
+    pub handle_rise: f64,
+    /// "Both": the pot's centre ends at least this high above its rest height, m.
+    pub both_min_height: f64,
+    /// "Both": the pot never tilts more than this, deg (half of one arm's lone lift).
+    pub both_max_tilt_deg: f64,
+    /// Dropped: the pot tilted past this, deg (a pot this steep spills).
+    pub tipped_deg: f64,
+    /// Dropped: the pot moved more than this in one control step, m (thrown).
+    pub thrown_step: f64,
+    /// Dropped: the pot's centre sank more than this below its rest height, m (fell).
+    pub fallen: f64,
 }
 
 impl Default for Thresholds {
     fn default() -> Self {
-        Self { lifted: 0.1, start: 0.03, finished: 0.8 }
+        Self {
+            lifted: 0.1,
+            start: 0.03,
+            finished: 0.8,
+            handle_rise: 0.03,
+            both_min_height: 0.05,
+            both_max_tilt_deg: 15.0,
+            tipped_deg: 60.0,
+            thrown_step: crate::audit::MAX_STEP_DISPLACEMENT,
+            fallen: crate::audit::LEFT_TABLE_DROP,
+        }
+    }
+}
+
+impl Thresholds {
+    /// These thresholds with `NAME=VALUE` overrides (e.g. "both_min_height=0.06").
+    pub fn with_overrides(mut self, pairs: &[String]) -> Result<Self> {
+        let mut table = toml::Table::try_from(self)?;
+        for p in pairs {
+            let (k, v) = p.split_once('=').ok_or_else(|| anyhow!("threshold {p:?}: expected NAME=VALUE"))?;
+            let x: f64 = v.trim().parse().map_err(|_| anyhow!("threshold {p:?}: {v:?} is not a number"))?;
+            anyhow::ensure!(x.is_finite(), "threshold {p:?}: expected a finite number");
+            anyhow::ensure!(table.contains_key(k.trim()), "unknown threshold {:?}; expected one of {:?}", k.trim(), table.keys().collect::<Vec<_>>());
+            table.insert(k.trim().to_string(), toml::Value::Float(x));
+        }
+        self = table.try_into()?;
+        Ok(self)
     }
 }
 
@@ -129,6 +192,12 @@ pub struct Series {
     pub right_j2: Vec<f64>,
     pub pot_height: Vec<f64>,
     pub tilt_deg: Vec<f64>,
+    pub left_handle_rise: Vec<f64>,
+    pub right_handle_rise: Vec<f64>,
+    pub pot_step_move: Vec<f64>,
+    /// 1 while the grasp test passes, else 0.
+    pub left_grasp: Vec<f64>,
+    pub right_grasp: Vec<f64>,
 }
 
 impl Series {
@@ -136,6 +205,13 @@ impl Series {
         match arm {
             Arm::Left => &self.left_j2,
             Arm::Right => &self.right_j2,
+        }
+    }
+
+    fn handle_rise(&self, arm: Arm) -> &[f64] {
+        match arm {
+            Arm::Left => &self.left_handle_rise,
+            Arm::Right => &self.right_handle_rise,
         }
     }
 
@@ -149,6 +225,11 @@ impl Series {
         self.right_j2.push(get("right_j2_travel")?);
         self.pot_height.push(get("pot_height")?);
         self.tilt_deg.push(get("tilt_deg")?);
+        self.left_handle_rise.push(get("left_handle_rise")?);
+        self.right_handle_rise.push(get("right_handle_rise")?);
+        self.pot_step_move.push(get("pot_step_move")?);
+        self.left_grasp.push(get("left_grasp")?);
+        self.right_grasp.push(get("right_grasp")?);
         Ok(())
     }
 }
@@ -158,7 +239,15 @@ impl Series {
 pub struct Classification {
     pub behaviour: Behaviour,
     pub max_travel: [f64; 2],
+    /// Each arm's joint 2 travelled far enough and its handle went up with it.
     pub lifted: [bool; 2],
+    pub max_handle_rise: [f64; 2],
+    /// Why the episode is [`Behaviour::Dropped`] (None: it is not).
+    pub dropped: Option<String>,
+    pub max_step_move: f64,
+    pub min_height: f64,
+    /// Both grasps held at the end of the episode.
+    pub held_at_end: bool,
     /// Step each arm's lift phase started / mostly finished (None: never).
     pub start_step: [Option<usize>; 2],
     pub finish_step: [Option<usize>; 2],
@@ -185,17 +274,33 @@ pub fn classify(s: &Series, th: &Thresholds) -> Classification {
         lifted: [false; 2],
         start_step: [None; 2],
         finish_step: [None; 2],
+        max_handle_rise: [max(&s.left_handle_rise), max(&s.right_handle_rise)],
+        dropped: None,
+        max_step_move: max(&s.pot_step_move),
+        min_height: s.pot_height.iter().copied().fold(f64::NAN, f64::min),
+        held_at_end: last(&s.left_grasp) > 0.5 && last(&s.right_grasp) > 0.5,
         final_height: last(&s.pot_height),
         final_tilt_deg: last(&s.tilt_deg),
         max_height: max(&s.pot_height),
         max_tilt_deg: max(&s.tilt_deg),
+    };
+    c.dropped = if c.max_step_move > th.thrown_step {
+        Some(format!("thrown: moved {:.3} m in one step (> {} m)", c.max_step_move, th.thrown_step))
+    } else if c.min_height < -th.fallen {
+        Some(format!("fell: {:.3} m below its rest height (> {} m)", -c.min_height, th.fallen))
+    } else if c.max_tilt_deg > th.tipped_deg {
+        Some(format!("tipped: {:.1} deg (> {} deg)", c.max_tilt_deg, th.tipped_deg))
+    } else if !c.held_at_end {
+        Some(format!("grasp lost: held at the end (left, right) = ({}, {})", last(&s.left_grasp) > 0.5, last(&s.right_grasp) > 0.5))
+    } else {
+        None
     };
     for arm in arms {
         let j2 = s.j2(arm);
         let m = j2.iter().copied().fold(0.0f64, f64::max);
         let a = arm.index();
         c.max_travel[a] = m;
-        c.lifted[a] = m >= th.lifted;
+        c.lifted[a] = m >= th.lifted && max(s.handle_rise(arm)) >= th.handle_rise;
         c.start_step[a] = j2.iter().position(|&x| x > th.start);
         c.finish_step[a] = if c.start_step[a].is_some() { j2.iter().position(|&x| x >= th.finished * m) } else { None };
     }
@@ -217,10 +322,14 @@ pub fn classify(s: &Series, th: &Thresholds) -> Classification {
                 Some(f) if c.start_step[f.other().index()].unwrap_or(0) >= c.finish_step[f.index()].unwrap_or(usize::MAX) => {
                     Behaviour::OneThenOther { first: f }
                 }
-                _ => Behaviour::Both,
+                _ if c.final_height >= th.both_min_height && c.max_tilt_deg <= th.both_max_tilt_deg => Behaviour::Both,
+                _ => Behaviour::Uneven,
             }
         }
     };
+    if c.dropped.is_some() {
+        c.behaviour = Behaviour::Dropped;
+    }
     c
 }
 
@@ -344,11 +453,24 @@ pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Resu
     let mean = |f: &dyn Fn(&Classification) -> f64| cs.iter().map(f).sum::<f64>() / n;
     let ret = |i: usize| episodes.iter().map(|e| e.returns.get(i).copied().unwrap_or(0.0)).sum::<f64>() / n;
     let r6 = |x: f64| (x * 1e6).round() / 1e6;
+    let share = classes.iter().filter(|c| **c == b).count();
+    let dropped: Vec<serde_json::Value> = cs
+        .iter()
+        .zip(episodes)
+        .filter_map(|(c, e)| c.dropped.as_ref().map(|why| serde_json::json!({"episode": e.episode, "why": why})))
+        .collect();
     let mut v = serde_json::json!({
         "behaviour": b.code(),
         "label": b.to_string(),
         "episodes": episodes.len(),
+        "share": format!("{share}/{}", episodes.len()),
+        "majority_count": share,
+        "dropped_episodes": dropped.len(),
+        "dropped": dropped,
         "per_episode": classes.iter().map(|c| c.code()).collect::<Vec<_>>(),
+        "max_tilt_deg": r6(cs.iter().map(|c| c.max_tilt_deg).fold(f64::NAN, f64::max)),
+        "max_step_move_m": r6(cs.iter().map(|c| c.max_step_move).fold(f64::NAN, f64::max)),
+        "max_handle_rise_m": [r6(mean(&|c| c.max_handle_rise[0])), r6(mean(&|c| c.max_handle_rise[1]))],
         "final_pot_height_m": r6(mean(&|c| c.final_height)),
         "final_tilt_deg": r6(mean(&|c| c.final_tilt_deg)),
         "max_pot_height_m": r6(mean(&|c| c.max_height)),
@@ -356,7 +478,7 @@ pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Resu
         "max_j2_travel": [r6(mean(&|c| c.max_travel[0])), r6(mean(&|c| c.max_travel[1]))],
         "lift_start_step": cs[0].start_step,
         "lift_finish_step": cs[0].finish_step,
-        "thresholds": {"lifted_rad": th.lifted, "start_rad": th.start, "finished_share": th.finished},
+        "thresholds": serde_json::to_value(th)?,
     });
     if let Some(cell) = cell {
         let (desc, _) = expected(cell)?;
@@ -382,9 +504,25 @@ mod tests {
             .collect()
     }
 
+    /// A handle that rises with its arm's travel (0.4 m per rad, as the grip point does).
+    fn rise(j2: &[f64]) -> Vec<f64> {
+        j2.iter().map(|x| 0.4 * x).collect()
+    }
+
     fn series(l: Option<usize>, r: Option<usize>) -> Series {
         let len = 101;
-        Series { left_j2: ramp(l, 0.45, len), right_j2: ramp(r, 0.45, len), pot_height: vec![0.1; len], tilt_deg: vec![1.0; len] }
+        let (left_j2, right_j2) = (ramp(l, 0.45, len), ramp(r, 0.45, len));
+        Series {
+            left_handle_rise: rise(&left_j2),
+            right_handle_rise: rise(&right_j2),
+            left_j2,
+            right_j2,
+            pot_height: vec![0.1; len],
+            tilt_deg: vec![1.0; len],
+            pot_step_move: vec![0.004; len],
+            left_grasp: vec![1.0; len],
+            right_grasp: vec![1.0; len],
+        }
     }
 
     fn b(l: Option<usize>, r: Option<usize>) -> Behaviour {
@@ -416,8 +554,77 @@ mod tests {
         s.right_j2 = (0..101).map(|t| 0.0008 * t as f64).collect(); // up to 0.08 rad
         assert_eq!(classify(&s, &Thresholds::default()).behaviour, Behaviour::Left);
         // A short lift (6 steps = 0.075 rad) does not count either; 8 steps (0.1 rad) does.
-        assert_eq!(classify(&Series { right_j2: ramp(Some(3), 0.075, 101), ..series(None, None) }, &Thresholds::default()).behaviour, Behaviour::NoArm);
-        assert_eq!(classify(&Series { right_j2: ramp(Some(3), 0.1, 101), ..series(None, None) }, &Thresholds::default()).behaviour, Behaviour::Right);
+        let arm = |cap: f64| {
+            let j2 = ramp(Some(3), cap, 101);
+            Series { right_handle_rise: rise(&j2), right_j2: j2, ..series(None, None) }
+        };
+        assert_eq!(classify(&arm(0.075), &Thresholds::default()).behaviour, Behaviour::NoArm);
+        assert_eq!(classify(&arm(0.1), &Thresholds::default()).behaviour, Behaviour::Right);
+    }
+
+    #[test]
+    fn an_arm_lifts_only_if_the_pot_goes_up_with_it() {
+        // Joint 2 travels to its limit but the handle stays down (the gripper slid up the bar).
+        let mut s = series(Some(0), None);
+        s.left_handle_rise = vec![0.01; 101];
+        assert_eq!(classify(&s, &Thresholds::default()).behaviour, Behaviour::NoArm);
+        s.left_handle_rise[60] = 0.031;
+        assert_eq!(classify(&s, &Thresholds::default()).behaviour, Behaviour::Left);
+    }
+
+    #[test]
+    fn thrown_fallen_tipped_or_released_is_dropped() {
+        let th = Thresholds::default();
+        let ok = series(Some(0), Some(0));
+        assert_eq!(classify(&ok, &th).behaviour, Behaviour::Both);
+        let cases: [(&str, Box<dyn Fn(&mut Series)>); 4] = [
+            ("thrown", Box::new(|s: &mut Series| s.pot_step_move[40] = 0.98)),
+            ("fell", Box::new(|s: &mut Series| s.pot_height[70] = -0.8)),
+            ("tipped", Box::new(|s: &mut Series| s.tilt_deg[50] = 99.0)),
+            ("grasp lost", Box::new(|s: &mut Series| *s.right_grasp.last_mut().unwrap() = 0.0)),
+        ];
+        for (why, spoil) in cases {
+            let mut s = ok.clone();
+            spoil(&mut s);
+            let c = classify(&s, &th);
+            assert_eq!(c.behaviour, Behaviour::Dropped, "{why}");
+            assert!(c.dropped.as_deref().unwrap().starts_with(why), "{why}: {:?}", c.dropped);
+            for cell in EXPECTED.iter().map(|e| e.0) {
+                assert!(!meets(cell, Behaviour::Dropped).unwrap(), "{cell} accepts a dropped pot");
+            }
+        }
+        // Just inside every limit: not dropped.
+        let mut s = ok.clone();
+        s.pot_step_move[40] = 0.029;
+        s.pot_height[70] = -0.019;
+        s.tilt_deg[50] = 14.9;
+        assert_eq!(classify(&s, &th).behaviour, Behaviour::Both);
+    }
+
+    #[test]
+    fn both_needs_the_pot_high_and_level() {
+        let th = Thresholds::default();
+        let mut low = series(Some(0), Some(0));
+        low.pot_height = vec![0.04; 101];
+        assert_eq!(classify(&low, &th).behaviour, Behaviour::Uneven);
+        let mut tilted = series(Some(0), Some(0));
+        tilted.tilt_deg[30] = 20.0;
+        assert_eq!(classify(&tilted, &th).behaviour, Behaviour::Uneven);
+        assert!(!meets("case1-maximin", Behaviour::Uneven).unwrap());
+        // One arm alone tilts the pot 31 deg: still "left", not dropped.
+        let mut left = series(Some(0), None);
+        left.tilt_deg = vec![31.0; 101];
+        assert_eq!(classify(&left, &th).behaviour, Behaviour::Left);
+    }
+
+    #[test]
+    fn threshold_overrides_name_the_bad_value() {
+        let th = Thresholds::default().with_overrides(&["both_min_height=0.07".into()]).unwrap();
+        assert_eq!(th.both_min_height, 0.07);
+        let e = Thresholds::default().with_overrides(&["height=1".into()]).unwrap_err().to_string();
+        assert!(e.contains("unknown threshold \"height\""), "{e}");
+        let e = Thresholds::default().with_overrides(&["tipped_deg=steep".into()]).unwrap_err().to_string();
+        assert!(e.contains("\"steep\" is not a number"), "{e}");
     }
 
     #[test]
@@ -436,7 +643,7 @@ mod tests {
         use Behaviour::*;
         let ltr = OneThenOther { first: Arm::Left };
         let rtl = OneThenOther { first: Arm::Right };
-        for b in [NoArm, Left, Right, Both, ltr, rtl] {
+        for b in [NoArm, Left, Right, Both, ltr, rtl, Uneven, Dropped] {
             assert_eq!(Behaviour::parse(b.code()).unwrap(), b);
         }
         let pass = |cell: &str, b| meets(cell, b).unwrap();

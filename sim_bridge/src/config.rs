@@ -142,8 +142,6 @@ pub struct SceneConfig {
     /// no cost on joint 3, an unlimited elbow is a free lift that every operator takes (measured:
     /// tilted and dropped pots). 0.05 rad = 4 steps of elbow travel.
     pub max_travel_elbow: Option<f64>,
-    /// Reflected inertia of each finger's drive, kg, set after compiling (see the MJCF).
-    pub finger_armature: f64,
     /// A grasp counts as held while the grip point is within this distance of its handle, m.
     pub grasp_distance: f64,
     /// MJCF scene; defaults to the copy in this repository's assets/.
@@ -163,7 +161,6 @@ impl Default for SceneConfig {
             action_speed: 0.05,
             max_travel: 0.45,
             max_travel_elbow: Some(0.05),
-            finger_armature: 0.5,
             grasp_distance: 0.05,
             model_path: None,
         }
@@ -222,7 +219,7 @@ impl SceneConfig {
     pub fn validate(&self) -> Result<(), EnvError> {
         let w = &self.weights;
         let g = &self.gains;
-        let finite: [(&str, f64); 15] = [
+        let finite: [(&str, f64); 14] = [
             ("costs[0]", self.costs[0]),
             ("costs[1]", self.costs[1]),
             ("weights.height", w.height),
@@ -236,7 +233,6 @@ impl SceneConfig {
             ("reset_noise", self.reset_noise),
             ("action_speed", self.action_speed),
             ("max_travel", self.max_travel),
-            ("finger_armature", self.finger_armature),
             ("grasp_distance", self.grasp_distance),
         ];
         for (name, v) in finite {
@@ -267,7 +263,6 @@ impl SceneConfig {
             ("action_speed", self.action_speed),
             ("max_travel", self.max_travel),
             ("max_travel_elbow", self.max_travel_elbow.unwrap_or(0.0)),
-            ("finger_armature", self.finger_armature),
             ("weights.rise_per_step", w.rise_per_step),
         ];
         for (name, v) in non_negative {

@@ -28,13 +28,11 @@ fn joint_speed(action: f64, action_speed: f64) -> f64 {
     action / 0.1 * action_speed
 }
 
-/// Joint angles of the grasp pose, left arm (the right arm is its mirror image, same angles):
-/// grip point on the handle bar's centre (0, -0.16, 0.93), tool axis down, fingers across the
-/// bar. Solved by damped least squares from robosuite's default UR5e pose
-/// [-0.470, -1.735, 2.480, -2.275, -1.590, -1.991], which it stays close to.
-pub const GRASP_POSE: [f64; 6] = [-0.34160523, -1.44427269, 2.40819657, -2.53472021, -1.57079633, -1.91240156];
+/// The MJCF keyframe every reset starts from (before the noise): the grasp pose, fingers on
+/// the bars, pot on the table (assets/two_arm_lift.xml).
+pub const GRASP_KEY: &str = "grasp";
 
-pub const DIAGNOSTICS: [&str; 10] = [
+pub const DIAGNOSTICS: [&str; 13] = [
     "pot_height",
     "tilt_deg",
     "left_grip_dist",
@@ -45,6 +43,9 @@ pub const DIAGNOSTICS: [&str; 10] = [
     "right_j2_travel",
     "left_j3_travel",
     "right_j3_travel",
+    "left_handle_rise",
+    "right_handle_rise",
+    "pot_step_move",
 ];
 pub const REWARD_TERMS: [&str; 4] = ["height", "angle", "gripper", "action"];
 
@@ -54,6 +55,7 @@ struct ArmIndex {
     dof: [usize; 6],
     motor: [usize; 6],
     fingers: [usize; 2],
+    finger_qpos: [usize; 2],
     grip_site: usize,
     handle_site: usize,
     pads: [usize; 2],
@@ -84,6 +86,8 @@ pub struct PotReading {
     pub j3_travel: [f64; 2],
     /// Rise of each handle above its rest height, m.
     pub handle_rise: [f64; 2],
+    /// How far the pot's centre moved in the last control step, m (0 at reset).
+    pub step_move: f64,
 }
 
 pub struct TwoArmLift {
@@ -99,10 +103,16 @@ pub struct TwoArmLift {
     rest_handle_z: [f64; 2],
     /// The reading after the last step (or the reset): the "before" of the next step's reward.
     last_reading: PotReading,
+    /// The pot's centre after the last step (or the reset), and how far the last step moved it.
+    last_pot_pos: [f64; 3],
+    last_step_move: f64,
     step: u64,
     episode: Option<u64>,
     /// When set, every physics step's ctrl vector is appended (benchmark replay).
     ctrl_log: Option<Vec<f64>>,
+    /// Index of [`GRASP_KEY`] and the arm joint angles it holds, per arm.
+    grasp_key: usize,
+    grasp_pose: [[f64; 6]; 2],
 }
 
 fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, EnvError> {
@@ -115,7 +125,7 @@ impl TwoArmLift {
     pub fn new(cfg: SceneConfig, seed: u64) -> Result<Self, EnvError> {
         cfg.validate()?;
         let path = cfg.model_path();
-        let mut model = MjModel::from_xml(&path)
+        let model = MjModel::from_xml(&path)
             .map_err(|e| EnvError::new(format!("cannot load scene {}: {e}", path.display())))?;
         let mut arms = Vec::new();
         for arm in ARMS {
@@ -124,6 +134,7 @@ impl TwoArmLift {
                 dof: [0; 6],
                 motor: [0; 6],
                 fingers: [0; 2],
+                finger_qpos: [0; 2],
                 grip_site: id(&model, MjtObjBase::mjOBJ_SITE, &format!("{arm}_grip"))?,
                 handle_site: id(&model, MjtObjBase::mjOBJ_SITE, &format!("handle_{arm}"))?,
                 pads: [
@@ -141,13 +152,20 @@ impl TwoArmLift {
             for (f, finger) in ["finger_a", "finger_b"].iter().enumerate() {
                 ix.fingers[f] = id(&model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{finger}"))?;
                 let jid = id(&model, MjtObjBase::mjOBJ_JOINT, &format!("{arm}_{finger}"))?;
-                let dof = model.jnt_dofadr()[jid] as usize;
-                // After compiling on purpose: see the finger joint's comment in the MJCF.
-                model.dof_armature_mut()[dof] = cfg.finger_armature;
+                ix.finger_qpos[f] = model.jnt_qposadr()[jid] as usize;
             }
             arms.push(ix);
         }
         let pot_body = id(&model, MjtObjBase::mjOBJ_BODY, "pot")?;
+        let grasp_key = id(&model, MjtObjBase::mjOBJ_KEY, GRASP_KEY)?;
+        let nq = model.ffi().nq as usize;
+        let key_qpos = &model.key_qpos()[grasp_key * nq..(grasp_key + 1) * nq];
+        let mut grasp_pose = [[0.0; 6]; 2];
+        for (a, ix) in arms.iter().enumerate() {
+            for j in 0..6 {
+                grasp_pose[a][j] = key_qpos[ix.qpos[j]];
+            }
+        }
         let model = Arc::new(model);
         let data = MjData::new(model);
         let arms = [arms[0], arms[1]];
@@ -175,14 +193,46 @@ impl TwoArmLift {
             rest_z: 0.0,
             rest_handle_z: [0.0; 2],
             last_reading: PotReading::default(),
+            last_pot_pos: [0.0; 3],
+            last_step_move: 0.0,
             step: 0,
             episode: None,
             ctrl_log: None,
+            grasp_key,
+            grasp_pose,
         })
+    }
+
+    /// The arm joint angles of the grasp keyframe (before the reset noise), per arm.
+    pub fn grasp_pose(&self) -> [[f64; 6]; 2] {
+        self.grasp_pose
     }
 
     pub fn config(&self) -> &SceneConfig {
         &self.cfg
+    }
+
+    /// Draw later resets' noise from `seed` (as if built with it), without reloading the model.
+    pub fn set_seed(&mut self, seed: u64) {
+        self.seed = seed;
+    }
+
+    /// The integral part of each arm joint's PID torque (ki kp sum e), N m, per arm: what the
+    /// velocity controller has wound up to hold its joints (physics audit).
+    pub fn integral_torque(&self) -> [[f64; 6]; 2] {
+        let g = &self.cfg.gains;
+        let mut t = [[0.0; 6]; 2];
+        for (a, ctl) in self.control.iter().enumerate() {
+            for j in 0..6 {
+                t[a][j] = g.ki_ratio * g.kp[j] * ctl.summed[j];
+            }
+        }
+        t
+    }
+
+    /// The pot's body id in the model.
+    pub fn pot_body(&self) -> usize {
+        self.pot_body
     }
 
     pub fn model(&self) -> &MjModel {
@@ -247,16 +297,24 @@ impl TwoArmLift {
         self.data.step();
     }
 
-    fn close_grippers(&mut self) {
-        let ranges: Vec<[f64; 2]> = self.model().actuator_ctrlrange().to_vec();
+    /// Close each finger until its pad's face meets its handle bar (signed pad-bar distance 0,
+    /// from MuJoCo's geometry). Each finger slides along its pad's face normal, so moving it by
+    /// the distance closes the gap; a second pass removes what the reset noise's small rotation
+    /// leaves. The episode then starts from a grasp at rest instead of the fingers striking the
+    /// bar at closing speed (which shoved the pot, docs/scene.md).
+    fn close_fingers_on_handles(&mut self) {
         let arms = self.arms;
-        let ctrl = self.data.ctrl_mut();
-        for arm in arms {
-            for f in arm.fingers {
-                // Past the closed stop: the servo then pushes with its force cap.
-                ctrl[f] = ranges[f][1];
+        for _ in 0..2 {
+            self.data.forward();
+            for arm in arms {
+                for f in 0..2 {
+                    let gap = self.data.geom_distance(arm.pads[f], arm.handle_geom, 0.1, None);
+                    let q = arm.finger_qpos[f];
+                    self.data.qpos_mut()[q] += gap;
+                }
             }
         }
+        self.data.forward();
     }
 
     fn pads_touch(&self, arm: &ArmIndex) -> bool {
@@ -284,6 +342,7 @@ impl TwoArmLift {
             j2_travel: [0.0; 2],
             j3_travel: [0.0; 2],
             handle_rise: [0.0; 2],
+            step_move: self.last_step_move,
         };
         for (a, arm) in self.arms.iter().enumerate() {
             let g = d.site_xpos()[arm.grip_site];
@@ -311,6 +370,9 @@ impl TwoArmLift {
             r.j2_travel[1],
             r.j3_travel[0],
             r.j3_travel[1],
+            r.handle_rise[0],
+            r.handle_rise[1],
+            r.step_move,
         ]
     }
 
@@ -366,7 +428,25 @@ impl Environment for TwoArmLift {
     }
 
     fn reset(&mut self, episode: u64) -> Result<Vec<f32>, EnvError> {
-        self.data.reset();
+        self.reset_observed(episode, &mut |_| {})
+    }
+
+    fn step(&mut self, joint: &[usize]) -> Result<StepResult, EnvError> {
+        self.step_observed(joint, &mut |_| {})
+    }
+
+    fn diagnostics(&self) -> Vec<f64> {
+        Self::diagnostics_of(&self.reading())
+    }
+}
+
+impl TwoArmLift {
+    /// [`Environment::reset`], calling `observe` after every physics substep of the settle phase.
+    pub fn reset_observed(&mut self, episode: u64, observe: &mut dyn FnMut(&MjData<Arc<MjModel>>)) -> Result<Vec<f32>, EnvError> {
+        // The grasp keyframe: pot on the table, arms at the grasp pose, finger servos closing.
+        self.data
+            .reset_keyframe(self.grasp_key)
+            .map_err(|e| EnvError::new(format!("two_arm_lift: cannot load keyframe {GRASP_KEY:?}: {e}")))?;
         let key = DrawKey { seed: self.seed, episode, step: 0, sample: 0 };
         let arms = self.arms;
         for (a, arm) in arms.iter().enumerate() {
@@ -378,15 +458,15 @@ impl Environment for TwoArmLift {
                 let u1 = key.unit(Purpose::EnvReset, sub).max(f64::MIN_POSITIVE);
                 let u2 = key.unit(Purpose::EnvReset, sub + 1);
                 let n = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
-                origin[j] = GRASP_POSE[j] + self.cfg.reset_noise * n;
+                origin[j] = self.grasp_pose[a][j] + self.cfg.reset_noise * n;
                 self.data.qpos_mut()[arm.qpos[j]] = origin[j];
             }
             self.control[a] = ArmControl { origin, ..Default::default() };
         }
-        self.close_grippers();
-        self.data.forward();
+        self.close_fingers_on_handles();
         for _ in 0..self.cfg.settle_steps {
             self.substep();
+            observe(&self.data);
         }
         // Travel counts from the settled pose, which is where the episode's state starts.
         for (a, arm) in arms.iter().enumerate() {
@@ -395,6 +475,8 @@ impl Environment for TwoArmLift {
             }
         }
         self.rest_z = self.data.xpos()[self.pot_body][2];
+        self.last_pot_pos = self.data.xpos()[self.pot_body];
+        self.last_step_move = 0.0;
         for (a, arm) in arms.iter().enumerate() {
             self.rest_handle_z[a] = self.data.site_xpos()[arm.handle_site][2];
         }
@@ -404,7 +486,9 @@ impl Environment for TwoArmLift {
         Ok(self.state())
     }
 
-    fn step(&mut self, joint: &[usize]) -> Result<StepResult, EnvError> {
+    /// [`Environment::step`], calling `observe` after every physics substep (the physics audit
+    /// follows the pot through the substeps; it changes nothing).
+    pub fn step_observed(&mut self, joint: &[usize], observe: &mut dyn FnMut(&MjData<Arc<MjModel>>)) -> Result<StepResult, EnvError> {
         check_joint_action(&self.spec, joint)?;
         if self.episode.is_none() {
             return Err(EnvError::new("two_arm_lift: step() before reset(); call reset(episode) first"));
@@ -425,8 +509,13 @@ impl Environment for TwoArmLift {
         }
         for _ in 0..self.cfg.substeps {
             self.substep();
+            observe(&self.data);
         }
         self.step += 1;
+        let p = self.data.xpos()[self.pot_body];
+        let q = self.last_pot_pos;
+        self.last_step_move = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        self.last_pot_pos = p;
         let before = self.last_reading;
         let reading = self.reading();
         self.last_reading = reading;
@@ -453,10 +542,6 @@ impl Environment for TwoArmLift {
             truncated: self.step == self.cfg.horizon,
             diagnostics: Self::diagnostics_of(&reading),
         })
-    }
-
-    fn diagnostics(&self) -> Vec<f64> {
-        Self::diagnostics_of(&self.reading())
     }
 }
 

@@ -10,6 +10,7 @@
 //! let step = env.step(&[qvec_sim::LIFT, qvec_sim::LIFT]).unwrap();
 //! ```
 
+pub mod audit;
 pub mod behaviour;
 pub mod config;
 pub mod env;
@@ -17,4 +18,4 @@ pub mod probe;
 pub mod resim;
 
 pub use config::{ControllerGains, RewardWeights, SceneConfig, PRESETS};
-pub use env::{PotReading, TwoArmLift, ARM_ACTIONS, DIAGNOSTICS, GRASP_POSE, LIFT, REWARD_TERMS};
+pub use env::{PotReading, TwoArmLift, ARM_ACTIONS, DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS};

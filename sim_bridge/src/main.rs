@@ -72,7 +72,7 @@ enum Cmd {
         lenient: bool,
     },
     /// Classify the behaviour of an evaluation (qvec_sim::behaviour: no_arm, left, right, both,
-    /// left_then_right, right_then_left) from a bag's SimState diagnostics, or from a sim joint
+    /// left_then_right, right_then_left, uneven, dropped) from a bag's SimState diagnostics, or from a sim joint
     /// log re-simulated in the scene. Prints one JSON line: behaviour, mean final pot height and
     /// tilt, mean returns per arm, and with --expect CELL the expectation and pass.
     Classify {
@@ -91,15 +91,33 @@ enum Cmd {
         /// Cell (case1-max, case1-nash, ..., case2-maximin): add the expected behaviour and pass.
         #[arg(long)]
         expect: Option<String>,
-        /// Joint-2 travel (rad) at which an arm counts as lifted.
-        #[arg(long, default_value_t = qvec_sim::behaviour::Thresholds::default().lifted)]
-        lifted: f64,
-        /// Joint-2 travel (rad) above which an arm's lift has started.
-        #[arg(long, default_value_t = qvec_sim::behaviour::Thresholds::default().start)]
-        start: f64,
-        /// Share of its largest travel at which an arm's lift has mostly finished.
-        #[arg(long, default_value_t = qvec_sim::behaviour::Thresholds::default().finished)]
-        finished: f64,
+        /// Override a classification threshold (repeatable), e.g. `--threshold both_min_height=0.06`;
+        /// the names and defaults are qvec_sim::behaviour::Thresholds (printed in the JSON).
+        #[arg(long = "threshold", value_name = "NAME=VALUE")]
+        thresholds: Vec<String>,
+    },
+    /// Physics audit (qvec_sim::audit): every policy kind over many reset seeds; prints the
+    /// figures per policy (largest pot move in one step, highest rise, largest tilt, grasps held,
+    /// pot off the table) and writes them to --out as Markdown. Exit status 1 if a target fails.
+    Audit {
+        /// Scene presets to audit (repeatable; default both, case1 and case2).
+        #[arg(long = "preset")]
+        presets: Vec<String>,
+        /// Reset seeds per policy.
+        #[arg(long, default_value_t = 1000)]
+        seeds: u64,
+        /// Worker threads (default: the machine's cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// TOML patch of the scene configuration (repeatable), as for probe.
+        #[arg(long = "scene", value_name = "TOML")]
+        scene: Vec<String>,
+        /// Write the report here (Markdown), e.g. docs/physics.md.
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// Write the figures here as JSON.
+        #[arg(long)]
+        json: Option<std::path::PathBuf>,
     },
     /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
     /// per line: CELL<TAB>description<TAB>accepted codes.
@@ -138,9 +156,9 @@ fn scene_for(costs: &str) -> Result<SceneConfig> {
 
 fn main() -> Result<()> {
     match Cli::parse().cmd {
-        Cmd::Classify { bag, joint_log, costs, seed, expect, lifted, start, finished } => {
+        Cmd::Classify { bag, joint_log, costs, seed, expect, thresholds } => {
             use qvec_sim::behaviour;
-            let th = behaviour::Thresholds { lifted, start, finished };
+            let th = behaviour::Thresholds::default().with_overrides(&thresholds)?;
             if let Some(cell) = &expect {
                 behaviour::expected(cell)?;
             }
@@ -160,6 +178,50 @@ fn main() -> Result<()> {
             let mut v = behaviour::report(&episodes, &th, expect.as_deref())?;
             v["source"] = source.display().to_string().into();
             println!("{v}");
+        }
+        Cmd::Audit { presets, seeds, threads, scene, out, json } => {
+            let presets = if presets.is_empty() { qvec_sim::PRESETS.iter().map(|s| s.to_string()).collect() } else { presets };
+            let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+            let policies = qvec_sim::audit::Policy::all();
+            let mut md = String::new();
+            let mut all_json = Vec::new();
+            let mut failed = Vec::new();
+            for preset in &presets {
+                let cfg = SceneConfig::preset(preset)?.patched(&scene)?;
+                let step = (seeds * policies.len() as u64 / 20).max(1);
+                let progress = |done: u64, total: u64| {
+                    if done % step == 0 || done == total {
+                        eprintln!("audit {preset}: {done}/{total} episodes");
+                    }
+                };
+                let r = qvec_sim::audit::audit(&cfg, seeds, &policies, threads, &progress)?;
+                let table = r.markdown();
+                println!("## {preset}\n\n{table}");
+                let v = r.violations();
+                for line in &v {
+                    println!("FAIL {preset}: {line}");
+                }
+                if v.is_empty() {
+                    println!("all targets met ({preset})\n");
+                }
+                md.push_str(&format!("## {preset}\n\n{table}\n"));
+                md.push_str(&if v.is_empty() { "All targets met.\n\n".to_string() } else { v.iter().map(|l| format!("- FAIL: {l}\n")).collect::<String>() + "\n" });
+                let mut j = r.json();
+                j["preset"] = preset.clone().into();
+                all_json.push(j);
+                failed.extend(v);
+            }
+            if let Some(path) = out {
+                std::fs::write(&path, qvec_sim::audit::document(&md, seeds, &scene))?;
+                eprintln!("wrote {}", path.display());
+            }
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&all_json)? + "\n")?;
+                eprintln!("wrote {}", path.display());
+            }
+            if !failed.is_empty() {
+                std::process::exit(1);
+            }
         }
         Cmd::Expect { cell } => match cell {
             Some(c) => println!("{}", qvec_sim::behaviour::expected(&c)?.0),
