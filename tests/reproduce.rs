@@ -53,7 +53,7 @@ fn reproduce_one_cell_then_resume() {
     assert!(log.contains("1/1 runs done, 0 failed"), "{log}");
     let md = std::fs::read_to_string(out.path().join("results.md")).expect("results.md written");
     let row = md.lines().find(|l| l.starts_with("| case1-maximin |")).unwrap_or_else(|| panic!("no case1-maximin row:\n{md}"));
-    let labels = ["no arm", "left", "right", "both", "left then right", "right then left"];
+    let labels = ["no arm", "left", "right", "both", "left then right", "right then left", "both, uneven", "dropped"];
     assert!(labels.iter().any(|l| row.contains(&format!("s0: {l} "))), "no classified behaviour in {row:?}");
     assert!(row.contains("/1 |"), "no success count in {row:?}");
     assert!(md.contains("| case1-max | (-5,-5) | max | no arm | not run |"), "{md}");
