@@ -3,7 +3,7 @@
 #
 #   libtorch 2.13.0 for `tch` 0.26        <- PyPI wheel torch==2.13.0 (torch/lib, torch/include)
 #   libmujoco 3.17.0 for `mujoco-rs` 7.0  <- PyPI wheel mujoco==3.17.0 (mujoco/libmujoco.so.3.17.0)
-#   jq (reproduce.sh's JSON tool)          <- Debian package, only where it is missing
+#   jq, fonts-dejavu-core, iproute2        <- Debian packages, only where they are missing
 #
 # The libraries go under .deps/ (git-ignored). .cargo/config.toml points LIBTORCH and
 # MUJOCO_DYNAMIC_LINK_DIR there and bakes an rpath into every binary, so nothing has to be
@@ -16,18 +16,26 @@ torch_version=2.13.0
 mujoco_version=3.17.0
 stamp="$deps/.installed-torch-$torch_version-mujoco-$mujoco_version"
 
-# jq: reproduce.sh reads and writes its per-run results with it (Debian package `jq`).
-if ! command -v jq >/dev/null; then
+# Debian packages the project's tools and tests need, installed only where missing:
+#   jq                 reproduce.sh reads and writes its per-run results with it
+#   fonts-dejavu-core  the return plots' font (bag plot, the results page); the plot test draws
+#   iproute2           `ip netns`, for the tests that run nodes in network namespaces of their own
+apt_install() { # package: what it is for
+  local pkg="$1" why="$2"
   if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null; then
-    echo "setup.sh: installing jq (apt-get)" >&2
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq jq >/dev/null 2>&1 ||
-      { apt-get update -qq >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq jq >/dev/null; } ||
-      { echo "setup.sh: apt-get could not install jq; install it by hand (needed by reproduce.sh)" >&2; exit 1; }
+    echo "setup.sh: installing $pkg ($why; apt-get)" >&2
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$pkg" >/dev/null 2>&1 ||
+      { apt-get update -qq >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$pkg" >/dev/null; } ||
+      { echo "setup.sh: apt-get could not install $pkg; install it by hand ($why)" >&2; exit 1; }
   else
-    echo "setup.sh: jq is missing and this user cannot apt-get it; install jq (needed by reproduce.sh)" >&2
+    echo "setup.sh: $pkg is missing and this user cannot apt-get it; install it ($why)" >&2
     exit 1
   fi
-fi
+}
+command -v jq >/dev/null || apt_install jq "reproduce.sh's JSON tool"
+[[ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf || -n "${QVEC_PLOT_FONT:-}" ]] ||
+  apt_install fonts-dejavu-core "the font of the return plots"
+command -v ip >/dev/null || apt_install iproute2 "the network-namespace tests"
 
 if [[ -f "$stamp" && -f "$py/torch/lib/libtorch_cpu.so" && -e "$deps/mujoco/libmujoco.so" ]]; then
   exit 0

@@ -1,55 +1,206 @@
-//! Decentralised equals in-process: mock_sim and two agent processes over DDS end with weights
-//! bitwise identical to the in-process runner's for the same seed and config, and the sim
-//! applied the same joint actions the runner took.
+//! Decentralised equals in-process: the sim and one agent process per agent over DDS end with
+//! weights bitwise identical to the in-process runner's for the same seed and config, and the
+//! sim applied the same joint actions (and paid the same rewards) as the runner.
+//!
+//! Covered: every operator; each tie-break (`per_step`, `per_run`, `leader`) and exploration
+//! mode (`joint`, `per_agent`); the shipped `nodes/config/arms.toml` on the mock; three agents
+//! on a three-player game; the no-pure-Nash game (matching pennies: the fallback decides);
+//! and a MuJoCo run through `sim_bridge_node` against the in-process scene.
 
 use qvec_core::dqn::Config;
+use qvec_core::env::{EnvError, EnvSpec, Environment, StepResult};
 use qvec_core::games::MatrixGame;
 use qvec_core::runner::Runner;
-use qvec_system_tests::{domain, Run, TEST_CONFIG};
+use qvec_system_tests::{domain, root, Run, TEST_CONFIG};
 use std::time::Duration;
 
-const EPISODES: u64 = 30;
+/// A three-player game with two pure equilibria (everyone contributes, or nobody does) and a
+/// cost that makes Max and Maximin disagree with Nash: a public-goods game.
+const THREE_PLAYER_GAME: &str = r#"
+name = "public_goods_3"
+actions = [2, 2, 2]
+labels = [["keep", "give"], ["keep", "give"], ["keep", "give"]]
+# reward = 4 x (contributors) / 3 - 2 if giving; row-major, agent 0 most significant
+payoffs = [
+  [0.0, 0.0, 0.0],
+  [1.333, 1.333, -0.667],
+  [1.333, -0.667, 1.333],
+  [2.667, 0.667, 0.667],
+  [-0.667, 1.333, 1.333],
+  [0.667, 2.667, 0.667],
+  [0.667, 0.667, 2.667],
+  [2.0, 2.0, 2.0],
+]
+horizon = 10
+"#;
 
-fn in_process(game: &str, cfg: &Config) -> (Vec<Vec<u8>>, Vec<usize>) {
-    let mut runner = Runner::new(MatrixGame::preset(game).unwrap(), cfg).unwrap();
-    let mut joints = Vec::new();
-    for _ in 0..EPISODES {
-        joints.extend(runner.train_episode().unwrap().joints);
-    }
-    (runner.agents.iter().map(|a| a.weights_bytes()).collect(), joints)
+/// What the in-process reference did: weights of every agent, joint actions, rewards per step.
+struct Reference {
+    weights: Vec<Vec<u8>>,
+    joints: Vec<usize>,
+    rewards: Vec<Vec<f32>>,
 }
 
-fn check(game: &str, operator: &str, dom: u16) {
-    let mut cfg = Config::from_toml_str(TEST_CONFIG).unwrap();
-    cfg.set("operator", operator).unwrap();
-    let (weights, joints) = in_process(game, &cfg);
+/// An environment that records the rewards of every step it plays.
+struct Recording<E: Environment> {
+    env: E,
+    rewards: std::rc::Rc<std::cell::RefCell<Vec<Vec<f32>>>>,
+}
 
-    let mut run = Run::new(dom, &format!("bitwise-{game}-{operator}"));
-    let config = run.write_config(&cfg.to_toml_string());
-    run.start_sim(game, EPISODES, 10_000, &[]);
-    for i in 0..2 {
-        run.start_agent(i, &config, 10_000, &[]);
+impl<E: Environment> Environment for Recording<E> {
+    fn spec(&self) -> &EnvSpec {
+        self.env.spec()
     }
-    run.expect_success(Duration::from_secs(120));
+    fn reset(&mut self, episode: u64) -> Result<Vec<f32>, EnvError> {
+        self.env.reset(episode)
+    }
+    fn step(&mut self, joint: &[usize]) -> Result<StepResult, EnvError> {
+        let r = self.env.step(joint)?;
+        self.rewards.borrow_mut().push(r.rewards.clone());
+        Ok(r)
+    }
+    fn diagnostics(&self) -> Vec<f64> {
+        self.env.diagnostics()
+    }
+}
 
-    let node_joints = run.joints();
-    assert_eq!(node_joints.len(), joints.len(), "number of steps");
-    if let Some(k) = node_joints.iter().zip(&joints).position(|(a, b)| a != b) {
-        panic!("joint actions differ first at step {k}: nodes {} vs in-process {}", node_joints[k], joints[k]);
+fn in_process<E: Environment>(env: E, cfg: &Config, episodes: u64) -> Reference {
+    let rewards = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+    let mut runner = Runner::new(Recording { env, rewards: rewards.clone() }, cfg).unwrap();
+    let mut joints = Vec::new();
+    for _ in 0..episodes {
+        joints.extend(runner.train_episode().unwrap().joints);
     }
-    for (i, w) in weights.iter().enumerate() {
+    let weights = runner.agents.iter().map(|a| a.weights_bytes()).collect();
+    let rewards = rewards.borrow().clone();
+    Reference { weights, joints, rewards }
+}
+
+/// The sim's joint log: joint index and the rewards of every applied step.
+fn node_log(run: &Run, n: usize) -> (Vec<usize>, Vec<Vec<f32>>) {
+    let text = std::fs::read_to_string(run.path("joints.csv")).unwrap();
+    let mut joints = Vec::new();
+    let mut rewards = Vec::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        joints.push(f[2].parse().unwrap());
+        rewards.push(f[3 + n..3 + 2 * n].iter().map(|x| x.parse::<f32>().unwrap()).collect());
+    }
+    (joints, rewards)
+}
+
+fn compare(run: &Run, reference: &Reference, n: usize) {
+    let (joints, rewards) = node_log(run, n);
+    assert_eq!(joints.len(), reference.joints.len(), "number of steps");
+    if let Some(k) = joints.iter().zip(&reference.joints).position(|(a, b)| a != b) {
+        panic!("joint actions differ first at step {k}: nodes {} vs in-process {}", joints[k], reference.joints[k]);
+    }
+    if let Some(k) = rewards.iter().zip(&reference.rewards).position(|(a, b)| a.iter().zip(b).any(|(x, y)| x.to_bits() != y.to_bits())) {
+        panic!("rewards differ first at step {k}: nodes {:?} vs in-process {:?}", rewards[k], reference.rewards[k]);
+    }
+    for (i, w) in reference.weights.iter().enumerate() {
         let got = std::fs::read(run.path(&format!("weights{i}.bin"))).unwrap();
         assert_eq!(got.len(), w.len(), "agent {i} weight bytes");
         assert!(got == *w, "agent {i}'s weights differ from the in-process runner's");
     }
 }
 
-#[test]
-fn decentralised_equals_in_process_table1_nash() {
-    check("table1", "nash", domain(0));
+/// A mock-sim case: `game` a preset name or a game file's text; `cfg` the agents' config.
+fn check_mock(tag: &str, game: &str, cfg: &Config, episodes: u64, dom: u16) {
+    let mut run = Run::new(dom, &format!("bitwise-{tag}"));
+    let (env, sim_game) = if game.contains("payoffs") {
+        let p = run.path("game.toml");
+        std::fs::write(&p, game).unwrap();
+        (MatrixGame::from_toml_str(game).unwrap(), p.display().to_string())
+    } else {
+        (MatrixGame::preset(game).unwrap(), game.to_string())
+    };
+    let n = env.spec().n_agents();
+    let reference = in_process(env, cfg, episodes);
+    let config = run.write_config(&cfg.to_toml_string());
+    run.start_sim(&sim_game, episodes, 10_000, &[]);
+    for i in 0..n {
+        run.start_agent(i, &config, 10_000, &[]);
+    }
+    run.expect_success(Duration::from_secs(180));
+    compare(&run, &reference, n);
+}
+
+fn test_config(sets: &[(&str, &str)]) -> Config {
+    let mut cfg = Config::from_toml_str(TEST_CONFIG).unwrap();
+    for (k, v) in sets {
+        cfg.set(k, v).unwrap();
+    }
+    cfg
 }
 
 #[test]
-fn decentralised_equals_in_process_table2_maximin() {
-    check("table2", "maximin", domain(1));
+fn table1_max_nash_maximin() {
+    for (k, op) in ["max", "nash", "maximin"].iter().enumerate() {
+        check_mock(&format!("t1-{op}"), "table1", &test_config(&[("operator", op)]), 30, domain([0, 9, 10][k]));
+    }
+}
+
+#[test]
+fn table2_maximin() {
+    check_mock("t2-maximin", "table2", &test_config(&[("operator", "maximin")]), 30, domain(1));
+}
+
+#[test]
+fn tie_breaks_and_per_agent_exploration() {
+    let cases = [
+        ("t1-nash-per-run", vec![("operator", "nash"), ("tie_break", "per_run")]),
+        ("t1-nash-leader-per-agent", vec![("operator", "nash"), ("tie_break", "leader"), ("exploration", "per_agent")]),
+        ("t2-maximin-per-agent", vec![("operator", "maximin"), ("exploration", "per_agent")]),
+    ];
+    for (k, (tag, sets)) in cases.iter().enumerate() {
+        let game = if tag.starts_with("t2") { "table2" } else { "table1" };
+        check_mock(tag, game, &test_config(sets), 30, domain(11 + k as u16));
+    }
+}
+
+#[test]
+fn shipped_arms_config_on_the_mock() {
+    // The configuration MuJoCo runs use (gamma 0.5, leader, per_agent, the core's networks),
+    // long enough to pass its learning_starts = 500.
+    let text = std::fs::read_to_string(root().join("nodes/config/arms.toml")).unwrap();
+    let mut cfg = Config::from_toml_str(&text).unwrap();
+    cfg.set("seed", "3").unwrap();
+    assert!(cfg.learning_starts < 70 * 10, "arms.toml's learning_starts moved past this test's 700 steps");
+    check_mock("arms-table1-nash", "table1", &cfg, 70, domain(14));
+}
+
+#[test]
+fn three_agents_on_a_three_player_game() {
+    for (k, op) in ["nash", "maximin"].iter().enumerate() {
+        check_mock(&format!("pg3-{op}"), THREE_PLAYER_GAME, &test_config(&[("operator", op)]), 30, domain(15 + k as u16));
+    }
+}
+
+#[test]
+fn no_pure_nash_fallback() {
+    check_mock("pennies-nash", "pennies", &test_config(&[("operator", "nash")]), 30, domain(17));
+}
+
+#[test]
+fn mujoco_bridge_equals_the_in_process_scene() {
+    // Two episodes of the real scene, learning from step 100 on, as the reproduction's runs do.
+    let text = std::fs::read_to_string(root().join("nodes/config/arms.toml")).unwrap();
+    let mut cfg = Config::from_toml_str(&text).unwrap();
+    for (k, v) in [("seed", "1"), ("operator", "maximin"), ("learning_starts", "100"), ("batch_size", "16")] {
+        cfg.set(k, v).unwrap();
+    }
+    let env = qvec_sim::TwoArmLift::new(qvec_sim::SceneConfig::preset("case2").unwrap(), 1).unwrap();
+    let reference = in_process(env, &cfg, 2);
+    let mut run = Run::new(domain(18), "bitwise-mujoco");
+    let config = run.write_config(&cfg.to_toml_string());
+    let mut a = vec!["--preset".to_string(), "case2".into(), "--seed".into(), "1".into(), "--episodes".into(), "2".into()];
+    a.extend(run.common(20_000));
+    a.extend(["--joint-log".into(), run.path("joints.csv").display().to_string(), "--progress-every".into(), "0".into()]);
+    run.start("sim_bridge_node", "sim_bridge_node", a);
+    for i in 0..2 {
+        run.start_agent(i, &config, 20_000, &[]);
+    }
+    run.expect_success(Duration::from_secs(300));
+    compare(&run, &reference, 2);
 }

@@ -1,7 +1,10 @@
 //! Failure behaviour of the node system: a killed agent stops the others with a message that
-//! names it, and a restart from checkpoints continues the run; runs on different domains do not
-//! interfere; a peer publishing malformed Q-values is rejected and counted while the run goes
-//! on unchanged; SIGTERM shuts every node down cleanly.
+//! names it, and the run resumed from its newest checkpoints ends bitwise equal to an
+//! uninterrupted run; the same after SIGTERM; runs on different domains do not interfere; a peer
+//! publishing malformed Q-values is rejected and counted while the run goes on unchanged.
+//!
+//! No wall-clock assertions: every wait is on an event, with a generous timeout that only bounds
+//! a hang (the machine may be loaded).
 
 use qvec_core::dqn::Config;
 use qvec_core::games::MatrixGame;
@@ -9,20 +12,89 @@ use qvec_core::runner::Runner;
 use qvec_system_tests::{bin, domain, read_joints, tail, Proc, Run, TEST_CONFIG};
 use std::time::{Duration, Instant};
 
+/// Bounds a hang, not a speed.
+const HANG: Duration = Duration::from_secs(120);
+
+/// A counter from a node's closing summary line ("...; ignored: 3 other-run, 0 stale, ...;
+/// rejected 12 malformed"). Panics if the node printed no summary: a missing line must not read
+/// as a zero.
 fn count(log: &str, what: &str) -> u64 {
-    // "...; rejected 12 malformed" / "ignored: 3 other-run"
-    log.lines()
-        .filter(|l| l.contains("episodes,") || l.contains("steps,"))
-        .filter_map(|l| {
-            let i = l.find(what)?;
-            l[..i].split_whitespace().last()?.parse().ok()
-        })
-        .last()
-        .unwrap_or(0)
+    let line = log
+        .lines()
+        .rev()
+        .find(|l| l.contains(" ignored: ") && l.contains(" malformed"))
+        .unwrap_or_else(|| panic!("no closing summary line in the log:\n{}", tail(log, 10)));
+    let i = line.find(&format!(" {what}")).unwrap_or_else(|| panic!("no {what:?} counter in {line:?}"));
+    line[..i].split_whitespace().last().and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("no number before {what:?} in {line:?}"))
+}
+
+/// The node's final error line ("error: ...").
+fn error_line(log: &str) -> String {
+    log.lines().rev().find(|l| l.starts_with("error:")).unwrap_or_else(|| panic!("no error line in the log:\n{}", tail(log, 10))).to_string()
+}
+
+/// The in-process runner's weights and joint actions after `episodes` episodes of table1.
+fn reference(episodes: u64) -> (Vec<Vec<u8>>, Vec<usize>) {
+    let cfg = Config::from_toml_str(TEST_CONFIG).unwrap();
+    let mut runner = Runner::new(MatrixGame::preset("table1").unwrap(), &cfg).unwrap();
+    let mut joints = Vec::new();
+    for _ in 0..episodes {
+        joints.extend(runner.train_episode().unwrap().joints);
+    }
+    (runner.agents.iter().map(|a| a.weights_bytes()).collect(), joints)
+}
+
+/// Wait until both agents have written the checkpoint of `episode`.
+fn wait_checkpoint(run: &Run, episode: u64, sim: usize) {
+    let t0 = Instant::now();
+    while !(0..2).all(|i| run.path(&format!("ckpt/agent{i}-ep{episode:06}.ckpt")).exists()) {
+        assert!(t0.elapsed() < HANG, "no checkpoint of episode {episode}:\n{}", tail(&run.procs[sim].output(), 20));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// The newest episode both agents have a periodic checkpoint of.
+fn newest_common_checkpoint(run: &Run, episodes: u64) -> u64 {
+    (1..=episodes / 5)
+        .rev()
+        .map(|j| j * 5)
+        .find(|k| (0..2).all(|i| run.path(&format!("ckpt/agent{i}-ep{k:06}.ckpt")).exists()))
+        .expect("no common checkpoint")
+}
+
+/// Resume a stopped run from its newest common checkpoint to `episodes`; then the sim's joint
+/// log (the stopped part truncated to the checkpoint, then the resumed part) and the agents'
+/// final weights must equal the uninterrupted in-process run's.
+fn resume_and_compare(run: &Run, config: &std::path::Path, episodes: u64, timeout_ms: u64) {
+    let e = newest_common_checkpoint(run, episodes);
+    let mut resumed = Run::new(run.domain, &run.run_id);
+    resumed.dir = run.dir.clone();
+    resumed.log_prefix = "resumed-".into();
+    let start = e.to_string();
+    // The resumed sim appends to the same joint log: the stopped part is its first lines.
+    let stopped = read_joints(&run.path("joints.csv"));
+    resumed.start_sim("table1", episodes, timeout_ms, &["--start-episode", &start]);
+    for i in 0..2 {
+        let ckpt = run.path(&format!("ckpt/agent{i}-ep{e:06}.ckpt")).display().to_string();
+        resumed.start_agent(i, config, timeout_ms, &["--resume", &ckpt, "--checkpoint-every", "5"]);
+    }
+    resumed.expect_success(HANG);
+    let (weights, joints) = reference(episodes);
+    let steps_before = e as usize * 10;
+    assert!(stopped.len() >= steps_before, "the stopped run logged {} steps, fewer than its checkpoint's {steps_before}", stopped.len());
+    let all = read_joints(&run.path("joints.csv"));
+    let mut got: Vec<usize> = stopped[..steps_before].to_vec();
+    got.extend(&all[stopped.len()..]);
+    assert_eq!(got.len(), joints.len(), "steps of the stopped + resumed run");
+    assert!(got == joints, "the stopped and resumed run took other joint actions than an uninterrupted one");
+    for (i, w) in weights.iter().enumerate() {
+        let got = std::fs::read(run.path(&format!("weights{i}.bin"))).unwrap();
+        assert!(got == *w, "agent {i}: weights after resuming from episode {e} differ from an uninterrupted run's");
+    }
 }
 
 #[test]
-fn killed_agent_stops_the_others_naming_it_and_restart_continues() {
+fn killed_agent_stops_the_others_naming_it_and_resume_equals_uninterrupted() {
     const EPISODES: u64 = 60;
     let dom = domain(4);
     let mut run = Run::new(dom, "kill");
@@ -31,49 +103,44 @@ fn killed_agent_stops_the_others_naming_it_and_restart_continues() {
     let sim = run.start_sim("table1", EPISODES, timeout_ms, &["--resend-ms", "500"]);
     let a0 = run.start_agent(0, &config, timeout_ms, &["--checkpoint-every", "5"]);
     let a1 = run.start_agent(1, &config, timeout_ms, &["--checkpoint-every", "5"]);
-    // Slow the run down enough to kill it mid-way: wait for the checkpoint of episode 10.
-    let ck = run.path("ckpt/agent1-ep000010.ckpt");
-    let t0 = Instant::now();
-    while !ck.exists() {
-        assert!(t0.elapsed() < Duration::from_secs(60), "no checkpoint after 60 s:\n{}", tail(&run.procs[sim].output(), 20));
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_checkpoint(&run, 10, sim);
     run.procs[a1].signal(libc::SIGKILL);
-    let killed = Instant::now();
     for i in [a0, sim] {
-        let st = run.procs[i].wait_timeout(Duration::from_millis(3 * timeout_ms + 3000));
+        let st = run.procs[i].wait_timeout(HANG);
         let out = run.procs[i].output();
-        let st = st.unwrap_or_else(|| panic!("{} still running {:?} after the kill:\n{}", run.procs[i].name, killed.elapsed(), tail(&out, 20)));
+        let st = st.unwrap_or_else(|| panic!("{} still running after agent 1 was killed:\n{}", run.procs[i].name, tail(&out, 20)));
         assert!(!st.success(), "{} exited successfully after a peer was killed", run.procs[i].name);
-        assert!(out.contains("agent 1"), "{}'s error does not name agent 1:\n{}", run.procs[i].name, tail(&out, 10));
+        let line = error_line(&out);
+        assert!(line.contains("agent 1"), "{}'s error does not name agent 1: {line}", run.procs[i].name);
     }
-    eprintln!("others stopped {:?} after the kill", killed.elapsed());
-    let returns = std::fs::read_to_string(run.path("returns.csv")).unwrap();
-    let done_before = returns.lines().count() - 1;
+    let done_before = std::fs::read_to_string(run.path("returns.csv")).unwrap().lines().count() - 1;
     assert!(done_before < EPISODES as usize, "the run finished before the kill");
+    resume_and_compare(&run, &config, EPISODES, timeout_ms);
+}
 
-    // Restart everything from the newest checkpoint both agents have.
-    let mut e = 0;
-    for k in (1..EPISODES / 5).rev().map(|j| j * 5) {
-        if (0..2).all(|i| run.path(&format!("ckpt/agent{i}-ep{k:06}.ckpt")).exists()) {
-            e = k;
-            break;
-        }
-    }
-    assert!(e >= 10, "no common checkpoint");
-    let mut resumed = Run::new(dom, "kill");
-    resumed.dir = run.dir.clone();
-    resumed.log_prefix = "resumed-".into();
-    let start = e.to_string();
-    resumed.start_sim("table1", EPISODES, timeout_ms, &["--start-episode", &start]);
+#[test]
+fn sigterm_stops_every_node_cleanly_and_resume_equals_uninterrupted() {
+    const EPISODES: u64 = 60;
+    let dom = domain(8);
+    let mut run = Run::new(dom, "term");
+    let config = run.write_config(TEST_CONFIG);
+    let sim = run.start_sim("table1", EPISODES, 10_000, &[]);
     for i in 0..2 {
-        let ckpt = run.path(&format!("ckpt/agent{i}-ep{e:06}.ckpt")).display().to_string();
-        resumed.start_agent(i, &config, timeout_ms, &["--resume", &ckpt, "--checkpoint-every", "5"]);
+        run.start_agent(i, &config, 10_000, &["--checkpoint-every", "5"]);
     }
-    resumed.expect_success(Duration::from_secs(120));
-    let returns = std::fs::read_to_string(run.path("returns.csv")).unwrap();
-    let last: u64 = returns.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
-    assert_eq!(last, EPISODES - 1, "the resumed run did not reach the last episode");
+    wait_checkpoint(&run, 10, sim);
+    for p in &run.procs {
+        p.signal(libc::SIGTERM);
+    }
+    run.expect_success(HANG);
+    let done = std::fs::read_to_string(run.path("returns.csv")).unwrap().lines().count() - 1;
+    assert!(done < EPISODES as usize, "the run finished before SIGTERM");
+    for i in 0..2 {
+        assert!(run.path(&format!("ckpt/agent{i}-last.ckpt")).exists(), "agent {i} wrote no exit checkpoint");
+        let out = run.procs[1 + i].output();
+        assert!(out.contains("interrupted by signal"), "agent {i} did not report the signal:\n{}", tail(&out, 5));
+    }
+    resume_and_compare(&run, &config, EPISODES, 10_000);
 }
 
 #[test]
@@ -88,12 +155,13 @@ fn runs_on_different_domains_do_not_interfere() {
             r.start_agent(i, &config, 10_000, &[]);
         }
     }
-    a.expect_success(Duration::from_secs(120));
-    b.expect_success(Duration::from_secs(120));
+    a.expect_success(HANG);
+    b.expect_success(HANG);
     assert_eq!(a.joints(), b.joints(), "twin runs on two domains diverged");
     assert_eq!(a.joints().len(), 200);
     for r in [&a, &b] {
-        for p in &r.procs {
+        // The agents print the summary with these counters; each must be there and zero.
+        for p in r.procs.iter().filter(|p| p.name.starts_with("agent")) {
             let out = p.output();
             for what in ["duplicate", "stale", "other-run"] {
                 assert_eq!(count(&out, what), 0, "{} of domain {} saw {what} messages:\n{}", p.name, r.domain, tail(&out, 5));
@@ -106,13 +174,7 @@ fn runs_on_different_domains_do_not_interfere() {
 fn malformed_peer_is_rejected_counted_and_the_run_goes_on() {
     const EPISODES: u64 = 20;
     let dom = domain(7);
-    let cfg = Config::from_toml_str(TEST_CONFIG).unwrap();
-    let mut runner = Runner::new(MatrixGame::preset("table1").unwrap(), &cfg).unwrap();
-    let mut joints = Vec::new();
-    for _ in 0..EPISODES {
-        joints.extend(runner.train_episode().unwrap().joints);
-    }
-
+    let (weights, joints) = reference(EPISODES);
     let mut run = Run::new(dom, "rogue");
     let config = run.write_config(TEST_CONFIG);
     let rogue_log = run.path("rogue.log");
@@ -127,7 +189,7 @@ fn malformed_peer_is_rejected_counted_and_the_run_goes_on() {
     for i in 0..2 {
         run.start_agent(i, &config, 10_000, &[]);
     }
-    run.expect_success(Duration::from_secs(120));
+    run.expect_success(HANG);
     assert_eq!(read_joints(&run.path("joints.csv")), joints, "the rogue peer changed the run");
     for i in 0..2 {
         let out = run.procs[1 + i].output();
@@ -135,29 +197,6 @@ fn malformed_peer_is_rejected_counted_and_the_run_goes_on() {
         assert!(count(&out, "other-run") > 0, "agent {i} ignored no other-run message:\n{}", tail(&out, 5));
         assert!(out.contains("unknown agent id 7"), "agent {i} did not log the unknown agent id");
         let w = std::fs::read(run.path(&format!("weights{i}.bin"))).unwrap();
-        assert!(w == runner.agents[i].weights_bytes(), "agent {i}'s weights differ from the in-process runner's");
-    }
-}
-
-#[test]
-fn sigterm_stops_every_node_cleanly() {
-    let dom = domain(8);
-    let mut run = Run::new(dom, "term");
-    let config = run.write_config(TEST_CONFIG);
-    run.start_sim("table1", 100_000, 10_000, &[]);
-    for i in 0..2 {
-        run.start_agent(i, &config, 10_000, &[]);
-    }
-    let t0 = Instant::now();
-    while !run.path("returns.csv").exists() || std::fs::read_to_string(run.path("returns.csv")).unwrap().lines().count() < 3 {
-        assert!(t0.elapsed() < Duration::from_secs(60), "run did not start");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    for p in &run.procs {
-        p.signal(libc::SIGTERM);
-    }
-    run.expect_success(Duration::from_secs(10));
-    for i in 0..2 {
-        assert!(run.path(&format!("ckpt/agent{i}-last.ckpt")).exists(), "agent {i} wrote no exit checkpoint");
+        assert!(w == weights[i], "agent {i}'s weights differ from the in-process runner's");
     }
 }

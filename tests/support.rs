@@ -17,7 +17,13 @@ fn profile_dir() -> PathBuf {
     deps.parent().expect("profile dir").to_path_buf()
 }
 
-/// Path of a qvec-nodes binary (`agent`, `mock_sim`, `bench_nodes`), built on first use.
+/// The repository root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// Path of a node binary (`agent`, `mock_sim`, `recorder`, `sim_bridge_node`, ...), built on
+/// first use.
 pub fn bin(name: &str) -> PathBuf {
     static BUILT: OnceLock<Result<(), String>> = OnceLock::new();
     let dir = profile_dir();
@@ -25,7 +31,7 @@ pub fn bin(name: &str) -> PathBuf {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let profile = dir.file_name().unwrap().to_string_lossy().to_string();
         let mut cmd = Command::new(cargo);
-        cmd.args(["build", "--quiet", "-p", "qvec-nodes", "--bins"]);
+        cmd.args(["build", "--quiet", "-p", "qvec-nodes", "-p", "qvec-sim", "--bins"]);
         match profile.as_str() {
             "debug" => {}
             "release" => {
@@ -40,7 +46,7 @@ pub fn bin(name: &str) -> PathBuf {
         if status.success() {
             Ok(())
         } else {
-            Err(format!("cargo build -p qvec-nodes --bins failed: {status}"))
+            Err(format!("cargo build -p qvec-nodes -p qvec-sim --bins failed: {status}"))
         }
     });
     if let Err(e) = built {
@@ -207,9 +213,11 @@ impl Run {
         self.procs.len() - 1
     }
 
-    /// Start mock_sim with `game` for `episodes` (extra arguments appended).
+    /// Start mock_sim with `game` (a preset name, or a game file ending in .toml) for
+    /// `episodes` (extra arguments appended).
     pub fn start_sim(&mut self, game: &str, episodes: u64, peer_timeout_ms: u64, extra: &[&str]) -> usize {
-        let mut a = vec!["--game".into(), game.into(), "--episodes".into(), episodes.to_string()];
+        let flag = if game.ends_with(".toml") { "--game-file" } else { "--game" };
+        let mut a = vec![flag.into(), game.into(), "--episodes".into(), episodes.to_string()];
         a.extend(self.common(peer_timeout_ms));
         a.extend(["--joint-log".into(), self.path("joints.csv").display().to_string()]);
         a.extend(["--csv".into(), self.path("returns.csv").display().to_string()]);

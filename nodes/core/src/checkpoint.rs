@@ -15,7 +15,7 @@
 use crate::dqn::{Adam, Agent, Config, CoreError, Counters};
 use crate::env::EnvSpec;
 use std::path::Path;
-use tch::Tensor;
+use tch::{Kind, Tensor};
 
 fn err(path: &Path, msg: impl Into<String>) -> CoreError {
     CoreError::Checkpoint { path: path.display().to_string(), msg: msg.into() }
@@ -25,12 +25,34 @@ fn ints(v: &[i64]) -> Tensor {
     Tensor::from_slice(v)
 }
 
-fn read_ints(t: &Tensor) -> Vec<i64> {
+/// A checkpoint's tensor `name` as integers; any other element type is an error (reading it
+/// as i64 would make torch abort).
+fn read_ints(path: &Path, name: &str, t: &Tensor) -> Result<Vec<i64>, CoreError> {
+    if t.kind() != Kind::Int64 {
+        return Err(err(path, format!("tensor {name:?} holds {:?}; expected Int64", t.kind())));
+    }
     let t = t.contiguous();
     let n = t.numel();
     let mut v = vec![0i64; n];
     t.copy_data(&mut v, n);
-    v
+    Ok(v)
+}
+
+/// A checkpoint's tensor `name` as f32 values, all finite.
+fn read_floats(path: &Path, name: &str, t: &Tensor) -> Result<Vec<f32>, CoreError> {
+    if t.kind() != Kind::Float {
+        return Err(err(path, format!("tensor {name:?} holds {:?}; expected Float", t.kind())));
+    }
+    let v = crate::net::tensor_to_vec(t);
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(err(path, format!("tensor {name:?} has a non-finite value {} at index {i}", v[i])));
+    }
+    Ok(v)
+}
+
+/// Every element of a float tensor is finite (network and optimiser state).
+fn check_finite(path: &Path, name: &str, t: &Tensor) -> Result<(), CoreError> {
+    read_floats(path, name, t).map(|_| ())
 }
 
 impl Agent {
@@ -65,16 +87,27 @@ impl Agent {
     }
 
     /// Load agent `id`'s checkpoint; `cfg` must equal the configuration it was saved with.
+    /// A truncated, garbled or inconsistent file is an error naming the file and what is wrong
+    /// (never a panic): tensors of the wrong type or shape, non-finite values, counters out of
+    /// range, a replay buffer whose columns, write position or joint actions do not fit.
     pub fn load_checkpoint(path: &Path, id: usize, spec: &EnvSpec, cfg: &Config) -> Result<Agent, CoreError> {
-        let named = Tensor::read_safetensors(path).map_err(|e| err(path, e.to_string()))?;
+        let meta = std::fs::metadata(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
+        if meta.len() < 8 {
+            return Err(err(path, format!("{} bytes: not a safetensors checkpoint (truncated?)", meta.len())));
+        }
+        let named = Tensor::read_safetensors(path).map_err(|e| err(path, format!("not a readable safetensors file (truncated or corrupt?): {e}")))?;
         let get = |name: &str| {
             named.iter().find(|(n, _)| n == name).map(|(_, t)| t).ok_or_else(|| err(path, format!("no tensor {name:?}")))
         };
         let saved_cfg = {
             let t = get("config")?;
+            if t.kind() != Kind::Uint8 {
+                return Err(err(path, format!("tensor \"config\" holds {:?}; expected the configuration's TOML bytes (Uint8)", t.kind())));
+            }
             let mut bytes = vec![0u8; t.numel()];
             t.copy_data(&mut bytes, t.numel());
-            Config::from_toml_str(&String::from_utf8_lossy(&bytes)).map_err(|e| err(path, e.to_string()))?
+            let text = String::from_utf8(bytes).map_err(|_| err(path, "the saved configuration is not UTF-8 text"))?;
+            Config::from_toml_str(&text).map_err(|e| err(path, format!("the saved configuration does not parse: {e}")))?
         };
         if &saved_cfg != cfg {
             return Err(err(
@@ -86,38 +119,63 @@ impl Agent {
                 ),
             ));
         }
-        let counters = read_ints(get("counters")?);
-        if counters.len() != 5 || counters[4] != id as i64 {
-            return Err(err(path, format!("holds agent {:?}; expected agent {id}", counters.get(4))));
+        let counters = read_ints(path, "counters", get("counters")?)?;
+        if counters.len() != 5 {
+            return Err(err(path, format!("counters has {} values; expected 5 (env steps, updates, episodes, Adam steps, agent id)", counters.len())));
+        }
+        if counters[4] != id as i64 {
+            return Err(err(path, format!("holds agent {}; expected agent {id}", counters[4])));
+        }
+        if let Some(bad) = counters[..4].iter().find(|&&c| c < 0) {
+            return Err(err(path, format!("counters {counters:?} has a negative count {bad}")));
         }
         let mut agent = Agent::new(id, spec, cfg)?;
         agent.q_phi.load_named("phi.", &named).map_err(|e| err(path, e))?;
         agent.q_theta.load_named("theta.", &named).map_err(|e| err(path, e))?;
+        for (prefix, net) in [("phi.", &agent.q_phi), ("theta.", &agent.q_theta)] {
+            for (n, p) in net.params() {
+                check_finite(path, &format!("{prefix}{n}"), p)?;
+            }
+        }
         let mut adam = Adam { m: Vec::new(), v: Vec::new(), t: counters[3] as u64 };
         for (n, p) in agent.q_phi.params() {
             for (dst, which) in [(&mut adam.m, "m"), (&mut adam.v, "v")] {
-                let t = get(&format!("adam.{which}.{n}"))?;
+                let name = format!("adam.{which}.{n}");
+                let t = get(&name)?;
                 if t.size() != p.size() {
-                    return Err(err(path, format!("adam.{which}.{n} has shape {:?}; expected {:?}", t.size(), p.size())));
+                    return Err(err(path, format!("{name} has shape {:?}; expected {:?}", t.size(), p.size())));
                 }
+                check_finite(path, &name, t)?;
                 dst.push(t.copy());
             }
         }
         agent.adam = adam;
         agent.counters = Counters { env_steps: counters[0] as u64, updates: counters[1] as u64, episodes: counters[2] as u64 };
 
-        let floats = |name: &str| -> Result<Vec<f32>, CoreError> { Ok(crate::net::tensor_to_vec(get(name)?)) };
         let r = &mut agent.replay;
-        r.states = floats("replay.states")?;
-        r.next_states = floats("replay.next_states")?;
-        r.joints = read_ints(get("replay.joints")?);
-        r.rewards = floats("replay.rewards")?;
-        r.terminals = floats("replay.terminals")?;
-        r.head = read_ints(get("replay.head")?)[0] as usize;
+        r.states = read_floats(path, "replay.states", get("replay.states")?)?;
+        r.next_states = read_floats(path, "replay.next_states", get("replay.next_states")?)?;
+        r.joints = read_ints(path, "replay.joints", get("replay.joints")?)?;
+        r.rewards = read_floats(path, "replay.rewards", get("replay.rewards")?)?;
+        r.terminals = read_floats(path, "replay.terminals", get("replay.terminals")?)?;
+        let head = read_ints(path, "replay.head", get("replay.head")?)?;
         let n = r.joints.len();
         let d = spec.state_dim;
         if r.states.len() != n * d || r.next_states.len() != n * d || r.rewards.len() != n || r.terminals.len() != n || n > cfg.buffer_size {
             return Err(err(path, format!("replay buffer of {n} transitions has inconsistent columns for state_dim {d}")));
+        }
+        // The write position: the next free slot while filling, any slot once full.
+        let expected = if n < cfg.buffer_size { format!("{n}") } else { format!("0..{}", cfg.buffer_size) };
+        match head.as_slice() {
+            [h] if (n < cfg.buffer_size && *h == n as i64) || (n == cfg.buffer_size && (0..n as i64).contains(h)) => r.head = *h as usize,
+            _ => return Err(err(path, format!("replay.head {head:?} is out of range for {n} transitions in a buffer of {}; expected {expected}", cfg.buffer_size))),
+        }
+        let m = agent.space.len() as i64;
+        if let Some((k, j)) = r.joints.iter().enumerate().find(|(_, j)| !(0..m).contains(*j)) {
+            return Err(err(path, format!("replay.joints[{k}] = {j} is not a joint action of this game (0..{m})")));
+        }
+        if let Some((k, t)) = r.terminals.iter().enumerate().find(|(_, t)| **t != 0.0 && **t != 1.0) {
+            return Err(err(path, format!("replay.terminals[{k}] = {t}; expected 0 or 1")));
         }
         Ok(agent)
     }

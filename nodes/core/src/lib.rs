@@ -25,7 +25,7 @@ pub mod operators;
 pub mod runner;
 pub mod space;
 
-pub use dqn::{Agent, Config, Exploration};
+pub use dqn::{Agent, Config, CoreError, Exploration};
 pub use env::{EnvSpec, Environment, StepResult};
 pub use operators::{Operator, Outcome, OutcomeKind, TieBreak};
 pub use space::JointSpace;

@@ -305,6 +305,10 @@ pub struct Damage {
     pub truncated: bool,
 }
 
+/// The largest chunk this reader inflates, bytes (the recorder closes chunks at
+/// [`DEFAULT_CHUNK_SIZE`]; rosbag2 and Foxglove write a few MB).
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
 /// A whole bag in memory (bags of this project are tens of MB at most).
 #[derive(Clone, Debug, Default)]
 pub struct Bag {
@@ -398,6 +402,19 @@ impl Bag {
                     bag.profile = h.profile;
                     bag.library = h.library;
                 }
+                Record::DataEnd(end) => {
+                    // MCAP: the CRC-32 of every byte from the file's start up to this record
+                    // (0 = not computed). It catches damage outside chunks (metadata, schemas)
+                    // that the chunk CRCs cannot see.
+                    let crc = crc32fast::hash(&buf[..pos]);
+                    if end.data_section_crc != 0 && end.data_section_crc != crc {
+                        bag.damage = damage(
+                            pos,
+                            format!("data section CRC mismatch: the file says {:08x}, its bytes give {crc:08x}", end.data_section_crc),
+                        );
+                        break;
+                    }
+                }
                 Record::Footer(_) => {
                     if buf.len() < next + MAGIC.len() || &buf[next..next + MAGIC.len()] != MAGIC {
                         bag.damage = Some(Damage { offset: next as u64, detail: "no MCAP magic after the footer".into(), truncated: true });
@@ -410,21 +427,13 @@ impl Bag {
                     let mut c2 = bag.channels.clone();
                     let mut msgs = Vec::new();
                     let mut bad = None;
-                    match mcap::read::ChunkReader::new(header, &data) {
-                        Err(e) => bad = Some(format!("chunk does not open: {e}")),
-                        Ok(reader) => {
-                            for r in reader {
-                                match r {
-                                    Ok(r) => {
-                                        if let Err(e) = take(r, &mut s2, &mut c2, &mut msgs, &mut bag.metadata) {
-                                            bad = Some(e);
-                                            break;
-                                        }
-                                    }
-                                    Err(e) => {
-                                        bad = Some(format!("chunk does not decode: {e}"));
-                                        break;
-                                    }
+                    match chunk_records(&header, &data) {
+                        Err(e) => bad = Some(e),
+                        Ok(records) => {
+                            for r in records {
+                                if let Err(e) = take(r, &mut s2, &mut c2, &mut msgs, &mut bag.metadata) {
+                                    bad = Some(e);
+                                    break;
                                 }
                             }
                         }
@@ -481,6 +490,55 @@ impl Bag {
 }
 
 /// Take one record into the accumulators; Err(reason) for a record that contradicts the file.
+/// The records of a chunk: inflated into at most its declared size (bounded by
+/// [`MAX_CHUNK_BYTES`]), checked against its CRC, then split record by record with every length
+/// checked against what is left. (mcap's own chunk reader trusts the size fields: a corrupt one
+/// became an 8 EB allocation.)
+fn chunk_records(header: &mcap::records::ChunkHeader, data: &[u8]) -> std::result::Result<Vec<Record<'static>>, String> {
+    let n = header.uncompressed_size;
+    if n > MAX_CHUNK_BYTES {
+        return Err(format!("chunk declares {n} uncompressed bytes; this reader takes at most {MAX_CHUNK_BYTES}"));
+    }
+    let bytes: Vec<u8> = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, n as usize).map_err(|e| format!("zstd chunk does not decompress into its declared {n} bytes: {e}"))?,
+        "lz4" => {
+            use std::io::Read;
+            let mut out = Vec::new();
+            lz4::Decoder::new(data)
+                .and_then(|d| d.take(n + 1).read_to_end(&mut out))
+                .map_err(|e| format!("lz4 chunk does not decompress: {e}"))?;
+            out
+        }
+        other => return Err(format!("chunk compression {other:?} is not supported (expected zstd, lz4 or none)")),
+    };
+    if bytes.len() as u64 != n {
+        return Err(format!("chunk holds {} bytes; its header declares {n}", bytes.len()));
+    }
+    if header.uncompressed_crc != 0 {
+        let crc = crc32fast::hash(&bytes);
+        if crc != header.uncompressed_crc {
+            return Err(format!("chunk CRC mismatch: the header says {:08x}, its bytes give {crc:08x}", header.uncompressed_crc));
+        }
+    }
+    let mut records = Vec::new();
+    let mut pos = 0usize;
+    while pos < bytes.len() {
+        if bytes.len() - pos < 9 {
+            return Err(format!("chunk ends inside a record header at byte {pos}"));
+        }
+        let op = bytes[pos];
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().expect("8 bytes"));
+        if len > (bytes.len() - pos - 9) as u64 {
+            return Err(format!("record 0x{op:02x} at chunk byte {pos} claims {len} bytes; {} are left", bytes.len() - pos - 9));
+        }
+        let body = &bytes[pos + 9..pos + 9 + len as usize];
+        records.push(mcap::read::parse_record(op, body).map_err(|e| format!("bad record 0x{op:02x} in chunk: {e}"))?.into_owned());
+        pos += 9 + len as usize;
+    }
+    Ok(records)
+}
+
 fn take(
     r: Record<'_>,
     schemas: &mut BTreeMap<u16, (String, String, Vec<u8>)>,
