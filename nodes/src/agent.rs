@@ -1,19 +1,22 @@
-//! The agent node: one arm, its private networks (qvec_core::Agent), and its side of the
-//! lock-step protocol.
+//! The agent node: one arm, its private networks, and its side of the lock-step protocol.
 //!
-//! Per SimState(e, t) of the run, in this order (the in-process runner's order):
-//! 1. if t > 0: check the joint action the sim applied is the one this agent computed for t-1,
-//!    store the transition with this agent's reward, and if an update is due publish
-//!    Q^i_phi(batch next states) (TRAINING, round = update), gather every agent's, learn;
-//! 2. if the episode is not over: publish Q^i_phi(s_t) (ACTING), gather every agent's, decide
-//!    a_t with the shared draws, publish only this agent's component (AgentAction).
-//! A repeated SimState (the sim resends when a step stalls) is answered with the same messages.
+//! The paper's step order is not here: it is [`qvec_core::step::AgentStep`], the routine the
+//! in-process runner drives too. This node moves its messages: per SimState(e, t) of the run it
+//! hands the state to the routine and answers what the routine needs,
+//! - training Q-values (Q^i_phi on the batch's next states, split into ~1 KB messages): publish
+//!   them, gather every agent's for (run, e, t, update), let the routine learn;
+//! - acting Q-values (Q^i_phi(s_t)): publish, gather every agent's, let the routine decide,
+//!   publish only this agent's component (AgentAction);
+//! - the episode's end: write its CSV row and checkpoint.
+//! A repeated SimState (the sim resends when a step stalls) is answered with the same messages;
+//! an older one is ignored and counted.
 
 use crate::protocol::{validate_sim, QKey, QStore, Shape};
 use crate::session::{RunArgs, Session, WaitError};
-use crate::{batch_digest, digest_hex, Incoming, Topic};
-use qvec_core::dqn::{Agent, Config, Decision, Transition};
+use crate::{digest_hex, Incoming, Topic};
+use qvec_core::dqn::{Agent, Config};
 use qvec_core::env::EnvSpec;
+use qvec_core::step::{AgentStep, EpisodeRecord, Need, Observation};
 use qvec_msgs::{AgentAction, EpisodeControl, Header, NodeStatus, QValues, SimState};
 use ros2_client::Publisher;
 use std::io::Write;
@@ -70,43 +73,21 @@ struct Sent {
     action: Option<AgentAction>,
 }
 
-struct Pending {
-    episode: u64,
-    step: u64,
-    state: Vec<f32>,
-    decision: Decision,
-}
-
-struct EpisodeStats {
-    returns: Vec<f64>,
-    steps: u64,
-    explored: u64,
-    no_pure_nash: u64,
-    updates: u64,
-    loss_sum: f64,
-    epsilon: f64,
-    started: Instant,
-}
-
-impl EpisodeStats {
-    fn new(n: usize) -> Self {
-        Self { returns: vec![0.0; n], steps: 0, explored: 0, no_pure_nash: 0, updates: 0, loss_sum: 0.0, epsilon: 0.0, started: Instant::now() }
-    }
-}
-
 struct AgentNode {
     args: AgentArgs,
     cfg: Config,
     q_pub: Publisher<QValues>,
     action_pub: Publisher<AgentAction>,
-    agent: Option<Agent>,
+    /// The step routine (it owns the agent's networks), from the sim's START on.
+    step: Option<AgentStep>,
     spec: Option<EnvSpec>,
     store: Option<QStore>,
+    /// Episodes played so far in this run (for the end-of-run check).
     episodes: u64,
-    pending: Option<Pending>,
     sent: Option<Sent>,
     last_sim: Option<(u64, u64)>,
-    stats: Option<EpisodeStats>,
+    /// When the episode in progress started (the CSV's wall time).
+    episode_started: Instant,
     csv: Option<std::fs::File>,
     latency: Option<std::fs::File>,
     finished: bool,
@@ -139,14 +120,13 @@ pub fn run(args: AgentArgs) -> anyhow::Result<Outcome> {
         s,
         q_pub,
         action_pub,
-        agent: None,
+        step: None,
         spec: None,
         store: None,
         episodes: 0,
-        pending: None,
         sent: None,
         last_sim: None,
-        stats: None,
+        episode_started: Instant::now(),
         csv: None,
         latency,
         finished: false,
@@ -283,7 +263,7 @@ impl AgentNode {
         self.store = Some(QStore::new(Shape::new(&spec.action_sizes, spec.state_dim), self.cfg.batch_size));
         self.episodes = c.episode;
         self.spec = Some(spec);
-        self.agent = Some(agent);
+        self.step = Some(AgentStep::new(agent, !self.args.eval));
         self.s.status.episode = c.episode;
         Ok(())
     }
@@ -376,97 +356,57 @@ impl AgentNode {
         self.sent = Some(Sent { episode: m.episode, step: m.step, q: Vec::new(), action: None });
         self.s.status.episode = m.episode;
         self.s.status.step = m.step;
-
         if m.step == 0 {
-            if self.pending.is_some() {
-                return Err(WaitError::Fatal(format!(
-                    "the sim reset to episode {} while this agent's action for episode {} step {} had no result",
-                    m.episode,
-                    self.pending.as_ref().unwrap().episode,
-                    self.pending.as_ref().unwrap().step
-                )));
-            }
-            if m.episode != self.episodes && !self.args.eval {
-                return Err(WaitError::Fatal(format!(
-                    "the sim started episode {} but this agent expected episode {}",
-                    m.episode, self.episodes
-                )));
-            }
-            self.stats = Some(EpisodeStats::new(shape.n_agents));
+            self.episode_started = Instant::now();
         } else {
-            self.on_result(&m)?;
-        }
-        if m.done {
-            self.end_episode(&m)?;
-            return Ok(());
-        }
-        self.act(&m)
-    }
-
-    /// The result of this agent's last action: check, store, train.
-    fn on_result(&mut self, m: &SimState) -> Result<(), WaitError> {
-        let Some(p) = self.pending.take() else {
-            return Err(WaitError::Fatal(format!(
-                "got the sim's result for episode {} step {} but this agent sent no action for step {}",
-                m.episode,
-                m.step,
-                m.step - 1
-            )));
-        };
-        if (p.episode, p.step + 1) != (m.episode, m.step) {
-            return Err(WaitError::Fatal(format!(
-                "the sim moved to episode {} step {} but this agent's last action was for episode {} step {}",
-                m.episode, m.step, p.episode, p.step
-            )));
+            self.s.status.steps_total += 1;
         }
         let applied: Vec<usize> = m.applied_actions.iter().map(|&a| a as usize).collect();
-        if applied != p.decision.actions {
-            return Err(WaitError::Fatal(format!(
-                "agents disagree: the sim applied joint action {applied:?} at episode {} step {} but agent {} computed {:?}",
-                p.episode,
-                p.step,
-                self.id(),
-                p.decision.actions
-            )));
-        }
-        let stats = self.stats.as_mut().expect("episode started");
-        for (i, r) in m.rewards.iter().enumerate() {
-            stats.returns[i] += *r as f64;
-        }
-        stats.steps += 1;
-        stats.explored += p.decision.explored as u64;
-        stats.no_pure_nash += (p.decision.outcome.kind == qvec_core::OutcomeKind::NoPureNash) as u64;
-        stats.epsilon = p.decision.epsilon;
-        self.s.status.steps_total += 1;
-        if self.args.eval {
-            return Ok(());
-        }
-        let id = self.id();
-        let agent = self.agent.as_mut().expect("started");
-        agent.observe(Transition {
-            state: p.state,
-            joint: p.decision.joint,
-            reward: m.rewards[id],
-            next_state: m.observation.clone(),
+        let obs = Observation {
+            episode: m.episode,
+            step: m.step,
+            state: &m.observation,
+            applied: &applied,
+            rewards: &m.rewards,
             terminal: m.terminal,
-        });
-        let Some(batch) = agent.next_update() else { return Ok(()) };
-        let values = agent.q_next(&batch);
-        let digest = batch_digest(batch.update, &batch.indices);
-        let n_joint = agent.space().len();
-        let b = batch.indices.len();
+            done: m.done,
+        };
+        let mut need = self.routine().observe(&obs).map_err(|e| WaitError::Fatal(e.to_string()))?;
+        loop {
+            need = match need {
+                Need::TrainingQ { update, batch_digest, mine } => {
+                    let all = self.exchange_training(&m, update, batch_digest, mine)?;
+                    let digests: Vec<u64> = all.iter().map(|q| q.batch_digest).collect();
+                    let tables: Vec<Vec<f32>> = all.into_iter().map(|q| q.values).collect();
+                    self.s.status.updates = update;
+                    self.routine().learn(&tables, Some(&digests)).map_err(|e| WaitError::Fatal(e.to_string()))?
+                }
+                Need::ActingQ { mine } => return self.act(&m, mine),
+                Need::EpisodeEnd(record) => return self.end_episode(record),
+            };
+        }
+    }
+
+    fn routine(&mut self) -> &mut AgentStep {
+        self.step.as_mut().expect("started")
+    }
+
+    /// Publish this agent's training Q-values in ~1 KB parts and gather every agent's.
+    fn exchange_training(&mut self, m: &SimState, update: u64, digest: u64, values: Vec<f32>) -> Result<Vec<QValues>, WaitError> {
+        let id = self.id();
+        let n_joint = self.routine().agent().space().len();
+        let b = values.len() / n_joint;
         // About 1 KB per message: larger samples stall RustDDS streams for seconds (docs/nodes.md).
         let rows_per_msg = (TRAINING_MSG_FLOATS / n_joint).max(1);
-        let mut parts = Vec::new();
         for first in (0..b).step_by(rows_per_msg) {
             let rows = rows_per_msg.min(b - first);
-            parts.push(QValues {
+            self.publish_q(QValues {
                 header: Header::now(),
                 run_id: self.s.args.run_id.clone(),
                 agent_id: id as u32,
                 episode: m.episode,
                 step: m.step,
-                round: batch.update,
+                round: update,
                 kind: QValues::KIND_TRAINING,
                 batch_digest: digest,
                 batch_size: b as u32,
@@ -474,28 +414,10 @@ impl AgentNode {
                 rows: rows as u32,
                 n_joint: n_joint as u32,
                 values: values[first * n_joint..(first + rows) * n_joint].to_vec(),
-            });
-        }
-        let key = QKey::training(m.episode, m.step, batch.update);
-        for part in parts {
-            self.publish_q(part)?;
+            })?;
         }
         let timeout = self.s.args.peer_timeout();
-        let all = self.s.gather_q(self.store.as_mut().expect("started"), key, timeout)?;
-        if let Some(bad) = all.iter().find(|q| q.batch_digest != digest) {
-            return Err(WaitError::Fatal(format!(
-                "agents disagree on the replay batch of update {}: agent {} drew batch {:016x}, agent {} drew {digest:016x}",
-                batch.update, bad.agent_id, bad.batch_digest, id
-            )));
-        }
-        let tables: Vec<Vec<f32>> = all.into_iter().map(|q| q.values).collect();
-        let agent = self.agent.as_mut().expect("started");
-        let ls = agent.learn(&batch, &tables);
-        let stats = self.stats.as_mut().expect("episode started");
-        stats.updates += 1;
-        stats.loss_sum += ls.loss;
-        self.s.status.updates = ls.update;
-        Ok(())
+        self.s.gather_q(self.store.as_mut().expect("started"), QKey::training(m.episode, m.step, update), timeout)
     }
 
     fn publish_q(&mut self, msg: QValues) -> Result<(), WaitError> {
@@ -513,10 +435,10 @@ impl AgentNode {
         Ok(())
     }
 
-    fn act(&mut self, m: &SimState) -> Result<(), WaitError> {
+    /// The acting exchange at s_t: publish, gather every agent's, decide, publish this agent's
+    /// component.
+    fn act(&mut self, m: &SimState, values: Vec<f32>) -> Result<(), WaitError> {
         let id = self.id();
-        let agent = self.agent.as_ref().expect("started");
-        let values = agent.q_values(&m.observation);
         let msg = QValues {
             header: Header::now(),
             run_id: self.s.args.run_id.clone(),
@@ -538,13 +460,7 @@ impl AgentNode {
         let all = self.s.gather_q(self.store.as_mut().expect("started"), QKey::acting(m.episode, m.step), timeout)?;
         let negotiation = t0.elapsed();
         let tables: Vec<Vec<f32>> = all.into_iter().map(|q| q.values).collect();
-        let agent = self.agent.as_ref().expect("started");
-        let decision = if self.args.eval {
-            let outcome = agent.greedy(&tables, m.episode, m.step);
-            Decision { joint: outcome.joint, actions: agent.space().decode(outcome.joint), explored: false, outcome, epsilon: 0.0 }
-        } else {
-            agent.decide(&tables, m.episode, m.step)
-        };
+        let decision = self.routine().decide(&tables).map_err(|e| WaitError::Fatal(e.to_string()))?;
         let label = self
             .spec
             .as_ref()
@@ -575,48 +491,44 @@ impl AgentNode {
         if let Some(sent) = self.sent.as_mut() {
             sent.action = Some(action);
         }
-        self.pending = Some(Pending { episode: m.episode, step: m.step, state: m.observation.clone(), decision });
         if self.s.status.state != NodeStatus::STATE_RUNNING {
             self.s.set_state(NodeStatus::STATE_RUNNING, "");
         }
         Ok(())
     }
 
-    fn end_episode(&mut self, m: &SimState) -> Result<(), WaitError> {
-        let e = m.episode;
-        if !self.args.eval {
-            self.agent.as_mut().expect("started").end_episode();
-        }
+    fn end_episode(&mut self, rec: EpisodeRecord) -> Result<(), WaitError> {
+        let e = rec.episode;
         self.episodes = e + 1;
         if self.stop_at.is_some_and(|n| self.episodes >= n) {
             tracing::info!("agent {}: the sim finished the run after episode {e}", self.id());
             self.finished = true;
         }
-        let stats = self.stats.take().unwrap_or_else(|| EpisodeStats::new(m.rewards.len()));
-        let total: f64 = stats.returns.iter().sum();
         if let Some(f) = self.csv.as_mut() {
-            let returns: Vec<String> = stats.returns.iter().map(|r| format!("{r}")).collect();
-            let mean_loss = if stats.updates > 0 { stats.loss_sum / stats.updates as f64 } else { 0.0 };
+            let returns: Vec<String> = rec.returns.iter().map(|r| format!("{r}")).collect();
             let _ = writeln!(
                 f,
-                "{e},{},{},{total},{},{},{},{},{mean_loss},{:.3}",
-                stats.steps,
+                "{e},{},{},{},{},{},{},{},{},{:.3}",
+                rec.steps,
                 returns.join(","),
-                stats.epsilon,
-                stats.explored,
-                stats.no_pure_nash,
-                stats.updates,
-                stats.started.elapsed().as_secs_f64()
+                rec.total_return(),
+                rec.epsilon,
+                rec.explored,
+                rec.no_pure_nash,
+                rec.updates,
+                rec.mean_loss,
+                self.episode_started.elapsed().as_secs_f64()
             );
             let _ = f.flush();
         }
-        tracing::debug!("agent {}: episode {e} returns {:?} total {total}", self.id(), stats.returns);
+        tracing::debug!("agent {}: episode {e} returns {:?} total {}", self.id(), rec.returns, rec.total_return());
         if !self.args.eval && self.args.checkpoint_every > 0 && (e + 1) % self.args.checkpoint_every == 0 {
             if let Some(dir) = &self.args.checkpoint_dir {
                 let p = dir.join(format!("agent{}-ep{:06}.ckpt", self.id(), e + 1));
-                self.agent
+                self.step
                     .as_ref()
                     .expect("started")
+                    .agent()
                     .save_checkpoint(&p)
                     .map_err(|err| WaitError::Fatal(format!("cannot write checkpoint: {err}")))?;
             }
@@ -626,7 +538,8 @@ impl AgentNode {
 
     /// Save what there is to save and say goodbye, whatever the outcome.
     fn finish(mut self, result: &Result<(), WaitError>) -> anyhow::Result<Outcome> {
-        if let (Some(agent), false) = (&self.agent, self.args.eval) {
+        let agent = self.step.as_ref().map(|s| s.agent());
+        if let (Some(agent), false) = (agent, self.args.eval) {
             if let Some(dir) = &self.args.checkpoint_dir {
                 let p = dir.join(format!("agent{}-last.ckpt", self.id()));
                 if let Err(e) = agent.save_checkpoint(&p) {
@@ -634,7 +547,7 @@ impl AgentNode {
                 }
             }
         }
-        if let (Some(agent), Some(p)) = (&self.agent, &self.args.weights_out) {
+        if let (Some(agent), Some(p)) = (agent, &self.args.weights_out) {
             if let Err(e) = std::fs::write(p, agent.weights_bytes()) {
                 tracing::error!("agent {}: cannot write weights to {}: {e}", self.id(), p.display());
             }
@@ -644,7 +557,7 @@ impl AgentNode {
             Err(WaitError::Interrupted) => (NodeStatus::STATE_STOPPED, "interrupted by signal".to_string(), Ok(Outcome::Interrupted)),
             Err(e) => (NodeStatus::STATE_ERROR, e.to_string(), Err(anyhow::anyhow!("agent {}: {e}", self.id()))),
         };
-        if let Some(a) = &self.agent {
+        if let Some(a) = agent {
             tracing::info!(
                 "agent {}: {} after {} episodes, {} steps, {} updates (weights {:016x}); ignored: {} other-run, {} stale, {} duplicate; rejected {} malformed",
                 self.id(),

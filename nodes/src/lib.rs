@@ -44,15 +44,6 @@ pub fn digest_hex(bytes: &[u8]) -> String {
 
 pub use qvec_core::draw::fnv1a;
 
-/// Digest of a replay batch's sample indices: every agent must report the same.
-pub fn batch_digest(update: u64, indices: &[usize]) -> u64 {
-    let mut bytes = update.to_le_bytes().to_vec();
-    for &i in indices {
-        bytes.extend((i as u64).to_le_bytes());
-    }
-    fnv1a(&bytes)
-}
-
 /// Logging to stderr; `RUST_LOG` overrides the default level (info).
 pub fn init_logging(prefix: &str) {
     use tracing_subscriber::EnvFilter;

@@ -302,6 +302,18 @@ pub struct Batch {
     pub next_states: Vec<f32>,
 }
 
+impl Batch {
+    /// FNV-1a of the update number and the sample indices: agents that drew the same batch
+    /// report the same digest.
+    pub fn digest(&self) -> u64 {
+        let mut bytes = self.update.to_le_bytes().to_vec();
+        for &i in &self.indices {
+            bytes.extend((i as u64).to_le_bytes());
+        }
+        crate::draw::fnv1a(&bytes)
+    }
+}
+
 /// What an agent decided for one step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Decision {

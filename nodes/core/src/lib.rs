@@ -13,6 +13,8 @@
 //! - [`dqn`]: hyper-parameters, replay buffer, the agent's update (section III, steps 1-7).
 //! - [`env`]: the environment trait the runner, the mock sim and the MuJoCo sim implement.
 //! - [`games`]: matrix-game environments (the paper's Tables I-III, or any n-player TOML game).
+//! - [`step`]: one agent's side of a control step in the paper's order, with no I/O: what the
+//!   runner and the agent node both drive.
 //! - [`runner`]: all agents and an environment in one process: the reference implementation.
 
 pub mod checkpoint;
@@ -24,6 +26,7 @@ pub mod net;
 pub mod operators;
 pub mod runner;
 pub mod space;
+pub mod step;
 
 pub use dqn::{Agent, Config, CoreError, Exploration};
 pub use env::{EnvSpec, Environment, StepResult};

@@ -1,13 +1,14 @@
 //! The in-process runner: every agent and the environment in one process.
 //!
-//! It calls the agents in exactly the order the distributed nodes do (see [`crate::dqn`]), and
-//! it is the reference they must match bit for bit: per step, every agent computes its
-//! Q-values, every agent decides from all of them, the environment steps on the (common) joint
-//! action, every agent stores the transition with its own reward, and when an update is due
-//! every agent sends Q_phi on the batch's next states and learns from all of them.
+//! It drives one [`AgentStep`] per agent, the same routine each agent node drives over DDS, so
+//! a node run equals an in-process run by construction (the bitwise tests are the proof): per
+//! step, every agent observes s_t (and stores the last transition), every agent learns from all
+//! agents' next-state Q-values when an update is due, every agent decides from all agents'
+//! Q_phi(s_t), and the environment applies the joint action made of each agent's own component.
 
-use crate::dqn::{Agent, Config, CoreError, Transition};
+use crate::dqn::{Agent, Config, CoreError};
 use crate::env::{EnvError, Environment};
+use crate::step::{AgentStep, EpisodeRecord, Need, Observation, StepError};
 use serde::Serialize;
 
 #[derive(Debug, thiserror::Error)]
@@ -16,8 +17,10 @@ pub enum RunError {
     Core(#[from] CoreError),
     #[error("environment: {0}")]
     Env(#[from] EnvError),
-    #[error("agents disagree at episode {episode} step {step}: joint actions {joints:?}")]
-    Disagreement { episode: u64, step: u64, joints: Vec<usize> },
+    #[error(transparent)]
+    Step(#[from] StepError),
+    #[error("agents need different things at episode {episode} step {step}: {what}")]
+    OutOfStep { episode: u64, step: u64, what: String },
 }
 
 /// What happened in one episode.
@@ -77,84 +80,85 @@ impl<E: Environment> Runner<E> {
         self.episode(episode, false)
     }
 
-    fn empty_log(&self, episode: u64) -> EpisodeLog {
-        EpisodeLog {
-            episode,
-            steps: 0,
-            returns: vec![0.0; self.agents.len()],
-            joints: Vec::new(),
-            explored: 0,
-            no_pure_nash: 0,
-            epsilon: 0.0,
-            updates: 0,
-            mean_loss: 0.0,
-            final_diagnostics: Vec::new(),
-        }
-    }
-
     fn episode(&mut self, episode: u64, learn: bool) -> Result<EpisodeLog, RunError> {
-        let n = self.agents.len();
-        let mut state = self.env.reset(episode)?;
-        let mut log = self.empty_log(episode);
-        let mut loss_sum = 0.0;
-        for step in 0..self.env.spec().horizon {
-            // Steps 1-2: every agent's Q-values, then every agent's own decision.
-            let all_q: Vec<Vec<f32>> = self.agents.iter().map(|a| a.q_values(&state)).collect();
-            let decisions: Vec<_> = self
-                .agents
-                .iter()
-                .map(|a| if learn { a.decide(&all_q, episode, step) } else { a.decide_greedy(&all_q, episode, step) })
-                .collect();
-            let joint = decisions[0].joint;
-            if decisions.iter().any(|d| d.joint != joint) {
-                return Err(RunError::Disagreement { episode, step, joints: decisions.iter().map(|d| d.joint).collect() });
-            }
-            log.explored += decisions[0].explored as u64;
-            log.no_pure_nash += (decisions[0].outcome.kind == crate::OutcomeKind::NoPureNash) as u64;
-            log.epsilon = decisions[0].epsilon;
-
-            // Step 3.
-            let result = self.env.step(&decisions[0].actions)?;
-
-            // Steps 4-7.
-            for (i, agent) in self.agents.iter_mut().enumerate() {
-                log.returns[i] += result.rewards[i] as f64;
-                if learn {
-                    agent.observe(Transition {
-                        state: state.clone(),
-                        joint,
-                        reward: result.rewards[i],
-                        next_state: result.state.clone(),
-                        terminal: result.terminal,
-                    });
-                }
-            }
-            if learn {
-                let batches: Vec<_> = self.agents.iter_mut().map(|a| a.next_update()).collect();
-                if let Some(batch) = &batches[0] {
-                    let all_q_next: Vec<Vec<f32>> = self.agents.iter().map(|a| a.q_next(batch)).collect();
-                    for (agent, own) in self.agents.iter_mut().zip(&batches) {
-                        let own = own.as_ref().expect("every agent is due the same update");
-                        loss_sum += agent.learn(own, &all_q_next).loss / n as f64;
-                    }
-                    log.updates += 1;
-                }
-            }
-            log.joints.push(joint);
-            log.steps += 1;
-            let done = result.done();
-            state = result.state;
-            log.final_diagnostics = result.diagnostics;
-            if done {
-                break;
-            }
-        }
-        if learn {
-            for agent in &mut self.agents {
-                agent.end_episode();
-            }
-        }
-        log.mean_loss = if log.updates > 0 { loss_sum / log.updates as f64 } else { 0.0 };
-        Ok(log)
+        let mut steps: Vec<AgentStep> = std::mem::take(&mut self.agents).into_iter().map(|a| AgentStep::new(a, learn)).collect();
+        let result = Self::play(&mut self.env, &mut steps, episode);
+        self.agents = steps.into_iter().map(AgentStep::into_agent).collect();
+        let (records, final_diagnostics) = result?;
+        let r0 = &records[0];
+        let n = records.len() as f64;
+        Ok(EpisodeLog {
+            episode,
+            steps: r0.steps,
+            returns: r0.returns.clone(),
+            joints: r0.joints.clone(),
+            explored: r0.explored,
+            no_pure_nash: r0.no_pure_nash,
+            epsilon: r0.epsilon,
+            updates: r0.updates,
+            mean_loss: records.iter().map(|r| r.mean_loss).sum::<f64>() / n,
+            final_diagnostics,
+        })
     }
+
+    /// One episode of every agent's step routine against the environment.
+    fn play(env: &mut E, agents: &mut [AgentStep], episode: u64) -> Result<(Vec<EpisodeRecord>, Vec<f64>), RunError> {
+        let mut state = env.reset(episode)?;
+        let (mut applied, mut rewards, mut terminal, mut done) = (Vec::new(), Vec::new(), false, false);
+        let mut diagnostics = Vec::new();
+        for step in 0.. {
+            let obs = Observation { episode, step, state: &state, applied: &applied, rewards: &rewards, terminal, done };
+            let mut needs = agents.iter_mut().map(|a| a.observe(&obs)).collect::<Result<Vec<_>, _>>()?;
+            if matches!(needs[0], Need::TrainingQ { .. }) {
+                let mut all = Vec::new();
+                for need in &needs {
+                    let Need::TrainingQ { mine, .. } = need else { return Err(out_of_step(episode, step, &needs)) };
+                    all.push(mine.clone());
+                }
+                needs = agents.iter_mut().map(|a| a.learn(&all, None)).collect::<Result<Vec<_>, _>>()?;
+            }
+            if matches!(needs[0], Need::EpisodeEnd(_)) {
+                let mut records = Vec::new();
+                for need in needs.iter() {
+                    let Need::EpisodeEnd(r) = need else { return Err(out_of_step(episode, step, &needs)) };
+                    records.push(r.clone());
+                }
+                return Ok((records, diagnostics));
+            }
+            let mut all = Vec::new();
+            for need in &needs {
+                let Need::ActingQ { mine } = need else { return Err(out_of_step(episode, step, &needs)) };
+                all.push(mine.clone());
+            }
+            let decisions = agents.iter_mut().map(|a| a.decide(&all)).collect::<Result<Vec<_>, _>>()?;
+            // Each agent's own component, as the sim assembles them from the agents' messages.
+            let joint: Vec<usize> = decisions.iter().enumerate().map(|(i, d)| d.actions[i]).collect();
+            let result = env.step(&joint)?;
+            // As the sim node does: the horizon ends an episode even if the environment forgot.
+            done = result.done() || step + 1 >= env.spec().horizon;
+            terminal = result.terminal;
+            rewards = result.rewards;
+            diagnostics = result.diagnostics;
+            state = result.state;
+            applied = joint;
+        }
+        unreachable!("the loop returns at the episode's end")
+    }
+}
+
+fn out_of_step(episode: u64, step: u64, needs: &[Need]) -> RunError {
+    let what = needs
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            let k = match n {
+                Need::TrainingQ { .. } => "training Q-values",
+                Need::ActingQ { .. } => "acting Q-values",
+                Need::EpisodeEnd(_) => "the episode's end",
+            };
+            format!("agent {i}: {k}")
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    RunError::OutOfStep { episode, step, what }
 }
