@@ -20,7 +20,7 @@ Usage: launch_scripts/eval.sh --name NAME [options]
 
 Writes runs/NAME/eval/ (returns.csv, joints.csv, logs/) and prints the mean returns and, per
 agent, how often it took each action (for the paper's tables: 0 = stay, 1 = elevate). MuJoCo
-runs: instead, the behaviour class of `sim_bridge classify` (qvec_sim::behaviour) as one JSON
+runs: instead, the behaviour class of `qvec classify` (qvec_scene::behaviour) as one JSON
 line, also saved to runs/NAME/eval/behaviour.json.
 EOF
 }
@@ -58,7 +58,7 @@ done
 trap 'echo "eval.sh: interrupted before the run started" >&2; exit 130' INT TERM
 "$root/launch_scripts/setup.sh"
 packages=(-p qvec-nodes)
-[[ -z "$mock" ]] && packages+=(-p qvec-sim)
+[[ -z "$mock" ]] && packages+=(-p qvec-sim-bridge -p qvec-tools)
 (cd "$root" && cargo build --release --quiet "${packages[@]}" --bins)
 bin="$root/target/release"
 
@@ -122,9 +122,9 @@ awk -F, -v n="$agents" 'NR == 1 {next} {
   END { line = "mean returns:"; for (i = 0; i < n; i++) line = line sprintf(" %.2f", s[i] / e);
         print line sprintf("  total %.2f", t / e) }' "$out/returns.csv"
 if [[ -z "$mock" ]]; then
-  # The behaviour class, in one place (qvec_sim::behaviour).
+  # The behaviour class, in one place (qvec_scene::behaviour).
   if [[ -n "$bag" ]]; then cls=("$bag"); else cls=(--joint-log "$out/joints.csv"); fi
-  "$bin/sim_bridge" classify "${cls[@]}" | tee "$out/behaviour.json"
+  "$bin/qvec" classify "${cls[@]}" | tee "$out/behaviour.json"
   exit 0
 fi
 echo "behaviour (share of steps per action):"

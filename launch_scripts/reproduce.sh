@@ -2,7 +2,7 @@
 # Reproduce the paper's section IV experiments end to end (issue 6): for each cell (cost case x
 # operator) and seed, train the two arms over DDS on the MuJoCo scene (train.sh), evaluate the
 # greedy policy (eval.sh, the episode recorded to bags/), classify the behaviour
-# (`sim_bridge classify --expect CELL`, the one success rule: qvec_sim::behaviour::EXPECTED),
+# (`qvec classify --expect CELL`, the one success rule: qvec_scene::behaviour::EXPECTED),
 # then write OUT/results.md with the tables and the return plots. Interrupt with Ctrl-C; the
 # same command resumes (finished runs are skipped, stopped ones continue from their checkpoints).
 set -euo pipefail
@@ -146,7 +146,7 @@ run_one() { # cell seed slot
   done
   t2=$(date +%s)
   local json
-  json="$("$bin/sim_bridge" classify "$root/bags/$name-eval.mcap" --expect "$cell")" || { echo "reproduce.sh: $name: classify failed"; return 1; }
+  json="$("$bin/qvec" classify "$root/bags/$name-eval.mcap" --expect "$cell")" || { echo "reproduce.sh: $name: classify failed"; return 1; }
   # Training wall time: this call's, or (a resumed run) the episodes' summed wall times if larger.
   local train_s=$((t1 - t0)) ep_s
   ep_s="$(awk -F, 'NR > 1 {s += $NF} END {printf "%d", s}' "$run_dir/returns.csv")"
@@ -172,12 +172,12 @@ write_results() {
     echo "\`${res#"$root"/}/runs/\`; do not edit by hand. Runs: \`runs/$tag-CELL-sSEED-e$episodes\`, evaluation bags"
     echo "\`bags/$tag-CELL-sSEED-e$episodes-eval.mcap\`. Training: $episodes episodes per run; evaluation: $eval_episodes greedy"
     echo "episode(s) per run, each from its own reset noise; a run's behaviour is the most frequent class of its"
-    echo "episodes, shown with its share (\"4/5\"). Behaviour classes and thresholds: \`qvec_sim::behaviour\` (outcome-aware:"
+    echo "episodes, shown with its share (\"4/5\"). Behaviour classes and thresholds: \`qvec_scene::behaviour\` (outcome-aware:"
     echo "an arm lifted when its joint-2 travel reached 0.1 rad *and* its handle rose 3 cm; \"both\" needs the pot 5 cm up"
     echo "at the end, never tilted past 15 deg, both grasps held; one then the other: the later arm's lift starts after"
     echo "the earlier one reached 80 % of its travel; an episode whose pot was thrown (> 3 cm in one step), fell, tipped"
     echo "past 60 deg or slipped out of a grasp is \"dropped\" and never passes). Success rule:"
-    echo "\`qvec_sim::behaviour::EXPECTED\` (\`sim_bridge expect\`). Bar: 5 of 6 seeds."
+    echo "\`qvec_scene::behaviour::EXPECTED\` (\`qvec expect\`). Bar: 5 of 6 seeds."
     echo
     echo "| cell | c | operator | expected | observed per seed (share of episodes) | success | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |"
     echo "|---|---|---|---|---|---|---|---|---|---|---|"
@@ -186,7 +186,7 @@ write_results() {
       for m in "$res"/runs/"$tag-$c"-s*-e"$episodes".json; do if [[ -f "$m" ]]; then files+=("$m"); fi; done
       local costs op exp
       costs="$( [[ $c == case1-* ]] && echo '(-5,-5)' || echo '(0,-5)')"; op="$(operator_of "$c")"
-      exp="$("$bin/sim_bridge" expect "$c")"
+      exp="$("$bin/qvec" expect "$c")"
       if ((${#files[@]} == 0)); then
         echo "| $c | $costs | $op | $exp | not run | - | - | - | - | - | - |"
         continue
@@ -207,7 +207,7 @@ write_results() {
       ((${#files[@]} == 0)) && continue
       echo "## $c"
       echo
-      echo "Expected: $("$bin/sim_bridge" expect "$c")."
+      echo "Expected: $("$bin/qvec" expect "$c")."
       echo
       echo "| seed | behaviour | share | episodes | pass | dropped | final pot height (m) | final tilt (deg) | max tilt (deg) | return left | return right | max joint-2 travel (rad) | lift start step (left, right) | train wall | eval wall |"
       echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
@@ -246,10 +246,10 @@ write_results() {
       fi
       echo '```'
       echo
-      echo "Scene (\`sim_bridge scene-config --costs case1\`; case2 differs only in \`costs = [0.0, -5.0]\`):"
+      echo "Scene (\`qvec scene-config --costs case1\`; case2 differs only in \`costs = [0.0, -5.0]\`):"
       echo
       echo '```toml'
-      "$bin/sim_bridge" scene-config --costs case1
+      "$bin/qvec" scene-config --costs case1
       echo '```'
       echo
       echo "## Wall time and machine"
@@ -278,8 +278,8 @@ if ((report_only)); then
 fi
 
 "$root/launch_scripts/setup.sh"
-echo "reproduce.sh: building (cargo build --release -p qvec-nodes -p qvec-sim --bins)" >&2
-(cd "$root" && cargo build --release --quiet -p qvec-nodes -p qvec-sim --bins)
+echo "reproduce.sh: building (cargo build --release -p qvec-nodes -p qvec-sim-bridge -p qvec-tools --bins)" >&2
+(cd "$root" && cargo build --release --quiet -p qvec-nodes -p qvec-sim-bridge -p qvec-tools --bins)
 
 # ---- The queue ---------------------------------------------------------------------------------
 queue=() done_before=0

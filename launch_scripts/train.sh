@@ -97,7 +97,7 @@ fi
 trap 'echo "train.sh: interrupted before the run started" >&2; exit 130' INT TERM
 "$root/launch_scripts/setup.sh"
 packages=(-p qvec-nodes)
-[[ -z "$mock" ]] && packages+=(-p qvec-sim)
+[[ -z "$mock" ]] && packages+=(-p qvec-sim-bridge)
 echo "train.sh: building (cargo build --release ${packages[*]})" >&2
 (cd "$root" && cargo build --release --quiet "${packages[@]}" --bins)
 bin="$root/target/release"

@@ -190,7 +190,7 @@ fn mujoco_bridge_equals_the_in_process_scene() {
     for (k, v) in [("seed", "1"), ("operator", "maximin"), ("learning_starts", "100"), ("batch_size", "16")] {
         cfg.set(k, v).unwrap();
     }
-    let env = qvec_sim::TwoArmLift::new(qvec_sim::SceneConfig::preset("case2").unwrap(), 1).unwrap();
+    let env = qvec_scene::TwoArmLift::new(qvec_scene::SceneConfig::preset("case2").unwrap(), 1).unwrap();
     let reference = in_process(env, &cfg, 2);
     let mut run = Run::new(domain(18), "bitwise-mujoco");
     let config = run.write_config(&cfg.to_toml_string());

@@ -162,8 +162,8 @@ fn default_run_sends_nothing_off_host() {
     assert_eq!(tx1 - tx0, 0, "the default run sent {} packets out of the namespace's link", tx1 - tx0);
     let log = run.procs.iter().find(|p| p.name == "agent0").unwrap().output();
     assert!(log.contains("discovery LOCALHOST"), "agent 0 did not log its discovery range:\n{}", tail(&log, 20));
-    let bag = qvec_nodes::bag::Bag::open(&run.path("run.mcap")).unwrap();
-    let meta = bag.metadata_named(qvec_nodes::bag::RUN_METADATA).expect("run metadata");
+    let bag = qvec_bag::Bag::open(&run.path("run.mcap")).unwrap();
+    let meta = bag.metadata_named(qvec_bag::RUN_METADATA).expect("run metadata");
     assert_eq!(meta.get("discovery").map(String::as_str), Some("LOCALHOST"), "bag metadata: {meta:?}");
     drop(run);
 

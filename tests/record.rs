@@ -7,7 +7,7 @@
 //!   `bag recover` turns into a complete bag of every message of its complete chunks.
 
 use qvec_msgs::{EpisodeControl, NodeStatus, QValues, SimState};
-use qvec_nodes::bag::{self, cdr_decode, Bag, BagError, BagWriter, WriterOptions};
+use qvec_bag::{self as bag, cdr_decode, Bag, BagError, BagWriter, WriterOptions};
 use qvec_system_tests::*;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -93,7 +93,7 @@ fn record_mock_run_reads_back_what_was_published() {
     assert_eq!(n, 60);
     // Returns per episode equal the sim's returns.csv.
     let rows = bag::summary::episodes(&b).unwrap();
-    let csv = qvec_nodes::plot::load(&run.path("returns.csv")).unwrap();
+    let csv = qvec_tools::plot::load(&run.path("returns.csv")).unwrap();
     assert_eq!(rows.len(), 6);
     for (i, r) in rows.iter().enumerate() {
         assert_eq!(r.returns, vec![csv.agents[0][i], csv.agents[1][i]]);

@@ -31,7 +31,7 @@ pub fn bin(name: &str) -> PathBuf {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let profile = dir.file_name().unwrap().to_string_lossy().to_string();
         let mut cmd = Command::new(cargo);
-        cmd.args(["build", "--quiet", "-p", "qvec-nodes", "-p", "qvec-sim", "--bins"]);
+        cmd.args(["build", "--quiet", "-p", "qvec-nodes", "-p", "qvec-sim-bridge", "-p", "qvec-tools", "--bins"]);
         match profile.as_str() {
             "debug" => {}
             "release" => {
@@ -46,7 +46,7 @@ pub fn bin(name: &str) -> PathBuf {
         if status.success() {
             Ok(())
         } else {
-            Err(format!("cargo build -p qvec-nodes -p qvec-sim --bins failed: {status}"))
+            Err(format!("cargo build -p qvec-nodes -p qvec-sim-bridge -p qvec-tools --bins failed: {status}"))
         }
     });
     if let Err(e) = built {

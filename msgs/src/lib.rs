@@ -7,9 +7,15 @@
 //! [`RosMessage`] gives each type's ROS 2 name (`qvec_msgs/msg/QValues`), its `.msg` text and its
 //! dependencies; [`ros2msg_schema`] builds the self-contained `ros2msg` schema text that rosbag2's
 //! MCAP storage writes (the type's definition, then each dependency after a `=====` line and
-//! `MSG: pkg/Type`), and [`ALL_TYPES`] lists every type a run publishes.
+//! `MSG: pkg/Type`), and [`ALL_TYPES`] lists every type a run publishes. [`cdr`] is the wire
+//! codec and [`topics`] the run's topic table (names, types, QoS depth), both without DDS.
 
 use serde::{Deserialize, Serialize};
+
+pub mod cdr;
+pub mod topics;
+pub use cdr::{cdr_decode, cdr_encode, CdrError, CDR_LE_HEADER};
+pub use topics::{Topic, DEFAULT_NAMESPACE};
 
 /// A message type with a ROS 2 definition.
 pub trait RosMessage: Serialize + for<'de> Deserialize<'de> + Clone + Send + Sync + 'static {

@@ -28,69 +28,15 @@ use std::time::{Duration, Instant};
 
 /// Environment variable ROS 2 uses for the domain id.
 pub const ROS_DOMAIN_ID_ENV: &str = "ROS_DOMAIN_ID";
-/// Namespace of every topic unless `--namespace` says otherwise.
-pub const DEFAULT_NAMESPACE: &str = "/qvec";
+pub use qvec_msgs::topics::{Topic, DEFAULT_NAMESPACE};
 
-/// The topics of a run, relative to its namespace. Every node and the recorder use this table.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Topic {
-    SimState,
-    AgentAction,
-    QValues,
-    EpisodeControl,
-    NodeStatus,
-}
-
-impl Topic {
-    pub const ALL: [Topic; 5] = [Topic::SimState, Topic::AgentAction, Topic::QValues, Topic::EpisodeControl, Topic::NodeStatus];
-
-    /// Base name under the run's namespace.
-    pub fn base_name(self) -> &'static str {
-        match self {
-            Topic::SimState => "sim_state",
-            Topic::AgentAction => "agent_action",
-            Topic::QValues => "q_values",
-            Topic::EpisodeControl => "episode_control",
-            Topic::NodeStatus => "node_status",
-        }
-    }
-
-    /// ROS 2 type name, "pkg/msg/Type".
-    pub fn ros_type(self) -> String {
-        use qvec_msgs::*;
-        match self {
-            Topic::SimState => SimState::ros_name(),
-            Topic::AgentAction => AgentAction::ros_name(),
-            Topic::QValues => QValues::ros_name(),
-            Topic::EpisodeControl => EpisodeControl::ros_name(),
-            Topic::NodeStatus => NodeStatus::ros_name(),
-        }
-    }
-
-    /// Fully qualified ROS 2 topic name under `namespace`, e.g. "/qvec/q_values".
-    pub fn full_name(self, namespace: &str) -> String {
-        format!("{}/{}", namespace.trim_end_matches('/'), self.base_name())
-    }
-
-    /// History depth: deep enough that a reader that takes at once never loses a sample of a
-    /// lock-step run (per step: 1 sim state, n actions, n acting and n training Q-values).
-    pub fn depth(self) -> usize {
-        match self {
-            Topic::QValues => 64,
-            Topic::AgentAction => 32,
-            Topic::SimState => 16,
-            Topic::EpisodeControl => 16,
-            Topic::NodeStatus => 32,
-        }
-    }
-
-    /// The QoS of this topic, for writers and readers alike: Reliable, KeepLast(depth), Volatile.
-    pub fn qos(self) -> QosProfile {
-        QosProfile::publisher_default()
-            .reliability_reliable(WhenFull::Wait(Duration::from_millis(100)))
-            .durability(Durability::Volatile)
-            .history(History::KeepLast { depth: self.depth() })
-    }
+/// The QoS of a run topic ([`qvec_msgs::topics`]), for writers and readers alike: Reliable,
+/// KeepLast(depth), Volatile.
+pub fn qos(topic: Topic) -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::Wait(Duration::from_millis(100)))
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: topic.depth() })
 }
 
 /// Every topic of a run as (full topic name, ROS 2 type name): what a recorder subscribes to.
@@ -216,7 +162,7 @@ impl DdsNode {
         let name = Name::new(&self.namespace, topic.base_name())
             .map_err(|e| anyhow::anyhow!("bad topic name {}: {e:?}", topic.base_name()))?;
         let node = self.node.as_mut().expect("node alive");
-        node.create_topic(&name, MessageTypeName::new(T::PACKAGE, T::NAME), &topic.qos())
+        node.create_topic(&name, MessageTypeName::new(T::PACKAGE, T::NAME), &qos(topic))
             .map_err(|e| anyhow::anyhow!("cannot create topic {}: {e:?}", topic.full_name(&self.namespace)))
     }
 
@@ -224,7 +170,7 @@ impl DdsNode {
     pub fn publisher<T: RosMessage>(&mut self, topic: Topic) -> anyhow::Result<Publisher<T>> {
         let t = self.ros_topic::<T>(topic)?;
         let node = self.node.as_mut().expect("node alive");
-        node.create_publisher::<T>(&t, Some(topic.qos()))
+        node.create_publisher::<T>(&t, Some(qos(topic)))
             .map_err(|e| anyhow::anyhow!("cannot create publisher on {}: {e:?}", topic.full_name(&self.namespace)))
     }
 
@@ -233,7 +179,7 @@ impl DdsNode {
         let t = self.ros_topic::<T>(topic)?;
         let node = self.node.as_mut().expect("node alive");
         let sub = node
-            .create_subscription::<T>(&t, Some(topic.qos()))
+            .create_subscription::<T>(&t, Some(qos(topic)))
             .map_err(|e| anyhow::anyhow!("cannot subscribe to {}: {e:?}", topic.full_name(&self.namespace)))?;
         self.subs.push(Box::new(Sub { sub, wrap, topic: topic.full_name(&self.namespace) }));
         Ok(())

@@ -11,14 +11,15 @@
 //! The binaries in `src/bin/` are thin: argument parsing, then [`agent::run`] / [`sim::run`].
 
 pub mod agent;
-pub mod bag;
 pub mod config_args;
 pub mod dds;
 pub mod discovery;
-pub mod plot;
 pub mod protocol;
+pub mod recorder;
+pub mod replay;
 pub mod session;
 pub mod sim;
+pub mod wire;
 
 pub use dds::{resolve_domain_id, run_topics, DdsNode, Topic};
 pub use session::Session;

@@ -1,328 +1,51 @@
-//! `sim_bridge`: the scene's command line (payoff probe, benchmark). The DDS bridge node
-//! lives beside it and drives the same `TwoArmLift`.
+//! `sim_bridge_node --preset case1 --episodes N`: the MuJoCo sim side of a run over DDS. Runs
+//! the two-arm pot lift, applies the joint action once it holds every agent's component, and
+//! publishes the next state and each arm's reward: the same topics and protocol as `mock_sim`
+//! (the protocol itself is `qvec_nodes::sim`).
+use clap::Parser;
+use qvec_nodes::sim::{exit_with, SimArgs};
+use qvec_scene::config::SceneConfig;
+use qvec_scene::env::TwoArmLift;
 
-use std::time::Instant;
-
-use anyhow::Result;
-use clap::{Parser, Subcommand};
-use qvec_core::env::Environment;
-use qvec_sim::{probe, SceneConfig, TwoArmLift, LIFT};
-
-#[derive(Parser)]
-#[command(about = "Two-arm pot-lift scene: payoff probe, benchmark, re-simulation, behaviour classification")]
-struct Cli {
-    #[command(subcommand)]
-    cmd: Cmd,
+#[derive(Parser, Debug)]
+#[command(name = "sim_bridge_node", about = "MuJoCo two-arm pot-lift sim bridge, over DDS.")]
+struct Args {
+    /// Cost preset: case1 (c = (-5,-5)) or case2 (c = (0,-5)).
+    #[arg(long, default_value = "case1")]
+    preset: String,
+    /// Elevation costs "c1,c2", or a preset name (overrides --preset).
+    #[arg(long)]
+    costs: Option<String>,
+    /// Scene configuration (TOML, qvec_scene::config::SceneConfig); preset and costs apply on top.
+    #[arg(long)]
+    scene_config: Option<std::path::PathBuf>,
+    /// Seed of the initial-joint noise (episode e uses (seed, e)).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    sim: SimArgs,
 }
 
-#[derive(Subcommand)]
-enum Cmd {
-    /// Empirical 2x2 stage game of the four constant policies and the operators' picks.
-    Probe {
-        /// Cost vector c = (c1, c2), e.g. "-5,-5".
-        #[arg(long, allow_hyphen_values = true)]
-        costs: Option<String>,
-        /// Scene preset (case1, case2); --costs overrides its costs.
-        #[arg(long, default_value = "case1")]
-        preset: String,
-        #[arg(long, default_value_t = 3)]
-        seeds: u64,
-        /// Play the game from the state after this many left-only lifting steps (the paper's
-        /// Table III: which arm moves next once the left arm has lifted alone).
-        #[arg(long, default_value_t = 0)]
-        after_left: u64,
-        /// Instead: the one-step game at the state a lead-in reaches (repeatable): `b10` = both
-        /// arms lift 10 steps, `l4` the left alone 4, `r4` the right alone, joined by commas.
-        #[arg(long = "at", value_name = "LEAD_IN")]
-        at: Vec<String>,
-        /// TOML patch of the scene configuration (repeatable), e.g.
-        /// `--scene 'weights = { height = 800.0 }'`: the game under a reward being tuned.
-        #[arg(long = "scene", value_name = "TOML")]
-        scene: Vec<String>,
-    },
-    /// Control steps/s of the environment vs raw mj_step/s x substeps, single thread.
-    Bench {
-        #[arg(long, default_value_t = 4)]
-        episodes: u64,
-    },
-    /// Re-simulate a bag: feed its joint actions to the scene from each recorded reset and check
-    /// every recorded state and reward (exit status 1 and the first divergence if one differs).
-    Resim {
-        bag: std::path::PathBuf,
-        /// Scene preset (default: the bag's metadata, else case1).
-        #[arg(long)]
-        preset: Option<String>,
-        /// Costs "c1,c2" or a preset name (default: the bag's metadata).
-        #[arg(long, allow_hyphen_values = true)]
-        costs: Option<String>,
-        /// Env seed (default: the bag's metadata).
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Absolute tolerance per state component.
-        #[arg(long, default_value_t = qvec_sim::resim::DEFAULT_STATE_TOL)]
-        state_tol: f64,
-        /// Absolute tolerance per reward.
-        #[arg(long, default_value_t = qvec_sim::resim::DEFAULT_REWARD_TOL)]
-        reward_tol: f64,
-        /// Only these episodes (repeatable).
-        #[arg(long = "episode")]
-        episodes: Vec<u64>,
-        /// Re-simulate a damaged bag up to its damage.
-        #[arg(long)]
-        lenient: bool,
-    },
-    /// Classify the behaviour of an evaluation (qvec_sim::behaviour: no_arm, left, right, both,
-    /// left_then_right, right_then_left, uneven, dropped) from a bag's SimState diagnostics, or from a sim joint
-    /// log re-simulated in the scene. Prints one JSON line: behaviour, mean final pot height and
-    /// tilt, mean returns per arm, and with --expect CELL the expectation and pass.
-    Classify {
-        /// Evaluation bag (.mcap).
-        bag: Option<std::path::PathBuf>,
-        /// Sim joint log (runs/NAME/eval/joints.csv) instead of a bag; re-simulated with --costs
-        /// and --seed (default: the run's settings.env next to it, else case1 and 0).
-        #[arg(long, conflicts_with = "bag")]
-        joint_log: Option<std::path::PathBuf>,
-        /// Costs "c1,c2" or a preset name, for --joint-log.
-        #[arg(long, allow_hyphen_values = true)]
-        costs: Option<String>,
-        /// Env seed, for --joint-log.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Cell (case1-max, case1-nash, ..., case2-maximin): add the expected behaviour and pass.
-        #[arg(long)]
-        expect: Option<String>,
-        /// Override a classification threshold (repeatable), e.g. `--threshold both_min_height=0.06`;
-        /// the names and defaults are qvec_sim::behaviour::Thresholds (printed in the JSON).
-        #[arg(long = "threshold", value_name = "NAME=VALUE")]
-        thresholds: Vec<String>,
-    },
-    /// Physics audit (qvec_sim::audit): every policy kind over many reset seeds; prints the
-    /// figures per policy (largest pot move in one step, highest rise, largest tilt, grasps held,
-    /// pot off the table) and writes them to --out as Markdown. Exit status 1 if a target fails.
-    Audit {
-        /// Scene presets to audit (repeatable; default both, case1 and case2).
-        #[arg(long = "preset")]
-        presets: Vec<String>,
-        /// Reset seeds per policy.
-        #[arg(long, default_value_t = 1000)]
-        seeds: u64,
-        /// Worker threads (default: the machine's cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// TOML patch of the scene configuration (repeatable), as for probe.
-        #[arg(long = "scene", value_name = "TOML")]
-        scene: Vec<String>,
-        /// Write the report here (Markdown), e.g. docs/physics.md.
-        #[arg(long)]
-        out: Option<std::path::PathBuf>,
-        /// Write the figures here as JSON.
-        #[arg(long)]
-        json: Option<std::path::PathBuf>,
-    },
-    /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
-    /// per line: CELL<TAB>description<TAB>accepted codes.
-    Expect { cell: Option<String> },
-    /// The effective scene configuration (TOML) for a cost preset or vector: the weights, gains
-    /// and limits every run of that preset uses.
-    SceneConfig {
-        #[arg(long, allow_hyphen_values = true, default_value = "case1")]
-        costs: String,
-    },
-}
-
-/// Costs and seed of the run a joint log belongs to (runs/NAME/settings.env, written by train.sh).
-fn run_settings(joint_log: &std::path::Path) -> (Option<String>, Option<u64>) {
-    for dir in joint_log.ancestors().skip(1).take(2) {
-        if let Ok(text) = std::fs::read_to_string(dir.join("settings.env")) {
-            let get = |k: &str| {
-                text.lines()
-                    .find_map(|l| l.strip_prefix(&format!("{k}=")))
-                    .map(|v| v.trim_matches(|c| c == '\'' || c == '"').replace('\\', ""))
-                    .filter(|v| !v.is_empty() && v != "''")
-            };
-            return (get("costs"), get("seed").and_then(|s| s.parse().ok()));
+fn build(args: &Args) -> anyhow::Result<TwoArmLift> {
+    let mut cfg = match &args.scene_config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?;
+            toml::from_str::<SceneConfig>(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
         }
+        None => SceneConfig::default(),
+    };
+    cfg.costs = SceneConfig::preset(&args.preset)?.costs;
+    match args.costs.as_deref() {
+        Some(c) if qvec_scene::config::PRESETS.contains(&c) => cfg.costs = SceneConfig::preset(c)?.costs,
+        Some(c) => cfg.costs = qvec_scene::config::parse_costs(c)?,
+        None => {}
     }
-    (None, None)
+    Ok(TwoArmLift::new(cfg, args.seed)?)
 }
 
-fn scene_for(costs: &str) -> Result<SceneConfig> {
-    Ok(if qvec_sim::PRESETS.contains(&costs) {
-        SceneConfig::preset(costs)?
-    } else {
-        SceneConfig::default().with_costs(qvec_sim::config::parse_costs(costs)?)
-    })
-}
-
-fn main() -> Result<()> {
-    match Cli::parse().cmd {
-        Cmd::Classify { bag, joint_log, costs, seed, expect, thresholds } => {
-            use qvec_sim::behaviour;
-            let th = behaviour::Thresholds::default().with_overrides(&thresholds)?;
-            if let Some(cell) = &expect {
-                behaviour::expected(cell)?;
-            }
-            let (source, episodes) = match (bag, joint_log) {
-                (Some(b), _) => {
-                    let bag = qvec_nodes::bag::Bag::open(&b)?;
-                    (b, behaviour::episodes_from_bag(&bag)?)
-                }
-                (None, Some(log)) => {
-                    let (run_costs, run_seed) = run_settings(&log);
-                    let costs = costs.or(run_costs).unwrap_or_else(|| "case1".into());
-                    let seed = seed.or(run_seed).unwrap_or(0);
-                    (log.clone(), behaviour::episodes_from_joint_log(&log, scene_for(&costs)?, seed)?)
-                }
-                (None, None) => anyhow::bail!("classify: give a BAG or --joint-log CSV"),
-            };
-            let mut v = behaviour::report(&episodes, &th, expect.as_deref())?;
-            v["source"] = source.display().to_string().into();
-            println!("{v}");
-        }
-        Cmd::Audit { presets, seeds, threads, scene, out, json } => {
-            let presets = if presets.is_empty() { qvec_sim::PRESETS.iter().map(|s| s.to_string()).collect() } else { presets };
-            let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-            let policies = qvec_sim::audit::Policy::all();
-            let mut md = String::new();
-            let mut all_json = Vec::new();
-            let mut failed = Vec::new();
-            for preset in &presets {
-                let cfg = SceneConfig::preset(preset)?.patched(&scene)?;
-                let step = (seeds * policies.len() as u64 / 20).max(1);
-                let progress = |done: u64, total: u64| {
-                    if done % step == 0 || done == total {
-                        eprintln!("audit {preset}: {done}/{total} episodes");
-                    }
-                };
-                let r = qvec_sim::audit::audit(&cfg, seeds, &policies, threads, &progress)?;
-                let table = r.markdown();
-                println!("## {preset}\n\n{table}");
-                let v = r.violations();
-                for line in &v {
-                    println!("FAIL {preset}: {line}");
-                }
-                if v.is_empty() {
-                    println!("all targets met ({preset})\n");
-                }
-                md.push_str(&format!("## {preset}\n\n{table}\n"));
-                md.push_str(&if v.is_empty() { "All targets met.\n\n".to_string() } else { v.iter().map(|l| format!("- FAIL: {l}\n")).collect::<String>() + "\n" });
-                let mut j = r.json();
-                j["preset"] = preset.clone().into();
-                all_json.push(j);
-                failed.extend(v);
-            }
-            if let Some(path) = out {
-                std::fs::write(&path, qvec_sim::audit::document(&md, seeds, &scene))?;
-                eprintln!("wrote {}", path.display());
-            }
-            if let Some(path) = json {
-                std::fs::write(&path, serde_json::to_string_pretty(&all_json)? + "\n")?;
-                eprintln!("wrote {}", path.display());
-            }
-            if !failed.is_empty() {
-                std::process::exit(1);
-            }
-        }
-        Cmd::Expect { cell } => match cell {
-            Some(c) => println!("{}", qvec_sim::behaviour::expected(&c)?.0),
-            None => {
-                for (c, d, bs) in qvec_sim::behaviour::EXPECTED {
-                    println!("{c}\t{d}\t{}", bs.iter().map(|b| b.code()).collect::<Vec<_>>().join(","));
-                }
-            }
-        },
-        Cmd::SceneConfig { costs } => {
-            let cfg = scene_for(&costs)?;
-            print!("{}", toml::to_string(&cfg)?);
-        }
-        Cmd::Resim { bag, preset, costs, seed, state_tol, reward_tol, episodes, lenient } => {
-            let b = if lenient { qvec_nodes::bag::Bag::open_lenient(&bag)? } else { qvec_nodes::bag::Bag::open(&bag)? };
-            let (cfg, seed) = qvec_sim::resim::scene_of(&b, preset.as_deref(), costs.as_deref(), seed)?;
-            let only = (!episodes.is_empty()).then_some(episodes.as_slice());
-            let r = qvec_sim::resim::resim(&b, cfg, seed, state_tol, reward_tol, only)?;
-            println!(
-                "{}: {} episodes, {} steps re-simulated (seed {seed}); max |state diff| {:.3e} (tol {state_tol:.0e}), max |reward diff| {:.3e} (tol {reward_tol:.0e})",
-                bag.display(),
-                r.episodes,
-                r.steps,
-                r.max_state_diff,
-                r.max_reward_diff
-            );
-            match r.divergence {
-                None => println!("reproduced: every recorded state and reward within tolerance"),
-                Some(d) => {
-                    println!("{d}");
-                    std::process::exit(1);
-                }
-            }
-        }
-        Cmd::Probe { costs, preset, seeds, after_left, at, scene } => {
-            let mut cfg = SceneConfig::preset(&preset)?;
-            if let Some(c) = costs {
-                cfg = cfg.with_costs(qvec_sim::config::parse_costs(&c)?);
-            }
-            if !scene.is_empty() {
-                cfg = cfg.patched(&scene)?;
-            }
-            let t = Instant::now();
-            if !at.is_empty() {
-                let leads = at.iter().map(|l| probe::lead_in(l)).collect::<Result<Vec<_>, _>>()?;
-                let mut env = TwoArmLift::new(cfg.clone(), 0)?;
-                println!(
-                    "one-step games, c = ({}, {}): reward (left, right) of one more step of each joint-2 action",
-                    cfg.costs[0], cfg.costs[1]
-                );
-                for (name, lead) in at.iter().zip(&leads) {
-                    let (game, cells) = probe::step_game(&mut env, lead)?;
-                    print!("{}", probe::render_step(name, &game, &cells));
-                }
-                println!("({:.1} s)", t.elapsed().as_secs_f64());
-                return Ok(());
-            }
-            let game = probe::stage_game_after(&cfg, seeds, after_left)?;
-            if after_left > 0 {
-                println!("from the state after {after_left} steps of the left arm lifting alone (returns of the remaining steps)");
-            }
-            print!("{}", game.render());
-            println!("({} seeds, {:.1} s)", seeds, t.elapsed().as_secs_f64());
-        }
-        Cmd::Bench { episodes } => {
-            let cfg = SceneConfig::default();
-            let substeps = cfg.substeps as u64;
-            let horizon = cfg.horizon;
-            let mut env = TwoArmLift::new(cfg, 0)?;
-            // Both arms lifting: the scene's busiest contact set. Resets (settle phase) are
-            // timed apart. The raw baseline replays each episode's logged ctrl vectors through
-            // bare mj_step from the same reset state, so both see the same trajectory.
-            let (mut env_s, mut raw_s, mut reset_s) = (0.0, 0.0, 0.0);
-            for ep in 0..episodes {
-                let t = Instant::now();
-                env.reset(ep)?;
-                reset_s += t.elapsed().as_secs_f64();
-                let t = Instant::now();
-                for _ in 0..horizon {
-                    env.step(&[LIFT, LIFT])?;
-                }
-                env_s += t.elapsed().as_secs_f64();
-                env.reset(ep)?;
-                env.log_ctrl(true);
-                for _ in 0..horizon {
-                    env.step(&[LIFT, LIFT])?;
-                }
-                let log = env.log_ctrl(false).expect("log was on");
-                env.reset(ep)?;
-                let t = Instant::now();
-                env.replay_raw(&log);
-                raw_s += t.elapsed().as_secs_f64();
-            }
-            let steps = episodes * horizon;
-            let env_rate = steps as f64 / env_s;
-            let raw_rate = (steps * substeps) as f64 / raw_s;
-            println!("environment: {env_rate:.1} control steps/s ({steps} steps, {substeps} substeps each)");
-            println!("raw mj_step: {raw_rate:.0} steps/s = {:.1} control steps/s", raw_rate / substeps as f64);
-            println!("environment / raw: {:.3}", env_rate / (raw_rate / substeps as f64));
-            println!("reset (settle phase): {:.1} ms each", 1e3 * reset_s / episodes as f64);
-        }
-    }
-    Ok(())
+fn main() -> std::process::ExitCode {
+    qvec_nodes::init_logging("sim_bridge");
+    let args = Args::parse();
+    let env = build(&args);
+    exit_with("sim_bridge", args.sim, env)
 }

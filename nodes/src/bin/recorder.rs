@@ -1,11 +1,11 @@
-//! `recorder --output bags/RUN.mcap`: record every topic of a run (see `qvec_nodes::bag::record`).
+//! `recorder --output bags/RUN.mcap`: record every topic of a run (see `qvec_nodes::recorder`).
 use clap::Parser;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
 fn main() -> std::process::ExitCode {
     qvec_nodes::init_logging("recorder");
-    let args = qvec_nodes::bag::record::RecordArgs::parse();
+    let args = qvec_nodes::recorder::RecordArgs::parse();
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
@@ -13,7 +13,7 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::FAILURE;
         }
     }
-    match qvec_nodes::bag::record::run(args, stop) {
+    match qvec_nodes::recorder::run(args, stop) {
         Ok(r) => {
             let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();
             eprintln!("recorder: {} messages ({}){}", r.messages, topics.join(", "), if r.interrupted { ", stopped by signal" } else { "" });

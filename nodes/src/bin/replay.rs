@@ -15,7 +15,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Publish the bag's messages on DDS with the recorded timing (or --speed F, --fast).
-    Republish(qvec_nodes::bag::replay::RepublishArgs),
+    Republish(qvec_nodes::replay::RepublishArgs),
     /// Feed the recorded joint actions to the MuJoCo sim and check every state and reward
     /// (the same as `sim_bridge resim BAG ...`; arguments are passed on).
     #[command(disable_help_flag = true)]
@@ -33,7 +33,7 @@ fn main() -> std::process::ExitCode {
             for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
                 let _ = signal_hook::flag::register(sig, stop.clone());
             }
-            match qvec_nodes::bag::replay::republish(&a, stop) {
+            match qvec_nodes::replay::republish(&a, stop) {
                 Ok(r) => {
                     let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();
                     println!(

@@ -1,0 +1,595 @@
+//! MCAP bags the way rosbag2's MCAP storage plugin writes them, so that any MCAP tool reads them:
+//!
+//! - profile `ros2`; one schema per message type, named `pkg/msg/Type`, encoding `ros2msg`, data
+//!   the self-contained `.msg` text with its dependencies ([`qvec_msgs::ros2msg_schema`]);
+//! - one channel per topic, named as in ROS 2 (`/qvec/sim_state`), message encoding `cdr`, channel
+//!   metadata `offered_qos_profiles` (rosbag2's YAML);
+//! - each message's bytes exactly as on the wire: the 4-byte CDR encapsulation header
+//!   (`00 01 00 00` for little-endian CDR) and the payload; log time = receive time, publish
+//!   time = the writer's source timestamp, both in ns since the Unix epoch;
+//! - zstd-compressed chunks, written when they reach the chunk size and whenever the recorder
+//!   flushes (each episode end and every few seconds), so a killed recorder loses at most the
+//!   chunk in progress;
+//! - a metadata record [`RUN_METADATA`] with the run's config, and [`ENV_METADATA`] with the
+//!   environment spec the sim announced;
+//! - on a clean finish, the summary section (schemas, channels, statistics, chunk and metadata
+//!   indexes) and the footer.
+//!
+//! Reading ([`Bag::open`]) walks the file record by record (no index needed) and reports a
+//! damaged or truncated file as a [`BagError`] naming the offset; [`Bag::open_lenient`] returns
+//! every message of every complete chunk before the damage; [`recover`] writes those to a fresh,
+//! complete file.
+
+pub mod summary;
+
+use mcap::records::{self, MessageHeader, Record};
+use mcap::{Compression, WriteOptions};
+use qvec_msgs::RosMessage;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+pub const PROFILE: &str = "ros2";
+pub const SCHEMA_ENCODING: &str = "ros2msg";
+pub const MESSAGE_ENCODING: &str = "cdr";
+/// Metadata record with the run's configuration (operator, costs, seed, hyper-parameters,
+/// versions).
+pub const RUN_METADATA: &str = "qvec_run";
+/// Metadata record with the environment spec of the run's START message.
+pub const ENV_METADATA: &str = "qvec_env";
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+/// Default uncompressed chunk size: small enough that a chunk closes every second or so of a
+/// training run, large enough to compress well.
+pub const DEFAULT_CHUNK_SIZE: u64 = 256 * 1024;
+
+/// Why a bag could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum BagError {
+    #[error("cannot {what} {path}: {source}")]
+    Io { what: &'static str, path: PathBuf, source: std::io::Error },
+    #[error("{path} is not an MCAP file (it does not start with the MCAP magic bytes)")]
+    NotMcap { path: PathBuf },
+    #[error(
+        "{path} is damaged at byte {offset} of {len}: {detail}; the {messages} messages before it are readable: \
+         `bag recover {path} OUT.mcap` writes them to a complete file"
+    )]
+    Damaged { path: PathBuf, offset: u64, len: u64, detail: String, messages: usize },
+    #[error(
+        "{path} is truncated after {len} bytes ({detail}: the recorder was stopped without finishing the file); \
+         the {messages} messages of its complete chunks are readable: `bag recover {path} OUT.mcap` writes them to a complete file"
+    )]
+    Truncated { path: PathBuf, len: u64, detail: String, messages: usize },
+    #[error("MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+    #[error("{0}")]
+    Other(String),
+}
+
+pub type Result<T, E = BagError> = std::result::Result<T, E>;
+
+// ---------------------------------------------------------------------------------------------
+// CDR and QoS: the messages crate's, re-exported for the bag's readers and writers.
+
+pub use qvec_msgs::topics::{qos_depth, qos_yaml};
+pub use qvec_msgs::{cdr_encode, CDR_LE_HEADER};
+
+/// Decode a bag message's CDR bytes (see [`qvec_msgs::cdr_decode`]).
+pub fn cdr_decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T> {
+    qvec_msgs::cdr_decode(data).map_err(|e| BagError::Other(e.0))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Writer
+
+/// Options of a bag writer.
+#[derive(Clone, Debug)]
+pub struct WriterOptions {
+    /// Uncompressed bytes after which a chunk is closed.
+    pub chunk_size: u64,
+    /// zstd (rosbag2's default "zstd_fast"-like); false writes uncompressed chunks.
+    pub compress: bool,
+}
+
+impl Default for WriterOptions {
+    fn default() -> Self {
+        Self { chunk_size: DEFAULT_CHUNK_SIZE, compress: true }
+    }
+}
+
+/// Writes a bag. Dropping it without [`BagWriter::finish`] leaves a file without summary,
+/// readable up to its last complete chunk.
+pub struct BagWriter {
+    w: Option<mcap::Writer<BufWriter<File>>>,
+    path: PathBuf,
+    channels: BTreeMap<String, u16>,
+    sequences: BTreeMap<u16, u32>,
+    pub messages: u64,
+}
+
+fn io_err<'a>(what: &'static str, path: &'a Path) -> impl FnOnce(std::io::Error) -> BagError + 'a {
+    move |source| BagError::Io { what, path: path.to_path_buf(), source }
+}
+
+impl BagWriter {
+    /// Create (or replace) `path`; its folder is created when missing.
+    pub fn create(path: &Path, opts: &WriterOptions) -> Result<Self> {
+        if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(d).map_err(io_err("create the folder of", path))?;
+        }
+        let f = File::create(path).map_err(io_err("create", path))?;
+        let w = WriteOptions::new()
+            .profile(PROFILE)
+            .library(format!("qvec-arms {} (mcap-rs 0.26)", env!("CARGO_PKG_VERSION")))
+            .compression(if opts.compress { Some(Compression::Zstd) } else { None })
+            .chunk_size(Some(opts.chunk_size))
+            .create(BufWriter::with_capacity(1 << 16, f))?;
+        Ok(Self { w: Some(w), path: path.to_path_buf(), channels: BTreeMap::new(), sequences: BTreeMap::new(), messages: 0 })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn w(&mut self) -> &mut mcap::Writer<BufWriter<File>> {
+        self.w.as_mut().expect("bag writer not finished")
+    }
+
+    /// The channel of `topic` with type `ros_type` ("pkg/msg/Type"), created on first use with
+    /// the type's `ros2msg` schema. `qos_depth` goes into `offered_qos_profiles`.
+    pub fn channel(&mut self, topic: &str, ros_type: &str, qos_depth: usize) -> Result<u16> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let schema = qvec_msgs::ros2msg_schema(ros_type)
+            .ok_or_else(|| BagError::Other(format!("no message definition for type {ros_type:?} (topic {topic})")))?;
+        self.channel_with_schema(topic, ros_type, SCHEMA_ENCODING, schema.as_bytes(), MESSAGE_ENCODING, &{
+            let mut m = BTreeMap::new();
+            m.insert("offered_qos_profiles".to_string(), qos_yaml(qos_depth));
+            m
+        })
+    }
+
+    /// A channel with an explicit schema (recovery copies the original ones).
+    pub fn channel_with_schema(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema_encoding: &str,
+        schema: &[u8],
+        message_encoding: &str,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<u16> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let w = self.w();
+        let sid = w.add_schema(schema_name, schema_encoding, schema)?;
+        let id = w.add_channel(sid, topic, message_encoding, metadata)?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    /// Write one message's bytes (CDR with header) on a channel from [`Self::channel`].
+    pub fn write_raw(&mut self, channel: u16, log_time: u64, publish_time: u64, data: &[u8]) -> Result<()> {
+        let seq = self.sequences.entry(channel).or_insert(0);
+        *seq = seq.wrapping_add(1);
+        let header = MessageHeader { channel_id: channel, sequence: *seq, log_time, publish_time };
+        self.w().write_to_known_channel(&header, data)?;
+        self.messages += 1;
+        Ok(())
+    }
+
+    /// Serialise and write a typed message on `topic` (channel created on first use).
+    pub fn write_message<T: RosMessage>(&mut self, topic: &str, msg: &T, log_time: u64, publish_time: u64) -> Result<()> {
+        let ch = self.channel(topic, &T::ros_name(), 16)?;
+        self.write_raw(ch, log_time, publish_time, &cdr_encode(msg))
+    }
+
+    pub fn write_metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> Result<()> {
+        self.w().write_metadata(&records::Metadata { name: name.to_string(), metadata })?;
+        Ok(())
+    }
+
+    /// Close the chunk in progress and flush it to the file: every message written so far
+    /// survives a SIGKILL from here on.
+    pub fn flush(&mut self) -> Result<()> {
+        self.w().flush()?;
+        Ok(())
+    }
+
+    /// Write the summary section and footer.
+    pub fn finish(mut self) -> Result<()> {
+        let mut w = self.w.take().expect("finish once");
+        w.finish()?;
+        let mut inner = w.into_inner();
+        std::io::Write::flush(&mut inner).map_err(io_err("write", &self.path))?;
+        inner.get_ref().sync_all().map_err(io_err("sync", &self.path))?;
+        Ok(())
+    }
+}
+
+impl Drop for BagWriter {
+    fn drop(&mut self) {
+        // Not finished: keep what the chunks hold (the caller is failing; don't write a summary
+        // that might claim more than the file has).
+        if let Some(mut w) = self.w.take() {
+            let _ = w.flush();
+            std::mem::forget(w); // skip mcap's finish-on-drop
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reader
+
+/// A channel of a bag with its schema.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelInfo {
+    pub id: u16,
+    pub topic: String,
+    pub message_encoding: String,
+    pub metadata: BTreeMap<String, String>,
+    pub schema_name: String,
+    pub schema_encoding: String,
+    pub schema: Vec<u8>,
+}
+
+/// One recorded message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BagMessage {
+    pub channel: u16,
+    pub sequence: u32,
+    /// Receive time, ns since the Unix epoch.
+    pub log_time: u64,
+    /// The publisher's source timestamp, ns since the Unix epoch.
+    pub publish_time: u64,
+    /// CDR bytes with encapsulation header.
+    pub data: Vec<u8>,
+}
+
+/// Where and why reading stopped early.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Damage {
+    pub offset: u64,
+    pub detail: String,
+    /// The file just ends (no footer) rather than holding a bad record.
+    pub truncated: bool,
+}
+
+/// The largest chunk this reader inflates, bytes (the recorder closes chunks at
+/// [`DEFAULT_CHUNK_SIZE`]; rosbag2 and Foxglove write a few MB).
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// A whole bag in memory (bags of this project are tens of MB at most).
+#[derive(Clone, Debug, Default)]
+pub struct Bag {
+    pub path: PathBuf,
+    pub len: u64,
+    pub profile: String,
+    pub library: String,
+    pub channels: BTreeMap<u16, ChannelInfo>,
+    /// Metadata records in file order.
+    pub metadata: Vec<(String, BTreeMap<String, String>)>,
+    /// Messages in file order.
+    pub messages: Vec<BagMessage>,
+    pub chunks: usize,
+    /// None: the file was read to its footer.
+    pub damage: Option<Damage>,
+}
+
+impl Bag {
+    /// Read a complete bag; a damaged or truncated one is an error that says how to recover it.
+    pub fn open(path: &Path) -> Result<Bag> {
+        let bag = Self::open_lenient(path)?;
+        match &bag.damage {
+            None => Ok(bag),
+            Some(d) if d.truncated => {
+                Err(BagError::Truncated { path: bag.path.clone(), len: bag.len, detail: d.detail.clone(), messages: bag.messages.len() })
+            }
+            Some(d) => Err(BagError::Damaged {
+                path: bag.path.clone(),
+                offset: d.offset,
+                len: bag.len,
+                detail: d.detail.clone(),
+                messages: bag.messages.len(),
+            }),
+        }
+    }
+
+    /// Read every message of the complete chunks up to the first damage (see [`Bag::damage`]).
+    /// Errors only when the file cannot be read or is no MCAP file at all.
+    pub fn open_lenient(path: &Path) -> Result<Bag> {
+        let buf = std::fs::read(path).map_err(io_err("read", path))?;
+        Self::parse(path, &buf)
+    }
+
+    fn parse(path: &Path, buf: &[u8]) -> Result<Bag> {
+        if buf.len() < MAGIC.len() || &buf[..MAGIC.len()] != MAGIC {
+            return Err(BagError::NotMcap { path: path.to_path_buf() });
+        }
+        let mut bag = Bag { path: path.to_path_buf(), len: buf.len() as u64, ..Default::default() };
+        let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
+        let mut pos = MAGIC.len();
+        let damage = |offset: usize, detail: String| Some(Damage { offset: offset as u64, detail, truncated: false });
+        loop {
+            if pos == buf.len() {
+                bag.damage = Some(Damage { offset: pos as u64, detail: "file ends without a footer".into(), truncated: true });
+                break;
+            }
+            if buf.len() - pos < 9 {
+                bag.damage = Some(Damage {
+                    offset: pos as u64,
+                    detail: format!("file ends inside a record header ({} bytes left)", buf.len() - pos),
+                    truncated: true,
+                });
+                break;
+            }
+            let op = buf[pos];
+            let len = u64::from_le_bytes(buf[pos + 1..pos + 9].try_into().unwrap());
+            let body_start = pos + 9;
+            if len > (buf.len() - body_start) as u64 {
+                // A record running past the end: the file was cut while it was written.
+                bag.damage = Some(Damage {
+                    offset: pos as u64,
+                    detail: format!(
+                        "record 0x{op:02x} of {len} bytes runs past the end of the file ({} bytes left)",
+                        buf.len() - body_start
+                    ),
+                    truncated: true,
+                });
+                break;
+            }
+            let body = &buf[body_start..body_start + len as usize];
+            let record = match mcap::read::parse_record(op, body) {
+                Ok(r) => r,
+                Err(e) => {
+                    bag.damage = damage(pos, format!("bad record 0x{op:02x}: {e}"));
+                    break;
+                }
+            };
+            let next = body_start + len as usize;
+            match record {
+                Record::Header(h) => {
+                    bag.profile = h.profile;
+                    bag.library = h.library;
+                }
+                Record::DataEnd(end) => {
+                    // MCAP: the CRC-32 of every byte from the file's start up to this record
+                    // (0 = not computed). It catches damage outside chunks (metadata, schemas)
+                    // that the chunk CRCs cannot see.
+                    let crc = crc32fast::hash(&buf[..pos]);
+                    if end.data_section_crc != 0 && end.data_section_crc != crc {
+                        bag.damage = damage(
+                            pos,
+                            format!("data section CRC mismatch: the file says {:08x}, its bytes give {crc:08x}", end.data_section_crc),
+                        );
+                        break;
+                    }
+                }
+                Record::Footer(_) => {
+                    if buf.len() < next + MAGIC.len() || &buf[next..next + MAGIC.len()] != MAGIC {
+                        bag.damage = Some(Damage { offset: next as u64, detail: "no MCAP magic after the footer".into(), truncated: true });
+                    }
+                    break;
+                }
+                Record::Chunk { header, data } => {
+                    // All of a chunk or nothing of it.
+                    let mut s2 = schemas.clone();
+                    let mut c2 = bag.channels.clone();
+                    let mut msgs = Vec::new();
+                    let mut bad = None;
+                    match chunk_records(&header, &data) {
+                        Err(e) => bad = Some(e),
+                        Ok(records) => {
+                            for r in records {
+                                if let Err(e) = take(r, &mut s2, &mut c2, &mut msgs, &mut bag.metadata) {
+                                    bad = Some(e);
+                                    break;
+                                }
+                            }
+                        }
+                    }
+                    if let Some(b) = bad {
+                        bag.damage = damage(pos, b);
+                        break;
+                    }
+                    schemas = s2;
+                    bag.channels = c2;
+                    bag.messages.extend(msgs);
+                    bag.chunks += 1;
+                }
+                other => {
+                    let mut msgs = Vec::new();
+                    if let Err(e) = take(other, &mut schemas, &mut bag.channels, &mut msgs, &mut bag.metadata) {
+                        bag.damage = damage(pos, e);
+                        break;
+                    }
+                    bag.messages.extend(msgs);
+                }
+            }
+            pos = next;
+        }
+        Ok(bag)
+    }
+
+    pub fn channel_of(&self, m: &BagMessage) -> &ChannelInfo {
+        &self.channels[&m.channel]
+    }
+
+    /// The messages on topics whose name ends with `/<base>` (e.g. "sim_state"), in file order.
+    pub fn on_topic<'a>(&'a self, base: &'a str) -> impl Iterator<Item = &'a BagMessage> + 'a {
+        let ids: Vec<u16> = self.channels.values().filter(|c| c.topic.rsplit('/').next() == Some(base)).map(|c| c.id).collect();
+        self.messages.iter().filter(move |m| ids.contains(&m.channel))
+    }
+
+    /// Decode the messages of a type on topics ending with `/<base>`; undecodable ones are an
+    /// error naming the message.
+    pub fn decode_all<T: RosMessage>(&self, base: &str) -> Result<Vec<(u64, T)>> {
+        self.on_topic(base)
+            .map(|m| {
+                cdr_decode::<T>(&m.data).map(|v| (m.log_time, v)).map_err(|e| {
+                    BagError::Other(format!("{}: message {} on {}: {e}", self.path.display(), m.sequence, self.channel_of(m).topic))
+                })
+            })
+            .collect()
+    }
+
+    /// The first metadata record called `name`.
+    pub fn metadata_named(&self, name: &str) -> Option<&BTreeMap<String, String>> {
+        self.metadata.iter().find(|(n, _)| n == name).map(|(_, m)| m)
+    }
+}
+
+/// Take one record into the accumulators; Err(reason) for a record that contradicts the file.
+/// The records of a chunk: inflated into at most its declared size (bounded by
+/// [`MAX_CHUNK_BYTES`]), checked against its CRC, then split record by record with every length
+/// checked against what is left. (mcap's own chunk reader trusts the size fields: a corrupt one
+/// became an 8 EB allocation.)
+fn chunk_records(header: &mcap::records::ChunkHeader, data: &[u8]) -> std::result::Result<Vec<Record<'static>>, String> {
+    let n = header.uncompressed_size;
+    if n > MAX_CHUNK_BYTES {
+        return Err(format!("chunk declares {n} uncompressed bytes; this reader takes at most {MAX_CHUNK_BYTES}"));
+    }
+    let bytes: Vec<u8> = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, n as usize).map_err(|e| format!("zstd chunk does not decompress into its declared {n} bytes: {e}"))?,
+        "lz4" => {
+            use std::io::Read;
+            let mut out = Vec::new();
+            lz4::Decoder::new(data)
+                .and_then(|d| d.take(n + 1).read_to_end(&mut out))
+                .map_err(|e| format!("lz4 chunk does not decompress: {e}"))?;
+            out
+        }
+        other => return Err(format!("chunk compression {other:?} is not supported (expected zstd, lz4 or none)")),
+    };
+    if bytes.len() as u64 != n {
+        return Err(format!("chunk holds {} bytes; its header declares {n}", bytes.len()));
+    }
+    if header.uncompressed_crc != 0 {
+        let crc = crc32fast::hash(&bytes);
+        if crc != header.uncompressed_crc {
+            return Err(format!("chunk CRC mismatch: the header says {:08x}, its bytes give {crc:08x}", header.uncompressed_crc));
+        }
+    }
+    let mut records = Vec::new();
+    let mut pos = 0usize;
+    while pos < bytes.len() {
+        if bytes.len() - pos < 9 {
+            return Err(format!("chunk ends inside a record header at byte {pos}"));
+        }
+        let op = bytes[pos];
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().expect("8 bytes"));
+        if len > (bytes.len() - pos - 9) as u64 {
+            return Err(format!("record 0x{op:02x} at chunk byte {pos} claims {len} bytes; {} are left", bytes.len() - pos - 9));
+        }
+        let body = &bytes[pos + 9..pos + 9 + len as usize];
+        records.push(mcap::read::parse_record(op, body).map_err(|e| format!("bad record 0x{op:02x} in chunk: {e}"))?.into_owned());
+        pos += 9 + len as usize;
+    }
+    Ok(records)
+}
+
+fn take(
+    r: Record<'_>,
+    schemas: &mut BTreeMap<u16, (String, String, Vec<u8>)>,
+    channels: &mut BTreeMap<u16, ChannelInfo>,
+    msgs: &mut Vec<BagMessage>,
+    metadata: &mut Vec<(String, BTreeMap<String, String>)>,
+) -> std::result::Result<(), String> {
+    match r {
+        Record::Schema { header, data } => {
+            schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
+        }
+        Record::Channel(c) => {
+            let (schema_name, schema_encoding, schema) = if c.schema_id == 0 {
+                (String::new(), String::new(), Vec::new())
+            } else {
+                schemas.get(&c.schema_id).cloned().ok_or_else(|| format!("channel {} uses unknown schema {}", c.topic, c.schema_id))?
+            };
+            channels.insert(
+                c.id,
+                ChannelInfo {
+                    id: c.id,
+                    topic: c.topic,
+                    message_encoding: c.message_encoding,
+                    metadata: c.metadata,
+                    schema_name,
+                    schema_encoding,
+                    schema,
+                },
+            );
+        }
+        Record::Message { header, data } => {
+            if !channels.contains_key(&header.channel_id) {
+                return Err(format!("message {} on unknown channel {}", header.sequence, header.channel_id));
+            }
+            msgs.push(BagMessage {
+                channel: header.channel_id,
+                sequence: header.sequence,
+                log_time: header.log_time,
+                publish_time: header.publish_time,
+                data: data.into_owned(),
+            });
+        }
+        Record::Metadata(m) => metadata.push((m.name, m.metadata)),
+        _ => {}
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Recovery
+
+/// What [`recover`] did.
+#[derive(Clone, Debug)]
+pub struct RecoverReport {
+    pub messages: usize,
+    pub chunks: usize,
+    pub metadata: usize,
+    /// Where the input stopped being readable (None: it was complete).
+    pub damage: Option<Damage>,
+}
+
+/// Read `input` up to its first damage (every complete chunk) and write what it holds to
+/// `output` as a fresh, complete MCAP file: the same channels, schemas, metadata and messages.
+pub fn recover(input: &Path, output: &Path, opts: &WriterOptions) -> Result<RecoverReport> {
+    anyhow_same(input, output)?;
+    let bag = Bag::open_lenient(input)?;
+    write_bag(&bag, output, opts, |_| true)?;
+    Ok(RecoverReport { messages: bag.messages.len(), chunks: bag.chunks, metadata: bag.metadata.len(), damage: bag.damage })
+}
+
+fn anyhow_same(a: &Path, b: &Path) -> Result<()> {
+    if let (Ok(x), Ok(y)) = (a.canonicalize(), b.canonicalize()) {
+        if x == y {
+            return Err(BagError::Other(format!("recover writes a new file: OUT must differ from IN ({})", a.display())));
+        }
+    }
+    Ok(())
+}
+
+/// Write the bag (its channels, metadata and the messages `keep` accepts) to `output`.
+pub fn write_bag(bag: &Bag, output: &Path, opts: &WriterOptions, mut keep: impl FnMut(&BagMessage) -> bool) -> Result<()> {
+    let mut w = BagWriter::create(output, opts)?;
+    for (name, m) in &bag.metadata {
+        w.write_metadata(name, m.clone())?;
+    }
+    let mut ids = BTreeMap::new();
+    for c in bag.channels.values() {
+        let id = w.channel_with_schema(&c.topic, &c.schema_name, &c.schema_encoding, &c.schema, &c.message_encoding, &c.metadata)?;
+        ids.insert(c.id, id);
+    }
+    for m in &bag.messages {
+        if keep(m) {
+            w.write_raw(ids[&m.channel], m.log_time, m.publish_time, &m.data)?;
+        }
+    }
+    w.finish()
+}
+
+/// Nanoseconds since the Unix epoch, now.
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+}

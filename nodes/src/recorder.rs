@@ -1,0 +1,233 @@
+//! The recorder node: every topic of a run into one bag.
+//!
+//! It subscribes (raw, undecoded) to the run topics of [`crate::dds::Topic`] under the
+//! namespace, writes each sample's wire bytes as it arrives, closes a chunk at every episode end
+//! (a SimState with `done`) and at least every `--flush-ms`, and stops
+//! - on SIGINT/SIGTERM, or
+//! - `--linger-ms` after the sim's STOP once the topics have gone quiet (the run is over),
+//!
+//! then writes the summary and the index. Killed with SIGKILL it leaves a file whose complete
+//! chunks `bag recover` turns into a complete bag.
+
+use crate::wire::{RawReaders, TopicSpec};
+use qvec_bag::{cdr_decode, BagWriter, WriterOptions, ENV_METADATA, RUN_METADATA};
+use qvec_msgs::{EpisodeControl, SimState};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(Clone, Debug, clap::Parser)]
+#[command(name = "recorder", about = "Record every topic of a qvec-arms run to an MCAP bag (rosbag2 conventions).")]
+pub struct RecordArgs {
+    #[command(flatten)]
+    pub dds: crate::discovery::DdsArgs,
+    /// ROS 2 namespace of the run's topics.
+    #[arg(long, default_value = crate::dds::DEFAULT_NAMESPACE)]
+    pub namespace: String,
+    /// Run id (metadata; every message of the namespace is recorded, whatever its run id).
+    #[arg(long, default_value = "run")]
+    pub run_id: String,
+    /// The bag to write (default bags/<run-id>.mcap). An existing file is replaced.
+    #[arg(long, short)]
+    pub output: Option<PathBuf>,
+    /// The run's hyper-parameters, as the agents take them: stored in the metadata (the seed is
+    /// the MuJoCo sim's seed too).
+    #[command(flatten)]
+    pub cfg: crate::config_args::ConfigArgs,
+    /// Costs or scene preset of the run (metadata), e.g. "-5,-5" or "case1".
+    #[arg(long, allow_hyphen_values = true)]
+    pub costs: Option<String>,
+    /// Any other metadata entry (repeatable), e.g. game=table1, scene_preset=case1.
+    #[arg(long = "meta", value_name = "KEY=VALUE")]
+    pub meta: Vec<String>,
+    /// Uncompressed chunk size in bytes.
+    #[arg(long, default_value_t = qvec_bag::DEFAULT_CHUNK_SIZE)]
+    pub chunk_size: u64,
+    /// Close the chunk in progress at least this often (ms): what a SIGKILL can lose.
+    #[arg(long, default_value_t = 2000)]
+    pub flush_ms: u64,
+    /// Do not close a chunk at each episode end.
+    #[arg(long)]
+    pub no_episode_flush: bool,
+    /// After the sim's STOP, finish once no message arrived for this long (ms).
+    #[arg(long, default_value_t = 1500)]
+    pub linger_ms: u64,
+    /// Keep recording after STOP (until SIGINT/SIGTERM).
+    #[arg(long)]
+    pub ignore_stop: bool,
+    /// Stop after this many seconds in any case (0: never).
+    #[arg(long, default_value_t = 0.0)]
+    pub max_duration_s: f64,
+    /// Store chunks uncompressed.
+    #[arg(long)]
+    pub no_compression: bool,
+    // Accepted for the launch scripts' common arguments; the recorder waits for no one.
+    #[arg(long, hide = true)]
+    pub peer_timeout_ms: Option<u64>,
+}
+
+/// Counts of a finished recording.
+#[derive(Clone, Debug, Default)]
+pub struct RecordReport {
+    pub messages: u64,
+    pub per_topic: BTreeMap<String, u64>,
+    pub chunks_flushed: u64,
+    pub interrupted: bool,
+}
+
+fn kv(s: &str) -> anyhow::Result<(String, String)> {
+    let (k, v) = s.split_once('=').ok_or_else(|| anyhow::anyhow!("{s:?}: expected KEY=VALUE"))?;
+    Ok((k.trim().to_string(), v.to_string()))
+}
+
+/// The `qvec_run` metadata of these arguments.
+pub fn run_metadata(args: &RecordArgs, dds: &crate::discovery::DdsSettings) -> anyhow::Result<BTreeMap<String, String>> {
+    let mut m = BTreeMap::new();
+    m.insert("run_id".into(), args.run_id.clone());
+    m.insert("namespace".into(), args.namespace.clone());
+    m.insert("domain_id".into(), dds.domain_id.to_string());
+    // ROS 2's name of the range the recorder ran with (the run's nodes take the same).
+    m.insert("discovery".into(), dds.discovery.range.ros_name().into());
+    m.insert("qvec_version".into(), env!("CARGO_PKG_VERSION").into());
+    m.insert("ros2_client_version".into(), "0.12.1".into());
+    m.insert("mcap_rs_version".into(), "0.26".into());
+    m.insert("recorder".into(), format!("qvec-arms recorder {}", env!("CARGO_PKG_VERSION")));
+    m.insert("recorded_at_ns".into(), qvec_bag::now_ns().to_string());
+    if let Ok(out) = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output() {
+        if out.status.success() {
+            m.insert("git_commit".into(), String::from_utf8_lossy(&out.stdout).trim().to_string());
+        }
+    }
+    if let Some(p) = &args.cfg.config {
+        m.insert("config_file".into(), p.display().to_string());
+    }
+    let cfg = args.cfg.load()?;
+    let toml_text = cfg.to_toml_string();
+    // Each hyper-parameter as its own entry (config.<key>), and the whole TOML.
+    if let Ok(toml::Value::Table(t)) = toml::from_str::<toml::Value>(&toml_text) {
+        for (k, v) in t {
+            let v = match v {
+                toml::Value::String(s) => s,
+                other => other.to_string(),
+            };
+            m.insert(format!("config.{k}"), v);
+        }
+    }
+    m.insert("operator".into(), format!("{}", cfg.operator));
+    m.insert("seed".into(), cfg.seed.to_string());
+    m.insert("config_toml".into(), toml_text.clone());
+    m.insert("config_digest".into(), crate::digest_hex(toml_text.as_bytes()));
+    if let Some(c) = &args.costs {
+        m.insert("costs".into(), c.clone());
+    }
+    for s in &args.meta {
+        let (k, v) = kv(s)?;
+        m.insert(k, v);
+    }
+    Ok(m)
+}
+
+/// Record until stopped. `stop` is set by a signal handler (or a test).
+pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordReport> {
+    let dds = args.dds.resolve()?;
+    anyhow::ensure!(args.namespace.starts_with('/'), "--namespace {:?} must start with '/'", args.namespace);
+    let output = args.output.clone().unwrap_or_else(|| PathBuf::from(format!("bags/{}.mcap", args.run_id)));
+    let meta = run_metadata(&args, &dds)?;
+    let topics = TopicSpec::run_topics(&args.namespace);
+    let opts = WriterOptions { chunk_size: args.chunk_size, compress: !args.no_compression };
+    let mut bag = BagWriter::create(&output, &opts)?;
+    bag.write_metadata(RUN_METADATA, meta)?;
+    let mut channels = Vec::new();
+    for t in &topics {
+        channels.push(bag.channel(&t.name, &t.ros_type, t.depth)?);
+    }
+    bag.flush()?;
+    let readers = RawReaders::new(&dds, topics.clone())?;
+    tracing::info!("recorder: domain {}, {} topics under {}, writing {}", dds.domain_id, topics.len(), args.namespace, output.display());
+    let base: Vec<&str> = topics.iter().map(|t| t.name.rsplit('/').next().unwrap_or("")).collect();
+    let mut report = RecordReport::default();
+    let started = Instant::now();
+    let mut last_flush = Instant::now();
+    let mut last_msg = Instant::now();
+    let mut stop_seen: Option<Instant> = None;
+    let mut env_written = false;
+    let mut dirty = false;
+    let flush_every = Duration::from_millis(args.flush_ms.max(1));
+    let linger = Duration::from_millis(args.linger_ms);
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            report.interrupted = true;
+            break;
+        }
+        if args.max_duration_s > 0.0 && started.elapsed().as_secs_f64() >= args.max_duration_s {
+            break;
+        }
+        if let Some(t) = stop_seen {
+            if t.elapsed() >= linger && last_msg.elapsed() >= linger {
+                break;
+            }
+        }
+        match readers.rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(s) => {
+                last_msg = Instant::now();
+                bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data)?;
+                report.messages += 1;
+                *report.per_topic.entry(topics[s.topic].name.clone()).or_default() += 1;
+                dirty = true;
+                match base[s.topic] {
+                    "episode_control" => {
+                        if let Ok(c) = cdr_decode::<EpisodeControl>(&s.data) {
+                            if c.command == EpisodeControl::START && !env_written {
+                                env_written = true;
+                                let mut m = BTreeMap::new();
+                                m.insert("run_id".into(), c.run_id.clone());
+                                m.insert("env_name".into(), c.env_name.clone());
+                                m.insert("action_sizes".into(), format!("{:?}", c.action_sizes));
+                                m.insert("state_dim".into(), c.state_dim.to_string());
+                                m.insert("horizon".into(), c.horizon.to_string());
+                                m.insert("episodes".into(), c.episodes.to_string());
+                                m.insert("spec_json".into(), c.spec_json.clone());
+                                bag.write_metadata(ENV_METADATA, m)?;
+                            }
+                            if c.command == EpisodeControl::STOP && !args.ignore_stop && stop_seen.is_none() {
+                                tracing::info!("recorder: STOP ({}); finishing when the topics go quiet", c.reason);
+                                stop_seen = Some(Instant::now());
+                            }
+                        }
+                    }
+                    "sim_state" if !args.no_episode_flush => {
+                        if let Ok(st) = cdr_decode::<SimState>(&s.data) {
+                            if st.done {
+                                bag.flush()?;
+                                report.chunks_flushed += 1;
+                                last_flush = Instant::now();
+                                dirty = false;
+                            }
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+        if dirty && last_flush.elapsed() >= flush_every {
+            bag.flush()?;
+            report.chunks_flushed += 1;
+            last_flush = Instant::now();
+            dirty = false;
+        }
+    }
+    // What already arrived goes in too.
+    while let Ok(s) = readers.rx.try_recv() {
+        bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data)?;
+        report.messages += 1;
+        *report.per_topic.entry(topics[s.topic].name.clone()).or_default() += 1;
+    }
+    drop(readers);
+    bag.finish()?;
+    tracing::info!("recorder: {} messages in {}", report.messages, output.display());
+    Ok(report)
+}

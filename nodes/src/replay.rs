@@ -1,0 +1,121 @@
+//! `replay republish`: put a bag's messages back on DDS, byte for byte, with the recorded timing
+//! (log-time gaps), scaled by a speed factor, or as fast as possible.
+
+use crate::wire::{RawWriters, TopicSpec};
+use qvec_bag::{qos_depth, Bag};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(Clone, Debug, clap::Args)]
+pub struct RepublishArgs {
+    /// The bag.
+    pub bag: PathBuf,
+    /// DDS domain and discovery (use a domain no live run uses).
+    #[command(flatten)]
+    pub dds: crate::discovery::DdsArgs,
+    /// Publish under this namespace instead of the recorded one (e.g. /replay).
+    #[arg(long)]
+    pub namespace: Option<String>,
+    /// Time factor: 2 plays twice as fast as recorded.
+    #[arg(long, default_value_t = 1.0, conflicts_with = "fast")]
+    pub speed: f64,
+    /// As fast as possible (readers with a shallow history may miss samples).
+    #[arg(long)]
+    pub fast: bool,
+    /// Only these topics (base names or full names, repeatable).
+    #[arg(long = "topic")]
+    pub topics: Vec<String>,
+    /// Wait this long (ms) before the first message, for subscribers to discover the publishers
+    /// (RustDDS takes about 130-210 ms on one host).
+    #[arg(long, default_value_t = 1500)]
+    pub wait_ms: u64,
+    /// Keep the publishers alive this long (ms) after the last message, so reliable readers
+    /// receive everything.
+    #[arg(long, default_value_t = 1000)]
+    pub linger_ms: u64,
+    /// Stamp messages with the replay time instead of the recorded publish time.
+    #[arg(long)]
+    pub restamp: bool,
+    /// Read a damaged bag up to its damage instead of refusing it.
+    #[arg(long)]
+    pub lenient: bool,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct RepublishReport {
+    pub published: u64,
+    pub per_topic: BTreeMap<String, u64>,
+    pub wall_s: f64,
+    pub recorded_s: f64,
+}
+
+/// Republish; `stop` ends it early (signal).
+pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RepublishReport> {
+    anyhow::ensure!(args.fast || (args.speed.is_finite() && args.speed > 0.0), "--speed {} must be a positive number", args.speed);
+    let bag = if args.lenient { Bag::open_lenient(&args.bag)? } else { Bag::open(&args.bag)? };
+    let dds = args.dds.resolve()?;
+    // Channels to publish, and their topic names on the wire.
+    let wanted = |topic: &str| {
+        args.topics.is_empty() || args.topics.iter().any(|t| t == topic || topic.rsplit('/').next() == Some(t.trim_start_matches('/')))
+    };
+    let mut specs = Vec::new();
+    let mut index: BTreeMap<u16, usize> = BTreeMap::new();
+    for c in bag.channels.values() {
+        if !wanted(&c.topic) {
+            continue;
+        }
+        anyhow::ensure!(c.message_encoding == qvec_bag::MESSAGE_ENCODING, "{}: channel {} is {:?}, not cdr", args.bag.display(), c.topic, c.message_encoding);
+        let name = match &args.namespace {
+            Some(ns) => format!("{}/{}", ns.trim_end_matches('/'), c.topic.rsplit('/').next().unwrap_or(&c.topic)),
+            None => c.topic.clone(),
+        };
+        let depth = c.metadata.get("offered_qos_profiles").and_then(|y| qos_depth(y)).unwrap_or(64);
+        let base = c.topic.rsplit('/').next().unwrap_or("");
+        let spec = match crate::dds::Topic::ALL.iter().find(|t| t.base_name() == base && t.ros_type() == c.schema_name) {
+            Some(t) => TopicSpec { name, ros_type: c.schema_name.clone(), qos: crate::dds::qos(*t), depth: t.depth() },
+            None => TopicSpec::other(&name, &c.schema_name, depth),
+        };
+        index.insert(c.id, specs.len());
+        specs.push(spec);
+    }
+    anyhow::ensure!(!specs.is_empty(), "{}: no channel to publish", args.bag.display());
+    let mut msgs: Vec<_> = bag.messages.iter().filter(|m| index.contains_key(&m.channel)).collect();
+    msgs.sort_by_key(|m| m.log_time); // stable: file order within one time
+    let writers = RawWriters::new(&dds, specs.clone())?;
+    let t_wait = Instant::now();
+    while t_wait.elapsed() < Duration::from_millis(args.wait_ms) && !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut report = RepublishReport::default();
+    let (Some(first), Some(last)) = (msgs.first(), msgs.last()) else {
+        return Ok(report);
+    };
+    let t0 = first.log_time;
+    report.recorded_s = (last.log_time - t0) as f64 * 1e-9;
+    let start = Instant::now();
+    for m in msgs {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        if !args.fast {
+            let due = Duration::from_secs_f64((m.log_time - t0) as f64 * 1e-9 / args.speed);
+            let now = start.elapsed();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        let i = index[&m.channel];
+        writers.write(i, &m.data, if args.restamp { 0 } else { m.publish_time })?;
+        report.published += 1;
+        *report.per_topic.entry(specs[i].name.clone()).or_default() += 1;
+    }
+    report.wall_s = start.elapsed().as_secs_f64();
+    let linger = Instant::now();
+    while linger.elapsed() < Duration::from_millis(args.linger_ms) && !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(report)
+}

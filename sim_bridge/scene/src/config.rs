@@ -1,0 +1,298 @@
+//! Every tunable of the scene in one place, with serde defaults, so a run's TOML/JSON can
+//! override any of them and the rest keep the documented values (docs/scene.md).
+
+use std::path::PathBuf;
+
+use qvec_core::env::EnvError;
+use serde::{Deserialize, Serialize};
+
+/// Weights of the paper's equation (1), r^i = r_height + r_angle + r^i_gripper + r^i_action,
+/// by default in the per-step (change) form:
+///
+/// r_height = height / height_cap * sat(dH),  H = min(max(h, 0), height_cap)  (h: centre rise, m)
+/// r_angle  = -angle * d(tilt)                                                (tilt: rad)
+/// r_grip^i = -gripper * d(d_i)                            (d_i: grip point to handle, m)
+/// r_act^i  = c^i when arm i's joint 2 elevates, else 0
+///
+/// where d(x) is the change of x over the step and sat(x) = s tanh(x / s) for x > 0 (a fall
+/// counts in full), s = `rise_per_step`. Why: a DQN agent compares joint actions one control
+/// step at a time, so the paper's Table I (p1 > 5, p2 - p1 < 5) must hold in the one-step game
+/// at every state the agents visit, not only over whole episodes. Two arms raise the centre
+/// about twice as far in a step as one, so any unsaturated height term gives p2 ~ 2 p1; the
+/// per-step saturation pays the second arm's step much less than the first (measured p1 ~ 9,
+/// p2 - p1 ~ 2 along the path). The height cap (8 cm, below the 9.1 cm one arm reaches at its soft
+/// limit) ends the gain once the pot is up, so a lone arm that has done its part never makes
+/// the other arm's lift worth its cost. Measurements: docs/scene.md, docs/reward-design.md.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardWeights {
+    /// Whether a step is rewarded for the state it reaches or for the change it made.
+    pub form: RewardForm,
+    /// Which rise r_height measures.
+    pub height_of: HeightOf,
+    pub height: f64,
+    /// Temperature of `HeightOf::SoftMaxHandle`, m.
+    pub height_temperature: f64,
+    pub height_cap: f64,
+    /// Form `change` only: the pot rise of one step counts through a soft saturation,
+    /// r_height = height / height_cap * s tanh(dh / s) for dh > 0 (a fall counts in full),
+    /// s = this, m per step; 0 = no saturation. A lift faster than ~s per step earns little more,
+    /// so the second arm's step is worth less than the first's at every state (docs/scene.md).
+    pub rise_per_step: f64,
+    pub angle: f64,
+    /// Weight of the tilt squared, per rad^2.
+    pub angle_sq: f64,
+    pub gripper: f64,
+}
+
+impl Default for RewardWeights {
+    fn default() -> Self {
+        Self {
+            form: RewardForm::Change,
+            height_of: HeightOf::Centre,
+            // 5600 per metre of centre rise: one arm's step (~2.2 mm, saturated to ~1.6 mm)
+            // earns ~9, against the cost of 5.
+            height: 448.0,
+            height_temperature: 0.005,
+            height_cap: 0.08,
+            rise_per_step: 0.002,
+            // One arm's step tilts the pot ~0.7 deg: ~0.3, small against the margins above.
+            angle: 25.0,
+            angle_sq: 0.0,
+            gripper: 100.0,
+        }
+    }
+}
+
+/// How the state terms of eq. (1) enter a step's reward.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardForm {
+    /// r_t = f(s_{t+1}): the height, tilt and distance reached.
+    Level,
+    /// r_t = f(s_{t+1}) - f(s_t): the height gained, tilt added, distance closed in the step.
+    Change,
+}
+
+/// The height r_height rewards.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeightOf {
+    /// The pot's centre of mass.
+    Centre,
+    /// The higher of the two handles.
+    HighestHandle,
+    /// A smooth maximum of the two handle rises, t ln((e^(x/t) + e^(y/t)) / 2) with
+    /// t = `height_temperature`: like the mean for differences well under t, like the max above.
+    SoftMaxHandle,
+}
+
+/// robosuite's JOINT_VELOCITY controller: torque = kp e + ki sum(e) + kd de + bias, where e is
+/// the joint-velocity error, computed every physics step, integral frozen while saturated.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerGains {
+    /// Per joint (pan, lift, elbow, wrist 1-3). robosuite scales kp = 3 x torque limit.
+    pub kp: [f64; 6],
+    /// ki = ki_ratio * kp, kd = kd_ratio * kp (robosuite: 0.005, 0.001).
+    pub ki_ratio: f64,
+    pub kd_ratio: f64,
+    /// UR5e joint torque ratings, N m.
+    pub torque_limit: [f64; 6],
+}
+
+impl Default for ControllerGains {
+    fn default() -> Self {
+        Self {
+            kp: [450.0, 450.0, 450.0, 84.0, 84.0, 84.0],
+            ki_ratio: 0.005,
+            kd_ratio: 0.001,
+            torque_limit: [150.0, 150.0, 150.0, 28.0, 28.0, 28.0],
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SceneConfig {
+    /// c = (c^1, c^2): reward of arm i for a step in which its joint 2 elevates.
+    pub costs: [f64; 2],
+    pub weights: RewardWeights,
+    pub gains: ControllerGains,
+    /// Control steps per episode.
+    pub horizon: u64,
+    /// Physics steps per control step: (1 / 4 Hz) / 2 ms.
+    pub substeps: u32,
+    /// Physics steps of the settle phase before step 0 (grippers close, pot settles).
+    pub settle_steps: u32,
+    /// Std. dev. of the Gaussian noise on the 12 initial arm joints, rad. robosuite uses 0.02
+    /// from a pose 5 cm above the handles; ours starts closed on the handles, where 0.02 rad
+    /// would put the pads beside the bar, so the noise is smaller.
+    pub reset_noise: f64,
+    /// Joint speed for an action of -0.1, rad/s: robosuite maps [-1, 1] to [-0.5, 0.5] rad/s.
+    pub action_speed: f64,
+    /// Most a joint 2 or 3 may travel from its reset angle in the lifting direction, rad; the
+    /// joint then holds (a configured soft limit, as on a real cell). Without it 25 s at
+    /// 0.05 rad/s carries joint 2 through 1.25 rad, past where the two grips can follow the
+    /// pot (measured: both arms lose it near step 70).
+    pub max_travel: f64,
+    /// The same soft limit for joint 3 (elbow) alone, rad; `None` = `max_travel`. While both
+    /// grippers hold one pot, the elbow swings its grip toward the other arm (0.25 m in 12.5 s,
+    /// docs/scene.md), which a rigid two-handed grasp cannot follow; and since the paper puts
+    /// no cost on joint 3, an unlimited elbow is a free lift that every operator takes (measured:
+    /// tilted and dropped pots). 0.05 rad = 4 steps of elbow travel.
+    pub max_travel_elbow: Option<f64>,
+    /// A grasp counts as held while the grip point is within this distance of its handle, m.
+    pub grasp_distance: f64,
+    /// MJCF scene; defaults to the copy in this repository's assets/.
+    pub model_path: Option<PathBuf>,
+}
+
+impl Default for SceneConfig {
+    fn default() -> Self {
+        Self {
+            costs: [-5.0, -5.0],
+            weights: RewardWeights::default(),
+            gains: ControllerGains::default(),
+            horizon: 100,
+            substeps: 125,
+            settle_steps: 300,
+            reset_noise: 0.003,
+            action_speed: 0.05,
+            max_travel: 0.45,
+            max_travel_elbow: Some(0.05),
+            grasp_distance: 0.05,
+            model_path: None,
+        }
+    }
+}
+
+/// Names accepted by [`SceneConfig::preset`].
+pub const PRESETS: [&str; 2] = ["case1", "case2"];
+
+impl SceneConfig {
+    /// The paper's two cost settings: "case1" c = (-5, -5), "case2" c = (0, -5).
+    pub fn preset(name: &str) -> Result<Self, EnvError> {
+        let costs = match name {
+            "case1" => [-5.0, -5.0],
+            "case2" => [0.0, -5.0],
+            other => {
+                return Err(EnvError::new(format!(
+                    "unknown scene preset {other:?}; expected one of {PRESETS:?}"
+                )))
+            }
+        };
+        Ok(Self { costs, ..Self::default() })
+    }
+
+    pub fn with_costs(mut self, costs: [f64; 2]) -> Self {
+        self.costs = costs;
+        self
+    }
+
+    /// This config with TOML lines merged over it, one level deep ("horizon = 50",
+    /// "weights = { angle = 2.0 }" keeps the other weights): for tuning tools.
+    pub fn patched(&self, lines: &[String]) -> Result<Self, EnvError> {
+        let bad = |e: &dyn std::fmt::Display| EnvError::new(format!("scene override {lines:?}: {e}"));
+        let mut table = toml::Table::try_from(self).map_err(|e| bad(&e))?;
+        let patch: toml::Table = toml::from_str(&lines.join("\n")).map_err(|e| bad(&e))?;
+        for (k, v) in patch {
+            match (table.get_mut(&k), v) {
+                (Some(toml::Value::Table(dst)), toml::Value::Table(src)) => dst.extend(src),
+                (_, v) => {
+                    table.insert(k, v);
+                }
+            }
+        }
+        let cfg: Self = table.try_into().map_err(|e| bad(&e))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn model_path(&self) -> PathBuf {
+        self.model_path
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/two_arm_lift.xml")))
+    }
+
+    /// Rejects values the simulation cannot run with, naming the field and what it expects.
+    pub fn validate(&self) -> Result<(), EnvError> {
+        let w = &self.weights;
+        let g = &self.gains;
+        let finite: [(&str, f64); 14] = [
+            ("costs[0]", self.costs[0]),
+            ("costs[1]", self.costs[1]),
+            ("weights.height", w.height),
+            ("weights.height_cap", w.height_cap),
+            ("weights.rise_per_step", w.rise_per_step),
+            ("weights.angle", w.angle),
+            ("weights.gripper", w.gripper),
+            ("weights.angle_sq", w.angle_sq),
+            ("weights.height_temperature", w.height_temperature),
+            ("max_travel_elbow", self.max_travel_elbow.unwrap_or(0.0)),
+            ("reset_noise", self.reset_noise),
+            ("action_speed", self.action_speed),
+            ("max_travel", self.max_travel),
+            ("grasp_distance", self.grasp_distance),
+        ];
+        for (name, v) in finite {
+            if !v.is_finite() {
+                return Err(EnvError::new(format!("scene config {name} = {v}; expected a finite number")));
+            }
+        }
+        for (j, (&kp, &lim)) in g.kp.iter().zip(&g.torque_limit).enumerate() {
+            if !(kp.is_finite() && kp >= 0.0 && lim.is_finite() && lim > 0.0) {
+                return Err(EnvError::new(format!(
+                    "scene config gains for joint {} (kp {kp}, torque_limit {lim}); expected kp >= 0 and a positive limit",
+                    j + 1
+                )));
+            }
+        }
+        let positive = [
+            ("weights.height_cap", w.height_cap),
+            ("weights.height_temperature", w.height_temperature),
+            ("grasp_distance", self.grasp_distance),
+        ];
+        for (name, v) in positive {
+            if v <= 0.0 {
+                return Err(EnvError::new(format!("scene config {name} = {v}; expected > 0")));
+            }
+        }
+        let non_negative = [
+            ("reset_noise", self.reset_noise),
+            ("action_speed", self.action_speed),
+            ("max_travel", self.max_travel),
+            ("max_travel_elbow", self.max_travel_elbow.unwrap_or(0.0)),
+            ("weights.rise_per_step", w.rise_per_step),
+        ];
+        for (name, v) in non_negative {
+            if v < 0.0 {
+                return Err(EnvError::new(format!("scene config {name} = {v}; expected >= 0")));
+            }
+        }
+        if self.horizon == 0 || self.substeps == 0 {
+            return Err(EnvError::new(format!(
+                "scene config horizon = {}, substeps = {}; expected both >= 1",
+                self.horizon, self.substeps
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Parses a cost vector given on the command line as "c1,c2".
+pub fn parse_costs(s: &str) -> Result<[f64; 2], EnvError> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .map_err(|e| EnvError::new(format!("--costs {s:?}: {x:?} is not a number ({e})")))
+        })
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [a, b] if a.is_finite() && b.is_finite() => Ok([*a, *b]),
+        [_, _] => Err(EnvError::new(format!("--costs {s:?}: expected two finite numbers"))),
+        _ => Err(EnvError::new(format!("--costs {s:?} has {} values; expected two, \"c1,c2\"", v.len()))),
+    }
+}

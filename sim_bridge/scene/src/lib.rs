@@ -1,0 +1,21 @@
+//! qvec-arms' MuJoCo scene: two UR5e arms lifting a pot (the paper's section IV), as a
+//! [`qvec_core::env::Environment`], plus the payoff probe that predicts what each operator
+//! should learn on it, the physics audit and the behaviour classes. It depends on the core
+//! only: no DDS, no bags (the tools read bags into [`behaviour::Series`]).
+//!
+//! ```no_run
+//! use qvec_core::env::Environment;
+//! use qvec_scene::{SceneConfig, TwoArmLift};
+//! let mut env = TwoArmLift::new(SceneConfig::preset("case1").unwrap(), 7).unwrap();
+//! let s0 = env.reset(0).unwrap();
+//! let step = env.step(&[qvec_scene::LIFT, qvec_scene::LIFT]).unwrap();
+//! ```
+
+pub mod audit;
+pub mod behaviour;
+pub mod config;
+pub mod env;
+pub mod probe;
+
+pub use config::{ControllerGains, RewardWeights, SceneConfig, PRESETS};
+pub use env::{PotReading, TwoArmLift, ARM_ACTIONS, DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS};

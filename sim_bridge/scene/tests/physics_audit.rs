@@ -1,0 +1,49 @@
+//! The physics audit's fast version (issue 17): 50 reset seeds of every policy kind (constant
+//! lifts, random joint actions with the elbow, one arm then the other, alternation). Fails on any
+//! launch (a control step moving the pot more than 3 cm), drop (the pot leaving the table), lost
+//! grasp, unconverged solver step or reset that is not a resting grasp. The full 1,000-seed audit
+//! is `sim_bridge audit --out docs/physics.md`.
+
+use qvec_scene::audit::{audit, Policy};
+use qvec_scene::SceneConfig;
+
+#[test]
+fn fifty_seeds_of_every_policy_keep_the_pot_in_both_grippers() {
+    let cfg = SceneConfig::preset("case1").unwrap();
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let r = audit(&cfg, 50, &Policy::all(), threads, &|_, _| {}).unwrap();
+    println!("{}", r.markdown());
+    let mut broken = r.violations();
+    for p in &r.policies {
+        // The fast version is stricter than the 1,000-seed targets: no lost grasp at all.
+        if p.held_share() < 1.0 {
+            broken.push(format!("{}: a grasp was lost (seeds {:?})", p.policy.name(), p.failing_seeds(5)));
+        }
+        if p.solver_capped() > 0 {
+            broken.push(format!("{}: {} physics steps stopped at a solver cap", p.policy.name(), p.solver_capped()));
+        }
+    }
+    assert!(broken.is_empty(), "physics audit failed:\n{}\n{}", broken.join("\n"), r.markdown());
+}
+
+#[test]
+fn audit_catches_a_scene_that_throws_the_pot() {
+    // The line-search cap this scene used to have (ls_iterations = 10): the audit must see the
+    // launches it caused. A copy of the scene with only that option changed.
+    let dir = tempfile::tempdir().unwrap();
+    let assets = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets");
+    for f in ["two_arm_lift.xml", "ur5e_2f85.xml"] {
+        let text = std::fs::read_to_string(assets.join(f)).unwrap();
+        let text = text.replace(r#"iterations="100" ls_iterations="50""#, r#"iterations="30" ls_iterations="10""#);
+        std::fs::write(dir.path().join(f), text).unwrap();
+    }
+    let scene = dir.path().join("two_arm_lift.xml");
+    assert!(std::fs::read_to_string(&scene).unwrap().contains(r#"ls_iterations="10""#), "the scene's solver option moved; update this test");
+    let cfg = SceneConfig { model_path: Some(scene), ..SceneConfig::preset("case1").unwrap() };
+    let both = [Policy::Constant { name: "both lift", joint: [qvec_scene::LIFT, qvec_scene::LIFT] }];
+    let r = audit(&cfg, 20, &both, 2, &|_, _| {}).unwrap();
+    assert!(r.policies[0].solver_capped() > 0, "capped solver not detected:\n{}", r.markdown());
+    let v = r.violations();
+    assert!(v.iter().any(|l| l.contains("in one control step")), "no launch reported: {v:?}\n{}", r.markdown());
+    assert!(v.iter().any(|l| l.contains("grasps held")), "no lost grasp reported: {v:?}");
+}
