@@ -80,10 +80,10 @@ if [[ -n "$bag" ]]; then
   for s in "${sets[@]+"${sets[@]}"}"; do rec+=(--set "$s"); done
   "$bin/recorder" "${rec[@]}" > "$out/logs/recorder.log" 2>&1 &
   pids+=("$!")
-  sleep 0.5
+  wait_rec=(--wait-for-recorder) # the sim holds the run until the recorder is subscribed
 fi
 
-sim_args=("${common[@]}" --episodes "$episodes" --progress-every 0 --csv "$out/returns.csv" --joint-log "$out/joints.csv")
+sim_args=("${common[@]}" "${wait_rec[@]+"${wait_rec[@]}"}" --episodes "$episodes" --progress-every 0 --csv "$out/returns.csv" --joint-log "$out/joints.csv")
 if [[ -n "$mock" ]]; then
   if [[ -f "$mock" ]]; then sim_args+=(--game-file "$mock"); else sim_args+=(--game "$mock"); fi
   [[ -n "$costs" ]] && sim_args+=(--costs "$costs")

@@ -177,9 +177,9 @@ if [[ $record -eq 1 && -x "$bin/recorder" ]]; then
   [[ -n "$costs" ]] && rec+=(--costs "$costs")
   for s in "${sets[@]+"${sets[@]}"}"; do rec+=(--set "$s"); done
   launch recorder "$bin/recorder" "${rec[@]}"
-  sleep 0.5
+  wait_rec=(--wait-for-recorder) # the sim holds the run until the recorder is subscribed
 fi
-sim_args=("${common[@]}" --episodes "$episodes" --start-episode "$start_episode" --progress-every 0
+sim_args=("${common[@]}" "${wait_rec[@]+"${wait_rec[@]}"}" --episodes "$episodes" --start-episode "$start_episode" --progress-every 0
   --csv "$run_dir/returns.csv" --joint-log "$run_dir/joints.csv")
 if [[ -n "$mock" ]]; then
   if [[ -f "$mock" ]]; then sim_args+=(--game-file "$mock"); else sim_args+=(--game "$mock"); fi

@@ -139,7 +139,9 @@ fn run_in_host(ns: &Netns, dom: u16, run_id: &str, extra: &[&str]) -> Run {
     rec.extend(["--output".into(), run.path("run.mcap").display().to_string()]);
     rec.extend(extra.iter().map(|s| s.to_string()));
     run.start("recorder", "recorder", rec);
-    run.start_sim("table1", 10, 10_000, extra);
+    let mut sim_extra = vec!["--wait-for-recorder"];
+    sim_extra.extend(extra);
+    run.start_sim("table1", 10, 10_000, &sim_extra);
     run.start_agent(0, &cfg, 10_000, extra);
     run.start_agent(1, &cfg, 10_000, extra);
     run.expect_success(Duration::from_secs(120));

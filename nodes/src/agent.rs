@@ -305,7 +305,7 @@ impl AgentNode {
                 if c.reason == "finished" {
                     // STOP and the last state come from two writers: finish only once every
                     // episode of the run has been played here too.
-                    if self.episodes < c.episodes && !self.args.eval {
+                    if self.episodes < c.episodes {
                         self.stop_at = Some(c.episodes);
                     } else {
                         tracing::info!("agent {}: the sim finished the run after episode {}", self.id(), c.episode);

@@ -11,7 +11,7 @@
 
 use crate::wire::{RawReaders, TopicSpec};
 use qvec_bag::{cdr_decode, BagWriter, WriterOptions, ENV_METADATA, RUN_METADATA};
-use qvec_msgs::{EpisodeControl, SimState};
+use qvec_msgs::{EpisodeControl, NodeStatus, SimState};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -145,6 +145,20 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
     }
     bag.flush()?;
     let readers = RawReaders::new(&dds, topics.clone())?;
+    // Announce this recorder on the run's status topic (a sim started with --wait-for-recorder
+    // holds the run until it is there, instead of everyone sleeping for discovery).
+    let status_topic = topics.iter().find(|t| t.name.ends_with("/node_status")).expect("node_status is a run topic");
+    let status_writer = readers.writer(status_topic)?;
+    let mut status = NodeStatus {
+        run_id: args.run_id.clone(),
+        // Unique, so that the recorder can leave its own announcements out of the bag.
+        node_name: format!("recorder_{}", std::process::id()),
+        role: "recorder".into(),
+        agent_id: -1,
+        state: NodeStatus::STATE_READY,
+        ..Default::default()
+    };
+    let mut last_status = Instant::now() - Duration::from_secs(1);
     tracing::info!("recorder: domain {}, {} topics under {}, writing {}", dds.domain_id, topics.len(), args.namespace, output.display());
     let base: Vec<&str> = topics.iter().map(|t| t.name.rsplit('/').next().unwrap_or("")).collect();
     let mut report = RecordReport::default();
@@ -161,6 +175,13 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
             report.interrupted = true;
             break;
         }
+        // Announce until the sim's STOP: after it, the recorder waits for the topics to go
+        // quiet, and its own announcements (which it records too) must not keep them busy.
+        if stop_seen.is_none() && last_status.elapsed() >= Duration::from_millis(250) {
+            status.header = qvec_msgs::Header::now();
+            let _ = status_writer.write(qvec_msgs::cdr_encode(&status));
+            last_status = Instant::now();
+        }
         if args.max_duration_s > 0.0 && started.elapsed().as_secs_f64() >= args.max_duration_s {
             break;
         }
@@ -170,6 +191,7 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
             }
         }
         match readers.rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(s) if base[s.topic] == "node_status" && cdr_decode::<NodeStatus>(&s.data).is_ok_and(|m| m.node_name == status.node_name) => {}
             Ok(s) => {
                 last_msg = Instant::now();
                 bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data)?;
@@ -220,12 +242,20 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
             dirty = false;
         }
     }
-    // What already arrived goes in too.
+    // What already arrived goes in too (but our own announcements).
     while let Ok(s) = readers.rx.try_recv() {
+        if base[s.topic] == "node_status" && cdr_decode::<NodeStatus>(&s.data).is_ok_and(|m| m.node_name == status.node_name) {
+            continue;
+        }
         bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data)?;
         report.messages += 1;
         *report.per_topic.entry(topics[s.topic].name.clone()).or_default() += 1;
     }
+    status.header = qvec_msgs::Header::now();
+    status.state = NodeStatus::STATE_STOPPED;
+    status.reason = if report.interrupted { "interrupted by signal".into() } else { "finished".into() };
+    let _ = status_writer.write(qvec_msgs::cdr_encode(&status));
+    drop(status_writer);
     drop(readers);
     bag.finish()?;
     tracing::info!("recorder: {} messages in {}", report.messages, output.display());

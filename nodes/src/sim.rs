@@ -47,6 +47,10 @@ pub struct SimArgs {
     /// Print one progress line per this many episodes (0: none).
     #[arg(long, default_value_t = 1)]
     pub progress_every: u64,
+    /// Hold the run until a recorder of this run is ready and subscribed to the states (a run
+    /// that is recorded from its first message, with no fixed discovery sleep).
+    #[arg(long)]
+    pub wait_for_recorder: bool,
 }
 
 pub struct SimNode<'a> {
@@ -183,7 +187,7 @@ impl<'a> SimNode<'a> {
                 last = Instant::now();
             }
             let ready = self.ready_agents();
-            if ready.iter().all(|&r| r) {
+            if ready.iter().all(|&r| r) && self.recorder_ready() {
                 let digests: Vec<&str> = (0..self.shape.n_agents)
                     .map(|i| self.s.peers[&("agent".to_string(), i as i32)].status.config_digest.as_str())
                     .collect();
@@ -205,8 +209,11 @@ impl<'a> SimNode<'a> {
                 _ => {}
             }
             if Instant::now() >= deadline {
-                let missing: Vec<String> =
+                let mut missing: Vec<String> =
                     ready.iter().enumerate().filter(|(_, r)| !**r).map(|(i, _)| format!("agent {i}")).collect();
+                if !self.recorder_ready() {
+                    missing.push("the recorder (--wait-for-recorder)".into());
+                }
                 return Err(WaitError::Timeout(format!(
                     "timed out after {:.1} s waiting for {} to report ready on {} (run {:?}, domain {})",
                     self.s.args.start_timeout().as_secs_f64(),
@@ -217,6 +224,20 @@ impl<'a> SimNode<'a> {
                 )));
             }
         }
+    }
+
+    /// With --wait-for-recorder: a recorder of this run has said it is ready, and the states'
+    /// topic has a reader beyond the agents' (the recorder's, matched to our writer).
+    fn recorder_ready(&self) -> bool {
+        if !self.args.wait_for_recorder {
+            return true;
+        }
+        let announced = self
+            .s
+            .peers
+            .get(&("recorder".to_string(), -1))
+            .is_some_and(|p| p.status.state == NodeStatus::STATE_READY || p.status.state == NodeStatus::STATE_RUNNING);
+        announced && self.s.dds.subscription_count(Topic::SimState) > self.shape.n_agents
     }
 
     fn joint_state(&self, obs: &[f32]) -> JointState {

@@ -196,6 +196,37 @@ impl RawReaders {
     }
 }
 
+impl RawReaders {
+    /// A raw writer on `t` in these readers' participant (the recorder announces its status
+    /// with it, so that a sim can wait until the recorder is there).
+    pub fn writer(&self, t: &TopicSpec) -> anyhow::Result<RawWriter> {
+        let context = self.context.as_ref().expect("alive");
+        let publisher = context
+            .domain_participant()
+            .create_publisher(&QosPolicies::from(&t.qos))
+            .map_err(|e| anyhow::anyhow!("cannot create DDS publisher: {e:?}"))?;
+        let topic = dds_topic(context, t)?;
+        let writer = publisher
+            .create_datawriter_no_key::<RawCdr, RawAdapter>(&topic, Some(QosPolicies::from(&t.qos)))
+            .map_err(|e| anyhow::anyhow!("cannot publish on {}: {e:?}", t.name))?;
+        Ok(RawWriter { name: t.name.clone(), writer, _publisher: publisher })
+    }
+}
+
+/// One raw writer (see [`RawReaders::writer`]).
+pub struct RawWriter {
+    name: String,
+    writer: no_key::DataWriter<RawCdr, RawAdapter>,
+    _publisher: rustdds::Publisher,
+}
+
+impl RawWriter {
+    /// Publish CDR bytes (with their encapsulation header), stamped now.
+    pub fn write(&self, data: Vec<u8>) -> anyhow::Result<()> {
+        self.writer.write(RawCdr(data), Some(ns_timestamp(now_ns()))).map_err(|e| anyhow::anyhow!("publish on {}: {e:?}", self.name))
+    }
+}
+
 impl Drop for RawReaders {
     /// Readers (in the executor's tasks) first, then the context: peers see us leave at once.
     fn drop(&mut self) {
