@@ -28,161 +28,48 @@
 //!   discovery targets are the 127.0.0.1 ports above), so static peers cannot be honoured; a
 //!   non-empty value is refused with an error rather than silently ignored.
 
-use std::fmt;
 use std::net::{IpAddr, Ipv4Addr};
-use std::str::FromStr;
 
-pub const ROS_AUTOMATIC_DISCOVERY_RANGE_ENV: &str = "ROS_AUTOMATIC_DISCOVERY_RANGE";
-pub const ROS_LOCALHOST_ONLY_ENV: &str = "ROS_LOCALHOST_ONLY";
-pub const ROS_STATIC_PEERS_ENV: &str = "ROS_STATIC_PEERS";
+pub use qvec_msgs::discovery::{
+    Discovery, DiscoveryRange, ROS_AUTOMATIC_DISCOVERY_RANGE_ENV, ROS_LOCALHOST_ONLY_ENV, ROS_STATIC_PEERS_ENV,
+};
 
 /// How many participant ids on this host our unicast SPDP announcements cover: all 120 that
 /// RustDDS hands out (RTPS 9.6.2.3's port mapping; a 121st participant of a domain on one host
 /// cannot start). Under LOCALHOST this is the limit of participants per domain and host.
 pub const SAME_HOST_PARTICIPANT_SLOTS: u16 = 120;
 
-/// How far a participant looks for peers (ROS 2's `ROS_AUTOMATIC_DISCOVERY_RANGE`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum DiscoveryRange {
-    /// Only this host, over loopback (our default).
-    Localhost,
-    /// Every interface, as DDS normally does (multicast on the subnet).
-    Subnet,
-    /// No discovery at all.
-    Off,
-    /// The DDS implementation's own settings (for RustDDS the same as SUBNET).
-    SystemDefault,
+/// `--discovery` if given, else the ROS 2 environment variables, else LOCALHOST (warnings
+/// logged).
+pub fn resolve(cli: Option<DiscoveryRange>) -> anyhow::Result<Discovery> {
+    let (d, warnings) = Discovery::resolve_env(cli).map_err(|e| anyhow::anyhow!(e))?;
+    for w in warnings {
+        tracing::warn!("{w}");
+    }
+    Ok(d)
 }
 
-impl DiscoveryRange {
-    pub const ALL: [DiscoveryRange; 4] = [Self::Localhost, Self::Subnet, Self::Off, Self::SystemDefault];
-
-    /// The name ROS 2 uses in `ROS_AUTOMATIC_DISCOVERY_RANGE`.
-    pub fn ros_name(self) -> &'static str {
-        match self {
-            Self::Localhost => "LOCALHOST",
-            Self::Subnet => "SUBNET",
-            Self::Off => "OFF",
-            Self::SystemDefault => "SYSTEM_DEFAULT",
-        }
-    }
-
-    /// The lower-case name the launch scripts and `--discovery` use.
-    pub fn cli_name(self) -> &'static str {
-        match self {
-            Self::Localhost => "localhost",
-            Self::Subnet => "subnet",
-            Self::Off => "off",
-            Self::SystemDefault => "system_default",
-        }
-    }
-}
-
-impl fmt::Display for DiscoveryRange {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.ros_name())
-    }
-}
-
-impl FromStr for DiscoveryRange {
-    type Err = String;
-    /// Either spelling, any case: `localhost`, `LOCALHOST`, `system_default`, `system-default`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let norm = s.trim().to_ascii_uppercase().replace('-', "_");
-        Self::ALL.into_iter().find(|r| r.ros_name() == norm).ok_or_else(|| {
-            format!("discovery range {s:?} is not one of localhost, subnet, off, system_default (ROS 2's LOCALHOST, SUBNET, OFF, SYSTEM_DEFAULT)")
-        })
-    }
-}
-
-/// A resolved discovery setting and where it came from (for the start-up log line).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Discovery {
-    pub range: DiscoveryRange,
-    /// "--discovery", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY=1" or "default".
-    pub source: &'static str,
-}
-
-impl Default for Discovery {
-    fn default() -> Self {
-        Discovery { range: DiscoveryRange::Localhost, source: "default" }
-    }
-}
-
-impl Discovery {
-    /// `--discovery` if given, else the ROS 2 environment variables, else LOCALHOST.
-    pub fn resolve(cli: Option<DiscoveryRange>) -> anyhow::Result<Self> {
-        Self::resolve_with(cli, |k| std::env::var(k).ok())
-    }
-
-    /// [`Discovery::resolve`] with the environment given as a function (tests).
-    pub fn resolve_with(cli: Option<DiscoveryRange>, env: impl Fn(&str) -> Option<String>) -> anyhow::Result<Self> {
-        let set = |k: &str| env(k).filter(|v| !v.trim().is_empty());
-        // rcl: ROS_LOCALHOST_ONLY is enabled by exactly "1"; any other value leaves it off.
-        let localhost_only = env(ROS_LOCALHOST_ONLY_ENV).is_some_and(|v| v.trim() == "1");
-        let range_env = set(ROS_AUTOMATIC_DISCOVERY_RANGE_ENV);
-        let resolved = if let Some(range) = cli {
-            Discovery { range, source: "--discovery" }
-        } else if localhost_only {
-            if let Some(v) = &range_env {
-                tracing::warn!("{ROS_LOCALHOST_ONLY_ENV}=1 wins over {ROS_AUTOMATIC_DISCOVERY_RANGE_ENV}={v} (as in rcl)");
-            }
-            Discovery { range: DiscoveryRange::Localhost, source: "ROS_LOCALHOST_ONLY=1" }
-        } else if let Some(v) = range_env {
-            let range = v.parse().map_err(|e: String| anyhow::anyhow!("{ROS_AUTOMATIC_DISCOVERY_RANGE_ENV}={v:?}: {e}"))?;
-            Discovery { range, source: ROS_AUTOMATIC_DISCOVERY_RANGE_ENV }
-        } else {
-            Discovery::default()
-        };
-        if let Some(peers) = set(ROS_STATIC_PEERS_ENV) {
-            // rcl drops static peers whenever ROS_LOCALHOST_ONLY=1; the launch scripts pass the
-            // range they resolved by the same rules as --discovery, so the flag alone decides.
-            if localhost_only {
-                tracing::warn!("{ROS_STATIC_PEERS_ENV}={peers:?} ignored: {ROS_LOCALHOST_ONLY_ENV}=1 (as in rcl)");
-            } else {
-                anyhow::bail!(
-                    "{ROS_STATIC_PEERS_ENV}={peers:?} cannot be honoured: RustDDS 0.15, the DDS under ros2-client, has no list of \
-                     unicast initial peers; unset it, and for a run across machines use --discovery subnet on a network that \
-                     carries multicast (docs/nodes.md, \"Discovery\")"
-                );
-            }
-        }
-        Ok(resolved)
-    }
-
-    /// One line for the node's start-up log.
-    pub fn describe(&self) -> String {
-        let what = match self.range {
-            DiscoveryRange::Localhost => "loopback only, peers on this host",
-            DiscoveryRange::Subnet => "every interface, multicast on the subnet",
-            DiscoveryRange::SystemDefault => "RustDDS defaults, every interface",
-            DiscoveryRange::Off => "no discovery",
-        };
-        format!("discovery {} ({what}; from {})", self.range, self.source)
-    }
-
-    /// The DDS participant of a node on `domain_id` with this discovery range. Every node,
-    /// the recorder and the replay tool build theirs here.
-    pub fn participant(&self, domain_id: u16) -> anyhow::Result<ros2_client::dds::rustdds::DomainParticipant> {
-        use ros2_client::dds::rustdds::DomainParticipantBuilder;
-        let builder = DomainParticipantBuilder::new(domain_id);
-        let builder = match self.range {
-            DiscoveryRange::Localhost => builder
-                .with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)])
-                .same_host_loopback(true)
-                .same_host_peer_slots(SAME_HOST_PARTICIPANT_SLOTS),
-            // Multicast finds same-host peers too (it loops back), but it is the network's to
-            // carry; the loopback announcements keep a host's own participants together.
-            DiscoveryRange::Subnet => builder.same_host_loopback(true).same_host_peer_slots(SAME_HOST_PARTICIPANT_SLOTS),
-            DiscoveryRange::SystemDefault => builder,
-            DiscoveryRange::Off => anyhow::bail!(
-                "discovery range OFF (from {}): the node would discover no peer, not even on this host (ROS 2's OFF), so a \
-                 run cannot start; use localhost (the default) or subnet",
-                self.source
-            ),
-        };
-        builder.build().map_err(|e| anyhow::anyhow!("cannot create DDS participant on domain {domain_id} ({}): {e:?}", self.describe()))
-    }
+/// The DDS participant of a node on `domain_id` with the discovery range `d`. Every node, the
+/// recorder and the replay tool build theirs here.
+pub fn participant(d: &Discovery, domain_id: u16) -> anyhow::Result<ros2_client::dds::rustdds::DomainParticipant> {
+    use ros2_client::dds::rustdds::DomainParticipantBuilder;
+    let builder = DomainParticipantBuilder::new(domain_id);
+    let builder = match d.range {
+        DiscoveryRange::Localhost => builder
+            .with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)])
+            .same_host_loopback(true)
+            .same_host_peer_slots(SAME_HOST_PARTICIPANT_SLOTS),
+        // Multicast finds same-host peers too (it loops back), but it is the network's to
+        // carry; the loopback announcements keep a host's own participants together.
+        DiscoveryRange::Subnet => builder.same_host_loopback(true).same_host_peer_slots(SAME_HOST_PARTICIPANT_SLOTS),
+        DiscoveryRange::SystemDefault => builder,
+        DiscoveryRange::Off => anyhow::bail!(
+            "discovery range OFF (from {}): the node would discover no peer, not even on this host (ROS 2's OFF), so a \
+             run cannot start; use localhost (the default) or subnet",
+            d.source
+        ),
+    };
+    builder.build().map_err(|e| anyhow::anyhow!("cannot create DDS participant on domain {domain_id} ({}): {e:?}", d.describe()))
 }
 
 /// The DDS options every node, the recorder and the replay tool take.
@@ -207,7 +94,7 @@ pub struct DdsSettings {
 
 impl DdsArgs {
     pub fn resolve(&self) -> anyhow::Result<DdsSettings> {
-        Ok(DdsSettings { domain_id: crate::dds::resolve_domain_id(self.domain_id)?, discovery: Discovery::resolve(self.discovery)? })
+        Ok(DdsSettings { domain_id: crate::dds::resolve_domain_id(self.domain_id)?, discovery: resolve(self.discovery)? })
     }
 }
 
@@ -215,7 +102,7 @@ impl DdsSettings {
     /// A ros2-client context over a participant built by [`Discovery::participant`]; logs the
     /// discovery range (every node says at start how far it looks for peers).
     pub fn context(&self, who: &str) -> anyhow::Result<ros2_client::Context> {
-        let dp = self.discovery.participant(self.domain_id)?;
+        let dp = participant(&self.discovery, self.domain_id)?;
         tracing::info!("{who}: DDS domain {}, {}", self.domain_id, self.discovery.describe());
         ros2_client::Context::from_domain_participant(dp)
             .map_err(|e| anyhow::anyhow!("cannot create DDS context on domain {}: {e:?}", self.domain_id))
@@ -227,9 +114,9 @@ mod tests {
     use super::*;
     use std::collections::HashMap;
 
-    fn resolve(cli: Option<DiscoveryRange>, env: &[(&str, &str)]) -> anyhow::Result<Discovery> {
+    fn resolve(cli: Option<DiscoveryRange>, env: &[(&str, &str)]) -> Result<Discovery, String> {
         let env: HashMap<String, String> = env.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
-        Discovery::resolve_with(cli, |k| env.get(k).cloned())
+        Discovery::resolve_with(cli, |k| env.get(k).cloned()).map(|(d, _)| d)
     }
 
     #[test]
@@ -258,9 +145,9 @@ mod tests {
 
     #[test]
     fn bad_values_name_the_variable_and_the_choices() {
-        let e = resolve(None, &[(ROS_AUTOMATIC_DISCOVERY_RANGE_ENV, "LAN")]).unwrap_err().to_string();
+        let e = resolve(None, &[(ROS_AUTOMATIC_DISCOVERY_RANGE_ENV, "LAN")]).unwrap_err();
         assert!(e.contains("ROS_AUTOMATIC_DISCOVERY_RANGE=\"LAN\"") && e.contains("localhost, subnet, off"), "{e}");
-        let e = resolve(None, &[(ROS_STATIC_PEERS_ENV, "192.168.0.1;remote.com")]).unwrap_err().to_string();
+        let e = resolve(None, &[(ROS_STATIC_PEERS_ENV, "192.168.0.1;remote.com")]).unwrap_err();
         assert!(e.contains("ROS_STATIC_PEERS=\"192.168.0.1;remote.com\"") && e.contains("subnet"), "{e}");
         // Ignored (with a warning) when ROS_LOCALHOST_ONLY=1 decides, as rcl does.
         assert!(resolve(None, &[(ROS_STATIC_PEERS_ENV, "10.0.0.2"), (ROS_LOCALHOST_ONLY_ENV, "1")]).is_ok());
@@ -279,7 +166,7 @@ mod tests {
     #[test]
     fn off_is_refused_when_building_a_participant() {
         let d = Discovery { range: DiscoveryRange::Off, source: "--discovery" };
-        let e = d.participant(200).map(|_| ()).unwrap_err().to_string();
+        let e = participant(&d, 200).map(|_| ()).unwrap_err().to_string();
         assert!(e.contains("OFF") && e.contains("localhost"), "{e}");
     }
 }

@@ -39,6 +39,10 @@ pub struct RecordArgs {
     /// Costs or scene preset of the run (metadata), e.g. "-5,-5" or "case1".
     #[arg(long, allow_hyphen_values = true)]
     pub costs: Option<String>,
+    /// The run's manifest (runs/NAME/run.toml, written by `qvec train`/`qvec eval`): stored
+    /// whole in the metadata as `run_manifest`, so that every tool can re-create the run.
+    #[arg(long)]
+    pub manifest: Option<PathBuf>,
     /// Any other metadata entry (repeatable), e.g. game=table1, scene_preset=case1.
     #[arg(long = "meta", value_name = "KEY=VALUE")]
     pub meta: Vec<String>,
@@ -121,6 +125,10 @@ pub fn run_metadata(args: &RecordArgs, dds: &crate::discovery::DdsSettings) -> a
     m.insert("config_digest".into(), crate::digest_hex(toml_text.as_bytes()));
     if let Some(c) = &args.costs {
         m.insert("costs".into(), c.clone());
+    }
+    if let Some(p) = &args.manifest {
+        let text = std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("cannot read the run manifest {}: {e}", p.display()))?;
+        m.insert("run_manifest".into(), text);
     }
     for s in &args.meta {
         let (k, v) = kv(s)?;

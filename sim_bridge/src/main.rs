@@ -10,9 +10,9 @@ use qvec_scene::env::TwoArmLift;
 #[derive(Parser, Debug)]
 #[command(name = "sim_bridge_node", about = "MuJoCo two-arm pot-lift sim bridge, over DDS.")]
 struct Args {
-    /// Cost preset: case1 (c = (-5,-5)) or case2 (c = (0,-5)).
-    #[arg(long, default_value = "case1")]
-    preset: String,
+    /// Cost preset: case1 (c = (-5,-5), the default without --scene-config) or case2 (c = (0,-5)).
+    #[arg(long)]
+    preset: Option<String>,
     /// Elevation costs "c1,c2", or a preset name (overrides --preset).
     #[arg(long)]
     costs: Option<String>,
@@ -34,7 +34,12 @@ fn build(args: &Args) -> anyhow::Result<TwoArmLift> {
         }
         None => SceneConfig::default(),
     };
-    cfg.costs = SceneConfig::preset(&args.preset)?.costs;
+    // A scene file carries its costs; a preset (or case1 without a file) sets them.
+    match (&args.preset, &args.scene_config) {
+        (Some(p), _) => cfg.costs = SceneConfig::preset(p)?.costs,
+        (None, None) => cfg.costs = SceneConfig::preset("case1")?.costs,
+        (None, Some(_)) => {}
+    }
     match args.costs.as_deref() {
         Some(c) if qvec_scene::config::PRESETS.contains(&c) => cfg.costs = SceneConfig::preset(c)?.costs,
         Some(c) => cfg.costs = qvec_scene::config::parse_costs(c)?,

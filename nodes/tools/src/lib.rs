@@ -3,8 +3,11 @@
 //! scene's probe, benchmark, physics audit, behaviour classification, re-simulation), `bag`
 //! (summary, plots, recovery) and `bench_nodes`.
 
+pub mod launch;
+pub mod manifest;
 pub mod plot;
 pub mod resim;
+pub mod run;
 
 use anyhow::{Context, Result};
 use qvec_scene::behaviour::{Episode, Series};

@@ -1,5 +1,6 @@
-//! `sim_bridge`: the scene's command line (payoff probe, benchmark). The DDS bridge node
-//! lives beside it and drives the same `TwoArmLift`.
+//! `qvec`: the launcher (train, eval, reproduce, report) and the scene's tools (probe, audit,
+//! bench, classify, resim, expect, scene-config). The nodes it starts are separate programs
+//! (agent, mock_sim, sim_bridge_node, recorder); `qvec` itself speaks no DDS.
 
 use std::time::Instant;
 
@@ -9,7 +10,7 @@ use qvec_core::env::Environment;
 use qvec_scene::{probe, SceneConfig, TwoArmLift, LIFT};
 
 #[derive(Parser)]
-#[command(about = "Two-arm pot-lift scene: payoff probe, benchmark, re-simulation, behaviour classification")]
+#[command(name = "qvec", about = "qvec-arms: train, evaluate and reproduce runs of the node system; the MuJoCo scene's probe, physics audit, benchmark, behaviour classification and re-simulation")]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -17,6 +18,12 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Train: start the sim (MuJoCo, or --mock GAME), one agent per agent and a recorder over
+    /// DDS, supervise them, write runs/NAME/ (run.toml, CSVs, checkpoints, logs) and bags/NAME.mcap.
+    Train(qvec_tools::run::TrainArgs),
+    /// Greedy evaluation of a trained run from its checkpoints (runs/NAME/eval/); MuJoCo runs
+    /// also get their behaviour class (runs/NAME/eval/behaviour.json).
+    Eval(qvec_tools::run::EvalArgs),
     /// Empirical 2x2 stage game of the four constant policies and the operators' picks.
     Probe {
         /// Cost vector c = (c1, c2), e.g. "-5,-5".
@@ -154,8 +161,53 @@ fn scene_for(costs: &str) -> Result<SceneConfig> {
     })
 }
 
-fn main() -> Result<()> {
-    match Cli::parse().cmd {
+fn main() -> std::process::ExitCode {
+    // Errors are for people: one line with its causes, no backtrace; status 2 for bad input.
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        let _ = signal_hook::flag::register(sig, stop.clone());
+    }
+    let root = qvec_tools::launch::repo_root();
+    match cli.cmd {
+        Cmd::Train(a) => {
+            use qvec_tools::run::Ended;
+            let (plan, ended) = qvec_tools::run::train(&a, &root, &stop)?;
+            let dir = plan.paths.dir.display();
+            match ended {
+                Ended::Finished => eprintln!("qvec train: done: {dir} (returns.csv, agent*.csv, checkpoints/{})", plan.paths.bag.as_ref().map(|b| format!(", {}", b.display())).unwrap_or_default()),
+                Ended::Stopped => {
+                    eprintln!("qvec train: stopped; continue with the same options and --resume (runs/{}, checkpoints every {} episodes)", plan.manifest.name, a.checkpoint_every);
+                    std::process::exit(130);
+                }
+                Ended::Failed(why) => {
+                    eprintln!("qvec train: run {} failed: {why}\nqvec train: see {}/logs/", plan.manifest.name, dir);
+                    std::process::exit(1);
+                }
+            }
+        }
+        Cmd::Eval(a) => {
+            use qvec_tools::run::Ended;
+            let (m, paths, ended) = qvec_tools::run::eval(&a, &root, &stop)?;
+            match ended {
+                Ended::Finished => {}
+                Ended::Stopped => std::process::exit(130),
+                Ended::Failed(why) => {
+                    eprintln!("qvec eval: evaluation of {} failed: {why}\nqvec eval: see {}/logs/", a.name, paths.dir.display());
+                    std::process::exit(1);
+                }
+            }
+            println!("{}", qvec_tools::run::eval_summary(&m, &paths)?);
+        }
         Cmd::Classify { bag, joint_log, costs, seed, expect, thresholds } => {
             use qvec_scene::behaviour;
             let th = behaviour::Thresholds::default().with_overrides(&thresholds)?;

@@ -1,0 +1,566 @@
+//! `qvec train` and `qvec eval`: one run of the node system (sim, one agent per agent, and a
+//! recorder), started from its [`RunManifest`] and supervised to the end.
+//!
+//! Bad input is refused before any node starts, with an error naming the value. A run folder
+//! (runs/NAME) holds a run once it has played an episode; a folder left by a run that failed at
+//! start-up does not block its name. `--resume` continues from the newest checkpoint every agent
+//! has, and drops the CSV rows of the episodes played again.
+
+use crate::launch::{node_args, NodeOptions, NodeProc, NodeSpec, RunPaths, SpawnOptions};
+use crate::manifest::{utc_now, RunManifest, Sim, Versions};
+use anyhow::{anyhow, bail, Context, Result};
+use qvec_core::games::{MatrixGame, StageGame};
+use qvec_core::{Config, Environment};
+use qvec_msgs::discovery::{Discovery, DiscoveryRange};
+use qvec_scene::SceneConfig;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// The options of one training run (`qvec train --help`).
+#[derive(Clone, Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Matrix-game mock sim instead of MuJoCo: table1 | table2 | table3 | pd | pennies, or a game
+    /// file (TOML, qvec_core::games).
+    #[arg(long)]
+    pub mock: Option<String>,
+    /// Elevation costs "c1,c2" (tables: override the preset's; MuJoCo: the cost vector), or a
+    /// MuJoCo preset: case1 (-5,-5) | case2 (0,-5).
+    #[arg(long, allow_hyphen_values = true)]
+    pub costs: Option<String>,
+    /// Steps per episode (mock; default the game's).
+    #[arg(long)]
+    pub horizon: Option<u64>,
+    /// max | nash | maximin (default: the config's).
+    #[arg(long)]
+    pub operator: Option<String>,
+    /// Run seed (default 0).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Episodes to train (default 300 mock, 1000 MuJoCo).
+    #[arg(long)]
+    pub episodes: Option<u64>,
+    /// Hyper-parameters TOML (default nodes/config/mock.toml or nodes/config/arms.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override one hyper-parameter (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Number of agents (default: the game's; the arms have 2).
+    #[arg(long)]
+    pub agents: Option<usize>,
+    /// Run folder runs/NAME (default GAME-OPERATOR-sSEED).
+    #[arg(long)]
+    pub name: Option<String>,
+    #[command(flatten)]
+    pub net: NetArgs,
+    /// Checkpoint every N episodes.
+    #[arg(long, default_value_t = 10)]
+    pub checkpoint_every: u64,
+    /// Continue runs/NAME from its newest checkpoint common to all agents.
+    #[arg(long)]
+    pub resume: bool,
+    /// Do not record the run to bags/NAME.mcap.
+    #[arg(long)]
+    pub no_record: bool,
+    /// No progress display.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Folder of run folders.
+    #[arg(long, default_value = "runs", hide = true)]
+    pub runs_dir: PathBuf,
+    /// Folder of bags.
+    #[arg(long, default_value = "bags", hide = true)]
+    pub bags_dir: PathBuf,
+}
+
+/// DDS options a run's nodes share.
+#[derive(Clone, Debug, clap::Args)]
+pub struct NetArgs {
+    /// DDS domain (default $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// localhost (default: all DDS traffic on loopback) | subnet | off | system_default; default
+    /// from $ROS_AUTOMATIC_DISCOVERY_RANGE or $ROS_LOCALHOST_ONLY.
+    #[arg(long)]
+    pub discovery: Option<String>,
+    /// Per-step wait for a peer before a node stops with an error naming it, ms.
+    #[arg(long, default_value_t = 10_000)]
+    pub peer_timeout_ms: u64,
+}
+
+impl NetArgs {
+    /// Domain id and discovery range (ROS 2 name), checked.
+    pub fn resolve(&self) -> Result<(u16, String)> {
+        let domain = match self.domain_id {
+            Some(d) => d,
+            None => match std::env::var("ROS_DOMAIN_ID") {
+                Ok(v) if !v.trim().is_empty() => v.trim().parse().map_err(|_| anyhow!("ROS_DOMAIN_ID={v:?} is not a domain id; expected 0..=232"))?,
+                _ => 0,
+            },
+        };
+        anyhow::ensure!(domain <= 232, "--domain-id {domain}: expected 0..=232 (RTPS port mapping)");
+        let cli = self.discovery.as_deref().map(str::parse::<DiscoveryRange>).transpose().map_err(|e| anyhow!("--discovery: {e}"))?;
+        let (d, warnings) = Discovery::resolve_env(cli).map_err(|e| anyhow!(e))?;
+        for w in warnings {
+            eprintln!("warning: {w}");
+        }
+        anyhow::ensure!(d.range != DiscoveryRange::Off, "discovery range OFF (from {}): the nodes would find no peer; use localhost or subnet", d.source);
+        Ok((domain, d.range.cli_name().to_string()))
+    }
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Ended {
+    /// Every node exited 0 after the last episode.
+    Finished,
+    /// Stopped by a signal; `--resume` continues.
+    Stopped,
+    /// A node failed: its name and last error line.
+    Failed(String),
+}
+
+/// A matrix game by preset name or file, with the launcher's cost and horizon overrides.
+fn mock_sim(game: &str, costs: Option<&str>, horizon: Option<u64>) -> Result<(Sim, usize)> {
+    let is_file = game.ends_with(".toml") || game.contains('/');
+    let costs = costs
+        .map(|c| -> Result<[f32; 2]> {
+            let v: Vec<f32> = c.split(',').map(|x| x.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| anyhow!("--costs {c:?}: expected two numbers, e.g. -5,-5"))?;
+            anyhow::ensure!(v.len() == 2 && v.iter().all(|x| x.is_finite()), "--costs {c:?}: expected two finite numbers, e.g. -5,-5");
+            Ok([v[0], v[1]])
+        })
+        .transpose()?;
+    if is_file {
+        let p = Path::new(game);
+        let text = std::fs::read_to_string(p).map_err(|e| anyhow!("--mock {game}: cannot read the game file: {e}"))?;
+        let g = MatrixGame::from_toml_str(&text).map_err(|e| anyhow!("--mock {game}: {e}"))?;
+        anyhow::ensure!(costs.is_none(), "--costs applies to the paper's tables, not to a game file ({game})");
+        let label = p.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "game".into());
+        Ok((Sim::Mock { game: label, game_file: Some(text), costs: None, horizon }, g.spec().n_agents()))
+    } else {
+        let stage = StageGame::preset(game).map_err(|e| anyhow!("--mock {game}: {e}"))?;
+        if costs.is_some() {
+            anyhow::ensure!(["table1", "table2", "table3"].contains(&game), "--costs applies to table1, table2, table3, not {game:?}");
+        }
+        Ok((Sim::Mock { game: game.into(), game_file: None, costs, horizon }, stage.space.n_agents()))
+    }
+}
+
+fn scene_of(costs: Option<&str>) -> Result<SceneConfig> {
+    Ok(match costs {
+        None => SceneConfig::default(),
+        Some(c) if qvec_scene::PRESETS.contains(&c) => SceneConfig::preset(c)?,
+        Some(c) => SceneConfig::default().with_costs(
+            qvec_scene::config::parse_costs(c).map_err(|e| anyhow!("{e}; expected a preset ({}) or two numbers c1,c2", qvec_scene::PRESETS.join(", ")))?,
+        ),
+    })
+}
+
+/// The effective hyper-parameters: a file, then the overrides.
+pub fn load_config(path: &Path, sets: &[String], operator: Option<&str>, seed: u64) -> Result<Config> {
+    let text = std::fs::read_to_string(path).map_err(|e| anyhow!("--config {}: cannot read: {e}", path.display()))?;
+    let mut cfg = Config::from_toml_str(&text).map_err(|e| anyhow!("--config {}: {e}", path.display()))?;
+    for s in sets {
+        cfg.set_pair(s).map_err(|e| anyhow!("--set {s}: {e}"))?;
+    }
+    if let Some(op) = operator {
+        cfg.set("operator", op).map_err(|e| anyhow!("--operator {op}: {e}"))?;
+    }
+    cfg.seed = seed;
+    Ok(cfg)
+}
+
+/// Rows of a CSV (header excluded); 0 if it does not exist.
+pub fn csv_rows(p: &Path) -> usize {
+    std::fs::read_to_string(p).map(|t| t.lines().skip(1).filter(|l| !l.trim().is_empty()).count()).unwrap_or(0)
+}
+
+/// Keep the header and the rows whose first column (the episode) is below `episode`.
+fn truncate_csv(p: &Path, episode: u64) -> Result<()> {
+    let Ok(text) = std::fs::read_to_string(p) else { return Ok(()) };
+    let mut out = String::new();
+    for (i, l) in text.lines().enumerate() {
+        let keep = i == 0 || l.split(',').next().and_then(|e| e.trim().parse::<u64>().ok()).is_some_and(|e| e < episode);
+        if keep {
+            out.push_str(l);
+            out.push('\n');
+        }
+    }
+    std::fs::write(p, out).with_context(|| format!("cannot rewrite {}", p.display()))
+}
+
+/// The newest episode whose checkpoint every agent has, and those checkpoints.
+fn newest_common_checkpoint(dir: &Path, agents: usize) -> Option<(u64, Vec<PathBuf>)> {
+    let mut episodes: Vec<u64> = std::fs::read_dir(dir)
+        .ok()?
+        .flatten()
+        .filter_map(|e| {
+            let n = e.file_name().to_string_lossy().to_string();
+            n.strip_prefix("agent0-ep")?.strip_suffix(".ckpt")?.parse().ok()
+        })
+        .collect();
+    episodes.sort_unstable();
+    episodes.into_iter().rev().find_map(|e| {
+        let files: Vec<PathBuf> = (0..agents).map(|i| dir.join(format!("agent{i}-ep{e:06}.ckpt"))).collect();
+        files.iter().all(|f| f.exists()).then_some((e, files))
+    })
+}
+
+/// Check a run name: it becomes a folder and part of file names.
+fn check_name(name: &str) -> Result<()> {
+    anyhow::ensure!(
+        !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c)) && !name.starts_with('.'),
+        "--name {name:?}: use letters, digits, '.', '_' and '-'"
+    );
+    Ok(())
+}
+
+/// What `qvec train` will do: the manifest and how to start the nodes. Everything is checked
+/// here, before any file is written or node started.
+pub struct TrainPlan {
+    pub manifest: RunManifest,
+    pub paths: RunPaths,
+    pub opts: NodeOptions,
+    /// Rows of the episodes before `start_episode` to keep in the CSVs (resume).
+    pub resumed_from: Option<u64>,
+}
+
+pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
+    let (sim, game_agents, default_config, default_episodes) = match &a.mock {
+        Some(g) => {
+            let (sim, n) = mock_sim(g, a.costs.as_deref(), a.horizon)?;
+            (sim, n, "nodes/config/mock.toml", 300)
+        }
+        None => {
+            anyhow::ensure!(a.horizon.is_none(), "--horizon applies to the mock sim; the MuJoCo scene's horizon is its configuration's");
+            (Sim::Mujoco { scene: scene_of(a.costs.as_deref())? }, 2, "nodes/config/arms.toml", 1000)
+        }
+    };
+    if let Some(n) = a.agents {
+        anyhow::ensure!(n >= 1, "--agents {n}: expected at least 1");
+        anyhow::ensure!(n == game_agents, "--agents {n}: the {} has {game_agents} agents", sim.label());
+    }
+    let episodes = a.episodes.unwrap_or(default_episodes);
+    anyhow::ensure!(episodes >= 1, "--episodes {episodes}: expected at least 1");
+    anyhow::ensure!(a.checkpoint_every >= 1, "--checkpoint-every {}: expected at least 1", a.checkpoint_every);
+    let config_path = a.config.clone().unwrap_or_else(|| root.join(default_config));
+    let config = load_config(&config_path, &a.sets, a.operator.as_deref(), a.seed)?;
+    let name = a.name.clone().unwrap_or_else(|| format!("{}-{}-s{}", sim.label(), config.operator, a.seed));
+    check_name(&name)?;
+    let (domain_id, discovery) = a.net.resolve()?;
+    let dir = if a.runs_dir.is_absolute() { a.runs_dir.join(&name) } else { root.join(&a.runs_dir).join(&name) };
+    let bags = if a.bags_dir.is_absolute() { a.bags_dir.clone() } else { root.join(&a.bags_dir) };
+    let played = csv_rows(&dir.join("returns.csv"));
+    let mut start_episode = 0;
+    let mut resume = Vec::new();
+    if a.resume {
+        let old = RunManifest::read(&dir.join(crate::manifest::FILE)).with_context(|| format!("--resume: {} holds no run to continue", dir.display()))?;
+        anyhow::ensure!(
+            old.config == config && old.sim == sim,
+            "--resume {name}: the run was started with another configuration or sim; continue it with the same options (see {})",
+            dir.join(crate::manifest::FILE).display()
+        );
+        if let Some((e, files)) = newest_common_checkpoint(&dir.join("checkpoints"), game_agents) {
+            start_episode = e;
+            resume = files;
+        }
+        anyhow::ensure!(start_episode < episodes, "--resume {name}: its checkpoints are at episode {start_episode}, not before --episodes {episodes}");
+    } else if played > 0 {
+        bail!("{} already holds a run ({played} episodes); use --resume to continue it or --name for a new one", dir.display());
+    }
+    let bag = (!a.no_record).then(|| bags.join(if start_episode > 0 { format!("{name}-from{start_episode}.mcap") } else { format!("{name}.mcap") }));
+    let manifest = RunManifest {
+        name: name.clone(),
+        run_id: name.clone(),
+        purpose: "train".into(),
+        eval_of: None,
+        checkpoint: None,
+        agents: game_agents,
+        episodes,
+        start_episode,
+        domain_id,
+        discovery,
+        namespace: qvec_msgs::DEFAULT_NAMESPACE.into(),
+        record: bag.is_some(),
+        created_at: utc_now(),
+        versions: Versions::current(root),
+        config,
+        sim,
+    };
+    Ok(TrainPlan {
+        manifest,
+        paths: RunPaths { dir, bag },
+        opts: NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: a.checkpoint_every, resume, eval: false },
+        resumed_from: a.resume.then_some(start_episode),
+    })
+}
+
+/// Start a run's nodes and supervise them to the end: a node that fails stops the others, a
+/// signal (`stop`) stops them all cleanly. `progress` is called about once a second.
+pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progress: &mut dyn FnMut()) -> Result<Ended> {
+    let mut procs = Vec::new();
+    for s in specs {
+        procs.push(NodeProc::spawn(s, &paths.log(&s.name), &SpawnOptions::default())?);
+    }
+    let mut stopping = false;
+    let mut failed: Option<String> = None;
+    let mut last_progress = Instant::now();
+    loop {
+        let mut running = 0;
+        for p in procs.iter_mut() {
+            match p.try_status() {
+                None => running += 1,
+                Some(s) if !s.success() && !stopping && failed.is_none() => {
+                    failed = Some(format!("{} exited with {s}: {}", p.name, p.error_line().unwrap_or_else(|| "no error line".into())));
+                }
+                Some(_) => {}
+            }
+        }
+        if running == 0 {
+            break;
+        }
+        if (failed.is_some() || stop.load(Ordering::Relaxed)) && !stopping {
+            stopping = true;
+            for p in &procs {
+                p.signal(libc::SIGTERM);
+            }
+        }
+        if last_progress.elapsed() >= Duration::from_secs(1) {
+            progress();
+            last_progress = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    progress();
+    if let Some(f) = failed {
+        return Ok(Ended::Failed(f));
+    }
+    if stop.load(Ordering::Relaxed) {
+        return Ok(Ended::Stopped);
+    }
+    // Every node exited 0; a node that printed an error line still failed its job.
+    for p in &procs {
+        if let Some(l) = p.error_line() {
+            return Ok(Ended::Failed(format!("{}: {l}", p.name)));
+        }
+    }
+    Ok(Ended::Finished)
+}
+
+/// A one-line progress display from the sim's returns.csv: episode, returns, rate, ETA.
+pub struct Progress {
+    csv: PathBuf,
+    first: u64,
+    total: u64,
+    started: Instant,
+    tty: bool,
+    last: String,
+    pub quiet: bool,
+}
+
+impl Progress {
+    pub fn new(csv: PathBuf, first: u64, total: u64, quiet: bool) -> Self {
+        Self { csv, first, total, started: Instant::now(), tty: std::io::stderr().is_terminal(), last: String::new(), quiet }
+    }
+
+    /// The line for the episodes played so far.
+    pub fn line(&self) -> Option<String> {
+        let text = std::fs::read_to_string(&self.csv).ok()?;
+        let last = text.lines().skip(1).filter(|l| !l.trim().is_empty()).last()?;
+        let f: Vec<&str> = last.split(',').collect();
+        let e: u64 = f.first()?.parse().ok()?;
+        let done = (e + 1).saturating_sub(self.first);
+        let secs = self.started.elapsed().as_secs_f64().max(1e-3);
+        let left = self.total.saturating_sub(e + 1);
+        let eta = left as f64 * secs / done.max(1) as f64;
+        let returns = f.get(2..f.len().saturating_sub(2)).unwrap_or(&[]).join(" ");
+        Some(format!("episode {}/{}  returns {returns}  {:.1} episodes/s  ETA {:.0} s", e + 1, self.total, done as f64 / secs, eta))
+    }
+
+    pub fn show(&mut self) {
+        if self.quiet {
+            return;
+        }
+        if let Some(l) = self.line() {
+            if l != self.last {
+                if self.tty {
+                    eprint!("\r\x1b[2K{l}");
+                } else {
+                    eprintln!("{l}");
+                }
+                self.last = l;
+            }
+        }
+    }
+
+    pub fn finish(&mut self) {
+        if self.tty && !self.quiet && !self.last.is_empty() {
+            eprintln!();
+        }
+    }
+}
+
+/// Run `qvec train` to the end.
+pub fn train(a: &TrainArgs, root: &Path, stop: &AtomicBool) -> Result<(TrainPlan, Ended)> {
+    let plan = plan_train(a, root)?;
+    let dir = &plan.paths.dir;
+    std::fs::create_dir_all(plan.paths.checkpoints()).with_context(|| format!("cannot create {}", dir.display()))?;
+    if let Some(b) = &plan.paths.bag {
+        std::fs::create_dir_all(b.parent().expect("bag folder"))?;
+    }
+    match plan.resumed_from {
+        Some(e) => {
+            eprintln!("qvec train: resuming {} from episode {e}", plan.manifest.name);
+            for f in ["returns.csv", "joints.csv"].iter().map(|f| f.to_string()).chain((0..plan.manifest.agents).map(|i| format!("agent{i}.csv"))) {
+                truncate_csv(&dir.join(f), e)?;
+            }
+        }
+        None => {
+            // A folder left by a failed start: begin afresh.
+            for f in ["returns.csv", "joints.csv"].iter().map(|f| f.to_string()).chain((0..plan.manifest.agents).map(|i| format!("agent{i}.csv"))) {
+                let _ = std::fs::remove_file(dir.join(f));
+            }
+        }
+    }
+    let specs = node_args(&plan.manifest, &plan.paths, &plan.opts)?;
+    let m = &plan.manifest;
+    eprintln!(
+        "qvec train: run {} on domain {} (discovery {}): {}; logs in {}",
+        m.name,
+        m.domain_id,
+        m.discovery,
+        specs.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(" "),
+        dir.join("logs").display()
+    );
+    let mut progress = Progress::new(dir.join("returns.csv"), m.start_episode, m.episodes, a.quiet);
+    let ended = supervise(&specs, &plan.paths, stop, &mut || progress.show())?;
+    progress.finish();
+    let played = csv_rows(&dir.join("returns.csv"));
+    let want = m.episodes as usize;
+    if ended == Ended::Finished && played < want {
+        return Ok((plan, Ended::Failed(format!("the sim exited after {played} of {want} episodes"))));
+    }
+    Ok((plan, ended))
+}
+
+/// The options of `qvec eval`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct EvalArgs {
+    /// The training run (runs/NAME).
+    #[arg(long)]
+    pub name: String,
+    /// last (the exit checkpoint) or an episode number (agent<i>-ep<N>).
+    #[arg(long, default_value = "last")]
+    pub checkpoint: String,
+    /// Greedy episodes, each from its own reset noise.
+    #[arg(long, default_value_t = 5)]
+    pub episodes: u64,
+    /// Record the evaluation to this bag (default bags/NAME-eval.mcap; --no-record: none).
+    #[arg(long)]
+    pub bag: Option<PathBuf>,
+    #[arg(long)]
+    pub no_record: bool,
+    #[command(flatten)]
+    pub net: NetArgs,
+    #[arg(long, default_value = "runs", hide = true)]
+    pub runs_dir: PathBuf,
+    #[arg(long, default_value = "bags", hide = true)]
+    pub bags_dir: PathBuf,
+}
+
+/// Run `qvec eval`: the trained agents, greedy, on fresh episodes. Returns the evaluation's
+/// folder, its bag and how it ended.
+pub fn eval(a: &EvalArgs, root: &Path, stop: &AtomicBool) -> Result<(RunManifest, RunPaths, Ended)> {
+    anyhow::ensure!(a.episodes >= 1, "--episodes {}: expected at least 1", a.episodes);
+    let run_dir = if a.runs_dir.is_absolute() { a.runs_dir.join(&a.name) } else { root.join(&a.runs_dir).join(&a.name) };
+    let trained = RunManifest::read(&run_dir.join(crate::manifest::FILE)).with_context(|| format!("--name {}: no trained run there (train with qvec train first)", a.name))?;
+    let ckpts: Vec<PathBuf> = (0..trained.agents)
+        .map(|i| {
+            if a.checkpoint == "last" {
+                run_dir.join("checkpoints").join(format!("agent{i}-last.ckpt"))
+            } else {
+                let e: u64 = a.checkpoint.parse().unwrap_or(u64::MAX);
+                run_dir.join("checkpoints").join(format!("agent{i}-ep{e:06}.ckpt"))
+            }
+        })
+        .collect();
+    anyhow::ensure!(a.checkpoint == "last" || a.checkpoint.parse::<u64>().is_ok(), "--checkpoint {}: expected last or an episode number", a.checkpoint);
+    for c in &ckpts {
+        anyhow::ensure!(c.exists(), "checkpoint {} not found", c.display());
+    }
+    let (domain_id, discovery) = a.net.resolve()?;
+    let bags = if a.bags_dir.is_absolute() { a.bags_dir.clone() } else { root.join(&a.bags_dir) };
+    let bag = if a.no_record { None } else { Some(a.bag.clone().unwrap_or_else(|| bags.join(format!("{}-eval.mcap", a.name)))) };
+    let dir = run_dir.join("eval");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir)?;
+    if let Some(b) = &bag {
+        if let Some(d) = b.parent() {
+            std::fs::create_dir_all(d)?;
+        }
+    }
+    let manifest = RunManifest {
+        name: format!("{}-eval", a.name),
+        run_id: format!("{}-eval", a.name),
+        purpose: "eval".into(),
+        eval_of: Some(a.name.clone()),
+        checkpoint: Some(a.checkpoint.clone()),
+        episodes: a.episodes,
+        start_episode: 0,
+        domain_id,
+        discovery,
+        record: bag.is_some(),
+        created_at: utc_now(),
+        versions: Versions::current(root),
+        ..trained
+    };
+    let paths = RunPaths { dir, bag };
+    let specs = node_args(&manifest, &paths, &NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true })?;
+    let mut quiet = || {};
+    let ended = supervise(&specs, &paths, stop, &mut quiet)?;
+    Ok((manifest, paths, ended))
+}
+
+/// The evaluation's summary: mean returns, and the behaviour class (MuJoCo: from the bag, or
+/// the joint log re-simulated; written to behaviour.json) or each agent's action shares (games).
+pub fn eval_summary(m: &RunManifest, paths: &RunPaths) -> Result<String> {
+    let mut out = String::new();
+    let returns = std::fs::read_to_string(paths.file("returns.csv")).context("the evaluation's returns.csv")?;
+    let rows: Vec<Vec<f64>> = returns.lines().skip(1).map(|l| l.split(',').filter_map(|x| x.trim().parse().ok()).collect()).collect();
+    let n = m.agents;
+    let mean = |k: usize| rows.iter().map(|r| r.get(k).copied().unwrap_or(0.0)).sum::<f64>() / rows.len().max(1) as f64;
+    out.push_str(&format!(
+        "Greedy evaluation of {} ({} episodes, operator {}): mean returns {} (total {:.2})\n",
+        m.eval_of.as_deref().unwrap_or(&m.name),
+        rows.len(),
+        m.config.operator,
+        (0..n).map(|i| format!("{:.2}", mean(2 + i))).collect::<Vec<_>>().join(" "),
+        mean(2 + n)
+    ));
+    match &m.sim {
+        Sim::Mujoco { scene } => {
+            let episodes = match &paths.bag {
+                Some(b) => crate::episodes_from_bag(&qvec_bag::Bag::open(b)?)?,
+                None => qvec_scene::behaviour::episodes_from_joint_log(&paths.file("joints.csv"), scene.clone(), m.config.seed)?,
+            };
+            let v = qvec_scene::behaviour::report(&episodes, &qvec_scene::behaviour::Thresholds::default(), None)?;
+            std::fs::write(paths.file("behaviour.json"), format!("{v}\n"))?;
+            out.push_str(&v.to_string());
+        }
+        Sim::Mock { .. } => {
+            let joints = std::fs::read_to_string(paths.file("joints.csv")).context("the evaluation's joints.csv")?;
+            let actions: Vec<Vec<usize>> = joints.lines().skip(1).map(|l| l.split(',').skip(3).take(n).filter_map(|x| x.parse().ok()).collect()).collect();
+            for i in 0..n {
+                let mut counts = std::collections::BTreeMap::new();
+                for a in &actions {
+                    *counts.entry(a[i]).or_insert(0usize) += 1;
+                }
+                let shares: Vec<String> = counts.iter().map(|(k, c)| format!("action {k} {:.0} %", 100.0 * *c as f64 / actions.len().max(1) as f64)).collect();
+                out.push_str(&format!("agent {i}: {}\n", shares.join(", ")));
+            }
+        }
+    }
+    Ok(out)
+}
