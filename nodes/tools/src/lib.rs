@@ -6,6 +6,7 @@
 pub mod launch;
 pub mod manifest;
 pub mod plot;
+pub mod reproduce;
 pub mod resim;
 pub mod run;
 

@@ -63,6 +63,11 @@ pub struct ResimReport {
 
 /// Scene config and seed of a bag's run (see the module docs); `None`s keep the bag's.
 pub fn scene_of(bag: &Bag, preset: Option<&str>, costs: Option<&str>, seed: Option<u64>) -> Result<(SceneConfig, u64)> {
+    // The run manifest (bags from `qvec train`/`qvec eval`) says everything; flags still win.
+    if let (Some(m), None, None) = (crate::manifest::RunManifest::of_bag(bag)?, preset, costs) {
+        let (scene, run_seed) = m.scene()?;
+        return Ok((scene, seed.unwrap_or(run_seed)));
+    }
     let empty = BTreeMap::new();
     let meta = bag.metadata_named(RUN_METADATA).unwrap_or(&empty);
     let mut cfg = match (preset, meta.get("scene_config_json")) {

@@ -545,9 +545,9 @@ pub fn eval_summary(m: &RunManifest, paths: &RunPaths) -> Result<String> {
                 Some(b) => crate::episodes_from_bag(&qvec_bag::Bag::open(b)?)?,
                 None => qvec_scene::behaviour::episodes_from_joint_log(&paths.file("joints.csv"), scene.clone(), m.config.seed)?,
             };
-            let v = qvec_scene::behaviour::report(&episodes, &qvec_scene::behaviour::Thresholds::default(), None)?;
+            let v = serde_json::to_string(&qvec_scene::behaviour::report(&episodes, &qvec_scene::behaviour::Thresholds::default(), None)?)?;
             std::fs::write(paths.file("behaviour.json"), format!("{v}\n"))?;
-            out.push_str(&v.to_string());
+            out.push_str(&v);
         }
         Sim::Mock { .. } => {
             let joints = std::fs::read_to_string(paths.file("joints.csv")).context("the evaluation's joints.csv")?;

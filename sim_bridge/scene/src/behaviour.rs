@@ -424,10 +424,51 @@ pub fn overall(classes: &[Behaviour]) -> Option<Behaviour> {
     best.map(|(_, b)| b)
 }
 
-/// The classification of a whole evaluation as one JSON object: the behaviour, per-episode
-/// classes, mean final pot height / tilt and mean returns per arm, and with `cell` the
-/// expectation and pass/fail.
-pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Result<serde_json::Value> {
+/// A dropped episode and why.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DroppedEpisode {
+    pub episode: u64,
+    pub why: String,
+}
+
+/// The classification of a whole evaluation: the run's behaviour (the most frequent class),
+/// its share, every episode's class, what happened to the pot, the returns, and with a cell the
+/// expectation and pass/fail. `qvec classify` prints it as one JSON line; the reproduction
+/// stores it per run and builds its report from it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Report {
+    pub behaviour: String,
+    pub label: String,
+    pub episodes: usize,
+    /// "k/n": episodes of the run's class out of all.
+    pub share: String,
+    pub majority_count: usize,
+    pub dropped_episodes: usize,
+    pub dropped: Vec<DroppedEpisode>,
+    pub per_episode: Vec<String>,
+    pub max_tilt_deg: f64,
+    pub max_step_move_m: f64,
+    pub max_handle_rise_m: [f64; 2],
+    pub final_pot_height_m: f64,
+    pub final_tilt_deg: f64,
+    pub max_pot_height_m: f64,
+    /// Mean return per arm.
+    pub returns: [f64; 2],
+    pub max_j2_travel: [f64; 2],
+    /// Of the first episode: the step each arm's lift started and mostly finished.
+    pub lift_start_step: [Option<usize>; 2],
+    pub lift_finish_step: [Option<usize>; 2],
+    pub thresholds: Thresholds,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expected: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pass: Option<bool>,
+}
+
+/// Classify every episode of an evaluation (see [`Report`]).
+pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Result<Report> {
     anyhow::ensure!(!episodes.is_empty(), "no episodes to classify");
     let cs: Vec<Classification> = episodes.iter().map(|e| classify(&e.series, th)).collect();
     let classes: Vec<Behaviour> = cs.iter().map(|c| c.behaviour).collect();
@@ -437,39 +478,36 @@ pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Resu
     let ret = |i: usize| episodes.iter().map(|e| e.returns.get(i).copied().unwrap_or(0.0)).sum::<f64>() / n;
     let r6 = |x: f64| (x * 1e6).round() / 1e6;
     let share = classes.iter().filter(|c| **c == b).count();
-    let dropped: Vec<serde_json::Value> = cs
-        .iter()
-        .zip(episodes)
-        .filter_map(|(c, e)| c.dropped.as_ref().map(|why| serde_json::json!({"episode": e.episode, "why": why})))
-        .collect();
-    let mut v = serde_json::json!({
-        "behaviour": b.code(),
-        "label": b.to_string(),
-        "episodes": episodes.len(),
-        "share": format!("{share}/{}", episodes.len()),
-        "majority_count": share,
-        "dropped_episodes": dropped.len(),
-        "dropped": dropped,
-        "per_episode": classes.iter().map(|c| c.code()).collect::<Vec<_>>(),
-        "max_tilt_deg": r6(cs.iter().map(|c| c.max_tilt_deg).fold(f64::NAN, f64::max)),
-        "max_step_move_m": r6(cs.iter().map(|c| c.max_step_move).fold(f64::NAN, f64::max)),
-        "max_handle_rise_m": [r6(mean(&|c| c.max_handle_rise[0])), r6(mean(&|c| c.max_handle_rise[1]))],
-        "final_pot_height_m": r6(mean(&|c| c.final_height)),
-        "final_tilt_deg": r6(mean(&|c| c.final_tilt_deg)),
-        "max_pot_height_m": r6(mean(&|c| c.max_height)),
-        "returns": [r6(ret(0)), r6(ret(1))],
-        "max_j2_travel": [r6(mean(&|c| c.max_travel[0])), r6(mean(&|c| c.max_travel[1]))],
-        "lift_start_step": cs[0].start_step,
-        "lift_finish_step": cs[0].finish_step,
-        "thresholds": serde_json::to_value(th)?,
-    });
-    if let Some(cell) = cell {
-        let (desc, _) = expected(cell)?;
-        v["cell"] = cell.into();
-        v["expected"] = desc.into();
-        v["pass"] = meets(cell, b)?.into();
-    }
-    Ok(v)
+    let dropped: Vec<DroppedEpisode> =
+        cs.iter().zip(episodes).filter_map(|(c, e)| c.dropped.as_ref().map(|why| DroppedEpisode { episode: e.episode, why: why.clone() })).collect();
+    let (expected_desc, pass) = match cell {
+        Some(cell) => (Some(expected(cell)?.0.to_string()), Some(meets(cell, b)?)),
+        None => (None, None),
+    };
+    Ok(Report {
+        behaviour: b.code().into(),
+        label: b.to_string(),
+        episodes: episodes.len(),
+        share: format!("{share}/{}", episodes.len()),
+        majority_count: share,
+        dropped_episodes: dropped.len(),
+        dropped,
+        per_episode: classes.iter().map(|c| c.code().to_string()).collect(),
+        max_tilt_deg: r6(cs.iter().map(|c| c.max_tilt_deg).fold(f64::NAN, f64::max)),
+        max_step_move_m: r6(cs.iter().map(|c| c.max_step_move).fold(f64::NAN, f64::max)),
+        max_handle_rise_m: [r6(mean(&|c| c.max_handle_rise[0])), r6(mean(&|c| c.max_handle_rise[1]))],
+        final_pot_height_m: r6(mean(&|c| c.final_height)),
+        final_tilt_deg: r6(mean(&|c| c.final_tilt_deg)),
+        max_pot_height_m: r6(mean(&|c| c.max_height)),
+        returns: [r6(ret(0)), r6(ret(1))],
+        max_j2_travel: [r6(mean(&|c| c.max_travel[0])), r6(mean(&|c| c.max_travel[1]))],
+        lift_start_step: cs[0].start_step,
+        lift_finish_step: cs[0].finish_step,
+        thresholds: *th,
+        cell: cell.map(str::to_string),
+        expected: expected_desc,
+        pass,
+    })
 }
 
 #[cfg(test)]
@@ -652,9 +690,12 @@ mod tests {
             .map(|(i, s)| Episode { episode: i as u64, series: s, returns: vec![10.0 * i as f64, 1.0] })
             .collect();
         let v = report(&eps, &Thresholds::default(), Some("case1-maximin")).unwrap();
-        assert_eq!(v["behaviour"], "both");
-        assert_eq!(v["pass"], true);
-        assert_eq!(v["returns"][0], 10.0);
-        assert_eq!(v["per_episode"][1], "no_arm");
+        assert_eq!(v.behaviour, "both");
+        assert_eq!(v.pass, Some(true));
+        assert_eq!(v.returns[0], 10.0);
+        assert_eq!(v.per_episode[1], "no_arm");
+        assert_eq!(v.share, "2/3");
+        let back: Report = serde_json::from_str(&serde_json::to_string(&v).unwrap()).unwrap();
+        assert_eq!(back, v);
     }
 }

@@ -24,6 +24,9 @@ enum Cmd {
     /// Greedy evaluation of a trained run from its checkpoints (runs/NAME/eval/); MuJoCo runs
     /// also get their behaviour class (runs/NAME/eval/behaviour.json).
     Eval(qvec_tools::run::EvalArgs),
+    /// Reproduce the paper's section IV: every cell x seed trained, evaluated and classified,
+    /// runs in parallel, resumable; writes OUT/results.md with plots and OUT/results/runs/*.json.
+    Reproduce(qvec_tools::reproduce::ReproduceArgs),
     /// Empirical 2x2 stage game of the four constant policies and the operators' picks.
     Probe {
         /// Cost vector c = (c1, c2), e.g. "-5,-5".
@@ -195,6 +198,19 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
+        Cmd::Reproduce(a) => {
+            let cmdline = format!(
+                "launch_scripts/reproduce.sh{}",
+                std::env::args().skip(2).map(|x| format!(" {}", if x.contains(' ') { format!("'{x}'") } else { x })).collect::<String>()
+            );
+            let failed = qvec_tools::reproduce::reproduce(&a, &root, &stop, &cmdline)?;
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                std::process::exit(130);
+            }
+            if failed > 0 {
+                std::process::exit(1);
+            }
+        }
         Cmd::Eval(a) => {
             use qvec_tools::run::Ended;
             let (m, paths, ended) = qvec_tools::run::eval(&a, &root, &stop)?;
@@ -227,7 +243,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 (None, None) => anyhow::bail!("classify: give a BAG or --joint-log CSV"),
             };
-            let mut v = behaviour::report(&episodes, &th, expect.as_deref())?;
+            let mut v = serde_json::to_value(behaviour::report(&episodes, &th, expect.as_deref())?)?;
             v["source"] = source.display().to_string().into();
             println!("{v}");
         }

@@ -1,0 +1,519 @@
+//! `qvec reproduce` and `qvec report`: the paper's section IV end to end. For each cell (cost
+//! case x operator) and seed: train the two arms over DDS on the MuJoCo scene, evaluate the
+//! greedy policy (several episodes, each from its own reset noise, recorded), classify the
+//! behaviour against the cell's expectation, and store the typed result
+//! (OUT/results/runs/NAME.json). The report (OUT/results.md, with plots) is built from those
+//! results. An interrupted reproduction resumes: finished runs are skipped, stopped ones
+//! continue from their checkpoints.
+
+use crate::run::{csv_rows, eval, train, Ended, EvalArgs, NetArgs, TrainArgs};
+use anyhow::{anyhow, bail, Context, Result};
+use qvec_scene::behaviour::{self, Report};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The cells of the paper's section IV, in the report's order.
+pub fn all_cells() -> Vec<&'static str> {
+    behaviour::EXPECTED.iter().map(|e| e.0).collect()
+}
+
+#[derive(Clone, Debug, clap::Args)]
+pub struct ReproduceArgs {
+    /// Cells, comma-separated (default all six).
+    #[arg(long)]
+    pub cells: Option<String>,
+    /// Seeds: "0,1,4", a range "2-5", or a count N for 0..N-1.
+    #[arg(long, default_value = "6")]
+    pub seeds: String,
+    /// Training episodes per run.
+    #[arg(long, default_value_t = 150)]
+    pub episodes: u64,
+    /// Greedy evaluation episodes per run, each from its own reset noise.
+    #[arg(long, default_value_t = 5)]
+    pub eval_episodes: u64,
+    /// Runs in parallel (default: the machine's cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Where results.md, the plots and the per-run results go.
+    #[arg(long, default_value = "docs")]
+    pub out: PathBuf,
+    /// Run-name prefix: runs/TAG-CELL-sSEED-eEPISODES.
+    #[arg(long, default_value = "repro")]
+    pub tag: String,
+    /// DDS domain of run slot 0 (slot k: base + k; each run its own domain).
+    #[arg(long, default_value_t = 100)]
+    pub domain_base: u16,
+    /// localhost (default) | subnet: every run's discovery range.
+    #[arg(long)]
+    pub discovery: Option<String>,
+    /// Hyper-parameter override for every run (repeatable; part of the record).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Discard the selected runs' results and folders and run them again.
+    #[arg(long)]
+    pub redo: bool,
+    /// Only rebuild OUT/results.md from the per-run results.
+    #[arg(long)]
+    pub report_only: bool,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// One run of the reproduction, as stored in OUT/results/runs/NAME.json: the run's facts and
+/// its classification ([`Report`], flattened: one JSON object, the cell and pass among them).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunResult {
+    pub name: String,
+    pub seed: u64,
+    pub train_episodes: u64,
+    pub train_wall_s: f64,
+    pub eval_wall_s: f64,
+    pub domain: u16,
+    /// The evaluation bag, relative to the repository.
+    pub source: String,
+    #[serde(flatten)]
+    pub report: Report,
+}
+
+impl RunResult {
+    pub fn cell(&self) -> &str {
+        self.report.cell.as_deref().unwrap_or("")
+    }
+}
+
+fn parse_seeds(s: &str) -> Result<Vec<u64>> {
+    let bad = || anyhow!("--seeds {s:?}: expected N, A-B or a comma list");
+    if let Ok(n) = s.parse::<u64>() {
+        anyhow::ensure!(n >= 1, "--seeds {s}: expected at least one seed");
+        return Ok((0..n).collect());
+    }
+    if let Some((a, b)) = s.split_once('-') {
+        let (a, b): (u64, u64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+        anyhow::ensure!(a <= b, "--seeds {s}: the range is empty");
+        return Ok((a..=b).collect());
+    }
+    s.split(',').map(|x| x.trim().parse::<u64>().map_err(|_| bad())).collect()
+}
+
+fn cost_case(cell: &str) -> &str {
+    cell.split('-').next().unwrap_or(cell)
+}
+
+fn operator_of(cell: &str) -> &str {
+    cell.split_once('-').map(|(_, o)| o).unwrap_or("")
+}
+
+struct Layout {
+    root: PathBuf,
+    out: PathBuf,
+    tag: String,
+    episodes: u64,
+}
+
+impl Layout {
+    fn name(&self, cell: &str, seed: u64) -> String {
+        format!("{}-{cell}-s{seed}-e{}", self.tag, self.episodes)
+    }
+    fn result(&self, cell: &str, seed: u64) -> PathBuf {
+        self.out.join("results/runs").join(format!("{}.json", self.name(cell, seed)))
+    }
+    fn run_dir(&self, name: &str) -> PathBuf {
+        self.root.join("runs").join(name)
+    }
+}
+
+/// Train (or resume), evaluate and classify one run; its result is written when it passes
+/// all three.
+fn run_one(l: &Layout, a: &ReproduceArgs, cell: &str, seed: u64, domain: u16, stop: &AtomicBool, state: &Mutex<String>) -> Result<RunResult> {
+    let name = l.name(cell, seed);
+    let dir = l.run_dir(&name);
+    let net = NetArgs { domain_id: Some(domain), discovery: a.discovery.clone(), peer_timeout_ms: 10_000 };
+    let t0 = Instant::now();
+    let trained = csv_rows(&dir.join("returns.csv")) >= a.episodes as usize && (0..2).all(|i| dir.join(format!("checkpoints/agent{i}-last.ckpt")).exists());
+    if !trained {
+        *state.lock().unwrap() = "train".into();
+        let t = TrainArgs {
+            mock: None,
+            costs: Some(cost_case(cell).into()),
+            horizon: None,
+            operator: Some(operator_of(cell).into()),
+            seed,
+            episodes: Some(a.episodes),
+            config: None,
+            sets: a.sets.clone(),
+            agents: None,
+            name: Some(name.clone()),
+            net: net.clone(),
+            checkpoint_every: 10,
+            resume: dir.join(crate::manifest::FILE).exists() && csv_rows(&dir.join("returns.csv")) > 0,
+            no_record: false,
+            quiet: true,
+            runs_dir: l.root.join("runs"),
+            bags_dir: l.root.join("bags"),
+        };
+        let (_, ended) = train(&t, &l.root, stop)?;
+        match ended {
+            Ended::Finished => {}
+            Ended::Stopped => bail!("stopped"),
+            Ended::Failed(why) => bail!("training failed: {why}"),
+        }
+    }
+    let train_s = t0.elapsed().as_secs_f64();
+    // A resumed run: its episodes' wall times, if that is more.
+    let ep_s: f64 = std::fs::read_to_string(dir.join("returns.csv"))
+        .unwrap_or_default()
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.rsplit(',').next()?.parse::<f64>().ok())
+        .sum();
+    *state.lock().unwrap() = "eval".into();
+    let t1 = Instant::now();
+    let bag = l.root.join("bags").join(format!("{name}-eval.mcap"));
+    let e = EvalArgs {
+        name: name.clone(),
+        checkpoint: "last".into(),
+        episodes: a.eval_episodes,
+        bag: Some(bag.clone()),
+        no_record: false,
+        net,
+        runs_dir: l.root.join("runs"),
+        bags_dir: l.root.join("bags"),
+    };
+    let (_, _, ended) = eval(&e, &l.root, stop)?;
+    match ended {
+        Ended::Finished => {}
+        Ended::Stopped => bail!("stopped"),
+        Ended::Failed(why) => bail!("evaluation failed: {why}"),
+    }
+    let episodes = crate::episodes_from_bag(&qvec_bag::Bag::open(&bag)?)?;
+    let report = behaviour::report(&episodes, &behaviour::Thresholds::default(), Some(cell))?;
+    Ok(RunResult {
+        name,
+        seed,
+        train_episodes: a.episodes,
+        train_wall_s: (train_s.max(ep_s) * 10.0).round() / 10.0,
+        eval_wall_s: (t1.elapsed().as_secs_f64() * 10.0).round() / 10.0,
+        domain,
+        source: bag.strip_prefix(&l.root).unwrap_or(&bag).display().to_string(),
+        report,
+    })
+}
+
+fn fmt_dur(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    format!("{}h{:02}m{:02}s", s / 3600, s % 3600 / 60, s % 60)
+}
+
+/// Run the reproduction (or with --report-only just the report). Returns the number of failed
+/// runs.
+pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &str) -> Result<usize> {
+    let cells: Vec<String> = match &a.cells {
+        None => all_cells().into_iter().map(String::from).collect(),
+        Some(c) => c.split(',').map(|x| x.trim().to_string()).collect(),
+    };
+    for c in &cells {
+        behaviour::expected(c).map_err(|e| anyhow!("--cells: {e}"))?;
+    }
+    let seeds = parse_seeds(&a.seeds)?;
+    anyhow::ensure!(a.episodes >= 1 && a.eval_episodes >= 1, "--episodes and --eval-episodes must be at least 1");
+    anyhow::ensure!(a.tag.chars().all(|c| c.is_ascii_alphanumeric() || c == '.' || c == '_') && !a.tag.is_empty(), "--tag {:?}: use letters, digits, . _", a.tag);
+    let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+    anyhow::ensure!(a.domain_base as usize + jobs - 1 <= 232, "--domain-base {} + --jobs {jobs}: DDS domains end at 232", a.domain_base);
+    let out = if a.out.is_absolute() { a.out.clone() } else { root.join(&a.out) };
+    std::fs::create_dir_all(out.join("results/runs"))?;
+    let l = Layout { root: root.to_path_buf(), out: out.clone(), tag: a.tag.clone(), episodes: a.episodes };
+    let started = Instant::now();
+    if a.report_only {
+        write_report(&l, a, jobs, started, cmdline)?;
+        return Ok(0);
+    }
+    let mut queue = VecDeque::new();
+    let mut done_before = 0;
+    for c in &cells {
+        for &s in &seeds {
+            let name = l.name(c, s);
+            if a.redo {
+                let _ = std::fs::remove_dir_all(l.run_dir(&name));
+                let _ = std::fs::remove_file(l.result(c, s));
+                for f in [format!("{name}.mcap"), format!("{name}-eval.mcap")] {
+                    let _ = std::fs::remove_file(root.join("bags").join(f));
+                }
+            }
+            if l.result(c, s).exists() {
+                done_before += 1;
+            } else {
+                queue.push_back((c.clone(), s));
+            }
+        }
+    }
+    let total = cells.len() * seeds.len();
+    eprintln!(
+        "qvec reproduce: {total} runs ({done_before} done before), {} to go, {jobs} in parallel, {} episodes each; results in {}",
+        queue.len(),
+        a.episodes,
+        out.join("results.md").display()
+    );
+    let queue = Arc::new(Mutex::new(queue));
+    let finished = Arc::new(Mutex::new((0usize, Vec::<String>::new())));
+    let states: Vec<Arc<Mutex<String>>> = (0..jobs).map(|_| Arc::new(Mutex::new(String::new()))).collect();
+    let running: Vec<Arc<Mutex<Option<(String, u64)>>>> = (0..jobs).map(|_| Arc::new(Mutex::new(None))).collect();
+    std::thread::scope(|scope| {
+        for k in 0..jobs {
+            let (queue, finished, state, slot, l, stop) = (queue.clone(), finished.clone(), states[k].clone(), running[k].clone(), &l, stop);
+            scope.spawn(move || loop {
+                if stop.load(Ordering::Relaxed) {
+                    return;
+                }
+                let Some((cell, seed)) = queue.lock().unwrap().pop_front() else { return };
+                *slot.lock().unwrap() = Some((cell.clone(), seed));
+                let name = l.name(&cell, seed);
+                match run_one(l, a, &cell, seed, a.domain_base + k as u16, stop, &state) {
+                    Ok(r) => {
+                        let path = l.result(&cell, seed);
+                        let text = serde_json::to_string_pretty(&r).expect("serialises") + "\n";
+                        if let Err(e) = std::fs::write(&path, text) {
+                            eprintln!("qvec reproduce: cannot write {}: {e}", path.display());
+                        }
+                        eprintln!(
+                            "qvec reproduce: {name}: {} {} ({}; expected {}), pot {:.3} m, tilt {:.1} deg",
+                            r.report.label,
+                            r.report.share,
+                            if r.report.pass == Some(true) { "pass" } else { "fail" },
+                            r.report.expected.as_deref().unwrap_or("?"),
+                            r.report.final_pot_height_m,
+                            r.report.final_tilt_deg
+                        );
+                        finished.lock().unwrap().0 += 1;
+                    }
+                    Err(e) if stop.load(Ordering::Relaxed) => eprintln!("qvec reproduce: {name} stopped ({e:#}); it resumes on the next call"),
+                    Err(e) => {
+                        eprintln!("qvec reproduce: {name} failed: {e:#}");
+                        finished.lock().unwrap().1.push(name);
+                    }
+                }
+                *slot.lock().unwrap() = None;
+            });
+        }
+        // Progress: per slot, the run and its phase; overall ETA from the episodes done.
+        let t0 = Instant::now();
+        let mut last = String::new();
+        let mut last_print = Instant::now() - Duration::from_secs(60);
+        loop {
+            let busy: Vec<String> = running
+                .iter()
+                .zip(&states)
+                .filter_map(|(slot, st)| {
+                    let (c, s) = slot.lock().unwrap().clone()?;
+                    let phase = st.lock().unwrap().clone();
+                    let e = csv_rows(&l.run_dir(&l.name(&c, s)).join("returns.csv"));
+                    Some(if phase == "eval" { format!("{c} s{s} eval") } else { format!("{c} s{s} ep {e}/{}", a.episodes) })
+                })
+                .collect();
+            let (done, failed) = { let f = finished.lock().unwrap(); (f.0, f.1.len()) };
+            let left = queue.lock().unwrap().len() + busy.len();
+            if left == 0 && busy.is_empty() {
+                break;
+            }
+            let rate = (done as f64).max(0.5) / t0.elapsed().as_secs_f64().max(1.0);
+            let eta = if done > 0 { fmt_dur(left as f64 / rate) } else { "?".into() };
+            let line = format!("done {}/{total} (failed {failed}) | running: {} | ETA {eta}", done_before + done, if busy.is_empty() { "none".into() } else { busy.join(", ") });
+            if !a.quiet && (line != last && last_print.elapsed() >= Duration::from_secs(5) || last_print.elapsed() >= Duration::from_secs(60)) {
+                eprintln!("[{}] {line}", crate::manifest::utc_now());
+                last = line;
+                last_print = Instant::now();
+            }
+            std::thread::sleep(Duration::from_millis(500));
+        }
+    });
+    write_report(&l, a, jobs, started, cmdline)?;
+    let (done, failed) = { let f = finished.lock().unwrap(); (f.0, f.1.clone()) };
+    if stop.load(Ordering::Relaxed) {
+        eprintln!("qvec reproduce: interrupted; {}/{total} runs done. Run the same command again to resume.", done_before + done);
+        return Ok(failed.len());
+    }
+    let results = load_results(&l)?;
+    let passed = results.iter().filter(|r| r.report.pass == Some(true)).count();
+    eprintln!(
+        "qvec reproduce: {}/{total} runs done, {} failed{}; {passed} pass the expected behaviour; see {}",
+        done_before + done,
+        failed.len(),
+        if failed.is_empty() { String::new() } else { format!(" ({})", failed.join(" ")) },
+        out.join("results.md").display()
+    );
+    Ok(failed.len())
+}
+
+fn load_results(l: &Layout) -> Result<Vec<RunResult>> {
+    let mut v = Vec::new();
+    let suffix = format!("-e{}.json", l.episodes);
+    for e in std::fs::read_dir(l.out.join("results/runs"))?.flatten() {
+        let n = e.file_name().to_string_lossy().to_string();
+        if n.starts_with(&format!("{}-", l.tag)) && n.ends_with(&suffix) {
+            let text = std::fs::read_to_string(e.path())?;
+            v.push(serde_json::from_str::<RunResult>(&text).with_context(|| format!("{}: not a run result (from an older reproduction? rerun it)", e.path().display()))?);
+        }
+    }
+    v.sort_by(|a, b| (a.cell(), a.seed).cmp(&(b.cell(), b.seed)));
+    Ok(v)
+}
+
+/// OUT/results.md from the per-run results: the summary table, per-cell tables and return
+/// plots, the hyper-parameters, the scene, wall time and machine, the command.
+fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cmdline: &str) -> Result<()> {
+    let results = load_results(l)?;
+    let mut md = String::new();
+    let _ = writeln!(md, "# Reproduction of the paper's section IV (issue 6)\n");
+    let _ = writeln!(
+        md,
+        "Generated by `qvec reproduce` (`launch_scripts/reproduce.sh`) on {} from the per-run results in `{}`; do not edit by hand. \
+         Runs: `runs/{tag}-CELL-sSEED-e{e}`, evaluation bags `bags/{tag}-CELL-sSEED-e{e}-eval.mcap`. Training: {e} episodes per \
+         run; evaluation: {} greedy episode(s) per run, each from its own reset noise; a run's behaviour is the most frequent class \
+         of its episodes, shown with its share (\"4/5\"). Behaviour classes and thresholds: `qvec_scene::behaviour` (outcome-aware: \
+         an arm lifted when its joint-2 travel reached 0.1 rad *and* its handle rose 3 cm; \"both\" needs the pot 5 cm up at the \
+         end, never tilted past 15 deg, both grasps held; one then the other: the later arm's lift starts after the earlier one \
+         reached 80 % of its travel; an episode whose pot was thrown (> 3 cm in one step), fell, tipped past 60 deg or slipped out \
+         of a grasp is \"dropped\" and never passes). Success rule: `qvec_scene::behaviour::EXPECTED` (`qvec expect`). Bar: 5 of 6 \
+         seeds.\n",
+        crate::manifest::utc_now(),
+        l.out.join("results/runs").strip_prefix(&l.root).unwrap_or(&l.out).display(),
+        a.eval_episodes,
+        tag = l.tag,
+        e = l.episodes
+    );
+    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for cell in all_cells() {
+        let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
+        let costs = if cost_case(cell) == "case1" { "(-5,-5)" } else { "(0,-5)" };
+        let exp = behaviour::expected(cell)?.0;
+        if rs.is_empty() {
+            let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - |", operator_of(cell));
+            continue;
+        }
+        let n = rs.len() as f64;
+        let mean = |f: &dyn Fn(&RunResult) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / n;
+        let observed: Vec<String> =
+            rs.iter().map(|r| format!("s{}: {} {} {}", r.seed, r.report.label, r.report.share, if r.report.pass == Some(true) { "✓" } else { "✗" })).collect();
+        let _ = writeln!(
+            md,
+            "| {cell} | {costs} | {} | {exp} | {} | {}/{} | {} | {:.3} | {:.1} | {:.0} | {:.0} |",
+            operator_of(cell),
+            observed.join(", "),
+            rs.iter().filter(|r| r.report.pass == Some(true)).count(),
+            rs.len(),
+            rs.iter().map(|r| r.report.dropped_episodes).sum::<usize>(),
+            mean(&|r| r.report.final_pot_height_m),
+            mean(&|r| r.report.final_tilt_deg),
+            mean(&|r| r.report.returns[0]),
+            mean(&|r| r.report.returns[1])
+        );
+    }
+    md.push('\n');
+    for cell in all_cells() {
+        let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
+        if rs.is_empty() {
+            continue;
+        }
+        let _ = writeln!(md, "## {cell}\n\nExpected: {}.\n", behaviour::expected(cell)?.0);
+        let _ = writeln!(md, "| seed | behaviour | share | episodes | pass | dropped | final pot height (m) | final tilt (deg) | max tilt (deg) | return left | return right | max joint-2 travel (rad) | lift start step (left, right) | train wall | eval wall |");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        for r in &rs {
+            let p = &r.report;
+            let dropped = if p.dropped.is_empty() {
+                "0".to_string()
+            } else {
+                format!("{}: {}", p.dropped.len(), p.dropped.iter().map(|d| format!("ep {} {}", d.episode, d.why)).collect::<Vec<_>>().join("; "))
+            };
+            let step = |s: Option<usize>| s.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {dropped} | {:.3} | {:.1} | {:.1} | {:.0} | {:.0} | {:.3}, {:.3} | {}, {} | {:.0} s | {:.0} s |",
+                r.seed,
+                p.label,
+                p.share,
+                p.per_episode.join(" "),
+                if p.pass == Some(true) { "yes" } else { "no" },
+                p.final_pot_height_m,
+                p.final_tilt_deg,
+                p.max_tilt_deg,
+                p.returns[0],
+                p.returns[1],
+                p.max_j2_travel[0],
+                p.max_j2_travel[1],
+                step(p.lift_start_step[0]),
+                step(p.lift_start_step[1]),
+                r.train_wall_s,
+                r.eval_wall_s
+            );
+        }
+        md.push('\n');
+        let runs: Vec<PathBuf> = rs.iter().map(|r| l.run_dir(&r.name)).filter(|d| d.join("returns.csv").exists()).collect();
+        let png = l.out.join("results").join(format!("{}-{cell}-e{}.png", l.tag, l.episodes));
+        let smooth = if l.episodes < 10 { 1 } else { 10 };
+        let plotted = if runs.is_empty() {
+            Err(anyhow!("no runs/ folders of these runs on this machine"))
+        } else {
+            let args = crate::plot::PlotArgs {
+                inputs: runs.iter().map(|d| d.join("returns.csv")).collect(),
+                out: png.with_extension(""),
+                title: Some(format!("{cell}: training returns, {} seed(s), mean and band", runs.len())),
+                smooth,
+                size: "900,520".into(),
+            };
+            crate::plot::plot(&args)
+        };
+        match plotted {
+            Ok(_) => {
+                let _ = writeln!(md, "![training returns {cell}]({})\n", png.strip_prefix(&l.out).unwrap_or(&png).display());
+                let _ = writeln!(md, "Training returns per episode over the seeds (moving average of {smooth}): left arm orange, right arm green, total blue.\n");
+            }
+            Err(e) => {
+                let _ = writeln!(md, "Plot not drawn: {e:#}\n");
+            }
+        }
+    }
+    if let Some(first) = results.first() {
+        let _ = writeln!(md, "## Hyper-parameters\n");
+        let _ = writeln!(
+            md,
+            "Agents (the effective `qvec_core::Config` of the runs, from the run manifest; `seed` and `operator` are per run){}:\n",
+            if a.sets.is_empty() { String::new() } else { format!("; overrides: `{}`", a.sets.join(" ")) }
+        );
+        let manifest = crate::manifest::RunManifest::read(&l.run_dir(&first.name).join(crate::manifest::FILE))
+            .or_else(|_| {
+                let bag = qvec_bag::Bag::open(&l.root.join(&first.source))?;
+                crate::manifest::RunManifest::of_bag(&bag)?.ok_or_else(|| anyhow!("no manifest"))
+            })
+            .ok();
+        md.push_str("```toml\n");
+        match &manifest {
+            Some(m) => {
+                for line in m.config.to_toml_string().lines().filter(|l| !l.starts_with("seed =") && !l.starts_with("operator =")) {
+                    let _ = writeln!(md, "{line}");
+                }
+            }
+            None => md.push_str("# (neither the run folder nor the evaluation bag of the first run is on this machine)\n"),
+        }
+        md.push_str("```\n\n");
+        let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`):\n");
+        let _ = writeln!(md, "```toml\n{}```\n", toml::to_string(&qvec_scene::SceneConfig::preset("case1")?)?);
+        let wall: f64 = results.iter().map(|r| r.train_wall_s + r.eval_wall_s).sum();
+        let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())).unwrap_or_default();
+        let load = std::fs::read_to_string("/proc/loadavg").map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default();
+        let _ = writeln!(md, "## Wall time and machine\n");
+        let _ = writeln!(md, "- sum of the runs' train + eval wall times: {} ({} runs)", fmt_dur(wall), results.len());
+        let _ = writeln!(md, "- this invocation: {} with --jobs {jobs}", fmt_dur(started.elapsed().as_secs_f64()));
+        let _ = writeln!(md, "- machine: {} cores ({cpu}), load average at the end {load}", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+        let _ = writeln!(md, "- {}", crate::manifest::Versions::current(&l.root).git_commit);
+        let _ = writeln!(md, "\n## Command\n\n```sh\n{cmdline}\n```");
+    }
+    let path = l.out.join("results.md");
+    std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
+    eprintln!("qvec reproduce: wrote {}", path.display());
+    Ok(())
+}
