@@ -9,7 +9,7 @@
 use qvec_core::dqn::Config;
 use qvec_core::games::MatrixGame;
 use qvec_core::runner::Runner;
-use qvec_system_tests::{bin, domain, read_joints, tail, Proc, Run, TEST_CONFIG};
+use qvec_system_tests::{bin, domain, read_joints, spawn, tail, Run, TEST_CONFIG};
 use std::time::{Duration, Instant};
 
 /// Bounds a hang, not a speed.
@@ -178,11 +178,12 @@ fn malformed_peer_is_rejected_counted_and_the_run_goes_on() {
     let mut run = Run::new(dom, "rogue");
     let config = run.write_config(TEST_CONFIG);
     let rogue_log = run.path("rogue.log");
-    let _rogue = Proc::spawn(
+    let _rogue = spawn(
         "rogue",
         std::path::Path::new(env!("CARGO_BIN_EXE_rogue_peer")),
         &["--domain-id".into(), dom.to_string(), "--run-id".into(), "rogue".into()],
         &rogue_log,
+        &[],
     );
     let _ = bin("agent");
     run.start_sim("table1", EPISODES, 10_000, &[]);

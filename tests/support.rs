@@ -6,7 +6,8 @@
 //! returns their path in the target folder.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+pub use qvec_tools::launch::{NodeProc, NodeSpec, SpawnOptions, DDS_ENV};
+use std::process::Command;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
@@ -64,76 +65,20 @@ pub fn domain(offset: u16) -> u16 {
     base + offset
 }
 
-/// A child process, SIGKILLed when dropped if still running. Output goes to `log`.
-pub struct Proc {
-    pub name: String,
-    pub child: Child,
-    pub log: PathBuf,
-    status: Option<ExitStatus>,
-}
+/// A child process, SIGKILLed when dropped if still running, output in its log: the
+/// launcher's own [`qvec_tools::launch::NodeProc`], so the tests start nodes as `qvec train`
+/// does, with the ROS 2 discovery variables cleared (every test runs with the nodes' defaults).
+pub type Proc = NodeProc;
 
-impl Proc {
-    pub fn spawn(name: &str, program: &Path, args: &[String], log: &Path) -> Proc {
-        let out = std::fs::File::create(log).expect("log file");
-        let err = out.try_clone().expect("log file");
-        let child = Command::new(program)
-            .args(args)
-            .env_remove("ROS_DOMAIN_ID")
-            // Every test runs with the nodes' default discovery (LOCALHOST: all on loopback).
-            .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
-            .env_remove("ROS_LOCALHOST_ONLY")
-            .env_remove("ROS_STATIC_PEERS")
-            .env("RUST_LOG", std::env::var("QVEC_TEST_LOG").unwrap_or_else(|_| "info,rustdds=warn,ros2_client=warn".into()))
-            .stdin(Stdio::null())
-            .stdout(out)
-            .stderr(err)
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
-        Proc { name: name.to_string(), child, log: log.to_path_buf(), status: None }
-    }
-
-    pub fn pid(&self) -> i32 {
-        self.child.id() as i32
-    }
-
-    /// Exit status, waiting at most `timeout`.
-    pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
-        if self.status.is_some() {
-            return self.status;
-        }
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                self.status = Some(s);
-                return self.status;
-            }
-            if Instant::now() >= deadline {
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-
-    pub fn signal(&self, sig: i32) {
-        unsafe {
-            libc::kill(self.pid(), sig);
-        }
-    }
-
-    pub fn output(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if self.status.is_none() {
-            if let Ok(None) = self.child.try_wait() {
-                let _ = self.child.kill();
-            }
-            let _ = self.child.wait();
-        }
-    }
+/// Start `program` (a path, or a node binary's name) as `name` with its output in `log`.
+pub fn spawn(name: &str, program: &Path, args: &[String], log: &Path, wrapper: &[String]) -> Proc {
+    let spec = NodeSpec { name: name.into(), program: program.display().to_string(), args: args.to_vec() };
+    let opts = SpawnOptions {
+        wrapper: wrapper.to_vec(),
+        env_remove: DDS_ENV.iter().map(|s| s.to_string()).collect(),
+        env: vec![("RUST_LOG".into(), std::env::var("QVEC_TEST_LOG").unwrap_or_else(|_| "info,rustdds=warn,ros2_client=warn".into()))],
+    };
+    NodeProc::spawn(&spec, log, &opts).unwrap_or_else(|e| panic!("cannot start {name}: {e:#}"))
 }
 
 /// One run of mock_sim + n agents in a temporary folder.
@@ -200,15 +145,7 @@ impl Run {
 
     pub fn start(&mut self, name: &str, program: &str, args: Vec<String>) -> usize {
         let log = self.path(&format!("{}{name}.log", self.log_prefix));
-        let p = match self.wrapper.split_first() {
-            None => Proc::spawn(name, &bin(program), &args, &log),
-            Some((w, rest)) => {
-                let mut all: Vec<String> = rest.to_vec();
-                all.push(bin(program).display().to_string());
-                all.extend(args);
-                Proc::spawn(name, Path::new(w), &all, &log)
-            }
-        };
+        let p = spawn(name, &bin(program), &args, &log, &self.wrapper);
         self.procs.push(p);
         self.procs.len() - 1
     }

@@ -13,7 +13,7 @@ use qvec_core::dqn::Config;
 use qvec_core::games::MatrixGame;
 use qvec_core::runner::Runner;
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use qvec_tools::launch::{NodeProc, NodeSpec, SpawnOptions};
 use std::time::Instant;
 
 #[derive(Parser)]
@@ -74,7 +74,7 @@ fn stats(name: &str, mut v: Vec<u64>) {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let root = qvec_tools::launch::repo_root();
     let config = args.config.clone().unwrap_or_else(|| root.join("nodes/config/mock.toml"));
     let cfg = Config::from_toml_str(&std::fs::read_to_string(&config)?)?;
     let bin_dir = std::env::current_exe()?.parent().expect("bin dir").to_path_buf();
@@ -125,9 +125,11 @@ fn main() -> anyhow::Result<()> {
     ]);
     common(&mut sim_args);
     let _ = std::fs::remove_file(out.join("joints.csv"));
+    // Started as every run's nodes are (qvec_tools::launch).
+    let opts = SpawnOptions::default();
     let mut children = Vec::new();
-    let log = |n: &str| std::fs::File::create(out.join(format!("{n}.log"))).map(Stdio::from);
-    children.push(("sim", Command::new(bin_dir.join(&args.sim_bin)).args(&sim_args).stdout(log("sim")?).stderr(log("sim.err")?).spawn()?));
+    let spec = |name: &str, program: &str, args: Vec<String>| NodeSpec { name: name.into(), program: bin_dir.join(program).display().to_string(), args };
+    children.push(NodeProc::spawn(&spec("sim", &args.sim_bin, sim_args.clone()), &out.join("sim.log"), &opts)?);
     for i in 0..2 {
         let lat = out.join(format!("latency{i}.csv"));
         let _ = std::fs::remove_file(&lat);
@@ -140,11 +142,11 @@ fn main() -> anyhow::Result<()> {
             lat.display().to_string(),
         ];
         common(&mut a);
-        children.push(("agent", Command::new(bin_dir.join("agent")).args(&a).stdout(log(&format!("agent{i}"))?).stderr(log(&format!("agent{i}.err"))?).spawn()?));
+        children.push(NodeProc::spawn(&spec(&format!("agent{i}"), "agent", a), &out.join(format!("agent{i}.log")), &opts)?);
     }
-    for (n, c) in &mut children {
-        let st = c.wait()?;
-        anyhow::ensure!(st.success(), "{n} failed ({st}); logs in {}", out.display());
+    for c in &mut children {
+        let st = c.wait_timeout(std::time::Duration::from_secs(24 * 3600)).expect("the node ends");
+        anyhow::ensure!(st.success(), "{} failed ({st}); logs in {}", c.name, out.display());
     }
     let summary = std::fs::read_to_string(out.join("sim.log"))?;
     let line = summary.lines().find(|l| l.starts_with("summary:")).ok_or_else(|| anyhow::anyhow!("no summary from mock_sim"))?;
