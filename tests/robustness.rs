@@ -201,3 +201,27 @@ fn malformed_peer_is_rejected_counted_and_the_run_goes_on() {
         assert!(w == weights[i], "agent {i}'s weights differ from the in-process runner's");
     }
 }
+
+#[test]
+fn end_of_run_is_clean_every_time() {
+    // The end of a run races two topics (the last state, the sim's STOP) and the peers'
+    // statuses: 20 short recorded runs back to back must each end with every node exiting 0
+    // and a complete bag (the reproduction once needed a retry for this).
+    for k in 0..20u16 {
+        let mut run = Run::new(domain(23), &format!("end{k}"));
+        let cfg = run.write_config(TEST_CONFIG);
+        let bag = run.path("run.mcap");
+        let a = vec!["--domain-id".to_string(), run.domain.to_string(), "--run-id".into(), run.run_id.clone(), "--output".into(), bag.display().to_string()];
+        run.start("recorder", "recorder", a);
+        run.start_sim("table1", 3, 10_000, &["--wait-for-recorder"]);
+        for i in 0..2 {
+            run.start_agent(i, &cfg, 10_000, &[]);
+        }
+        run.expect_success(HANG);
+        for p in &run.procs {
+            assert!(!p.output().lines().any(|l| l.starts_with("error:")), "run {k}: {} printed an error:\n{}", p.name, tail(&p.output(), 10));
+        }
+        let b = qvec_bag::Bag::open(&bag).unwrap_or_else(|e| panic!("run {k}: {e}"));
+        assert_eq!(qvec_bag::summary::episodes(&b).unwrap().len(), 3, "run {k}: the bag lacks episodes");
+    }
+}

@@ -103,3 +103,20 @@ pub fn check_joint_action(spec: &EnvSpec, joint: &[usize]) -> Result<(), EnvErro
     }
     Ok(())
 }
+
+/// Parses a cost vector given on the command line as "c1,c2".
+pub fn parse_costs(s: &str) -> Result<[f64; 2], EnvError> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .map_err(|e| EnvError::new(format!("--costs {s:?}: {x:?} is not a number ({e})")))
+        })
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [a, b] if a.is_finite() && b.is_finite() => Ok([*a, *b]),
+        [_, _] => Err(EnvError::new(format!("--costs {s:?}: expected two finite numbers"))),
+        _ => Err(EnvError::new(format!("--costs {s:?} has {} values; expected two, \"c1,c2\"", v.len()))),
+    }
+}

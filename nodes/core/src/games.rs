@@ -106,8 +106,7 @@ impl StageGame {
         let base = TableParams::default();
         Ok(match name {
             "table1" => Self::table(name, &base),
-            "table2" => Self::table(name, &TableParams { costs: [0.0, -5.0], ..base }),
-            "table3" => Self::table(name, &TableParams { costs: [0.0, -5.0], delta: 5.0, ..base }),
+            "table2" | "table3" => Self::preset_with_costs(name, [0.0, -5.0])?,
             // Cooperate = 0, defect = 1; T=5 > R=3 > P=1 > S=0.
             "pd" => Self::from_rows(name, &[2, 2], &[[3.0, 3.0], [0.0, 5.0], [5.0, 0.0], [1.0, 1.0]])?,
             "pennies" => Self::from_rows(name, &[2, 2], &[[1.0, -1.0], [-1.0, 1.0], [-1.0, 1.0], [1.0, -1.0]])?,
@@ -117,6 +116,18 @@ impl StageGame {
                 )))
             }
         })
+    }
+
+    /// A preset with other elevation costs: only the paper's tables have them.
+    pub fn preset_with_costs(name: &str, costs: [f32; 2]) -> Result<Self, EnvError> {
+        let base = TableParams::default();
+        let params = match name {
+            "table1" => base,
+            "table2" => TableParams { costs: [0.0, -5.0], ..base },
+            "table3" => TableParams { costs: [0.0, -5.0], delta: 5.0, ..base },
+            other => return Err(EnvError(format!("costs apply to table1, table2, table3, not {other:?}"))),
+        };
+        Ok(Self::table(name, &TableParams { costs, ..params }))
     }
 
     /// A game from rows of payoffs, one row (one entry per agent) per joint action.

@@ -2,7 +2,7 @@
 //! (the paper's Tables I-III or a TOML game file) instead of MuJoCo. Same topics and protocol
 //! as the MuJoCo bridge.
 use clap::Parser;
-use qvec_core::games::{MatrixGame, StageGame, TableParams};
+use qvec_core::games::{MatrixGame, StageGame};
 use qvec_nodes::sim::{exit_with, SimArgs};
 
 #[derive(Parser, Debug)]
@@ -36,19 +36,8 @@ fn build(args: &Args) -> anyhow::Result<MatrixGame> {
     let horizon = args.horizon.unwrap_or(qvec_core::games::DEFAULT_HORIZON);
     let stage = match &args.costs {
         Some(c) => {
-            let v: Vec<f32> = c
-                .split(',')
-                .map(|x| x.trim().parse::<f32>())
-                .collect::<Result<_, _>>()
-                .map_err(|_| anyhow::anyhow!("--costs {c:?}: expected two numbers, e.g. -5,-5"))?;
-            anyhow::ensure!(v.len() == 2, "--costs {c:?}: expected two numbers, e.g. -5,-5");
-            let base = match args.game.as_str() {
-                "table1" => TableParams::default(),
-                "table2" => TableParams { costs: [0.0, -5.0], ..TableParams::default() },
-                "table3" => TableParams { costs: [0.0, -5.0], delta: 5.0, ..TableParams::default() },
-                other => anyhow::bail!("--costs applies to table1, table2, table3, not {other:?}"),
-            };
-            StageGame::table(&args.game, &TableParams { costs: [v[0], v[1]], ..base })
+            let [a, b] = qvec_core::env::parse_costs(c)?;
+            StageGame::preset_with_costs(&args.game, [a as f32, b as f32])?
         }
         None => StageGame::preset(&args.game)?,
     };

@@ -81,9 +81,7 @@ pub fn scene_of(bag: &Bag, preset: Option<&str>, costs: Option<&str>, seed: Opti
         if qvec_scene::PRESETS.contains(&c) {
             cfg = cfg.with_costs(SceneConfig::preset(c).map_err(|e| anyhow!("{e}"))?.costs);
         } else {
-            let v: Vec<f64> = c.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| anyhow!("costs {c:?}: expected \"c1,c2\""))?;
-            anyhow::ensure!(v.len() == 2, "costs {c:?}: expected two numbers");
-            cfg = cfg.with_costs([v[0], v[1]]);
+            cfg = cfg.with_costs(qvec_core::env::parse_costs(c)?);
         }
     }
     let seed = match seed {

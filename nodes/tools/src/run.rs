@@ -125,13 +125,7 @@ pub enum Ended {
 /// A matrix game by preset name or file, with the launcher's cost and horizon overrides.
 fn mock_sim(game: &str, costs: Option<&str>, horizon: Option<u64>) -> Result<(Sim, usize)> {
     let is_file = game.ends_with(".toml") || game.contains('/');
-    let costs = costs
-        .map(|c| -> Result<[f32; 2]> {
-            let v: Vec<f32> = c.split(',').map(|x| x.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| anyhow!("--costs {c:?}: expected two numbers, e.g. -5,-5"))?;
-            anyhow::ensure!(v.len() == 2 && v.iter().all(|x| x.is_finite()), "--costs {c:?}: expected two finite numbers, e.g. -5,-5");
-            Ok([v[0], v[1]])
-        })
-        .transpose()?;
+    let costs = costs.map(|c| qvec_core::env::parse_costs(c).map(|[a, b]| [a as f32, b as f32])).transpose()?;
     if is_file {
         let p = Path::new(game);
         let text = std::fs::read_to_string(p).map_err(|e| anyhow!("--mock {game}: cannot read the game file: {e}"))?;
@@ -140,10 +134,11 @@ fn mock_sim(game: &str, costs: Option<&str>, horizon: Option<u64>) -> Result<(Si
         let label = p.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "game".into());
         Ok((Sim::Mock { game: label, game_file: Some(text), costs: None, horizon }, g.spec().n_agents()))
     } else {
-        let stage = StageGame::preset(game).map_err(|e| anyhow!("--mock {game}: {e}"))?;
-        if costs.is_some() {
-            anyhow::ensure!(["table1", "table2", "table3"].contains(&game), "--costs applies to table1, table2, table3, not {game:?}");
+        let stage = match costs {
+            Some(c) => StageGame::preset_with_costs(game, c),
+            None => StageGame::preset(game),
         }
+        .map_err(|e| anyhow!("--mock {game}: {e}"))?;
         Ok((Sim::Mock { game: game.into(), game_file: None, costs, horizon }, stage.space.n_agents()))
     }
 }
