@@ -11,7 +11,7 @@
 //! A repeated SimState (the sim resends when a step stalls) is answered with the same messages;
 //! an older one is ignored and counted.
 
-use crate::protocol::{validate_sim, QKey, QStore, Shape};
+use crate::inbox::{validate_sim, QKey, QStore, Shape};
 use crate::session::{RunArgs, Session, WaitError};
 use crate::{digest_hex, Incoming, Topic};
 use qvec_core::dqn::{Agent, Config};
@@ -97,13 +97,13 @@ struct AgentNode {
     s: Session,
 }
 
-pub enum Outcome {
+pub enum AgentExit {
     Finished,
     Interrupted,
 }
 
 /// Run an agent node to the end of the run. Errors carry the reason (also published).
-pub fn run(args: AgentArgs) -> anyhow::Result<Outcome> {
+pub fn run(args: AgentArgs) -> anyhow::Result<AgentExit> {
     let cfg = args.load_config()?;
     let name = format!("agent_{}", args.agent_id);
     let mut s = Session::new(args.run.clone(), "agent", args.agent_id as i32, &name)?;
@@ -431,7 +431,7 @@ impl AgentNode {
         }
         let store = self.store.as_mut().expect("started");
         let filed = store.file(msg);
-        debug_assert_eq!(filed, crate::protocol::Filed::Stored);
+        debug_assert_eq!(filed, crate::inbox::Filed::Stored);
         Ok(())
     }
 
@@ -537,7 +537,7 @@ impl AgentNode {
     }
 
     /// Save what there is to save and say goodbye, whatever the outcome.
-    fn finish(mut self, result: &Result<(), WaitError>) -> anyhow::Result<Outcome> {
+    fn finish(mut self, result: &Result<(), WaitError>) -> anyhow::Result<AgentExit> {
         let agent = self.step.as_ref().map(|s| s.agent());
         if let (Some(agent), false) = (agent, self.args.eval) {
             if let Some(dir) = &self.args.checkpoint_dir {
@@ -553,8 +553,8 @@ impl AgentNode {
             }
         }
         let (state, reason, out) = match result {
-            Ok(()) => (NodeStatus::STATE_STOPPED, "finished".to_string(), Ok(Outcome::Finished)),
-            Err(WaitError::Interrupted) => (NodeStatus::STATE_STOPPED, "interrupted by signal".to_string(), Ok(Outcome::Interrupted)),
+            Ok(()) => (NodeStatus::STATE_STOPPED, "finished".to_string(), Ok(AgentExit::Finished)),
+            Err(WaitError::Interrupted) => (NodeStatus::STATE_STOPPED, "interrupted by signal".to_string(), Ok(AgentExit::Interrupted)),
             Err(e) => (NodeStatus::STATE_ERROR, e.to_string(), Err(anyhow::anyhow!("agent {}: {e}", self.id()))),
         };
         if let Some(a) = agent {

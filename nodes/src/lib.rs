@@ -3,7 +3,7 @@
 //! - [`dds`]: domain, namespace, topic names and QoS (defined once), the node and its inbox.
 //! - [`discovery`]: the discovery range by ROS 2's rules (loopback by default) and the one place
 //!   every DDS participant is built.
-//! - [`protocol`]: message validation, counters, the Q-value store and its ordering.
+//! - [`inbox`]: message validation, counts of ignored messages, the Q-value store and its ordering.
 //! - [`session`]: a node of a run: status/heartbeats, peers, shutdown on SIGINT/SIGTERM, and the
 //!   "gather every agent's Q-values for (run, episode, step, round)" wait with its timeout.
 //! - [`agent`], [`sim`]: the two sides of the lock-step protocol (see `docs/` and each module).
@@ -14,7 +14,7 @@ pub mod agent;
 pub mod config_args;
 pub mod dds;
 pub mod discovery;
-pub mod protocol;
+pub mod inbox;
 pub mod recorder;
 pub mod replay;
 pub mod session;

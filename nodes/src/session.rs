@@ -2,7 +2,7 @@
 //! peers, the counters of ignored messages, and clean shutdown on SIGINT/SIGTERM.
 
 use crate::dds::{DdsNode, Topic, DEFAULT_NAMESPACE};
-use crate::protocol::{Counters, Filed, QKey, QStore};
+use crate::inbox::{IgnoredCounts, Filed, QKey, QStore};
 use crate::Incoming;
 use qvec_msgs::{Header, NodeStatus, QValues};
 use ros2_client::Publisher;
@@ -78,7 +78,7 @@ pub struct Session {
     pub status_pub: Publisher<NodeStatus>,
     /// Template of the node's status: progress fields are kept up to date by the caller.
     pub status: NodeStatus,
-    pub counters: Counters,
+    pub counters: IgnoredCounts,
     pub peers: BTreeMap<(String, i32), PeerInfo>,
     pub shutdown: Arc<AtomicBool>,
     /// Messages received while waiting for something else, in arrival order.
@@ -115,7 +115,7 @@ impl Session {
             agent_id,
             status_pub,
             status,
-            counters: Counters::default(),
+            counters: IgnoredCounts::default(),
             peers: BTreeMap::new(),
             shutdown,
             deferred: VecDeque::new(),

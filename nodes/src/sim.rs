@@ -9,7 +9,7 @@
 //! 4. After the last episode: STOP "finished" until every agent reports STOPPED.
 //! Any failure: STOP with the reason, so that the agents stop too.
 
-use crate::protocol::{validate_action, Shape};
+use crate::inbox::{validate_action, Shape};
 use crate::session::{RunArgs, Session, WaitError};
 use crate::{Incoming, Topic};
 use qvec_core::env::{EnvSpec, Environment};

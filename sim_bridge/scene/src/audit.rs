@@ -15,7 +15,7 @@
 //! lifts, then the other (either order, switch step drawn per seed), and alternation (the lifting
 //! arm changes every k steps, k drawn per seed).
 //!
-//! Targets (issue 17), checked by [`Report::violations`]: no control step moves the pot more than
+//! Targets (issue 17), checked by [`AuditReport::violations`]: no control step moves the pot more than
 //! [`MAX_STEP_DISPLACEMENT`]; the pot never leaves the table; grasps held in every episode of the
 //! stay policy and in at least [`MIN_HELD_SHARE`] of the others.
 
@@ -180,7 +180,7 @@ impl PolicyAudit {
 
 /// The whole audit.
 #[derive(Clone, Debug)]
-pub struct Report {
+pub struct AuditReport {
     pub costs: [f64; 2],
     pub seeds: u64,
     pub policies: Vec<PolicyAudit>,
@@ -260,7 +260,7 @@ pub fn audit(
     policies: &[Policy],
     threads: usize,
     progress: &(dyn Fn(u64, u64) + Sync),
-) -> Result<Report, EnvError> {
+) -> Result<AuditReport, EnvError> {
     if seeds == 0 {
         return Err(EnvError::new("physics audit needs at least one seed"));
     }
@@ -294,10 +294,10 @@ pub fn audit(
         episodes.sort_by_key(|e| e.seed);
         out.push(PolicyAudit { policy: *policy, episodes });
     }
-    Ok(Report { costs: cfg.costs, seeds, policies: out, wall_s: t0.elapsed().as_secs_f64(), threads })
+    Ok(AuditReport { costs: cfg.costs, seeds, policies: out, wall_s: t0.elapsed().as_secs_f64(), threads })
 }
 
-impl Report {
+impl AuditReport {
     /// Every broken target, in words (empty: the scene passes).
     pub fn violations(&self) -> Vec<String> {
         let mut v = Vec::new();

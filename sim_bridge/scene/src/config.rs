@@ -97,8 +97,11 @@ pub struct ControllerGains {
     /// ki = ki_ratio * kp, kd = kd_ratio * kp (robosuite: 0.005, 0.001).
     pub ki_ratio: f64,
     pub kd_ratio: f64,
-    /// UR5e joint torque ratings, N m.
-    pub torque_limit: [f64; 6],
+    /// The torque limits are the arm motors' `ctrlrange` in the MJCF (UR5e ratings, N m), the
+    /// one source. Run records written before that carry them here; they are accepted only when
+    /// they equal the MJCF's.
+    #[serde(skip_serializing)]
+    pub torque_limit: Option<[f64; 6]>,
 }
 
 impl Default for ControllerGains {
@@ -107,7 +110,7 @@ impl Default for ControllerGains {
             kp: [450.0, 450.0, 450.0, 84.0, 84.0, 84.0],
             ki_ratio: 0.005,
             kd_ratio: 0.001,
-            torque_limit: [150.0, 150.0, 150.0, 28.0, 28.0, 28.0],
+            torque_limit: None,
         }
     }
 }
@@ -240,12 +243,9 @@ impl SceneConfig {
                 return Err(EnvError::new(format!("scene config {name} = {v}; expected a finite number")));
             }
         }
-        for (j, (&kp, &lim)) in g.kp.iter().zip(&g.torque_limit).enumerate() {
-            if !(kp.is_finite() && kp >= 0.0 && lim.is_finite() && lim > 0.0) {
-                return Err(EnvError::new(format!(
-                    "scene config gains for joint {} (kp {kp}, torque_limit {lim}); expected kp >= 0 and a positive limit",
-                    j + 1
-                )));
+        for (j, &kp) in g.kp.iter().enumerate() {
+            if !(kp.is_finite() && kp >= 0.0) {
+                return Err(EnvError::new(format!("scene config gains.kp for joint {} = {kp}; expected kp >= 0", j + 1)));
             }
         }
         let positive = [

@@ -54,6 +54,8 @@ struct ArmIndex {
     qpos: [usize; 6],
     dof: [usize; 6],
     motor: [usize; 6],
+    /// |torque| limit per joint, N m: the motor's `ctrlrange` in the MJCF.
+    torque_limit: [f64; 6],
     fingers: [usize; 2],
     finger_qpos: [usize; 2],
     grip_site: usize,
@@ -133,6 +135,7 @@ impl TwoArmLift {
                 qpos: [0; 6],
                 dof: [0; 6],
                 motor: [0; 6],
+                torque_limit: [0.0; 6],
                 fingers: [0; 2],
                 finger_qpos: [0; 2],
                 grip_site: id(&model, MjtObjBase::mjOBJ_SITE, &format!("{arm}_grip"))?,
@@ -148,6 +151,14 @@ impl TwoArmLift {
                 ix.qpos[j] = model.jnt_qposadr()[jid] as usize;
                 ix.dof[j] = model.jnt_dofadr()[jid] as usize;
                 ix.motor[j] = id(&model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{joint}"))?;
+                let [lo, hi] = model.actuator_ctrlrange()[ix.motor[j]];
+                if !(model.actuator_ctrllimited()[ix.motor[j]] && hi > 0.0 && lo == -hi) {
+                    return Err(EnvError::new(format!(
+                        "scene {}: motor {arm}_{joint} has ctrlrange [{lo}, {hi}]; expected a limited, symmetric range (the torque limit)",
+                        path.display()
+                    )));
+                }
+                ix.torque_limit[j] = hi;
             }
             for (f, finger) in ["finger_a", "finger_b"].iter().enumerate() {
                 ix.fingers[f] = id(&model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{finger}"))?;
@@ -155,6 +166,15 @@ impl TwoArmLift {
                 ix.finger_qpos[f] = model.jnt_qposadr()[jid] as usize;
             }
             arms.push(ix);
+        }
+        if let Some(old) = cfg.gains.torque_limit {
+            if arms.iter().any(|ix| ix.torque_limit != old) {
+                return Err(EnvError::new(format!(
+                    "scene config gains.torque_limit = {old:?} differs from the motors' ctrlrange in {} ({:?}); the MJCF is the one source of the limits: remove the key",
+                    path.display(),
+                    arms[0].torque_limit
+                )));
+            }
         }
         let pot_body = id(&model, MjtObjBase::mjOBJ_BODY, "pot")?;
         let grasp_key = id(&model, MjtObjBase::mjOBJ_KEY, GRASP_KEY)?;
@@ -281,7 +301,7 @@ impl TwoArmLift {
                     + g.ki_ratio * kp * ctl.summed[j]
                     + g.kd_ratio * kp * derr
                     + self.data.qfrc_bias()[arm.dof[j]];
-                let lim = g.torque_limit[j];
+                let lim = arm.torque_limit[j];
                 torque[j] = raw.clamp(-lim, lim);
                 clipped |= torque[j] != raw;
             }

@@ -30,7 +30,7 @@ pub struct CellResult {
 }
 
 #[derive(Clone, Debug)]
-pub struct StageGame {
+pub struct ProbedGame {
     pub costs: [f64; 2],
     /// Row-major, left arm most significant: (0,0), (0,L), (L,0), (L,L).
     pub cells: Vec<CellResult>,
@@ -93,12 +93,12 @@ pub fn run_cell_after(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64, left_lead
     Ok(acc)
 }
 
-pub fn stage_game(cfg: &SceneConfig, seeds: u64) -> Result<StageGame, EnvError> {
+pub fn stage_game(cfg: &SceneConfig, seeds: u64) -> Result<ProbedGame, EnvError> {
     stage_game_after(cfg, seeds, 0)
 }
 
 /// The stage game from the state after `left_lead` left-only lifting steps (Table III).
-pub fn stage_game_after(cfg: &SceneConfig, seeds: u64, left_lead: u64) -> Result<StageGame, EnvError> {
+pub fn stage_game_after(cfg: &SceneConfig, seeds: u64, left_lead: u64) -> Result<ProbedGame, EnvError> {
     if seeds == 0 {
         return Err(EnvError::new("probe needs at least one seed"));
     }
@@ -106,7 +106,7 @@ pub fn stage_game_after(cfg: &SceneConfig, seeds: u64, left_lead: u64) -> Result
     for lifts in [[false, false], [false, true], [true, false], [true, true]] {
         cells.push(run_cell_after(cfg, lifts, seeds, left_lead)?);
     }
-    StageGame::from_cells(cfg.costs, cells)
+    ProbedGame::from_cells(cfg.costs, cells)
 }
 
 /// A lead-in to a state of the lifting path, as a list of joint actions: `b10` = both arms lift
@@ -144,7 +144,7 @@ pub struct StepCell {
 /// from the state `lead` reaches (from reset of episode 0), each arm's reward for one more
 /// step of each joint-2 action, with the operators' picks. Where the episode-level
 /// [`stage_game`] assumes constant policies, this is the game at one state of the path.
-pub fn step_game(env: &mut TwoArmLift, lead: &[[usize; 2]]) -> Result<(StageGame, Vec<StepCell>), EnvError> {
+pub fn step_game(env: &mut TwoArmLift, lead: &[[usize; 2]]) -> Result<(ProbedGame, Vec<StepCell>), EnvError> {
     if lead.len() as u64 >= env.config().horizon {
         return Err(EnvError::new(format!(
             "lead-in of {} steps leaves no step of the {}-step episode",
@@ -181,10 +181,10 @@ pub fn step_game(env: &mut TwoArmLift, lead: &[[usize; 2]]) -> Result<(StageGame
             grasp_held: after.grasp.map(|g| g as u8 as f64),
         });
     }
-    Ok((StageGame::from_cells(env.config().costs, cells)?, detail))
+    Ok((ProbedGame::from_cells(env.config().costs, cells)?, detail))
 }
 
-impl StageGame {
+impl ProbedGame {
     /// The game for cost vector `costs` on already simulated cells (physics does not depend
     /// on the costs), with the operators' picks.
     pub fn from_cells(costs: [f64; 2], mut cells: Vec<CellResult>) -> Result<Self, EnvError> {
@@ -214,7 +214,7 @@ impl StageGame {
 }
 
 /// One line per state: the four cells and the picks, then each cell's rise, tilt and terms.
-pub fn render_step(lead: &str, game: &StageGame, cells: &[StepCell]) -> String {
+pub fn render_step(lead: &str, game: &ProbedGame, cells: &[StepCell]) -> String {
     let r = &game.cells;
     let picks: Vec<String> =
         game.picks.iter().map(|(op, a, _)| format!("{op:?} ({}, {})", label(a[0]), label(a[1]))).collect();
@@ -241,7 +241,7 @@ fn label(l: bool) -> &'static str {
     }
 }
 
-impl StageGame {
+impl ProbedGame {
     pub fn pick(&self, op: Operator) -> [bool; 2] {
         self.picks.iter().find(|p| p.0 == op).map(|p| p.1).expect("all three operators are probed")
     }

@@ -3,7 +3,7 @@
 
 use qvec_core::env::Environment;
 use qvec_core::Operator;
-use qvec_scene::probe::{lead_in, stage_game, step_game, StageGame};
+use qvec_scene::probe::{lead_in, stage_game, step_game, ProbedGame};
 use qvec_scene::{SceneConfig, TwoArmLift, LIFT};
 
 const HEIGHT: usize = 0;
@@ -81,7 +81,7 @@ fn stepping_is_deterministic_for_a_seed_and_episode() {
     assert_ne!(a[0], run(6, 2)[0], "another seed draws other reset noise");
 }
 
-fn assert_picks(game: &StageGame, max: [bool; 2], nash: &[[bool; 2]], maximin: [bool; 2]) {
+fn assert_picks(game: &ProbedGame, max: [bool; 2], nash: &[[bool; 2]], maximin: [bool; 2]) {
     let shown = game.render();
     assert_eq!(game.pick(Operator::Max), max, "{shown}");
     assert!(nash.contains(&game.pick(Operator::Nash)), "{shown}");
@@ -166,4 +166,21 @@ fn bad_configuration_is_a_clear_error() {
 
     let bad: Result<SceneConfig, _> = serde_json::from_str(r#"{"costs": [0, -5], "horizonn": 5}"#);
     assert!(bad.unwrap_err().to_string().contains("horizonn"));
+}
+
+/// The torque limits come from the motors' `ctrlrange` in the MJCF. A run record written while
+/// they were a config field still loads when it agrees with the MJCF and is refused when not.
+#[test]
+fn torque_limits_are_the_mjcf_ctrlrange() {
+    let old = SceneConfig::default()
+        .patched(&["gains.torque_limit = [150.0, 150.0, 150.0, 28.0, 28.0, 28.0]".to_string()])
+        .expect("an old record's limits parse");
+    TwoArmLift::new(old, 0).expect("limits equal to the MJCF's are accepted");
+    let other = SceneConfig::default()
+        .patched(&["gains.torque_limit = [150.0, 150.0, 150.0, 28.0, 28.0, 20.0]".to_string()])
+        .unwrap();
+    let e = TwoArmLift::new(other, 0).err().expect("limits that differ from the MJCF's are refused").to_string();
+    assert!(e.contains("torque_limit") && e.contains("ctrlrange") && e.contains("20.0"), "{e}");
+    let toml = toml::to_string(&SceneConfig::default()).unwrap();
+    assert!(!toml.contains("torque_limit"), "new records do not carry the limits:\n{toml}");
 }

@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 
 /// Counts of messages that were ignored or rejected, reported in NodeStatus.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct Counters {
+pub struct IgnoredCounts {
     pub other_run_ignored: u64,
     pub stale_ignored: u64,
     pub duplicates_ignored: u64,
