@@ -69,7 +69,7 @@ fn in_process<E: Environment>(env: E, cfg: &Config, episodes: u64) -> Reference 
     let mut runner = Runner::new(Recording { env, rewards: rewards.clone() }, cfg).unwrap();
     let mut joints = Vec::new();
     for _ in 0..episodes {
-        joints.extend(runner.train_episode().unwrap().joints);
+        joints.extend(runner.train_episode().unwrap().record.joints);
     }
     let weights = runner.agents.iter().map(|a| a.weights_bytes()).collect();
     let rewards = rewards.borrow().clone();

@@ -39,7 +39,7 @@ fn reference(episodes: u64) -> (Vec<Vec<u8>>, Vec<usize>) {
     let mut runner = Runner::new(MatrixGame::preset("table1").unwrap(), &cfg).unwrap();
     let mut joints = Vec::new();
     for _ in 0..episodes {
-        joints.extend(runner.train_episode().unwrap().joints);
+        joints.extend(runner.train_episode().unwrap().record.joints);
     }
     (runner.agents.iter().map(|a| a.weights_bytes()).collect(), joints)
 }

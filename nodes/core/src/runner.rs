@@ -23,28 +23,19 @@ pub enum RunError {
     OutOfStep { episode: u64, step: u64, what: String },
 }
 
-/// What happened in one episode.
+/// What happened in one episode: agent 0's record (every agent saw the same steps, returns and
+/// joint actions) with the loss averaged over the agents, and the environment's diagnostics.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EpisodeLog {
-    pub episode: u64,
-    pub steps: u64,
-    /// Undiscounted return per agent.
-    pub returns: Vec<f64>,
-    /// The joint action taken at each step.
-    pub joints: Vec<usize>,
-    pub explored: u64,
-    /// Steps whose greedy joint action came from the no-pure-Nash fallback (acting).
-    pub no_pure_nash: u64,
-    pub epsilon: f64,
-    pub updates: u64,
-    pub mean_loss: f64,
+    #[serde(flatten)]
+    pub record: EpisodeRecord,
     /// Diagnostics at the end of the episode (the environment's names).
     pub final_diagnostics: Vec<f64>,
 }
 
 impl EpisodeLog {
     pub fn total_return(&self) -> f64 {
-        self.returns.iter().sum()
+        self.record.returns.iter().sum()
     }
 }
 
@@ -85,20 +76,11 @@ impl<E: Environment> Runner<E> {
         let result = Self::play(&mut self.env, &mut steps, episode);
         self.agents = steps.into_iter().map(AgentStep::into_agent).collect();
         let (records, final_diagnostics) = result?;
-        let r0 = &records[0];
         let n = records.len() as f64;
-        Ok(EpisodeLog {
-            episode,
-            steps: r0.steps,
-            returns: r0.returns.clone(),
-            joints: r0.joints.clone(),
-            explored: r0.explored,
-            no_pure_nash: r0.no_pure_nash,
-            epsilon: r0.epsilon,
-            updates: r0.updates,
-            mean_loss: records.iter().map(|r| r.mean_loss).sum::<f64>() / n,
-            final_diagnostics,
-        })
+        let mean_loss = records.iter().map(|r| r.mean_loss).sum::<f64>() / n;
+        let record = EpisodeRecord { mean_loss, ..records.into_iter().next().expect("at least one agent") };
+        debug_assert_eq!(record.episode, episode);
+        Ok(EpisodeLog { record, final_diagnostics })
     }
 
     /// One episode of every agent's step routine against the environment.

@@ -52,8 +52,8 @@ fn learns_each_operators_joint_action_on_tables_one_and_two() {
                 }
                 let log = runner.greedy_episode(10_000).unwrap();
                 // Greedy joint action at every step of the episode, not just the first.
-                if !log.joints.iter().all(|j| expected.contains(j)) {
-                    failures.push(format!("{preset} {op} seed {seed}: greedy {:?}, expected one of {expected:?}", log.joints));
+                if !log.record.joints.iter().all(|j| expected.contains(j)) {
+                    failures.push(format!("{preset} {op} seed {seed}: greedy {:?}, expected one of {expected:?}", log.record.joints));
                 }
             }
         }

@@ -50,7 +50,7 @@ fn main() -> anyhow::Result<()> {
         let d = &log.final_diagnostics;
         println!(
             "ep {:>4} eps {:.2} R=({:>8.1},{:>8.1}) loss {:>8.3} h {:.3} tilt {:>5.1} j2=({:.2},{:.2}) j3=({:.2},{:.2}) {:.0}s",
-            log.episode, log.epsilon, log.returns[0], log.returns[1], log.mean_loss,
+            log.record.episode, log.record.epsilon, log.record.returns[0], log.record.returns[1], log.record.mean_loss,
             d[col("pot_height")], d[col("tilt_deg")], d[col("left_j2_travel")], d[col("right_j2_travel")],
             d[col("left_j3_travel")], d[col("right_j3_travel")], t0.elapsed().as_secs_f64()
         );
@@ -59,18 +59,18 @@ fn main() -> anyhow::Result<()> {
     let d = &log.final_diagnostics;
     println!(
         "GREEDY R=({:.1},{:.1}) h {:.3} tilt {:.1} j2=({:.2},{:.2}) j3=({:.2},{:.2})",
-        log.returns[0], log.returns[1], d[col("pot_height")], d[col("tilt_deg")],
+        log.record.returns[0], log.record.returns[1], d[col("pot_height")], d[col("tilt_deg")],
         d[col("left_j2_travel")], d[col("right_j2_travel")], d[col("left_j3_travel")], d[col("right_j3_travel")]
     );
     let space = runner.agents[0].space().clone();
-    let acts: Vec<String> = log.joints.iter().map(|&j| format!("{:?}", space.decode(j))).collect();
+    let acts: Vec<String> = log.record.joints.iter().map(|&j| format!("{:?}", space.decode(j))).collect();
     println!("GREEDY joints: {}", acts.join(" "));
     // Each agent's learned one-step game (rows: left action, columns: right action) at states
     // of the greedy path: what its operator choice rests on.
     if !args.show_q.is_empty() {
         use qvec_core::env::Environment;
         let mut state = runner.env.reset(1_000_000)?;
-        for (t, &j) in log.joints.iter().enumerate() {
+        for (t, &j) in log.record.joints.iter().enumerate() {
             if args.show_q.contains(&t) {
                 for (i, a) in runner.agents.iter().enumerate() {
                     let q = a.q_values(&state);

@@ -386,15 +386,9 @@ impl AuditReport {
 }
 
 /// The whole docs/physics.md: what the audit checks, how to rerun it, then the tables.
-pub fn document(tables: &str, seeds: u64, scene: &[String]) -> String {
+/// `commit` is the checkout's (the launcher's run manifest versions know it).
+pub fn document(tables: &str, seeds: u64, scene: &[String], commit: &str) -> String {
     let patch = scene.iter().map(|p| format!(" --scene '{p}'")).collect::<String>();
-    let commit = std::process::Command::new("git")
-        .args(["rev-parse", "--short", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into());
     let load = std::fs::read_to_string("/proc/loadavg").map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default();
     format!(
         "# Physics audit of the pot-lift scene\n\n\

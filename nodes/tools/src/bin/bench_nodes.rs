@@ -100,8 +100,8 @@ fn main() -> anyhow::Result<()> {
         let mut runner = Runner::new(MatrixGame::preset(&args.game)?, &cfg)?;
         for _ in 0..args.episodes {
             let log = runner.train_episode()?;
-            steps += log.steps;
-            joints.extend(log.joints);
+            steps += log.record.steps;
+            joints.extend(log.record.joints);
         }
     }
     let inproc_s = t.elapsed().as_secs_f64().max(1e-9);

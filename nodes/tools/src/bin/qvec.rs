@@ -280,7 +280,8 @@ fn run(cli: Cli) -> Result<()> {
                 failed.extend(v);
             }
             if let Some(path) = out {
-                std::fs::write(&path, qvec_scene::audit::document(&md, seeds, &scene))?;
+                let commit = qvec_tools::manifest::Versions::current(&qvec_tools::launch::repo_root()).git_commit;
+                std::fs::write(&path, qvec_scene::audit::document(&md, seeds, &scene, &commit))?;
                 eprintln!("wrote {}", path.display());
             }
             if let Some(path) = json {
