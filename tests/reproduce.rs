@@ -2,6 +2,11 @@
 //! episodes on the MuJoCo scene, into a temporary --out; then the same command again must resume,
 //! i.e. find the run's result marker and do nothing but rewrite results.md.
 //!
+//! A two-episode run cannot learn, so the smoke test checks the plumbing (a classified row, the
+//! marker, the bag, resuming); the classifier and the success rule are checked on the
+//! reproduction's own committed evaluation bags: each must classify, with the rule of its cell,
+//! as docs/results/runs/ records, and pass.
+//!
 //! Uses DDS domain `QVEC_TEST_DOMAIN_BASE` (default 60) + 150 (the other system tests use
 //! offsets below 30) and a run tag unique to this process; removes its runs/ and bags/ files.
 
@@ -74,4 +79,40 @@ fn reproduce_one_cell_then_resume() {
     assert_eq!(std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap(), trained);
     assert!(std::fs::read_to_string(out.path().join("results.md")).unwrap().contains("| case1-maximin |"));
     eprintln!("second call: {:.1} s", t.elapsed().as_secs_f64());
+}
+
+/// The 36 committed evaluation bags of docs/results.md (`bags/repro-CELL-sSEED-eEPISODES-eval.mcap`),
+/// classified again with the rule of their cell: the class of every episode, the run's class and
+/// pass equal what the reproduction recorded, and every run passes (as docs/results.md says).
+#[test]
+fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
+    let bags: Vec<PathBuf> = std::fs::read_dir(root().join("bags"))
+        .expect("bags/")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("repro-") && p.to_string_lossy().ends_with("-e150-eval.mcap"))
+        .collect();
+    assert_eq!(bags.len(), 36, "expected the 36 committed evaluation bags (6 cells x 6 seeds), found {}", bags.len());
+    let qvec = qvec_system_tests::bin("qvec");
+    let mut failures = Vec::new();
+    for bag in &bags {
+        let file = bag.file_name().unwrap().to_string_lossy().to_string();
+        let name = file.trim_end_matches("-eval.mcap");
+        // repro-case1-maximin-s3-e150: the cell is between "repro-" and "-s<seed>".
+        let cell = name.trim_start_matches("repro-").rsplitn(3, '-').nth(2).unwrap().to_string();
+        let o = Command::new(&qvec).arg("classify").arg(bag).args(["--expect", &cell]).output().expect("run qvec classify");
+        assert!(o.status.success(), "qvec classify {file} failed: {}", String::from_utf8_lossy(&o.stderr));
+        let got: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{file}: not JSON ({e})"));
+        let marker = root().join("docs/results/runs").join(format!("{name}.json"));
+        let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&marker).unwrap_or_else(|e| panic!("{}: {e}", marker.display()))).unwrap();
+        for key in ["behaviour", "per_episode", "share", "dropped_episodes", "expected", "pass"] {
+            if got[key] != want[key] {
+                failures.push(format!("{file}: {key} = {} now, {} in {}", got[key], want[key], marker.display()));
+            }
+        }
+        if got["pass"] != true {
+            failures.push(format!("{file}: {} does not pass the rule of {cell} ({})", got["behaviour"], got["expected"]));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
