@@ -364,6 +364,35 @@ fn load_results(l: &Layout) -> Result<Vec<RunResult>> {
 
 /// OUT/results.md from the per-run results: the summary table, per-cell tables and return
 /// plots, the hyper-parameters, the scene, wall time and machine, the command.
+/// How, where and at which commit the runs of a results page were made.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Invocation {
+    command: String,
+    jobs: usize,
+    wall_s: f64,
+    finished_utc: String,
+    machine: String,
+    load: String,
+    commit: String,
+}
+
+impl Invocation {
+    fn now(root: &Path, jobs: usize, wall_s: f64, command: &str) -> Self {
+        let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())).unwrap_or_default();
+        let mem_gb = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| t.lines().next().and_then(|l| l.split_whitespace().nth(1)).and_then(|kb| kb.parse::<f64>().ok())).map(|kb| kb / 1e6).unwrap_or(0.0);
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        Self {
+            command: command.to_string(),
+            jobs,
+            wall_s,
+            finished_utc: crate::manifest::utc_now(),
+            machine: format!("{cores} cores ({cpu}), {mem_gb:.0} GB RAM, {}", std::fs::read_to_string("/proc/sys/kernel/osrelease").map(|r| format!("Linux {}", r.trim())).unwrap_or_default()),
+            load: std::fs::read_to_string("/proc/loadavg").map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default(),
+            commit: crate::manifest::Versions::current(root).git_commit,
+        }
+    }
+}
+
 fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cmdline: &str) -> Result<()> {
     let results = load_results(l)?;
     let mut md = String::new();
@@ -460,7 +489,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         } else {
             let args = crate::plot::PlotArgs {
                 inputs: runs.iter().map(|d| d.join("returns.csv")).collect(),
-                out: png.with_extension(""),
+                out: png.clone(),
                 title: Some(format!("{cell}: training returns, {} seed(s), mean and band", runs.len())),
                 smooth,
                 size: "900,520".into(),
@@ -484,16 +513,22 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
             "Agents (the effective `qvec_core::Config` of the runs, from the run manifest; `seed` and `operator` are per run){}:\n",
             if a.sets.is_empty() { String::new() } else { format!("; overrides: `{}`", a.sets.join(" ")) }
         );
-        let manifest = crate::manifest::RunManifest::read(&l.run_dir(&first.name).join(crate::manifest::FILE))
+        let config = crate::manifest::RunManifest::read(&l.run_dir(&first.name).join(crate::manifest::FILE))
             .or_else(|_| {
                 let bag = qvec_bag::Bag::open(&l.root.join(&first.source))?;
                 crate::manifest::RunManifest::of_bag(&bag)?.ok_or_else(|| anyhow!("no manifest"))
             })
+            .map(|m| m.config)
+            // Runs made before the manifest existed keep the agents' config.toml.
+            .or_else(|_| {
+                let text = std::fs::read_to_string(l.run_dir(&first.name).join("config.toml"))?;
+                qvec_core::Config::from_toml_str(&text).map_err(|e| anyhow!("{e}"))
+            })
             .ok();
         md.push_str("```toml\n");
-        match &manifest {
-            Some(m) => {
-                for line in m.config.to_toml_string().lines().filter(|l| !l.starts_with("seed =") && !l.starts_with("operator =")) {
+        match &config {
+            Some(c) => {
+                for line in c.to_toml_string().lines().filter(|l| !l.starts_with("seed =") && !l.starts_with("operator =")) {
                     let _ = writeln!(md, "{line}");
                 }
             }
@@ -503,13 +538,32 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`):\n");
         let _ = writeln!(md, "```toml\n{}```\n", toml::to_string(&qvec_scene::SceneConfig::preset("case1")?)?);
         let wall: f64 = results.iter().map(|r| r.train_wall_s + r.eval_wall_s).sum();
-        let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())).unwrap_or_default();
-        let load = std::fs::read_to_string("/proc/loadavg").map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default();
+        // The invocation that ran the runs is kept beside the per-run results, so that a page
+        // rebuilt with --report-only still says how, where and at which commit they were made.
+        let record = l.out.join("results/invocation.json");
+        let inv = if a.report_only {
+            std::fs::read_to_string(&record).ok().and_then(|t| serde_json::from_str::<Invocation>(&t).ok())
+        } else {
+            let inv = Invocation::now(&l.root, jobs, started.elapsed().as_secs_f64(), cmdline);
+            std::fs::write(&record, serde_json::to_string_pretty(&inv)? + "\n").with_context(|| format!("cannot write {}", record.display()))?;
+            Some(inv)
+        };
         let _ = writeln!(md, "## Wall time and machine\n");
         let _ = writeln!(md, "- sum of the runs' train + eval wall times: {} ({} runs)", fmt_dur(wall), results.len());
-        let _ = writeln!(md, "- this invocation: {} with --jobs {jobs}", fmt_dur(started.elapsed().as_secs_f64()));
-        let _ = writeln!(md, "- machine: {} cores ({cpu}), load average at the end {load}", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-        let _ = writeln!(md, "- {}", crate::manifest::Versions::current(&l.root).git_commit);
+        match &inv {
+            Some(i) => {
+                let _ = writeln!(md, "- the invocation that ran them: {} with --jobs {}, finished {}", fmt_dur(i.wall_s), i.jobs, i.finished_utc);
+                let _ = writeln!(md, "- machine: {}, load average at the end {}", i.machine, i.load);
+                let _ = writeln!(md, "- git commit {}", i.commit);
+            }
+            None => {
+                let _ = writeln!(md, "- the invocation that ran them left no record in `{}`", record.display());
+            }
+        }
+        if a.report_only {
+            let _ = writeln!(md, "- this page rebuilt from the per-run results by `{cmdline}` at commit {}", crate::manifest::Versions::current(&l.root).git_commit);
+        }
+        let cmdline = inv.as_ref().map(|i| i.command.as_str()).unwrap_or(cmdline);
         let _ = writeln!(md, "\n## Command\n\n```sh\n{cmdline}\n```");
     }
     let path = l.out.join("results.md");
