@@ -3,7 +3,7 @@
 #
 #   libtorch 2.13.0 for `tch` 0.26        <- PyPI wheel torch==2.13.0 (torch/lib, torch/include)
 #   libmujoco 3.17.0 for `mujoco-rs` 7.0  <- PyPI wheel mujoco==3.17.0 (mujoco/libmujoco.so.3.17.0)
-#   jq, fonts-dejavu-core, iproute2        <- Debian packages, only where they are missing
+#   fonts-dejavu-core, iproute2, EGL/Mesa  <- Debian packages, only where they are missing
 #
 # The libraries go under .deps/ (git-ignored). .cargo/config.toml points LIBTORCH and
 # MUJOCO_DYNAMIC_LINK_DIR there and bakes an rpath into every binary, so nothing has to be
@@ -17,9 +17,11 @@ mujoco_version=3.17.0
 stamp="$deps/.installed-torch-$torch_version-mujoco-$mujoco_version"
 
 # Debian packages the project's tools and tests need, installed only where missing:
-#   jq                 reproduce.sh reads and writes its per-run results with it
 #   fonts-dejavu-core  the return plots' font (bag plot, the results page); the plot test draws
 #   iproute2           `ip netns`, for the tests that run nodes in network namespaces of their own
+#   libegl1 libegl-mesa0 libgl1-mesa-dri
+#                      offscreen rendering (`qvec render`, the results page's frames, the render
+#                      test): EGL and Mesa's software rasteriser, so no GPU or display is needed
 apt_install() { # package: what it is for
   local pkg="$1" why="$2"
   if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null; then
@@ -32,10 +34,13 @@ apt_install() { # package: what it is for
     exit 1
   fi
 }
-command -v jq >/dev/null || apt_install jq "reproduce.sh's JSON tool"
 [[ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf || -n "${QVEC_PLOT_FONT:-}" ]] ||
   apt_install fonts-dejavu-core "the font of the return plots"
 command -v ip >/dev/null || apt_install iproute2 "the network-namespace tests"
+egl_lib() { ldconfig -p 2>/dev/null | grep -q "$1" || compgen -G "/usr/lib/*/$1" >/dev/null; }
+egl_lib libEGL.so.1 || apt_install libegl1 "EGL, for offscreen rendering"
+egl_lib libEGL_mesa.so.0 || apt_install libegl-mesa0 "Mesa's EGL, for offscreen rendering without a GPU"
+compgen -G "/usr/lib/*/dri/swrast_dri.so" >/dev/null || apt_install libgl1-mesa-dri "Mesa's software rasteriser, for offscreen rendering"
 
 if [[ -f "$stamp" && -f "$py/torch/lib/libtorch_cpu.so" && -e "$deps/mujoco/libmujoco.so" ]]; then
   exit 0

@@ -47,7 +47,6 @@ impl Drop for Cleanup {
 
 #[test]
 fn reproduce_one_cell_then_resume() {
-    // Not skipped without jq: setup.sh (called by reproduce.sh and test.sh) installs it.
     let tag = format!("smoke{}", std::process::id());
     let _cleanup = Cleanup(tag.clone());
     let out = tempfile::tempdir().unwrap();

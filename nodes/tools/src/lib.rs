@@ -6,6 +6,8 @@
 pub mod launch;
 pub mod manifest;
 pub mod plot;
+pub mod progress;
+pub mod render;
 pub mod reproduce;
 pub mod resim;
 pub mod run;

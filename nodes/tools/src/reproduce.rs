@@ -180,6 +180,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: &str, seed: u64, domain: u16, st
         episodes: a.eval_episodes,
         bag: Some(bag.clone()),
         no_record: false,
+        quiet: true,
         net,
         runs_dir: l.root.join("runs"),
         bags_dir: l.root.join("bags"),
@@ -258,6 +259,9 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         a.episodes,
         out.join("results.md").display()
     );
+    // Overall progress in training episodes (the runs' evaluations are short beside them).
+    let progress = crate::progress::Progress::new("reproduce", "episodes", queue.len() as u64 * a.episodes, a.quiet);
+    let progress = &progress;
     let queue = Arc::new(Mutex::new(queue));
     let finished = Arc::new(Mutex::new((0usize, Vec::<String>::new())));
     let states: Vec<Arc<Mutex<String>>> = (0..jobs).map(|_| Arc::new(Mutex::new(String::new()))).collect();
@@ -277,9 +281,9 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
                         let path = l.result(&cell, seed);
                         let text = serde_json::to_string_pretty(&r).expect("serialises") + "\n";
                         if let Err(e) = std::fs::write(&path, text) {
-                            eprintln!("qvec reproduce: cannot write {}: {e}", path.display());
+                            progress.println(&format!("qvec reproduce: cannot write {}: {e}", path.display()));
                         }
-                        eprintln!(
+                        progress.println(&format!(
                             "qvec reproduce: {name}: {} {} ({}; expected {}), pot {:.3} m, tilt {:.1} deg",
                             r.report.label,
                             r.report.share,
@@ -287,30 +291,29 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
                             r.report.expected.as_deref().unwrap_or("?"),
                             r.report.final_pot_height_m,
                             r.report.final_tilt_deg
-                        );
+                        ));
                         finished.lock().unwrap().0 += 1;
                     }
-                    Err(e) if stop.load(Ordering::Relaxed) => eprintln!("qvec reproduce: {name} stopped ({e:#}); it resumes on the next call"),
+                    Err(e) if stop.load(Ordering::Relaxed) => progress.println(&format!("qvec reproduce: {name} stopped ({e:#}); it resumes on the next call")),
                     Err(e) => {
-                        eprintln!("qvec reproduce: {name} failed: {e:#}");
+                        progress.println(&format!("qvec reproduce: {name} failed: {e:#}"));
                         finished.lock().unwrap().1.push(name);
                     }
                 }
                 *slot.lock().unwrap() = None;
             });
         }
-        // Progress: per slot, the run and its phase; overall ETA from the episodes done.
-        let t0 = Instant::now();
-        let mut last = String::new();
-        let mut last_print = Instant::now() - Duration::from_secs(60);
+        // Progress: per slot, the run and its phase; overall rate and ETA from the episodes done.
         loop {
+            let mut played = 0u64;
             let busy: Vec<String> = running
                 .iter()
                 .zip(&states)
                 .filter_map(|(slot, st)| {
                     let (c, s) = slot.lock().unwrap().clone()?;
                     let phase = st.lock().unwrap().clone();
-                    let e = csv_rows(&l.run_dir(&l.name(&c, s)).join("returns.csv"));
+                    let e = csv_rows(&l.run_dir(&l.name(&c, s)).join("returns.csv")) as u64;
+                    played += if phase == "eval" { a.episodes } else { e.min(a.episodes) };
                     Some(if phase == "eval" { format!("{c} s{s} eval") } else { format!("{c} s{s} ep {e}/{}", a.episodes) })
                 })
                 .collect();
@@ -319,16 +322,11 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
             if left == 0 && busy.is_empty() {
                 break;
             }
-            let rate = (done as f64).max(0.5) / t0.elapsed().as_secs_f64().max(1.0);
-            let eta = if done > 0 { fmt_dur(left as f64 / rate) } else { "?".into() };
-            let line = format!("done {}/{total} (failed {failed}) | running: {} | ETA {eta}", done_before + done, if busy.is_empty() { "none".into() } else { busy.join(", ") });
-            if !a.quiet && (line != last && last_print.elapsed() >= Duration::from_secs(5) || last_print.elapsed() >= Duration::from_secs(60)) {
-                eprintln!("[{}] {line}", crate::manifest::utc_now());
-                last = line;
-                last_print = Instant::now();
-            }
+            progress.set_position((done + failed) as u64 * a.episodes + played);
+            progress.set_message(format!("runs {}/{total} done (failed {failed}) | running: {}", done_before + done, if busy.is_empty() { "none".into() } else { busy.join(", ") }));
             std::thread::sleep(Duration::from_millis(500));
         }
+        progress.finish();
     });
     write_report(&l, a, jobs, started, cmdline)?;
     let (done, failed) = { let f = finished.lock().unwrap(); (f.0, f.1.clone()) };

@@ -108,72 +108,99 @@ fn first_over(rec: &[f32], sim: &[f32], tol: f64) -> (f64, Option<(usize, f64, f
     (max, first)
 }
 
-/// Re-simulate every episode of `bag` (or only `episodes`).
-pub fn resim(bag: &Bag, cfg: SceneConfig, seed: u64, state_tol: f64, reward_tol: f64, episodes: Option<&[u64]>) -> Result<ResimReport> {
-    let states = sim_states(bag)?;
-    anyhow::ensure!(!states.is_empty(), "{}: no SimState messages to re-simulate", bag.path.display());
-    let mut by_ep: BTreeMap<u64, BTreeMap<u64, &SimState>> = BTreeMap::new();
-    for ((e, t), s) in &states {
-        by_ep.entry(*e).or_default().insert(*t, s);
-    }
-    let mut env = TwoArmLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
+/// One recorded episode re-simulated step by step and checked against the recording: `visit`
+/// sees the scene after the reset (step 0) and after each recorded step. Stops at the first
+/// divergence, which it leaves in `rep` (the scene is then no longer the recorded one).
+pub fn replay_episode(
+    env: &mut TwoArmLift,
+    e: u64,
+    steps: &BTreeMap<u64, &SimState>,
+    state_tol: f64,
+    reward_tol: f64,
+    rep: &mut ResimReport,
+    visit: &mut dyn FnMut(u64, &TwoArmLift),
+) -> Result<()> {
     let names = env.spec().state_names.clone();
     let agent = |i: usize| match i {
         0 => "left arm".to_string(),
         1 => "right arm".to_string(),
         i => format!("agent {i}"),
     };
+    let Some(s0) = steps.get(&0) else { bail!("episode {e} has no recorded reset state (step 0)") };
+    rep.episodes += 1;
+    let obs = env.reset(e).map_err(|x| anyhow!("reset({e}): {x}"))?;
+    let diverge = |t: u64, quantity: &'static str, (i, a, b, d): (usize, f64, f64, f64), tol: f64, name: String| Divergence {
+        episode: e,
+        step: t,
+        quantity,
+        index: i,
+        name,
+        recorded: a,
+        resimulated: b,
+        size: d,
+        tolerance: tol,
+    };
+    if s0.observation.len() != obs.len() {
+        bail!("episode {e}: recorded state has {} components, the scene {}; wrong scene config?", s0.observation.len(), obs.len());
+    }
+    let (m, first) = first_over(&s0.observation, &obs, state_tol);
+    rep.max_state_diff = rep.max_state_diff.max(m);
+    if let Some(f) = first {
+        rep.divergence = Some(diverge(0, "state", f, state_tol, names.get(f.0).cloned().unwrap_or_default()));
+        return Ok(());
+    }
+    visit(0, env);
+    let last = *steps.keys().next_back().unwrap();
+    for t in 1..=last {
+        let Some(s) = steps.get(&t) else { bail!("episode {e}: step {t} is missing from the bag (damaged or partial recording)") };
+        let actions: Vec<usize> = s.applied_actions.iter().map(|&a| a as usize).collect();
+        let r = env.step(&actions).map_err(|x| anyhow!("episode {e} step {t}: {x}"))?;
+        rep.steps += 1;
+        let (m, first) = first_over(&s.observation, &r.state, state_tol);
+        rep.max_state_diff = rep.max_state_diff.max(m);
+        if let Some(f) = first {
+            rep.divergence = Some(diverge(t, "state", f, state_tol, names.get(f.0).cloned().unwrap_or_default()));
+            return Ok(());
+        }
+        let (m, first) = first_over(&s.rewards, &r.rewards, reward_tol);
+        rep.max_reward_diff = rep.max_reward_diff.max(m);
+        if let Some(f) = first {
+            rep.divergence = Some(diverge(t, "reward", f, reward_tol, agent(f.0)));
+            return Ok(());
+        }
+        if s.done != r.done() {
+            let f = (0, s.done as u8 as f64, r.done() as u8 as f64, 1.0);
+            rep.divergence = Some(diverge(t, "done", f, 0.0, "episode end".into()));
+            return Ok(());
+        }
+        visit(t, env);
+    }
+    Ok(())
+}
+
+/// The recorded states of a bag by episode and step.
+pub fn states_by_episode(states: &BTreeMap<(u64, u64), SimState>) -> BTreeMap<u64, BTreeMap<u64, &SimState>> {
+    let mut by_ep: BTreeMap<u64, BTreeMap<u64, &SimState>> = BTreeMap::new();
+    for ((e, t), s) in states {
+        by_ep.entry(*e).or_default().insert(*t, s);
+    }
+    by_ep
+}
+
+/// Re-simulate every episode of `bag` (or only `episodes`).
+pub fn resim(bag: &Bag, cfg: SceneConfig, seed: u64, state_tol: f64, reward_tol: f64, episodes: Option<&[u64]>) -> Result<ResimReport> {
+    let states = sim_states(bag)?;
+    anyhow::ensure!(!states.is_empty(), "{}: no SimState messages to re-simulate", bag.path.display());
+    let by_ep = states_by_episode(&states);
+    let mut env = TwoArmLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
     let mut rep = ResimReport::default();
     for (&e, steps) in &by_ep {
         if episodes.is_some_and(|v| !v.contains(&e)) {
             continue;
         }
-        let Some(s0) = steps.get(&0) else { bail!("episode {e} has no recorded reset state (step 0)") };
-        rep.episodes += 1;
-        let obs = env.reset(e).map_err(|x| anyhow!("reset({e}): {x}"))?;
-        let diverge = |t: u64, quantity: &'static str, (i, a, b, d): (usize, f64, f64, f64), tol: f64, name: String| Divergence {
-            episode: e,
-            step: t,
-            quantity,
-            index: i,
-            name,
-            recorded: a,
-            resimulated: b,
-            size: d,
-            tolerance: tol,
-        };
-        let (m, first) = first_over(&s0.observation, &obs, state_tol);
-        rep.max_state_diff = rep.max_state_diff.max(m);
-        if s0.observation.len() != obs.len() {
-            bail!("episode {e}: recorded state has {} components, the scene {}; wrong scene config?", s0.observation.len(), obs.len());
-        }
-        if let Some(f) = first {
-            rep.divergence = Some(diverge(0, "state", f, state_tol, names.get(f.0).cloned().unwrap_or_default()));
+        replay_episode(&mut env, e, steps, state_tol, reward_tol, &mut rep, &mut |_, _| {})?;
+        if rep.divergence.is_some() {
             return Ok(rep);
-        }
-        let last = *steps.keys().next_back().unwrap();
-        for t in 1..=last {
-            let Some(s) = steps.get(&t) else { bail!("episode {e}: step {t} is missing from the bag (damaged or partial recording)") };
-            let actions: Vec<usize> = s.applied_actions.iter().map(|&a| a as usize).collect();
-            let r = env.step(&actions).map_err(|x| anyhow!("episode {e} step {t}: {x}"))?;
-            rep.steps += 1;
-            let (m, first) = first_over(&s.observation, &r.state, state_tol);
-            rep.max_state_diff = rep.max_state_diff.max(m);
-            if let Some(f) = first {
-                rep.divergence = Some(diverge(t, "state", f, state_tol, names.get(f.0).cloned().unwrap_or_default()));
-                return Ok(rep);
-            }
-            let (m, first) = first_over(&s.rewards, &r.rewards, reward_tol);
-            rep.max_reward_diff = rep.max_reward_diff.max(m);
-            if let Some(f) = first {
-                rep.divergence = Some(diverge(t, "reward", f, reward_tol, agent(f.0)));
-                return Ok(rep);
-            }
-            if s.done != r.done() {
-                let f = (0, s.done as u8 as f64, r.done() as u8 as f64, 1.0);
-                rep.divergence = Some(diverge(t, "done", f, 0.0, "episode end".into()));
-                return Ok(rep);
-            }
         }
     }
     Ok(rep)

@@ -13,7 +13,6 @@ use qvec_core::games::{MatrixGame, StageGame};
 use qvec_core::{Config, Environment};
 use qvec_msgs::discovery::{Discovery, DiscoveryRange};
 use qvec_scene::SceneConfig;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -344,56 +343,34 @@ pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progre
     Ok(Ended::Finished)
 }
 
-/// A one-line progress display from the sim's returns.csv: episode, returns, rate, ETA.
-pub struct Progress {
+/// Progress of a run from the sim's returns.csv: episodes played (bar, rate, ETA) and the last
+/// episode's returns.
+pub struct EpisodeProgress {
     csv: PathBuf,
-    first: u64,
-    total: u64,
-    started: Instant,
-    tty: bool,
-    last: String,
-    pub quiet: bool,
+    bar: crate::progress::Progress,
 }
 
-impl Progress {
-    pub fn new(csv: PathBuf, first: u64, total: u64, quiet: bool) -> Self {
-        Self { csv, first, total, started: Instant::now(), tty: std::io::stderr().is_terminal(), last: String::new(), quiet }
+impl EpisodeProgress {
+    pub fn new(label: &str, csv: PathBuf, first: u64, total: u64, quiet: bool) -> Self {
+        let bar = crate::progress::Progress::new(label, "episodes", total, quiet);
+        bar.set_origin(first);
+        Self { csv, bar }
     }
 
-    /// The line for the episodes played so far.
-    pub fn line(&self) -> Option<String> {
-        let text = std::fs::read_to_string(&self.csv).ok()?;
-        let last = text.lines().skip(1).filter(|l| !l.trim().is_empty()).last()?;
-        let f: Vec<&str> = last.split(',').collect();
-        let e: u64 = f.first()?.parse().ok()?;
-        let done = (e + 1).saturating_sub(self.first);
-        let secs = self.started.elapsed().as_secs_f64().max(1e-3);
-        let left = self.total.saturating_sub(e + 1);
-        let eta = left as f64 * secs / done.max(1) as f64;
-        let returns = f.get(2..f.len().saturating_sub(2)).unwrap_or(&[]).join(" ");
-        Some(format!("episode {}/{}  returns {returns}  {:.1} episodes/s  ETA {:.0} s", e + 1, self.total, done as f64 / secs, eta))
-    }
-
+    /// Reads the episodes played so far.
     pub fn show(&mut self) {
-        if self.quiet {
-            return;
-        }
-        if let Some(l) = self.line() {
-            if l != self.last {
-                if self.tty {
-                    eprint!("\r\x1b[2K{l}");
-                } else {
-                    eprintln!("{l}");
-                }
-                self.last = l;
-            }
-        }
+        let Ok(text) = std::fs::read_to_string(&self.csv) else { return };
+        let Some(last) = text.lines().skip(1).filter(|l| !l.trim().is_empty()).last() else { return };
+        let f: Vec<&str> = last.split(',').collect();
+        let Some(e) = f.first().and_then(|x| x.parse::<u64>().ok()) else { return };
+        let returns = f.get(2..f.len().saturating_sub(2)).unwrap_or(&[]).join(" ");
+        self.bar.set_message(format!("returns {returns}"));
+        self.bar.set_position(e + 1);
     }
 
     pub fn finish(&mut self) {
-        if self.tty && !self.quiet && !self.last.is_empty() {
-            eprintln!();
-        }
+        self.show();
+        self.bar.finish();
     }
 }
 
@@ -429,7 +406,7 @@ pub fn train(a: &TrainArgs, root: &Path, stop: &AtomicBool) -> Result<(TrainPlan
         specs.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(" "),
         dir.join("logs").display()
     );
-    let mut progress = Progress::new(dir.join("returns.csv"), m.start_episode, m.episodes, a.quiet);
+    let mut progress = EpisodeProgress::new("train", dir.join("returns.csv"), m.start_episode, m.episodes, a.quiet);
     let ended = supervise(&specs, &plan.paths, stop, &mut || progress.show())?;
     progress.finish();
     let played = csv_rows(&dir.join("returns.csv"));
@@ -457,6 +434,9 @@ pub struct EvalArgs {
     pub bag: Option<PathBuf>,
     #[arg(long)]
     pub no_record: bool,
+    /// No progress display.
+    #[arg(long)]
+    pub quiet: bool,
     #[command(flatten)]
     pub net: NetArgs,
     #[arg(long, default_value = "runs", hide = true)]
@@ -513,8 +493,9 @@ pub fn eval(a: &EvalArgs, root: &Path, stop: &AtomicBool) -> Result<(RunManifest
     };
     let paths = RunPaths { dir, bag };
     let specs = node_args(&manifest, &paths, &NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true })?;
-    let mut quiet = || {};
-    let ended = supervise(&specs, &paths, stop, &mut quiet)?;
+    let mut progress = EpisodeProgress::new("eval", paths.dir.join("returns.csv"), 0, a.episodes, a.quiet);
+    let ended = supervise(&specs, &paths, stop, &mut || progress.show())?;
+    progress.finish();
     Ok((manifest, paths, ended))
 }
 

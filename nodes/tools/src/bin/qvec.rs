@@ -55,6 +55,40 @@ enum Cmd {
         #[arg(long, default_value_t = 4)]
         episodes: u64,
     },
+    /// Render a recorded episode offscreen (headless: EGL, Mesa's software renderer without a
+    /// GPU): the episode is re-simulated from the bag's joint actions and checked against the
+    /// recording, then drawn from the MJCF cameras into OUT/epE-CAMERA.gif (animation),
+    /// -sheet.png (key frames, left to right in time), -first.png, -last.png and, with --frames,
+    /// OUT/frames/CAMERA-STEP.png
+    Render {
+        /// A run's bag (evaluation or training), e.g. bags/NAME-eval.mcap.
+        bag: std::path::PathBuf,
+        /// Episode (default: the bag's first).
+        #[arg(long)]
+        episode: Option<u64>,
+        /// Camera: front, side (repeatable; default front).
+        #[arg(long = "camera")]
+        cameras: Vec<String>,
+        #[arg(long, default_value_t = 480)]
+        width: u32,
+        #[arg(long, default_value_t = 360)]
+        height: u32,
+        /// Animation frames per second (the scene runs 4 control steps per second).
+        #[arg(long, default_value_t = 8.0)]
+        fps: f64,
+        /// Draw every k-th control step (the last step is always drawn).
+        #[arg(long, default_value_t = 1)]
+        every: u64,
+        /// Also write every frame as a PNG.
+        #[arg(long)]
+        frames: bool,
+        /// Output folder (default: renders/BAG-STEM next to the bag's folder).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// No progress display.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Re-simulate a bag: feed its joint actions to the scene from each recorded reset and check
     /// every recorded state and reward (exit status 1 and the first divergence if one differs).
     Resim {
@@ -303,6 +337,28 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::SceneConfig { costs } => {
             let cfg = scene_for(&costs)?;
             print!("{}", toml::to_string(&cfg)?);
+        }
+        Cmd::Render { bag, episode, cameras, width, height, fps, every, frames, out, quiet } => {
+            let cameras = if cameras.is_empty() { vec!["front".to_string()] } else { cameras };
+            let stem = bag.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "bag".into());
+            let out = out.unwrap_or_else(|| bag.parent().unwrap_or(std::path::Path::new(".")).join("renders").join(&stem));
+            let o = qvec_tools::render::RenderOptions { episode, cameras, width, height, every, fps, out, png_frames: frames };
+            let progress = qvec_tools::progress::Progress::new("render", "frames", 0, quiet);
+            let done = qvec_tools::render::render_bag(&bag, &o, &progress)?;
+            progress.finish();
+            for r in done {
+                println!(
+                    "{} episode {} ({} frames): {}, {}, {}, {}{}",
+                    r.camera,
+                    r.episode,
+                    r.steps.len(),
+                    r.animation.display(),
+                    r.sheet.display(),
+                    r.first.display(),
+                    r.last.display(),
+                    r.frames_dir.map(|d| format!(", {}/", d.display())).unwrap_or_default()
+                );
+            }
         }
         Cmd::Resim { bag, preset, costs, seed, state_tol, reward_tol, episodes, lenient } => {
             let b = if lenient { qvec_bag::Bag::open_lenient(&bag)? } else { qvec_bag::Bag::open(&bag)? };
