@@ -290,3 +290,99 @@ pub fn plot(args: &PlotArgs) -> Result<Vec<PathBuf>> {
     }
     Ok(targets)
 }
+
+/// One evaluation episode's course for the episode plot: per control step.
+pub struct EpisodeCourse {
+    pub episode: u64,
+    pub pot_height: Vec<f64>,
+    pub tilt_deg: Vec<f64>,
+    pub left_j2: Vec<f64>,
+    pub right_j2: Vec<f64>,
+}
+
+/// The episodes of a run's bag, from its SimState diagnostics.
+pub fn courses_of_bag(bag: &qvec_bag::Bag) -> Result<Vec<EpisodeCourse>> {
+    Ok(crate::episodes_from_bag(bag)?
+        .into_iter()
+        .map(|e| EpisodeCourse {
+            episode: e.episode,
+            pot_height: e.series.pot_height.clone(),
+            tilt_deg: e.series.tilt_deg.clone(),
+            left_j2: e.series.left_j2.clone(),
+            right_j2: e.series.right_j2.clone(),
+        })
+        .collect())
+}
+
+/// Episode plot: pot height, tilt and each arm's joint-2 travel over the control steps, one
+/// line per episode (the return plots' colours: left arm orange, right green; the pot blue),
+/// three panels one above the other. PNG or SVG by the extension of `out`.
+pub fn plot_episodes(courses: &[EpisodeCourse], title: &str, out: &Path, (w, h): (u32, u32)) -> Result<()> {
+    anyhow::ensure!(!courses.is_empty(), "no episodes to plot");
+    register_font()?;
+    if let Some(d) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+    }
+    if out.extension().and_then(|e| e.to_str()) == Some("svg") {
+        draw_episodes(SVGBackend::new(out, (w, h)).into_drawing_area(), title, courses)
+    } else {
+        draw_episodes(BitMapBackend::new(out, (w, h)).into_drawing_area(), title, courses)
+    }
+}
+
+fn draw_episodes<DB: DrawingBackend>(root: DrawingArea<DB, plotters::coord::Shift>, title: &str, courses: &[EpisodeCourse]) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
+    root.fill(&WHITE).map_err(e)?;
+    let root = root.titled(title, ("sans-serif", 20)).map_err(e)?;
+    let panels = root.split_evenly((3, 1));
+    type Pick = fn(&EpisodeCourse) -> Vec<(&[f64], RGBColor, &'static str)>;
+    let specs: [(&str, Pick); 3] = [
+        ("pot height (m)", |c| vec![(&c.pot_height[..], BLUE, "pot")]),
+        ("tilt (deg)", |c| vec![(&c.tilt_deg[..], BLUE, "pot")]),
+        ("joint-2 travel (rad)", |c| vec![(&c.left_j2[..], ORANGE, "left arm"), (&c.right_j2[..], GREEN, "right arm")]),
+    ];
+    for (k, (panel, (ylabel, pick))) in panels.iter().zip(specs).enumerate() {
+        let series: Vec<(&[f64], RGBColor, &str)> = courses.iter().flat_map(pick).collect();
+        let n = series.iter().map(|s| s.0.len()).max().unwrap_or(1).max(2);
+        let (mut y0, mut y1) = series.iter().flat_map(|s| s.0.iter()).fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+        if y0 > y1 {
+            (y0, y1) = (0.0, 1.0);
+        }
+        let pad = ((y1 - y0) * 0.08).max(1e-3);
+        let mut chart = ChartBuilder::on(panel)
+            .margin(8)
+            .x_label_area_size(if k == 2 { 36 } else { 20 })
+            .y_label_area_size(64)
+            .build_cartesian_2d(0f64..(n - 1) as f64, (y0 - pad)..(y1 + pad))
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc(if k == 2 { "control step" } else { "" })
+            .y_desc(ylabel)
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(e)?;
+        let mut labelled = std::collections::BTreeSet::new();
+        for (values, colour, label) in series {
+            let col = colour;
+            let s = chart.draw_series(LineSeries::new(values.iter().enumerate().map(|(t, &v)| (t as f64, v)), col.mix(0.8).stroke_width(2))).map_err(e)?;
+            if labelled.insert(label) {
+                s.label(label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            }
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font(("sans-serif", 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+    }
+    root.present().map_err(e)?;
+    Ok(())
+}

@@ -362,6 +362,56 @@ fn load_results(l: &Layout) -> Result<Vec<RunResult>> {
 
 /// OUT/results.md from the per-run results: the summary table, per-cell tables and return
 /// plots, the hyper-parameters, the scene, wall time and machine, the command.
+/// The files of one cell's figures on the results page.
+struct EpisodeFigures {
+    episode: u64,
+    episodes: usize,
+    frames: PathBuf,
+    animation: PathBuf,
+    sheet: PathBuf,
+    side_last: PathBuf,
+    course: PathBuf,
+}
+
+/// Renders the first evaluation episode of run `r` (front camera: animation, key frames, first
+/// and last frame side by side; side camera: last frame) and plots the course of its
+/// evaluation episodes, into OUT/results/frames/TAG-CELL/.
+fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigures> {
+    let bag_path = l.root.join(&r.source);
+    let dir = l.out.join("results/frames").join(format!("{}-{cell}", l.tag));
+    let o = crate::render::RenderOptions {
+        episode: None,
+        cameras: vec!["front".into(), "side".into()],
+        width: 320,
+        height: 240,
+        every: 2,
+        fps: 4.0,
+        out: dir.clone(),
+        png_frames: false,
+    };
+    let done = crate::render::render_bag(&bag_path, &o, &crate::progress::Progress::hidden())?;
+    let (front, side) = (&done[0], &done[1]);
+    let frames = dir.join(format!("ep{}-front-first-last.png", front.episode));
+    crate::render::side_by_side(&image::open(&front.first)?.to_rgb8(), &image::open(&front.last)?.to_rgb8()).save(&frames)?;
+    let bag = qvec_bag::Bag::open(&bag_path)?;
+    let courses = crate::plot::courses_of_bag(&bag)?;
+    let course = dir.join("episodes.png");
+    crate::plot::plot_episodes(&courses, &format!("{cell} seed {}: {} evaluation episodes", r.seed, courses.len()), &course, (800, 600))?;
+    // Only the figures the page shows stay; the side view's other files go.
+    for p in [&side.animation, &side.sheet, &side.first] {
+        let _ = std::fs::remove_file(p);
+    }
+    Ok(EpisodeFigures {
+        episode: front.episode,
+        episodes: courses.len(),
+        frames,
+        animation: front.animation.clone(),
+        sheet: front.sheet.clone(),
+        side_last: side.last.clone(),
+        course,
+    })
+}
+
 /// How, where and at which commit the runs of a results page were made.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct Invocation {
@@ -501,6 +551,32 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
             }
             Err(e) => {
                 let _ = writeln!(md, "Plot not drawn: {e:#}\n");
+            }
+        }
+        // What the behaviour looks like: one evaluation episode of the first seed that passed
+        // (else the first), drawn from its bag, and the course of all its evaluation episodes.
+        if let Some(r) = rs.iter().find(|r| r.report.pass == Some(true)).or(rs.first()) {
+            match episode_figures(l, cell, r) {
+                Ok(f) => {
+                    let rel = |p: &Path| p.strip_prefix(&l.out).unwrap_or(p).display().to_string();
+                    let _ = writeln!(
+                        md,
+                        "Seed {}, evaluation episode {} (`{}`, class {}): first and last frame from the front camera ([animation]({}), [key frames]({}), [side view, last frame]({})), and the course of its {} evaluation episodes.\n",
+                        r.seed,
+                        f.episode,
+                        r.source,
+                        r.report.per_episode.first().map(String::as_str).unwrap_or("?"),
+                        rel(&f.animation),
+                        rel(&f.sheet),
+                        rel(&f.side_last),
+                        f.episodes
+                    );
+                    let _ = writeln!(md, "![first and last frame {cell}]({})\n", rel(&f.frames));
+                    let _ = writeln!(md, "![evaluation episodes {cell}: pot height, tilt, joint-2 travel]({})\n", rel(&f.course));
+                }
+                Err(e) => {
+                    let _ = writeln!(md, "Frames not drawn: {e:#}\n");
+                }
             }
         }
     }

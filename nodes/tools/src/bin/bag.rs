@@ -24,6 +24,20 @@ enum Cmd {
     },
     /// Per-episode returns (left arm orange, right arm green, total blue), PNG and/or SVG.
     Plot(qvec_tools::plot::PlotArgs),
+    /// Per-episode course of a MuJoCo run's bag: pot height, tilt and each arm's joint-2 travel
+    /// over the control steps, one line per episode (left arm orange, right green, pot blue).
+    EpisodePlot {
+        bag: PathBuf,
+        /// Output file (.png or .svg).
+        #[arg(long)]
+        out: PathBuf,
+        /// Only these episodes (repeatable; default all).
+        #[arg(long = "episode")]
+        episodes: Vec<u64>,
+        /// Width,height in pixels.
+        #[arg(long, default_value = "900,700")]
+        size: String,
+    },
     /// Rewrite a truncated or damaged bag (e.g. after SIGKILL) as a complete one: every
     /// message of every complete chunk before the damage.
     Recover { input: PathBuf, output: PathBuf },
@@ -58,6 +72,24 @@ fn run() -> anyhow::Result<()> {
             for p in qvec_tools::plot::plot(&a)? {
                 println!("wrote {}", p.display());
             }
+        }
+        Cmd::EpisodePlot { bag, out, episodes, size } => {
+            let b = qvec_bag::Bag::open(&bag)?;
+            let mut courses = qvec_tools::plot::courses_of_bag(&b)?;
+            if !episodes.is_empty() {
+                let have: Vec<u64> = courses.iter().map(|c| c.episode).collect();
+                if let Some(e) = episodes.iter().find(|e| !have.contains(e)) {
+                    anyhow::bail!("--episode {e}: {} holds episodes {have:?}", bag.display());
+                }
+                courses.retain(|c| episodes.contains(&c.episode));
+            }
+            let (w, h) = size
+                .split_once(',')
+                .and_then(|(a, b)| Some((a.trim().parse::<u32>().ok()?, b.trim().parse::<u32>().ok()?)))
+                .ok_or_else(|| anyhow::anyhow!("--size {size:?}: expected W,H in pixels"))?;
+            let title = format!("{}: {} episode(s)", bag.file_stem().unwrap_or_default().to_string_lossy(), courses.len());
+            qvec_tools::plot::plot_episodes(&courses, &title, &out, (w, h))?;
+            println!("wrote {}", out.display());
         }
         Cmd::Recover { input, output } => {
             let r = bag::recover(&input, &output, &WriterOptions::default())?;
