@@ -6,6 +6,7 @@ use clap::Parser;
 use qvec_nodes::sim::{exit_with, SimArgs};
 use qvec_scene::config::SceneConfig;
 use qvec_scene::env::TwoArmLift;
+use qvec_scene::viewer::Viewed;
 
 #[derive(Parser, Debug)]
 #[command(name = "sim_bridge_node", about = "MuJoCo two-arm pot-lift sim bridge, over DDS.")]
@@ -22,11 +23,15 @@ struct Args {
     /// Seed of the initial-joint noise (episode e uses (seed, e)).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Open MuJoCo's viewer on the running scene (where a display exists; otherwise one line
+    /// says so and the run goes on). It shows a copy of the scene, so the run is unchanged.
+    #[arg(long)]
+    viewer: bool,
     #[command(flatten)]
     sim: SimArgs,
 }
 
-fn build(args: &Args) -> anyhow::Result<TwoArmLift> {
+fn build(args: &Args) -> anyhow::Result<Viewed> {
     let mut cfg = match &args.scene_config {
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?;
@@ -45,7 +50,7 @@ fn build(args: &Args) -> anyhow::Result<TwoArmLift> {
         Some(c) => cfg.costs = qvec_scene::config::parse_costs(c)?,
         None => {}
     }
-    Ok(TwoArmLift::new(cfg, args.seed)?)
+    Ok(Viewed::new(TwoArmLift::new(cfg, args.seed)?, args.viewer))
 }
 
 fn main() -> std::process::ExitCode {

@@ -28,6 +28,9 @@ struct Args {
     /// Scene config overrides as TOML lines, e.g. 'weights.height = 30' (dotted keys).
     #[arg(long = "scene")]
     scene: Vec<String>,
+    /// Open MuJoCo's viewer on the scene (where a display exists), as robosuite's has_renderer.
+    #[arg(long)]
+    viewer: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -40,7 +43,7 @@ fn main() -> anyhow::Result<()> {
     for s in &args.sets {
         cfg.set_pair(s)?;
     }
-    let env = TwoArmLift::new(scene, args.seed)?;
+    let env = qvec_scene::viewer::Viewed::new(TwoArmLift::new(scene, args.seed)?, args.viewer);
     let names = env.spec().diagnostics.clone();
     let col = |n: &str| names.iter().position(|x| x == n).unwrap();
     let mut runner = Runner::new(env, &cfg)?;

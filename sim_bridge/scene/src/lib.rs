@@ -16,6 +16,7 @@ pub mod behaviour;
 pub mod config;
 pub mod env;
 pub mod probe;
+pub mod viewer;
 
 pub use config::{ControllerGains, RewardWeights, SceneConfig, PRESETS};
 pub use env::{PotReading, TwoArmLift, ARM_ACTIONS, DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS};
