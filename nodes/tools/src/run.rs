@@ -363,7 +363,8 @@ impl EpisodeProgress {
         let Some(last) = text.lines().skip(1).filter(|l| !l.trim().is_empty()).last() else { return };
         let f: Vec<&str> = last.split(',').collect();
         let Some(e) = f.first().and_then(|x| x.parse::<u64>().ok()) else { return };
-        let returns = f.get(2..f.len().saturating_sub(2)).unwrap_or(&[]).join(" ");
+        let returns: Vec<String> = f.get(2..f.len().saturating_sub(2)).unwrap_or(&[]).iter().map(|x| x.parse::<f64>().map(|v| format!("{v:.1}")).unwrap_or_else(|_| x.to_string())).collect();
+        let returns = returns.join(" ");
         self.bar.set_message(format!("returns {returns}"));
         self.bar.set_position(e + 1);
     }

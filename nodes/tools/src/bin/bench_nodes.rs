@@ -98,11 +98,14 @@ fn main() -> anyhow::Result<()> {
     let mut joints = Vec::new();
     if mock && !args.skip_inproc {
         let mut runner = Runner::new(MatrixGame::preset(&args.game)?, &cfg)?;
+        let progress = qvec_tools::progress::Progress::new("in-process", "episodes", args.episodes, false);
         for _ in 0..args.episodes {
             let log = runner.train_episode()?;
             steps += log.record.steps;
             joints.extend(log.record.joints);
+            progress.inc(1);
         }
+        progress.finish();
     }
     let inproc_s = t.elapsed().as_secs_f64().max(1e-9);
     let inproc_sps = steps as f64 / inproc_s;
@@ -144,10 +147,22 @@ fn main() -> anyhow::Result<()> {
         common(&mut a);
         children.push(NodeProc::spawn(&spec(&format!("agent{i}"), "agent", a), &out.join(format!("agent{i}.log")), &opts)?);
     }
+    // Progress from the sim's joint log (one row per step; the first column is the episode).
+    let progress = qvec_tools::progress::Progress::new("node system", "episodes", args.episodes, false);
+    let played = || -> u64 {
+        std::fs::read_to_string(out.join("joints.csv")).ok().and_then(|t| t.lines().last()?.split(',').next()?.parse::<u64>().ok()).unwrap_or(0)
+    };
     for c in &mut children {
-        let st = c.wait_timeout(std::time::Duration::from_secs(24 * 3600)).expect("the node ends");
+        let st = loop {
+            if let Some(st) = c.wait_timeout(std::time::Duration::from_millis(500)) {
+                break st;
+            }
+            progress.set_position(played());
+        };
         anyhow::ensure!(st.success(), "{} failed ({st}); logs in {}", c.name, out.display());
     }
+    progress.set_position(args.episodes);
+    progress.finish();
     let summary = std::fs::read_to_string(out.join("sim.log"))?;
     let line = summary.lines().find(|l| l.starts_with("summary:")).ok_or_else(|| anyhow::anyhow!("no summary from mock_sim"))?;
     let field = |k: &str| -> f64 {

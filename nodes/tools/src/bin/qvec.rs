@@ -420,7 +420,9 @@ fn run(cli: Cli) -> Result<()> {
             // timed apart. The raw baseline replays each episode's logged ctrl vectors through
             // bare mj_step from the same reset state, so both see the same trajectory.
             let (mut env_s, mut raw_s, mut reset_s) = (0.0, 0.0, 0.0);
+            let progress = qvec_tools::progress::Progress::new("bench", "episodes", episodes, false);
             for ep in 0..episodes {
+                progress.inc(1);
                 let t = Instant::now();
                 env.reset(ep)?;
                 reset_s += t.elapsed().as_secs_f64();
@@ -440,6 +442,7 @@ fn run(cli: Cli) -> Result<()> {
                 env.replay_raw(&log);
                 raw_s += t.elapsed().as_secs_f64();
             }
+            progress.finish();
             let steps = episodes * horizon;
             let env_rate = steps as f64 / env_s;
             let raw_rate = (steps * substeps) as f64 / raw_s;
