@@ -153,6 +153,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: &str, seed: u64, domain: u16, st
             resume: dir.join(crate::manifest::FILE).exists() && csv_rows(&dir.join("returns.csv")) > 0,
             no_record: false,
             quiet: true,
+            viewer: false,
             runs_dir: l.root.join("runs"),
             bags_dir: l.root.join("bags"),
         };

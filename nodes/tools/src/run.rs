@@ -66,6 +66,10 @@ pub struct TrainArgs {
     /// No progress display.
     #[arg(long)]
     pub quiet: bool,
+    /// MuJoCo runs: open MuJoCo's viewer on the sim's scene (where a display exists; the run
+    /// is unchanged by it).
+    #[arg(long)]
+    pub viewer: bool,
     /// Folder of run folders.
     #[arg(long, default_value = "runs", hide = true)]
     pub runs_dir: PathBuf,
@@ -397,7 +401,13 @@ pub fn train(a: &TrainArgs, root: &Path, stop: &AtomicBool) -> Result<(TrainPlan
             }
         }
     }
-    let specs = node_args(&plan.manifest, &plan.paths, &plan.opts)?;
+    let mut specs = node_args(&plan.manifest, &plan.paths, &plan.opts)?;
+    if a.viewer {
+        match specs.iter_mut().find(|s| s.program.ends_with("sim_bridge_node")) {
+            Some(sim) => sim.args.push("--viewer".into()),
+            None => eprintln!("qvec train: --viewer shows the MuJoCo scene; a --mock run has none, going on without it"),
+        }
+    }
     let m = &plan.manifest;
     eprintln!(
         "qvec train: run {} on domain {} (discovery {}): {}; logs in {}",
