@@ -585,7 +585,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let _ = writeln!(md, "## Hyper-parameters\n");
         let _ = writeln!(
             md,
-            "Agents (the effective `qvec_core::Config` of the runs, from the run manifest; `seed` and `operator` are per run){}:\n",
+            "Agents (the effective `qvec_core::Config` of the runs, from the first run's manifest, or its config.toml for runs made before the manifest; `seed` and `operator` are per run){}:\n",
             if a.sets.is_empty() { String::new() } else { format!("; overrides: `{}`", a.sets.join(" ")) }
         );
         let config = crate::manifest::RunManifest::read(&l.run_dir(&first.name).join(crate::manifest::FILE))
@@ -610,7 +610,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
             None => md.push_str("# (neither the run folder nor the evaluation bag of the first run is on this machine)\n"),
         }
         md.push_str("```\n\n");
-        let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`):\n");
+        let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`; the torque limits are the MJCF motors' `ctrlrange`, 150 N m for joints 1-3 and 28 N m for the wrists):\n");
         let _ = writeln!(md, "```toml\n{}```\n", toml::to_string(&qvec_scene::SceneConfig::preset("case1")?)?);
         let wall: f64 = results.iter().map(|r| r.train_wall_s + r.eval_wall_s).sum();
         // The invocation that ran the runs is kept beside the per-run results, so that a page
