@@ -10,6 +10,7 @@ pub mod progress;
 pub mod render;
 pub mod reproduce;
 pub mod resim;
+pub mod timeline;
 pub mod run;
 
 use anyhow::{Context, Result};

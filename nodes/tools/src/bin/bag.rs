@@ -38,6 +38,18 @@ enum Cmd {
         #[arg(long, default_value = "900,700")]
         size: String,
     },
+    /// One control step's timeline from the bag's write and receive timestamps: the critical
+    /// path through the nodes (deliveries, the agents' work, the operator, physics), per step
+    /// with and without an update (qvec_tools::timeline).
+    Timeline {
+        bag: PathBuf,
+        /// Leave out the episodes before this one (start-up).
+        #[arg(long, default_value_t = 1)]
+        from_episode: u64,
+        /// Also write the figures as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Rewrite a truncated or damaged bag (e.g. after SIGKILL) as a complete one: every
     /// message of every complete chunk before the damage.
     Recover { input: PathBuf, output: PathBuf },
@@ -90,6 +102,16 @@ fn run() -> anyhow::Result<()> {
             let title = format!("{}: {} episode(s)", bag.file_stem().unwrap_or_default().to_string_lossy(), courses.len());
             qvec_tools::plot::plot_episodes(&courses, &title, &out, (w, h))?;
             println!("wrote {}", out.display());
+        }
+        Cmd::Timeline { bag, from_episode, json } => {
+            let b = qvec_bag::Bag::open(&bag)?;
+            let t = qvec_tools::timeline::timeline(&b, from_episode)?;
+            println!("{}: {} agents, episodes from {from_episode}\n", bag.display(), t.agents);
+            print!("{}", t.markdown());
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&t)? + "\n")?;
+                println!("wrote {}", p.display());
+            }
         }
         Cmd::Recover { input, output } => {
             let r = bag::recover(&input, &output, &WriterOptions::default())?;
