@@ -7,12 +7,19 @@
 //! (process start-up and discovery excluded). Negotiation latency: per step and agent, from
 //! publishing its own acting Q-values to holding every agent's. Step latency: at the sim, from
 //! publishing a state to holding every agent's action (includes the agents' training exchange).
+//!
+//! `bench_nodes --suite` runs the mock (Table I, nodes/config/mock.toml) and MuJoCo case 1
+//! (nodes/config/arms.toml), each in-process and over DDS side by side, and writes
+//! `docs/bench/nodes.json` (steps/s of each, their ratio, latency percentiles, machine load,
+//! commit).
 
 use clap::Parser;
 use qvec_core::dqn::Config;
+use qvec_core::env::Environment;
 use qvec_core::games::MatrixGame;
 use qvec_core::runner::Runner;
-use std::path::PathBuf;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
 use qvec_tools::launch::{NodeProc, NodeSpec, SpawnOptions};
 use std::time::Instant;
 
@@ -41,6 +48,15 @@ struct Args {
     /// Keep the run folder (latency CSVs, logs) here instead of a temporary one.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Run the mock (table1) and MuJoCo case 1, each in-process and over DDS, and write --json.
+    #[arg(long)]
+    suite: bool,
+    /// MuJoCo episodes of --suite (its first 5 have no update: learning_starts 500).
+    #[arg(long, default_value_t = 20)]
+    mujoco_episodes: u64,
+    /// Write the figures as JSON (with --suite default docs/bench/nodes.json).
+    #[arg(long)]
+    json: Option<PathBuf>,
 }
 
 fn percentile(sorted: &[u64], p: f64) -> u64 {
@@ -60,23 +76,85 @@ fn read_latencies(p: &std::path::Path, column: usize) -> Vec<u64> {
         .collect()
 }
 
-fn stats(name: &str, mut v: Vec<u64>) {
+/// Percentiles of a latency sample, microseconds.
+#[derive(Clone, Debug, Serialize)]
+struct Latency {
+    n: usize,
+    p50_us: u64,
+    p99_us: u64,
+    p999_us: u64,
+    max_us: u64,
+    over_1ms: usize,
+}
+
+fn stats(name: &str, mut v: Vec<u64>) -> Latency {
     v.sort_unstable();
+    let l = Latency {
+        n: v.len(),
+        p50_us: percentile(&v, 50.0),
+        p99_us: percentile(&v, 99.0),
+        p999_us: percentile(&v, 99.9),
+        max_us: v.last().copied().unwrap_or(0),
+        over_1ms: v.iter().filter(|&&x| x > 1000).count(),
+    };
     println!(
-        "{name:<34} n={:<6} p50={:>6} us  p99={:>6} us  max={:>7} us  (>1 ms: {})",
-        v.len(),
-        percentile(&v, 50.0),
-        percentile(&v, 99.0),
-        v.last().copied().unwrap_or(0),
-        v.iter().filter(|&&x| x > 1000).count()
+        "{name:<34} n={:<6} p50={:>6} us  p99={:>6} us  p99.9={:>6} us  max={:>7} us  (>1 ms: {})",
+        l.n, l.p50_us, l.p99_us, l.p999_us, l.max_us, l.over_1ms
     );
+    l
+}
+
+/// One benchmark case: an environment and config, in-process and over DDS.
+struct Case {
+    name: String,
+    /// Matrix game preset, or None for the MuJoCo scene (case 1).
+    game: Option<String>,
+    sim_bin: String,
+    sim_args: Vec<String>,
+    config: PathBuf,
+    episodes: u64,
+    inproc: bool,
+}
+
+#[derive(Clone, Debug, Serialize)]
+struct CaseResult {
+    case: String,
+    episodes: u64,
+    steps: u64,
+    operator: String,
+    in_process_steps_per_s: Option<f64>,
+    node_steps_per_s: f64,
+    /// node / in-process, measured side by side in this invocation.
+    ratio: Option<f64>,
+    negotiation: Latency,
+    sim_step: Latency,
+    resends: u64,
+    joint_actions_identical: Option<bool>,
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg").map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default()
+}
+
+/// Trains in-process: (steps, wall s, joint actions).
+fn in_process<E: Environment>(env: E, cfg: &Config, episodes: u64) -> anyhow::Result<(u64, f64, Vec<usize>)> {
+    let mut runner = Runner::new(env, cfg)?;
+    let progress = qvec_tools::progress::Progress::new("in-process", "episodes", episodes, false);
+    let t = Instant::now();
+    let (mut steps, mut joints) = (0u64, Vec::new());
+    for _ in 0..episodes {
+        let log = runner.train_episode()?;
+        steps += log.record.steps;
+        joints.extend(log.record.joints);
+        progress.inc(1);
+    }
+    progress.finish();
+    Ok((steps, t.elapsed().as_secs_f64().max(1e-9), joints))
 }
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let root = qvec_tools::launch::repo_root();
-    let config = args.config.clone().unwrap_or_else(|| root.join("nodes/config/mock.toml"));
-    let cfg = Config::from_toml_str(&std::fs::read_to_string(&config)?)?;
     let bin_dir = std::env::current_exe()?.parent().expect("bin dir").to_path_buf();
     let tmp;
     let out = match &args.out {
@@ -90,35 +168,95 @@ fn main() -> anyhow::Result<()> {
             tmp
         }
     };
-
-    // In-process reference.
-    let mock = args.sim_bin == "mock_sim";
-    let t = Instant::now();
-    let mut steps = 0u64;
-    let mut joints = Vec::new();
-    if mock && !args.skip_inproc {
-        let mut runner = Runner::new(MatrixGame::preset(&args.game)?, &cfg)?;
-        let progress = qvec_tools::progress::Progress::new("in-process", "episodes", args.episodes, false);
-        for _ in 0..args.episodes {
-            let log = runner.train_episode()?;
-            steps += log.record.steps;
-            joints.extend(log.record.joints);
-            progress.inc(1);
-        }
-        progress.finish();
+    let cases = if args.suite {
+        vec![
+            Case {
+                name: format!("mock {}", args.game),
+                game: Some(args.game.clone()),
+                sim_bin: "mock_sim".into(),
+                sim_args: Vec::new(),
+                config: root.join("nodes/config/mock.toml"),
+                episodes: args.episodes,
+                inproc: true,
+            },
+            Case {
+                name: "mujoco case1".into(),
+                game: None,
+                sim_bin: "sim_bridge_node".into(),
+                sim_args: vec!["--preset".into(), "case1".into()],
+                config: root.join("nodes/config/arms.toml"),
+                episodes: args.mujoco_episodes,
+                inproc: true,
+            },
+        ]
+    } else {
+        let mock = args.sim_bin == "mock_sim";
+        vec![Case {
+            name: if mock { format!("mock {}", args.game) } else { format!("{} {:?}", args.sim_bin, args.sim_args) },
+            game: mock.then(|| args.game.clone()),
+            sim_bin: args.sim_bin.clone(),
+            sim_args: args.sim_args.clone(),
+            config: args.config.clone().unwrap_or_else(|| root.join("nodes/config/mock.toml")),
+            episodes: args.episodes,
+            inproc: mock && !args.skip_inproc,
+        }]
+    };
+    let load_before = load_average();
+    let mut results = Vec::new();
+    for (k, case) in cases.iter().enumerate() {
+        let dir = out.join(format!("case{k}"));
+        std::fs::create_dir_all(&dir)?;
+        results.push(run_case(case, args.domain_id, &bin_dir, &dir)?);
+        println!();
     }
-    let inproc_s = t.elapsed().as_secs_f64().max(1e-9);
+    let json = args.json.clone().or_else(|| args.suite.then(|| root.join("docs/bench/nodes.json")));
+    if let Some(p) = json {
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        let doc = serde_json::json!({
+            "generated_by": std::env::args().collect::<Vec<_>>().join(" "),
+            "generated_at": qvec_tools::manifest::utc_now(),
+            "commit": qvec_tools::manifest::Versions::current(&root).git_commit,
+            "machine": { "cores": cores, "load_average_before": load_before, "load_average_after": load_average() },
+            "cases": results,
+        });
+        if let Some(d) = p.parent() {
+            std::fs::create_dir_all(d)?;
+        }
+        std::fs::write(&p, serde_json::to_string_pretty(&doc)? + "\n")?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::Result<CaseResult> {
+    let cfg = Config::from_toml_str(&std::fs::read_to_string(&case.config)?)?;
+    // In-process reference, the same config and seed.
+    let (steps, inproc_s, joints) = match (&case.game, case.inproc) {
+        (_, false) => (0, 1e-9, Vec::new()),
+        (Some(g), true) => in_process(MatrixGame::preset(g)?, &cfg, case.episodes)?,
+        (None, true) => {
+            let scene = qvec_scene::SceneConfig::preset("case1")?;
+            in_process(qvec_scene::TwoArmLift::new(scene, cfg.seed)?, &cfg, case.episodes)?
+        }
+    };
     let inproc_sps = steps as f64 / inproc_s;
 
     // Node system.
     let common = |v: &mut Vec<String>| {
-        v.extend(["--domain-id".into(), args.domain_id.to_string(), "--run-id".into(), "bench".into()]);
+        v.extend(["--domain-id".into(), domain_id.to_string(), "--run-id".into(), "bench".into()]);
     };
-    let mut sim_args: Vec<String> = if mock { vec!["--game".into(), args.game.clone()] } else { Vec::new() };
-    sim_args.extend(args.sim_args.iter().cloned());
+    let mut sim_args: Vec<String> = match &case.game {
+        Some(g) => vec!["--game".into(), g.clone()],
+        None => Vec::new(),
+    };
+    sim_args.extend(case.sim_args.iter().cloned());
+    if case.game.is_none() {
+        // The bridge's reset noise seed: the one the in-process scene got.
+        sim_args.extend(["--seed".to_string(), cfg.seed.to_string()]);
+    }
     sim_args.extend([
         "--episodes".to_string(),
-        args.episodes.to_string(),
+        case.episodes.to_string(),
         "--progress-every".into(),
         "0".into(),
         "--joint-log".into(),
@@ -132,7 +270,7 @@ fn main() -> anyhow::Result<()> {
     let opts = SpawnOptions::default();
     let mut children = Vec::new();
     let spec = |name: &str, program: &str, args: Vec<String>| NodeSpec { name: name.into(), program: bin_dir.join(program).display().to_string(), args };
-    children.push(NodeProc::spawn(&spec("sim", &args.sim_bin, sim_args.clone()), &out.join("sim.log"), &opts)?);
+    children.push(NodeProc::spawn(&spec("sim", &case.sim_bin, sim_args.clone()), &out.join("sim.log"), &opts)?);
     for i in 0..2 {
         let lat = out.join(format!("latency{i}.csv"));
         let _ = std::fs::remove_file(&lat);
@@ -140,7 +278,7 @@ fn main() -> anyhow::Result<()> {
             "--agent-id".to_string(),
             i.to_string(),
             "--config".into(),
-            config.display().to_string(),
+            case.config.display().to_string(),
             "--latency-csv".into(),
             lat.display().to_string(),
         ];
@@ -148,7 +286,7 @@ fn main() -> anyhow::Result<()> {
         children.push(NodeProc::spawn(&spec(&format!("agent{i}"), "agent", a), &out.join(format!("agent{i}.log")), &opts)?);
     }
     // Progress from the sim's joint log (one row per step; the first column is the episode).
-    let progress = qvec_tools::progress::Progress::new("node system", "episodes", args.episodes, false);
+    let progress = qvec_tools::progress::Progress::new("node system", "episodes", case.episodes, false);
     let played = || -> u64 {
         std::fs::read_to_string(out.join("joints.csv")).ok().and_then(|t| t.lines().last()?.split(',').next()?.parse::<u64>().ok()).unwrap_or(0)
     };
@@ -161,10 +299,10 @@ fn main() -> anyhow::Result<()> {
         };
         anyhow::ensure!(st.success(), "{} failed ({st}); logs in {}", c.name, out.display());
     }
-    progress.set_position(args.episodes);
+    progress.set_position(case.episodes);
     progress.finish();
     let summary = std::fs::read_to_string(out.join("sim.log"))?;
-    let line = summary.lines().find(|l| l.starts_with("summary:")).ok_or_else(|| anyhow::anyhow!("no summary from mock_sim"))?;
+    let line = summary.lines().find(|l| l.starts_with("summary:")).ok_or_else(|| anyhow::anyhow!("no summary from {}", case.sim_bin))?;
     let field = |k: &str| -> f64 {
         line.split_whitespace().find_map(|w| w.strip_prefix(&format!("{k}="))).and_then(|v| v.parse().ok()).unwrap_or(0.0)
     };
@@ -175,31 +313,44 @@ fn main() -> anyhow::Result<()> {
         .filter_map(|l| l.split(',').nth(2)?.parse().ok())
         .collect();
 
-    let what = if mock { format!("game {}", args.game) } else { format!("{} {:?}", args.sim_bin, args.sim_args) };
     println!(
-        "bench_nodes: {what}, {} episodes ({} steps), operator {}, hidden {:?}, batch {}",
-        args.episodes,
+        "bench_nodes: {}, {} episodes ({} steps), operator {}, hidden {:?}, batch {}, load {}",
+        case.name,
+        case.episodes,
         field("steps"),
         cfg.operator,
         cfg.hidden,
-        cfg.batch_size
+        cfg.batch_size,
+        load_average()
     );
     if steps > 0 {
         println!("in-process runner                  {inproc_sps:>8.1} steps/s ({inproc_s:.2} s)");
-        println!("node system ({} + 2 agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", args.sim_bin, field("wall_s"), node_sps / inproc_sps);
+        println!("node system ({} + 2 agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", case.sim_bin, field("wall_s"), node_sps / inproc_sps);
     } else {
-        println!("node system ({} + 2 agents)  {node_sps:>8.1} steps/s ({:.2} s)", args.sim_bin, field("wall_s"));
+        println!("node system ({} + 2 agents)  {node_sps:>8.1} steps/s ({:.2} s)", case.sim_bin, field("wall_s"));
     }
     let mut neg = Vec::new();
     for i in 0..2 {
         neg.extend(read_latencies(&out.join(format!("latency{i}.csv")), 2));
     }
-    stats("negotiation (acting Q exchange)", neg);
-    stats("sim step (state -> all actions)", read_latencies(&out.join("step_latency.csv"), 2));
-    if steps > 0 {
-        println!("resends {}; joint actions identical to in-process: {}", field("resends"), node_joints == joints);
-    } else {
-        println!("resends {}", field("resends"));
+    let negotiation = stats("negotiation (acting Q exchange)", neg);
+    let sim_step = stats("sim step (state -> all actions)", read_latencies(&out.join("step_latency.csv"), 2));
+    let identical = (steps > 0).then(|| node_joints == joints);
+    match identical {
+        Some(same) => println!("resends {}; joint actions identical to in-process: {same}", field("resends")),
+        None => println!("resends {}", field("resends")),
     }
-    Ok(())
+    Ok(CaseResult {
+        case: case.name.clone(),
+        episodes: case.episodes,
+        steps: field("steps") as u64,
+        operator: cfg.operator.to_string(),
+        in_process_steps_per_s: (steps > 0).then_some(inproc_sps),
+        node_steps_per_s: node_sps,
+        ratio: (steps > 0).then(|| node_sps / inproc_sps),
+        negotiation,
+        sim_step,
+        resends: field("resends") as u64,
+        joint_actions_identical: identical,
+    })
 }
