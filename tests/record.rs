@@ -80,7 +80,7 @@ fn record_mock_run_reads_back_what_was_published() {
     let mut run = Run::new(domain(20), "rec20");
     let cfg = run.write_config(TEST_CONFIG);
     let out = run.path("run.mcap");
-    start_recorder(&mut run, "recorder", &out, &["--config-file", &cfg.display().to_string(), "--meta", "game=table1"]);
+    start_recorder(&mut run, "recorder", &out, &["--config-file", &cfg.display().to_string(), "--meta", "game=table1", "--profile", "all"]);
     run.start_sim("table1", 6, 10_000, &["--wait-for-recorder"]);
     run.start_agent(0, &cfg, 10_000, &[]);
     run.start_agent(1, &cfg, 10_000, &[]);
@@ -104,7 +104,8 @@ fn record_mock_run_reads_back_what_was_published() {
         let c = b.on_topic(base).count();
         assert!(c >= min, "{base}: {c} messages, expected at least {min}");
     }
-    b.decode_all::<QValues>("q_values").unwrap();
+    let q = b.decode_all::<QValues>("q_values").unwrap();
+    assert!(q.iter().any(|(_, m)| m.kind == QValues::KIND_TRAINING), "profile all: the training Q-values are recorded");
     b.decode_all::<NodeStatus>("node_status").unwrap();
     let ctl = b.decode_all::<EpisodeControl>("episode_control").unwrap();
     assert!(ctl.iter().any(|(_, c)| c.command == EpisodeControl::START));
@@ -245,4 +246,26 @@ fn sigkill_recorder_then_recover_complete_chunks() {
     // The standard reader reads the recovered bag too.
     let py = python_decode(&fixed);
     assert_eq!(py["messages"].as_u64().unwrap() as usize, b.messages.len());
+}
+
+#[test]
+fn the_default_profile_leaves_out_only_the_training_q_values() {
+    let mut run = Run::new(domain(24), "rec24");
+    let cfg = run.write_config(TEST_CONFIG);
+    let out = run.path("run.mcap");
+    start_recorder(&mut run, "recorder", &out, &["--config-file", &cfg.display().to_string()]);
+    run.start_sim("table1", 6, 10_000, &["--wait-for-recorder"]);
+    run.start_agent(0, &cfg, 10_000, &[]);
+    run.start_agent(1, &cfg, 10_000, &[]);
+    run.expect_success(Duration::from_secs(120));
+    let b = Bag::open(&out).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(b.metadata_named(bag::RUN_METADATA).unwrap().get("record_profile").map(String::as_str), Some("default"));
+    let q = b.decode_all::<QValues>("q_values").unwrap();
+    assert!(q.iter().all(|(_, m)| m.kind == QValues::KIND_ACTING), "a training Q-value message was recorded");
+    // Every agent's acting Q-values of every step, every action and state are there.
+    let acting: std::collections::BTreeSet<(u64, u64, u32)> = q.iter().map(|(_, m)| (m.episode, m.step, m.agent_id)).collect();
+    assert_eq!(acting.len(), 2 * 60, "acting Q-values of 60 steps x 2 agents");
+    assert_eq!(check_against_sim_logs(&b, &run, false), 60);
+    let log = run.procs[0].output();
+    assert!(log.contains("left out by the profile: /qvec/q_values"), "the recorder did not say what it left out:\n{}", tail(&log, 5));
 }

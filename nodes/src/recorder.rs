@@ -52,6 +52,11 @@ pub struct RecordArgs {
     /// Close the chunk in progress at least this often (ms): what a SIGKILL can lose.
     #[arg(long, default_value_t = 2000)]
     pub flush_ms: u64,
+    /// What to keep: all (every message), default (all but the training Q-values: what replay,
+    /// re-simulation, the plots and the timeline need), minimal (states, episode control, node
+    /// status).
+    #[arg(long, default_value = "default", value_parser = |s: &str| s.parse::<qvec_bag::RecordProfile>())]
+    pub profile: qvec_bag::RecordProfile,
     /// Do not close a chunk at each episode end.
     #[arg(long)]
     pub no_episode_flush: bool,
@@ -77,6 +82,8 @@ pub struct RecordArgs {
 pub struct RecordReport {
     pub messages: u64,
     pub per_topic: BTreeMap<String, u64>,
+    /// Messages the profile left out, per topic.
+    pub skipped: BTreeMap<String, u64>,
     pub chunks_flushed: u64,
     pub interrupted: bool,
 }
@@ -98,6 +105,7 @@ pub fn run_metadata(args: &RecordArgs, dds: &crate::discovery::DdsSettings) -> a
     m.insert("ros2_client_version".into(), "0.12.1".into());
     m.insert("mcap_rs_version".into(), "0.26".into());
     m.insert("recorder".into(), format!("qvec-arms recorder {}", env!("CARGO_PKG_VERSION")));
+    m.insert("record_profile".into(), args.profile.to_string());
     m.insert("recorded_at_ns".into(), qvec_bag::now_ns().to_string());
     if let Ok(out) = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output() {
         if out.status.success() {
@@ -200,6 +208,10 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
         }
         match readers.rx.recv_timeout(Duration::from_millis(50)) {
             Ok(s) if base[s.topic] == "node_status" && cdr_decode::<NodeStatus>(&s.data).is_ok_and(|m| m.node_name == status.node_name) => {}
+            Ok(s) if !args.profile.keeps(base[s.topic], &s.data) => {
+                last_msg = Instant::now();
+                *report.skipped.entry(topics[s.topic].name.clone()).or_default() += 1;
+            }
             Ok(s) => {
                 last_msg = Instant::now();
                 bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data)?;
@@ -253,6 +265,10 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
     // What already arrived goes in too (but our own announcements).
     while let Ok(s) = readers.rx.try_recv() {
         if base[s.topic] == "node_status" && cdr_decode::<NodeStatus>(&s.data).is_ok_and(|m| m.node_name == status.node_name) {
+            continue;
+        }
+        if !args.profile.keeps(base[s.topic], &s.data) {
+            *report.skipped.entry(topics[s.topic].name.clone()).or_default() += 1;
             continue;
         }
         bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data)?;

@@ -20,7 +20,9 @@
 //! every message of every complete chunk before the damage; [`recover`] writes those to a fresh,
 //! complete file.
 
+pub mod profile;
 pub mod summary;
+pub use profile::RecordProfile;
 
 use mcap::records::{self, MessageHeader, Record};
 use mcap::{Compression, WriteOptions};

@@ -16,7 +16,14 @@ fn main() -> std::process::ExitCode {
     match qvec_nodes::recorder::run(args, stop) {
         Ok(r) => {
             let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();
-            eprintln!("recorder: {} messages ({}){}", r.messages, topics.join(", "), if r.interrupted { ", stopped by signal" } else { "" });
+            let skipped: Vec<String> = r.skipped.iter().map(|(t, n)| format!("{t} {n}")).collect();
+            eprintln!(
+                "recorder: {} messages ({}){}{}",
+                r.messages,
+                topics.join(", "),
+                if skipped.is_empty() { String::new() } else { format!("; left out by the profile: {}", skipped.join(", ")) },
+                if r.interrupted { ", stopped by signal" } else { "" }
+            );
             std::process::ExitCode::SUCCESS
         }
         Err(e) => {

@@ -204,6 +204,7 @@ pub fn node_args(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> Resul
         common(&mut a);
         a.extend(["--output".into(), s(bag), "--config-file".into(), s(&config), "--manifest".into(), s(&manifest)]);
         a.extend(["--meta".into(), format!("sim={}", m.sim.label()), "--meta".into(), format!("agents={}", m.agents)]);
+        a.extend(["--profile".into(), m.record_profile.to_string()]);
         if let Some(of) = &m.eval_of {
             a.extend(["--meta".into(), format!("eval_of={of}")]);
         }

@@ -75,6 +75,10 @@ impl Versions {
     }
 }
 
+fn all_profile() -> qvec_bag::RecordProfile {
+    qvec_bag::RecordProfile::All
+}
+
 /// Everything that defines a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -98,6 +102,10 @@ pub struct RunManifest {
     pub discovery: String,
     pub namespace: String,
     pub record: bool,
+    /// What the recorder keeps (qvec_bag::RecordProfile); runs recorded before the profiles
+    /// kept everything.
+    #[serde(default = "all_profile")]
+    pub record_profile: qvec_bag::RecordProfile,
     pub created_at: String,
     pub versions: Versions,
     /// The agents' effective hyper-parameters (seed and operator included).

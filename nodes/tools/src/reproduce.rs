@@ -152,6 +152,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: &str, seed: u64, domain: u16, st
             checkpoint_every: 10,
             resume: dir.join(crate::manifest::FILE).exists() && csv_rows(&dir.join("returns.csv")) > 0,
             no_record: false,
+            record_profile: qvec_bag::RecordProfile::Default,
             quiet: true,
             viewer: false,
             runs_dir: l.root.join("runs"),

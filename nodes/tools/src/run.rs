@@ -63,6 +63,11 @@ pub struct TrainArgs {
     /// Do not record the run to bags/NAME.mcap.
     #[arg(long)]
     pub no_record: bool,
+    /// What the recording keeps: default (all but the training Q-values, a tenth of the bytes
+    /// on MuJoCo: everything replay, re-simulation, the plots and the timeline's acting path
+    /// need), all, or minimal (states, episode control and node status).
+    #[arg(long, default_value = "default", value_parser = |s: &str| s.parse::<qvec_bag::RecordProfile>())]
+    pub record_profile: qvec_bag::RecordProfile,
     /// No progress display.
     #[arg(long)]
     pub quiet: bool,
@@ -282,6 +287,7 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
         discovery,
         namespace: qvec_msgs::DEFAULT_NAMESPACE.into(),
         record: bag.is_some(),
+        record_profile: a.record_profile,
         created_at: utc_now(),
         versions: Versions::current(root),
         config,

@@ -107,6 +107,13 @@ fn run() -> anyhow::Result<()> {
             let b = qvec_bag::Bag::open(&bag)?;
             let t = qvec_tools::timeline::timeline(&b, from_episode)?;
             println!("{}: {} agents, episodes from {from_episode}\n", bag.display(), t.agents);
+            let profile = b.metadata_named(qvec_bag::RUN_METADATA).and_then(|m| m.get("record_profile")).map(String::as_str).unwrap_or("all");
+            if profile != "all" {
+                println!(
+                    "note: recorded with profile {profile:?}, without the training Q-values: steps with an update cannot be told apart, \
+                     and each update is inside \"observe\". Record with `--record-profile all` for the whole timeline.\n"
+                );
+            }
             print!("{}", t.markdown());
             if let Some(p) = json {
                 std::fs::write(&p, serde_json::to_string_pretty(&t)? + "\n")?;

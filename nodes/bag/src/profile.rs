@@ -1,0 +1,85 @@
+//! What a recording keeps, as rosbag2 lets a user pick topics: by topic and, for the Q-value
+//! topic, by kind. Most of a training bag is the training exchange (every update sends each
+//! agent's Q-values on the batch's next states, 64 x 16 floats), which nothing downstream reads.
+
+use qvec_msgs::QValues;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RecordProfile {
+    /// Every message of every run topic.
+    All,
+    /// All but the training Q-values: the states, every agent's acting Q-values and actions,
+    /// episode control and node status. Replay, re-simulation, classification, rendering, the
+    /// plots and the step timeline (acting path) need nothing more.
+    #[default]
+    Default,
+    /// The states, episode control and node status only: re-simulation, classification,
+    /// rendering and the plots.
+    Minimal,
+}
+
+pub const PROFILES: [&str; 3] = ["all", "default", "minimal"];
+
+impl RecordProfile {
+    /// Whether a message received on the topic whose last name part is `base` is kept. A
+    /// Q-value message that does not decode is kept (the bag stays what was on the wire).
+    pub fn keeps(self, base: &str, data: &[u8]) -> bool {
+        match (self, base) {
+            (RecordProfile::All, _) => true,
+            (RecordProfile::Minimal, "q_values" | "agent_action") => false,
+            (RecordProfile::Default, "q_values") => !crate::cdr_decode::<QValues>(data).is_ok_and(|q| q.kind == QValues::KIND_TRAINING),
+            _ => true,
+        }
+    }
+}
+
+impl fmt::Display for RecordProfile {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            RecordProfile::All => "all",
+            RecordProfile::Default => "default",
+            RecordProfile::Minimal => "minimal",
+        })
+    }
+}
+
+impl FromStr for RecordProfile {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "all" => Ok(RecordProfile::All),
+            "default" => Ok(RecordProfile::Default),
+            "minimal" => Ok(RecordProfile::Minimal),
+            other => Err(format!("record profile {other:?}: expected one of {}", PROFILES.join(", "))),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qvec_msgs::cdr_encode;
+
+    #[test]
+    fn profiles_keep_what_they_say() {
+        let q = |kind| cdr_encode(&QValues { kind, values: vec![1.0; 16], ..Default::default() });
+        let (acting, training) = (q(QValues::KIND_ACTING), q(QValues::KIND_TRAINING));
+        assert!(RecordProfile::All.keeps("q_values", &training));
+        assert!(RecordProfile::Default.keeps("q_values", &acting));
+        assert!(!RecordProfile::Default.keeps("q_values", &training));
+        assert!(RecordProfile::Default.keeps("q_values", b"not cdr"), "undecodable messages are kept");
+        assert!(RecordProfile::Default.keeps("agent_action", b""));
+        assert!(!RecordProfile::Minimal.keeps("q_values", &acting));
+        assert!(!RecordProfile::Minimal.keeps("agent_action", b""));
+        assert!(RecordProfile::Minimal.keeps("sim_state", b""));
+        for p in PROFILES {
+            assert_eq!(p.parse::<RecordProfile>().unwrap().to_string(), p);
+        }
+        let e = "everything".parse::<RecordProfile>().unwrap_err();
+        assert!(e.contains("\"everything\"") && e.contains("all, default, minimal"), "{e}");
+    }
+}
