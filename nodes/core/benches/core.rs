@@ -1,7 +1,8 @@
 //! Core throughput figures (`cargo bench -p qvec-core`): operator selections per second for
 //! 2 agents x 4 actions and 3 agents x 4 actions at batch 1, 64 and 256, and the time of one
 //! DQN update of the two-arm shape (12-D state, 16 joint actions, batch 64), with the share of
-//! it spent in the operator. All measured in this one run, single thread.
+//! it spent in the operator; and the operators' time per selection for n = 2..8 agents with 2
+//! actions each. All measured in this one run, single thread.
 
 use qvec_core::draw::{DrawKey, Purpose};
 use qvec_core::dqn::Transition;
@@ -65,6 +66,28 @@ fn main() {
                 println!("{:<10} {:>6} {:>8} {:>14.0} {:>14.2}", format!("{}x4", sizes.len()), batch, op.name(), batch as f64 / t, t * 1e6);
             }
         }
+    }
+
+    // Scaling in agents: 2 actions each, 2^n joint actions; one selection scans every joint
+    // action for every agent (Max), every unilateral deviation (Nash), or every agent's worst
+    // case over the others' actions (Maximin).
+    println!("\noperator time per selection, n agents x 2 actions (joint space 2^n), batch 64");
+    println!("{:<8} {:>8} {:>10} {:>10} {:>10}", "agents", "joint", "max (us)", "nash (us)", "maximin (us)");
+    for n in 2..=8usize {
+        let space = JointSpace::new(&vec![2; n]).unwrap();
+        let tables = random_tables(&space, 64, 11);
+        let q: Vec<&[f32]> = tables.iter().map(|t| t.as_slice()).collect();
+        let per: Vec<f64> = Operator::ALL
+            .iter()
+            .map(|&op| {
+                let mut update = 0;
+                time_per_call(budget / 2, || {
+                    update += 1;
+                    black_box(select_batch(op, &space, &q, 64, |b| DrawKey::training(1, update, b), 0.0, None));
+                }) / 64.0
+            })
+            .collect();
+        println!("{:<8} {:>8} {:>10.2} {:>10.2} {:>10.2}", n, space.len(), per[0] * 1e6, per[1] * 1e6, per[2] * 1e6);
     }
 
     println!("\none DQN update, 2 agents, 12-D state, 16 joint actions, batch 64, hidden [128, 128], dueling");

@@ -54,9 +54,28 @@ struct Args {
     /// MuJoCo episodes of --suite (its first 5 have no update: learning_starts 500).
     #[arg(long, default_value_t = 20)]
     mujoco_episodes: u64,
-    /// Write the figures as JSON (with --suite default docs/bench/nodes.json).
+    /// Write the figures as JSON (with --suite default docs/bench/nodes.json, with --scaling
+    /// docs/bench/scaling.json).
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Scaling in the number of agents: an n-player public-goods game (2 actions each, 2^n joint
+    /// actions) for n = 2, 3, 4, 6 and every operator, in-process and over DDS.
+    #[arg(long)]
+    scaling: bool,
+}
+
+/// The n-player public-goods game: each agent keeps or gives; a gift costs the giver 2 and
+/// adds 4/n to every agent's payoff (the 3-player version is the system tests' game).
+fn public_goods(n: usize) -> String {
+    let mut rows = Vec::new();
+    for joint in 0..(1usize << n) {
+        // Row-major, agent 0 most significant.
+        let gives: Vec<usize> = (0..n).map(|i| (joint >> (n - 1 - i)) & 1).collect();
+        let k: usize = gives.iter().sum();
+        let r: Vec<String> = gives.iter().map(|&g| format!("{:.4}", 4.0 * k as f64 / n as f64 - 2.0 * g as f64)).collect();
+        rows.push(format!("  [{}],", r.join(", ")));
+    }
+    format!("name = \"public_goods_{n}\"\nactions = {:?}\npayoffs = [\n{}\n]\n", vec![2; n], rows.join("\n"))
 }
 
 fn percentile(sorted: &[u64], p: f64) -> u64 {
@@ -114,11 +133,13 @@ struct Case {
     config: PathBuf,
     episodes: u64,
     inproc: bool,
+    agents: usize,
 }
 
 #[derive(Clone, Debug, Serialize)]
 struct CaseResult {
     case: String,
+    agents: usize,
     episodes: u64,
     steps: u64,
     operator: String,
@@ -178,6 +199,7 @@ fn main() -> anyhow::Result<()> {
                 config: root.join("nodes/config/mock.toml"),
                 episodes: args.episodes,
                 inproc: true,
+                agents: 2,
             },
             Case {
                 name: "mujoco case1".into(),
@@ -187,8 +209,31 @@ fn main() -> anyhow::Result<()> {
                 config: root.join("nodes/config/arms.toml"),
                 episodes: args.mujoco_episodes,
                 inproc: true,
+                agents: 2,
             },
         ]
+    } else if args.scaling {
+        let base = Config::from_toml_str(&std::fs::read_to_string(root.join("nodes/config/mock.toml"))?)?;
+        let mut v = Vec::new();
+        for n in [2usize, 3, 4, 6] {
+            let game = out.join(format!("public_goods_{n}.toml"));
+            std::fs::write(&game, public_goods(n))?;
+            for op in qvec_core::Operator::ALL {
+                let config = out.join(format!("mock-{n}-{}.toml", op.name()));
+                std::fs::write(&config, Config { operator: op, ..base.clone() }.to_toml_string())?;
+                v.push(Case {
+                    name: format!("public_goods_{n} {}", op.name()),
+                    game: Some(game.display().to_string()),
+                    sim_bin: "mock_sim".into(),
+                    sim_args: Vec::new(),
+                    config,
+                    episodes: args.episodes,
+                    inproc: true,
+                    agents: n,
+                });
+            }
+        }
+        v
     } else {
         let mock = args.sim_bin == "mock_sim";
         vec![Case {
@@ -199,6 +244,7 @@ fn main() -> anyhow::Result<()> {
             config: args.config.clone().unwrap_or_else(|| root.join("nodes/config/mock.toml")),
             episodes: args.episodes,
             inproc: mock && !args.skip_inproc,
+            agents: 2,
         }]
     };
     let load_before = load_average();
@@ -209,7 +255,13 @@ fn main() -> anyhow::Result<()> {
         results.push(run_case(case, args.domain_id, &bin_dir, &dir)?);
         println!();
     }
-    let json = args.json.clone().or_else(|| args.suite.then(|| root.join("docs/bench/nodes.json")));
+    let json = args.json.clone().or_else(|| {
+        if args.suite {
+            Some(root.join("docs/bench/nodes.json"))
+        } else {
+            args.scaling.then(|| root.join("docs/bench/scaling.json"))
+        }
+    });
     if let Some(p) = json {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
         let doc = serde_json::json!({
@@ -233,6 +285,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     // In-process reference, the same config and seed.
     let (steps, inproc_s, joints) = match (&case.game, case.inproc) {
         (_, false) => (0, 1e-9, Vec::new()),
+        (Some(g), true) if g.ends_with(".toml") => in_process(MatrixGame::from_toml_str(&std::fs::read_to_string(g)?)?, &cfg, case.episodes)?,
         (Some(g), true) => in_process(MatrixGame::preset(g)?, &cfg, case.episodes)?,
         (None, true) => {
             let scene = qvec_scene::SceneConfig::preset("case1")?;
@@ -246,6 +299,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         v.extend(["--domain-id".into(), domain_id.to_string(), "--run-id".into(), "bench".into()]);
     };
     let mut sim_args: Vec<String> = match &case.game {
+        Some(g) if g.ends_with(".toml") => vec!["--game-file".into(), g.clone()],
         Some(g) => vec!["--game".into(), g.clone()],
         None => Vec::new(),
     };
@@ -271,7 +325,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     let mut children = Vec::new();
     let spec = |name: &str, program: &str, args: Vec<String>| NodeSpec { name: name.into(), program: bin_dir.join(program).display().to_string(), args };
     children.push(NodeProc::spawn(&spec("sim", &case.sim_bin, sim_args.clone()), &out.join("sim.log"), &opts)?);
-    for i in 0..2 {
+    for i in 0..case.agents {
         let lat = out.join(format!("latency{i}.csv"));
         let _ = std::fs::remove_file(&lat);
         let mut a = vec![
@@ -325,12 +379,12 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     );
     if steps > 0 {
         println!("in-process runner                  {inproc_sps:>8.1} steps/s ({inproc_s:.2} s)");
-        println!("node system ({} + 2 agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", case.sim_bin, field("wall_s"), node_sps / inproc_sps);
+        println!("node system ({} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", case.sim_bin, case.agents, field("wall_s"), node_sps / inproc_sps);
     } else {
-        println!("node system ({} + 2 agents)  {node_sps:>8.1} steps/s ({:.2} s)", case.sim_bin, field("wall_s"));
+        println!("node system ({} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)", case.sim_bin, case.agents, field("wall_s"));
     }
     let mut neg = Vec::new();
-    for i in 0..2 {
+    for i in 0..case.agents {
         neg.extend(read_latencies(&out.join(format!("latency{i}.csv")), 2));
     }
     let negotiation = stats("negotiation (acting Q exchange)", neg);
@@ -342,6 +396,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     }
     Ok(CaseResult {
         case: case.name.clone(),
+        agents: case.agents,
         episodes: case.episodes,
         steps: field("steps") as u64,
         operator: cfg.operator.to_string(),
