@@ -15,7 +15,7 @@
 //!   default run, and the run's nodes receive (and count as another run's) its NodeStatus.
 
 use qvec_nodes::discovery::{Discovery, DiscoveryRange};
-use qvec_system_tests::{domain, tail, Run, TEST_CONFIG};
+use qvec_system_tests::{domain, read_joints, tail, Run, TEST_CONFIG};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -256,4 +256,29 @@ fn cyclone_dds_peer_joins_a_default_run() {
     }
     let log = run.procs.iter().find(|p| p.name == "mock_sim").unwrap().output();
     assert!(log.contains("ignoring messages of run \"cyclone-peer\""), "the sim never received the Cyclone peer's status:\n{}", tail(&log, 20));
+}
+
+/// Across a link with a 1500-byte MTU (SUBNET discovery; the sim and agent 0 in one namespace,
+/// agent 1 in the other), RustDDS sends samples above ~1.35 KB as 256-byte fragments, and its
+/// fragment assembler stops a reliable stream after 128 fragmented samples of one writer (with
+/// one ~4 KB message per agent and update this very run stalled at update 129, twice:
+/// docs/performance.md). The agents send their training Q-values in parts of at most
+/// `agent::TRAINING_MSG_FLOATS` floats (1 KB, one datagram each), so this run of 2700 updates
+/// with batch 256 (4 parts per agent and update) ends cleanly.
+#[test]
+fn training_exchange_across_a_1500_byte_link_does_not_stall() {
+    let ns = Netns::new("mtu");
+    let dom = domain(33);
+    let mut run = Run::new(dom, "mtu33");
+    let config = TEST_CONFIG.replace("batch_size = 16", "batch_size = 256").replace("learning_starts = 50", "learning_starts = 300");
+    assert!(config.contains("batch_size = 256") && config.contains("learning_starts = 300"), "TEST_CONFIG changed:\n{config}");
+    let cfg = run.write_config(&config);
+    let subnet = ["--discovery", "subnet"];
+    run.wrapper = Netns::exec(&ns.host);
+    run.start_sim("table1", 300, 10_000, &subnet);
+    run.start_agent(0, &cfg, 10_000, &subnet);
+    run.wrapper = Netns::exec(&ns.lan);
+    run.start_agent(1, &cfg, 10_000, &subnet);
+    run.expect_success(Duration::from_secs(240));
+    assert_eq!(read_joints(&run.path("joints.csv")).len(), 3000, "the run did not play its 3000 steps");
 }
