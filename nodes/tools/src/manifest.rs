@@ -79,6 +79,12 @@ fn all_profile() -> qvec_bag::RecordProfile {
     qvec_bag::RecordProfile::All
 }
 
+/// The machine's 1, 5 and 15 minute load averages ("" where /proc has none): every figure
+/// this project reports says how loaded the machine was.
+pub fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg").map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default()
+}
+
 /// Everything that defines a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

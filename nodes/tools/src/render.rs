@@ -240,13 +240,18 @@ pub fn render_bag(bag_path: &Path, o: &RenderOptions, progress: &crate::progress
     }
     let bag = Bag::open(bag_path).with_context(|| format!("cannot read {}", bag_path.display()))?;
     let (cfg, episode, qpos) = episode_qpos(&bag, o.episode)?;
+    render_episode(&cfg, episode, &qpos, o, progress)
+}
+
+/// [`render_bag`] for an episode already re-created ([`episode_qpos`]).
+pub fn render_episode(cfg: &SceneConfig, episode: u64, qpos: &[(u64, Vec<f64>)], o: &RenderOptions, progress: &crate::progress::Progress) -> Result<Vec<Rendered>> {
     let last_step = qpos.last().map(|(t, _)| *t).unwrap_or(0);
     let drawn: Vec<&(u64, Vec<f64>)> = qpos.iter().filter(|(t, _)| t % o.every == 0 || *t == last_step).collect();
     std::fs::create_dir_all(&o.out).with_context(|| format!("cannot create {}", o.out.display()))?;
     let mut done = Vec::new();
     progress.set_length((drawn.len() * o.cameras.len()) as u64);
     for camera in &o.cameras {
-        let mut r = SceneRenderer::new(&cfg, camera, o.width, o.height)?;
+        let mut r = SceneRenderer::new(cfg, camera, o.width, o.height)?;
         let frames_dir = o.png_frames.then(|| o.out.join("frames"));
         if let Some(d) = &frames_dir {
             std::fs::create_dir_all(d)?;

@@ -379,11 +379,11 @@ struct EpisodeFigures {
 /// and last frame side by side; side camera: last frame) and plots the course of its
 /// evaluation episodes, into OUT/results/frames/TAG-CELL/.
 fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigures> {
-    let bag_path = l.root.join(&r.source);
+    let bag = qvec_bag::Bag::open(&l.root.join(&r.source))?;
     let dir = l.out.join("results/frames").join(format!("{}-{cell}", l.tag));
     let o = crate::render::RenderOptions {
         episode: None,
-        cameras: vec!["front".into(), "side".into()],
+        cameras: vec!["front".into()],
         width: 320,
         height: 240,
         every: 2,
@@ -391,25 +391,24 @@ fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigur
         out: dir.clone(),
         png_frames: false,
     };
-    let done = crate::render::render_bag(&bag_path, &o, &crate::progress::Progress::hidden())?;
-    let (front, side) = (&done[0], &done[1]);
-    let frames = dir.join(format!("ep{}-front-first-last.png", front.episode));
+    // One re-simulation serves the front camera's frames and the side view's last frame.
+    let (cfg, episode, qpos) = crate::render::episode_qpos(&bag, None)?;
+    let front = crate::render::render_episode(&cfg, episode, &qpos, &o, &crate::progress::Progress::hidden())?.remove(0);
+    let frames = dir.join(format!("ep{episode}-front-first-last.png"));
     crate::render::side_by_side(&image::open(&front.first)?.to_rgb8(), &image::open(&front.last)?.to_rgb8()).save(&frames)?;
-    let bag = qvec_bag::Bag::open(&bag_path)?;
+    let side_last = dir.join(format!("ep{episode}-side-last.png"));
+    let last = &qpos.last().ok_or_else(|| anyhow!("{}: an empty episode", r.source))?.1;
+    crate::render::SceneRenderer::new(&cfg, "side", o.width, o.height)?.render(last)?.save(&side_last)?;
     let courses = crate::plot::courses_of_bag(&bag)?;
     let course = dir.join("episodes.png");
     crate::plot::plot_episodes(&courses, &format!("{cell} seed {}: {} evaluation episodes", r.seed, courses.len()), &course, (800, 600))?;
-    // Only the figures the page shows stay; the side view's other files go.
-    for p in [&side.animation, &side.sheet, &side.first] {
-        let _ = std::fs::remove_file(p);
-    }
     Ok(EpisodeFigures {
         episode: front.episode,
         episodes: courses.len(),
         frames,
-        animation: front.animation.clone(),
-        sheet: front.sheet.clone(),
-        side_last: side.last.clone(),
+        animation: front.animation,
+        sheet: front.sheet,
+        side_last,
         course,
     })
 }
@@ -437,7 +436,7 @@ impl Invocation {
             wall_s,
             finished_utc: crate::manifest::utc_now(),
             machine: format!("{cores} cores ({cpu}), {mem_gb:.0} GB RAM, {}", std::fs::read_to_string("/proc/sys/kernel/osrelease").map(|r| format!("Linux {}", r.trim())).unwrap_or_default()),
-            load: std::fs::read_to_string("/proc/loadavg").map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default(),
+            load: crate::manifest::load_average(),
             commit: crate::manifest::Versions::current(root).git_commit,
         }
     }

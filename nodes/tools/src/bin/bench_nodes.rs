@@ -153,10 +153,6 @@ struct CaseResult {
     joint_actions_identical: Option<bool>,
 }
 
-fn load_average() -> String {
-    std::fs::read_to_string("/proc/loadavg").map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default()
-}
-
 /// Trains in-process: (steps, wall s, joint actions).
 fn in_process<E: Environment>(env: E, cfg: &Config, episodes: u64) -> anyhow::Result<(u64, f64, Vec<usize>)> {
     let mut runner = Runner::new(env, cfg)?;
@@ -247,7 +243,7 @@ fn main() -> anyhow::Result<()> {
             agents: 2,
         }]
     };
-    let load_before = load_average();
+    let load_before = qvec_tools::manifest::load_average();
     let mut results = Vec::new();
     for (k, case) in cases.iter().enumerate() {
         let dir = out.join(format!("case{k}"));
@@ -268,7 +264,7 @@ fn main() -> anyhow::Result<()> {
             "generated_by": std::env::args().collect::<Vec<_>>().join(" "),
             "generated_at": qvec_tools::manifest::utc_now(),
             "commit": qvec_tools::manifest::Versions::current(&root).git_commit,
-            "machine": { "cores": cores, "load_average_before": load_before, "load_average_after": load_average() },
+            "machine": { "cores": cores, "load_average_before": load_before, "load_average_after": qvec_tools::manifest::load_average() },
             "cases": results,
         });
         if let Some(d) = p.parent() {
@@ -375,7 +371,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         cfg.operator,
         cfg.hidden,
         cfg.batch_size,
-        load_average()
+        qvec_tools::manifest::load_average()
     );
     if steps > 0 {
         println!("in-process runner                  {inproc_sps:>8.1} steps/s ({inproc_s:.2} s)");

@@ -315,7 +315,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             if let Some(path) = out {
                 let commit = qvec_tools::manifest::Versions::current(&qvec_tools::launch::repo_root()).git_commit;
-                std::fs::write(&path, qvec_scene::audit::document(&md, seeds, &scene, &commit))?;
+                std::fs::write(&path, qvec_scene::audit::document(&md, seeds, &scene, &commit, &qvec_tools::manifest::load_average()))?;
                 eprintln!("wrote {}", path.display());
             }
             if let Some(path) = json {
