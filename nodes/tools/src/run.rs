@@ -369,12 +369,11 @@ impl EpisodeProgress {
 
     /// Reads the episodes played so far.
     pub fn show(&mut self) {
+        // The returns by column name, as the plots read them (a line being written may not parse yet).
         let Ok(text) = std::fs::read_to_string(&self.csv) else { return };
-        let Some(last) = text.lines().skip(1).filter(|l| !l.trim().is_empty()).last() else { return };
-        let f: Vec<&str> = last.split(',').collect();
-        let Some(e) = f.first().and_then(|x| x.parse::<u64>().ok()) else { return };
-        let returns: Vec<String> = f.get(2..f.len().saturating_sub(2)).unwrap_or(&[]).iter().map(|x| x.parse::<f64>().map(|v| format!("{v:.1}")).unwrap_or_else(|_| x.to_string())).collect();
-        let returns = returns.join(" ");
+        let Ok(r) = crate::plot::parse_csv(&text) else { return };
+        let Some(&e) = r.episodes.last() else { return };
+        let returns = r.agents.iter().filter_map(|a| a.last()).map(|v| format!("{v:.1}")).collect::<Vec<_>>().join(" ");
         self.bar.set_message(format!("returns {returns}"));
         self.bar.set_position(e + 1);
     }
