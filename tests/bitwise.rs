@@ -5,7 +5,9 @@
 //! Covered: every operator; each tie-break (`per_step`, `per_run`, `leader`) and exploration
 //! mode (`joint`, `per_agent`); the shipped `nodes/config/arms.toml` on the mock; three agents
 //! on a three-player game; the no-pure-Nash game (matching pennies: the fallback decides);
-//! and a MuJoCo run through `sim_bridge_node` against the in-process scene.
+//! and a MuJoCo run through `sim_bridge_node` against the in-process scene. Each step order
+//! (`learn_before_acting`, the default of these cases, and `learn_during_physics`, on the
+//! tables, the three-player game, the shipped arms config and MuJoCo).
 
 use qvec_core::dqn::Config;
 use qvec_core::env::{EnvError, EnvSpec, Environment, StepResult};
@@ -163,8 +165,7 @@ fn tie_breaks_and_per_agent_exploration() {
 fn shipped_arms_config_on_the_mock() {
     // The configuration MuJoCo runs use (gamma 0.5, leader, per_agent, the core's networks),
     // long enough to pass its learning_starts = 500.
-    let text = std::fs::read_to_string(root().join("nodes/config/arms.toml")).unwrap();
-    let mut cfg = Config::from_toml_str(&text).unwrap();
+    let mut cfg = arms_config();
     cfg.set("seed", "3").unwrap();
     assert!(cfg.learning_starts < 70 * 10, "arms.toml's learning_starts moved past this test's 700 steps");
     check_mock("arms-table1-nash", "table1", &cfg, 70, domain(14));
@@ -183,16 +184,54 @@ fn no_pure_nash_fallback() {
 }
 
 #[test]
-fn mujoco_bridge_equals_the_in_process_scene() {
-    // Two episodes of the real scene, learning from step 100 on, as the reproduction's runs do.
+fn learning_during_the_physics() {
+    // On a one-state game the two orders mostly take the same joint actions (an update rarely
+    // flips a greedy choice), and the same actions mean the same buffer, batches and weights.
+    // With a large step size the orders part (measured: 2 of 300 steps), so this case tells a
+    // node that ignored the order from one that kept it.
+    let sets = [("operator", "nash"), ("learning_rate", "0.05")];
+    let mut paper = test_config(&sets);
+    paper.set("step_order", "learn_before_acting").unwrap();
+    let overlap = Config { step_order: qvec_core::StepOrder::LearnDuringPhysics, ..paper.clone() };
+    let game = || MatrixGame::preset("table1").unwrap();
+    let (p, o) = (in_process(game(), &paper, 30), in_process(game(), &overlap, 30));
+    assert_ne!(p.joints, o.joints, "the step order changed no joint action");
+    assert!(p.weights != o.weights, "the step order changed no weight");
+    check_mock("t1-nash-overlap", "table1", &overlap, 30, domain(25));
+    let sets = [("operator", "maximin"), ("exploration", "per_agent"), ("step_order", "learn_during_physics")];
+    check_mock("t2-maximin-overlap", "table2", &test_config(&sets), 30, domain(26));
+    let sets = [("operator", "nash"), ("step_order", "learn_during_physics")];
+    check_mock("pg3-nash-overlap", THREE_PLAYER_GAME, &test_config(&sets), 30, domain(27));
+    let mut arms = arms_config();
+    arms.set("seed", "4").unwrap();
+    arms.set("step_order", "learn_during_physics").unwrap();
+    check_mock("arms-table1-nash-overlap", "table1", &arms, 70, domain(28));
+}
+
+fn arms_config() -> Config {
     let text = std::fs::read_to_string(root().join("nodes/config/arms.toml")).unwrap();
-    let mut cfg = Config::from_toml_str(&text).unwrap();
-    for (k, v) in [("seed", "1"), ("operator", "maximin"), ("learning_starts", "100"), ("batch_size", "16")] {
+    Config::from_toml_str(&text).unwrap()
+}
+
+#[test]
+fn mujoco_bridge_equals_the_in_process_scene() {
+    mujoco_case("learn_before_acting", domain(18));
+}
+
+#[test]
+fn mujoco_bridge_equals_the_in_process_scene_learning_during_the_physics() {
+    mujoco_case("learn_during_physics", domain(19));
+}
+
+fn mujoco_case(order: &str, dom: u16) {
+    // Two episodes of the real scene, learning from step 100 on, as the reproduction's runs do.
+    let mut cfg = arms_config();
+    for (k, v) in [("seed", "1"), ("operator", "maximin"), ("learning_starts", "100"), ("batch_size", "16"), ("step_order", order)] {
         cfg.set(k, v).unwrap();
     }
     let env = qvec_scene::TwoArmLift::new(qvec_scene::SceneConfig::preset("case2").unwrap(), 1).unwrap();
     let reference = in_process(env, &cfg, 2);
-    let mut run = Run::new(domain(18), "bitwise-mujoco");
+    let mut run = Run::new(dom, &format!("bitwise-mujoco-{order}"));
     let config = run.write_config(&cfg.to_toml_string());
     let mut a = vec!["--preset".to_string(), "case2".into(), "--seed".into(), "1".into(), "--episodes".into(), "2".into()];
     a.extend(run.common(20_000));
@@ -204,3 +243,4 @@ fn mujoco_bridge_equals_the_in_process_scene() {
     run.expect_success(Duration::from_secs(300));
     compare(&run, &reference, 2);
 }
+

@@ -6,7 +6,8 @@
 //! - training Q-values (Q^i_phi on the batch's next states, split into ~1 KB messages): publish
 //!   them, gather every agent's for (run, e, t, update), let the routine learn;
 //! - acting Q-values (Q^i_phi(s_t)): publish, gather every agent's, let the routine decide,
-//!   publish only this agent's component (AgentAction);
+//!   publish only this agent's component (AgentAction); with `learn_during_physics` the
+//!   training exchange follows here, while the sim computes the next state;
 //! - the episode's end: write its CSV row and checkpoint.
 //! A repeated SimState (the sim resends when a step stalls) is answered with the same messages;
 //! an older one is ignored and counted.
@@ -260,7 +261,7 @@ impl AgentNode {
         );
         self.csv = open_csv(self.args.csv.as_ref(), &csv_header(spec.n_agents()))
             .map_err(|e| WaitError::Fatal(format!("per-episode CSV: {e}")))?;
-        self.store = Some(QStore::new(Shape::new(&spec.action_sizes, spec.state_dim), self.cfg.batch_size));
+        self.store = Some(QStore::new(Shape::new(&spec.action_sizes, spec.state_dim), self.cfg.batch_size, self.cfg.step_order));
         self.episodes = c.episode;
         self.spec = Some(spec);
         self.step = Some(AgentStep::new(agent, !self.args.eval));
@@ -381,8 +382,12 @@ impl AgentNode {
                     self.s.status.updates = update;
                     self.routine().learn(&tables, Some(&digests)).map_err(|e| WaitError::Fatal(e.to_string()))?
                 }
-                Need::ActingQ { mine } => return self.act(&m, mine),
+                Need::ActingQ { mine } => {
+                    self.act(&m, mine)?;
+                    self.routine().acted().map_err(|e| WaitError::Fatal(e.to_string()))?
+                }
                 Need::EpisodeEnd(record) => return self.end_episode(record),
+                Need::NextState => return Ok(()),
             };
         }
     }
@@ -417,7 +422,7 @@ impl AgentNode {
             })?;
         }
         let timeout = self.s.args.peer_timeout();
-        self.s.gather_q(self.store.as_mut().expect("started"), QKey::training(m.episode, m.step, update), timeout)
+        self.s.gather_q(self.store.as_mut().expect("started"), QKey::training(m.episode, m.step, update, self.cfg.step_order), timeout)
     }
 
     fn publish_q(&mut self, msg: QValues) -> Result<(), WaitError> {

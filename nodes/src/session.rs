@@ -267,7 +267,7 @@ impl Session {
     /// File a Q-value message, counting and logging what is not stored.
     pub fn file_q(&mut self, store: &mut QStore, msg: QValues) {
         let from = msg.agent_id;
-        let key = QKey::of(&msg);
+        let key = store.key_of(&msg);
         match store.file(msg) {
             Filed::Stored => {}
             Filed::Stale => self.counters.stale_ignored += 1,

@@ -47,6 +47,30 @@ pub enum Exploration {
     PerAgent,
 }
 
+/// Where each agent's update runs within a control step (see [`crate::step`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepOrder {
+    /// The paper's order: at s_t the update drawn after storing transition t runs first, then the
+    /// decision at s_t uses the updated networks; the update is on the critical path.
+    LearnBeforeActing,
+    /// The decision at s_t comes first (networks before that update); the update then runs while
+    /// the sim computes s_{t+1}, and the decision at s_{t+1} uses its result. The batch is drawn
+    /// from the same buffer (transition t stored) as in the paper's order; only the decision at
+    /// s_t sees the networks one update earlier. At an episode's last state there is no decision
+    /// and both orders are the same.
+    LearnDuringPhysics,
+}
+
+impl std::fmt::Display for StepOrder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            StepOrder::LearnBeforeActing => "learn_before_acting",
+            StepOrder::LearnDuringPhysics => "learn_during_physics",
+        })
+    }
+}
+
 /// Every hyper-parameter of a run, with defaults for the two-arm task.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -89,6 +113,8 @@ pub struct Config {
     /// Hidden layer widths of each Q-network.
     pub hidden: Vec<usize>,
     pub head: Head,
+    /// Whether the update runs before the decision at s_t or during the physics after it.
+    pub step_order: StepOrder,
 }
 
 impl Default for Config {
@@ -116,6 +142,7 @@ impl Default for Config {
             exploration: Exploration::Joint,
             hidden: vec![128, 128],
             head: Head::Dueling,
+            step_order: StepOrder::LearnBeforeActing,
         }
     }
 }

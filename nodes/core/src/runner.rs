@@ -4,7 +4,8 @@
 //! a node run equals an in-process run by construction (the bitwise tests are the proof): per
 //! step, every agent observes s_t (and stores the last transition), every agent learns from all
 //! agents' next-state Q-values when an update is due, every agent decides from all agents'
-//! Q_phi(s_t), and the environment applies the joint action made of each agent's own component.
+//! Q_phi(s_t), and the environment applies the joint action made of each agent's own component
+//! (with `learn_during_physics`, the update comes after the decision: [`crate::step`]).
 
 use crate::dqn::{Agent, Config, CoreError};
 use crate::env::{EnvError, Environment};
@@ -90,15 +91,8 @@ impl<E: Environment> Runner<E> {
         let mut diagnostics = Vec::new();
         for step in 0.. {
             let obs = Observation { episode, step, state: &state, applied: &applied, rewards: &rewards, terminal, done };
-            let mut needs = agents.iter_mut().map(|a| a.observe(&obs)).collect::<Result<Vec<_>, _>>()?;
-            if matches!(needs[0], Need::TrainingQ { .. }) {
-                let mut all = Vec::new();
-                for need in &needs {
-                    let Need::TrainingQ { mine, .. } = need else { return Err(out_of_step(episode, step, &needs)) };
-                    all.push(mine.clone());
-                }
-                needs = agents.iter_mut().map(|a| a.learn(&all, None)).collect::<Result<Vec<_>, _>>()?;
-            }
+            let needs = agents.iter_mut().map(|a| a.observe(&obs)).collect::<Result<Vec<_>, _>>()?;
+            let needs = Self::updates(agents, needs, episode, step)?;
             if matches!(needs[0], Need::EpisodeEnd(_)) {
                 let mut records = Vec::new();
                 for need in needs.iter() {
@@ -115,6 +109,13 @@ impl<E: Environment> Runner<E> {
             let decisions = agents.iter_mut().map(|a| a.decide(&all)).collect::<Result<Vec<_>, _>>()?;
             // Each agent's own component, as the sim assembles them from the agents' messages.
             let joint: Vec<usize> = decisions.iter().enumerate().map(|(i, d)| d.actions[i]).collect();
+            // The updates of `learn_during_physics` (one process: before the physics, not beside
+            // it; the environment does not depend on the agents, so the result is the same).
+            let needs = agents.iter_mut().map(|a| a.acted()).collect::<Result<Vec<_>, _>>()?;
+            let needs = Self::updates(agents, needs, episode, step)?;
+            if !needs.iter().all(|n| *n == Need::NextState) {
+                return Err(out_of_step(episode, step, &needs));
+            }
             let result = env.step(&joint)?;
             // As the sim node does: the horizon ends an episode even if the environment forgot.
             done = result.done() || step + 1 >= env.spec().horizon;
@@ -125,6 +126,20 @@ impl<E: Environment> Runner<E> {
             applied = joint;
         }
         unreachable!("the loop returns at the episode's end")
+    }
+
+    /// If the agents asked for training Q-values: hand every agent's to each, and return what
+    /// they need next; else `needs` unchanged.
+    fn updates(agents: &mut [AgentStep], needs: Vec<Need>, episode: u64, step: u64) -> Result<Vec<Need>, RunError> {
+        if !matches!(needs[0], Need::TrainingQ { .. }) {
+            return Ok(needs);
+        }
+        let mut all = Vec::new();
+        for need in &needs {
+            let Need::TrainingQ { mine, .. } = need else { return Err(out_of_step(episode, step, &needs)) };
+            all.push(mine.clone());
+        }
+        Ok(agents.iter_mut().map(|a| a.learn(&all, None)).collect::<Result<Vec<_>, _>>()?)
     }
 }
 
@@ -137,6 +152,7 @@ fn out_of_step(episode: u64, step: u64, needs: &[Need]) -> RunError {
                 Need::TrainingQ { .. } => "training Q-values",
                 Need::ActingQ { .. } => "acting Q-values",
                 Need::EpisodeEnd(_) => "the episode's end",
+                Need::NextState => "the next state",
             };
             format!("agent {i}: {k}")
         })

@@ -1,4 +1,5 @@
-//! One agent's side of the control steps of an episode, in the paper's order, with no I/O.
+//! One agent's side of the control steps of an episode, in the configured step order, with no
+//! I/O.
 //!
 //! The in-process [`crate::runner`] drives one [`AgentStep`] per agent against an environment;
 //! the agent node drives one and only moves messages. Both therefore run the same code in the
@@ -8,18 +9,26 @@
 //!
 //! 1. ([`AgentStep::observe`]) if t > 0: check that the joint action the sim applied at t-1 is
 //!    the one this agent computed, count the rewards, store (s_{t-1}, a_{t-1}, r^i_t, s_t)
-//!    (training only, paper step 4); if an update is due, ask for every agent's
-//!    Q_phi(batch next states) ([`Need::TrainingQ`], step 5);
-//! 2. ([`AgentStep::learn`]) with every agent's values: steps 5-7 on this agent's networks;
+//!    (training only, paper step 4) and draw the batch if an update is due (step 5);
+//! 2. the update (`learn_before_acting`, the paper's order, and at an episode's last state in
+//!    both orders): ask for every agent's Q_phi(batch next states) ([`Need::TrainingQ`]);
+//!    ([`AgentStep::learn`]) with every agent's values: steps 5-7 on this agent's networks;
 //! 3. if s_t ends the episode: [`Need::EpisodeEnd`] with the episode's record; else ask for every
 //!    agent's Q_phi(s_t) ([`Need::ActingQ`], step 1);
 //! 4. ([`AgentStep::decide`]) with every agent's values: a_t = P{Q} with the shared draws,
-//!    epsilon-greedy when training (step 2); the caller sends this agent's component.
+//!    epsilon-greedy when training (step 2); the caller sends this agent's component and then
+//!    calls [`AgentStep::acted`];
+//! 5. (`learn_during_physics`) the update drawn in 1 now: [`Need::TrainingQ`] and
+//!    [`AgentStep::learn`] while the sim computes s_{t+1}; then (both orders)
+//!    [`Need::NextState`].
+//!
+//! The two orders draw the same batches from the same buffer; they differ only in whether the
+//! decision at s_t sees the update drawn at s_t ([`StepOrder`]).
 //!
 //! Every call checks it comes in this order for the right (episode, step), so a peer or sim
 //! out of step is an error naming what was expected, never a silent divergence.
 
-use crate::dqn::{Agent, Batch, Decision, Transition};
+use crate::dqn::{Agent, Batch, Decision, StepOrder, Transition};
 use crate::OutcomeKind;
 use serde::Serialize;
 
@@ -52,6 +61,8 @@ pub enum Need {
     ActingQ { mine: Vec<f32> },
     /// s_t ends the episode; nothing to send.
     EpisodeEnd(EpisodeRecord),
+    /// Nothing more at this step: the next call is [`AgentStep::observe`] of s_{t+1}.
+    NextState,
 }
 
 /// One episode as this agent saw it.
@@ -106,13 +117,33 @@ pub enum StepError {
 enum Phase {
     /// Between episodes: the next call is the observation of step 0.
     Idle,
-    /// Waiting for every agent's training Q-values of `batch`; then the episode ends (`done`)
-    /// or this agent acts at (`episode`, `step`) from `state`.
-    Training { batch: Batch, episode: u64, step: u64, state: Vec<f32>, done: bool },
-    /// Waiting for every agent's acting Q-values at (`episode`, `step`).
-    Acting { episode: u64, step: u64, state: Vec<f32> },
-    /// This agent decided for (`episode`, `step`); the next call is the observation of step + 1.
-    Acted { episode: u64, step: u64, state: Vec<f32>, decision: Decision },
+    /// Waiting for every agent's training Q-values of `batch`; then `then`.
+    Training { batch: Batch, then: AfterUpdate },
+    /// Waiting for every agent's acting Q-values at (`episode`, `step`); `pending`: the update
+    /// drawn at this step, run after the decision (`learn_during_physics`).
+    Acting { episode: u64, step: u64, state: Vec<f32>, pending: Option<Batch> },
+    /// This agent decided for (`episode`, `step`); the next call is [`AgentStep::acted`].
+    Decided { acted: Acted, pending: Option<Batch> },
+    /// The next call is the observation of step + 1.
+    Acted(Acted),
+}
+
+/// What follows an update.
+#[derive(Debug)]
+enum AfterUpdate {
+    /// The end of the episode or the decision at s_t (`learn_before_acting`, or s_t is last).
+    Act { episode: u64, step: u64, state: Vec<f32>, done: bool },
+    /// The sim's next state (`learn_during_physics`).
+    NextState(Acted),
+}
+
+/// This agent's decision at (`episode`, `step`), awaiting its result.
+#[derive(Debug)]
+struct Acted {
+    episode: u64,
+    step: u64,
+    state: Vec<f32>,
+    decision: Decision,
 }
 
 /// One agent stepping through episodes: its networks ([`Agent`]), whether it learns, where it is
@@ -170,7 +201,7 @@ impl AgentStep {
         if obs.step == 0 {
             match &self.phase {
                 Phase::Idle => {}
-                Phase::Acted { episode, step, .. } => {
+                Phase::Acted(Acted { episode, step, .. }) => {
                     return Err(StepError::OutOfOrder(format!(
                         "the sim reset to episode {} while agent {id}'s action for episode {episode} step {step} had no result",
                         obs.episode
@@ -188,52 +219,72 @@ impl AgentStep {
             }
             self.record = Some(EpisodeRecord::new(obs.episode, n));
             self.loss_sum = 0.0;
-        } else {
-            let (episode, step) = match &self.phase {
-                Phase::Acted { episode, step, .. } => (*episode, *step),
-                other => return Err(self.out_of_order("a state", obs, other)),
-            };
-            if (episode, step + 1) != (obs.episode, obs.step) {
-                return Err(StepError::OutOfOrder(format!(
-                    "the sim moved to episode {} step {} but agent {id}'s last action was for episode {episode} step {step}",
-                    obs.episode, obs.step
-                )));
-            }
-            let Phase::Acted { episode, step, state, decision } = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
-            if obs.applied != decision.actions.as_slice() {
-                let e = StepError::Disagreement { agent: id, episode, step, applied: obs.applied.to_vec(), computed: decision.actions.clone() };
-                self.phase = Phase::Acted { episode, step, state, decision };
-                return Err(e);
-            }
-            if obs.rewards.len() != n {
-                return Err(StepError::Input(format!("{} rewards at episode {episode} step {}; expected one per agent ({n})", obs.rewards.len(), obs.step)));
-            }
-            let rec = self.record.as_mut().expect("an episode is in progress");
-            for (i, r) in obs.rewards.iter().enumerate() {
-                rec.returns[i] += *r as f64;
-            }
-            rec.steps += 1;
-            rec.joints.push(decision.joint);
-            rec.explored += decision.explored as u64;
-            rec.no_pure_nash += (decision.outcome.kind == OutcomeKind::NoPureNash) as u64;
-            rec.epsilon = decision.epsilon;
-            if self.learning {
-                self.agent.observe(Transition {
-                    state,
-                    joint: decision.joint,
-                    reward: obs.rewards[id],
-                    next_state: obs.state.to_vec(),
-                    terminal: obs.terminal,
-                });
-                if let Some(batch) = self.agent.next_update() {
-                    let mine = self.agent.q_next(&batch);
-                    let (update, batch_digest) = (batch.update, batch.digest());
-                    self.phase = Phase::Training { batch, episode: obs.episode, step: obs.step, state: obs.state.to_vec(), done: obs.done };
-                    return Ok(Need::TrainingQ { update, batch_digest, mine });
-                }
-            }
+            return Ok(self.after_learning(obs.episode, obs.step, obs.state.to_vec(), obs.done, None));
         }
-        Ok(self.after_learning(obs.episode, obs.step, obs.state.to_vec(), obs.done))
+        let (episode, step) = match &self.phase {
+            Phase::Acted(Acted { episode, step, .. }) => (*episode, *step),
+            other => return Err(self.out_of_order("a state", obs, other)),
+        };
+        if (episode, step + 1) != (obs.episode, obs.step) {
+            return Err(StepError::OutOfOrder(format!(
+                "the sim moved to episode {} step {} but agent {id}'s last action was for episode {episode} step {step}",
+                obs.episode, obs.step
+            )));
+        }
+        let Phase::Acted(acted) = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
+        if obs.applied != acted.decision.actions.as_slice() {
+            let e = StepError::Disagreement {
+                agent: id,
+                episode,
+                step,
+                applied: obs.applied.to_vec(),
+                computed: acted.decision.actions.clone(),
+            };
+            self.phase = Phase::Acted(acted);
+            return Err(e);
+        }
+        if obs.rewards.len() != n {
+            self.phase = Phase::Acted(acted);
+            return Err(StepError::Input(format!("{} rewards at episode {episode} step {}; expected one per agent ({n})", obs.rewards.len(), obs.step)));
+        }
+        let Acted { state, decision, .. } = acted;
+        let rec = self.record.as_mut().expect("an episode is in progress");
+        for (i, r) in obs.rewards.iter().enumerate() {
+            rec.returns[i] += *r as f64;
+        }
+        rec.steps += 1;
+        rec.joints.push(decision.joint);
+        rec.explored += decision.explored as u64;
+        rec.no_pure_nash += (decision.outcome.kind == OutcomeKind::NoPureNash) as u64;
+        rec.epsilon = decision.epsilon;
+        let mut batch = None;
+        if self.learning {
+            self.agent.observe(Transition {
+                state,
+                joint: decision.joint,
+                reward: obs.rewards[id],
+                next_state: obs.state.to_vec(),
+                terminal: obs.terminal,
+            });
+            batch = self.agent.next_update();
+        }
+        let state = obs.state.to_vec();
+        match batch {
+            // At the last state there is no decision to run the update beside: both orders learn now.
+            Some(batch) if obs.done || self.agent.config().step_order == StepOrder::LearnBeforeActing => {
+                let then = AfterUpdate::Act { episode: obs.episode, step: obs.step, state, done: obs.done };
+                Ok(self.training_need(batch, then))
+            }
+            pending => Ok(self.after_learning(obs.episode, obs.step, state, obs.done, pending)),
+        }
+    }
+
+    /// Ask for every agent's Q_phi on `batch`'s next states; `then` follows the update.
+    fn training_need(&mut self, batch: Batch, then: AfterUpdate) -> Need {
+        let mine = self.agent.q_next(&batch);
+        let (update, batch_digest) = (batch.update, batch.digest());
+        self.phase = Phase::Training { batch, then };
+        Need::TrainingQ { update, batch_digest, mine }
     }
 
     /// Every agent's training Q-values for the batch asked for (in agent order), with the
@@ -249,17 +300,24 @@ impl AgentStep {
                 return Err(StepError::BatchDisagreement { agent: self.agent.id(), other, update: batch.update, mine, theirs });
             }
         }
-        let Phase::Training { batch, episode, step, state, done } = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
+        let Phase::Training { batch, then } = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
         let stats = self.agent.learn(&batch, all_q_next);
         let rec = self.record.as_mut().expect("an episode is in progress");
         rec.updates += 1;
         self.loss_sum += stats.loss;
-        Ok(self.after_learning(episode, step, state, done))
+        Ok(match then {
+            AfterUpdate::Act { episode, step, state, done } => self.after_learning(episode, step, state, done, None),
+            AfterUpdate::NextState(acted) => {
+                self.phase = Phase::Acted(acted);
+                Need::NextState
+            }
+        })
     }
 
-    /// After step 1 (and 2): the episode's end, or the acting exchange.
-    fn after_learning(&mut self, episode: u64, step: u64, state: Vec<f32>, done: bool) -> Need {
+    /// After the update before acting (if any): the episode's end, or the acting exchange.
+    fn after_learning(&mut self, episode: u64, step: u64, state: Vec<f32>, done: bool, pending: Option<Batch>) -> Need {
         if done {
+            debug_assert!(pending.is_none(), "the last state's update runs before the episode's end");
             if self.learning {
                 self.agent.end_episode();
             }
@@ -269,22 +327,39 @@ impl AgentStep {
             return Need::EpisodeEnd(rec);
         }
         let mine = self.agent.q_values(&state);
-        self.phase = Phase::Acting { episode, step, state };
+        self.phase = Phase::Acting { episode, step, state, pending };
         Need::ActingQ { mine }
     }
 
     /// Every agent's acting Q-values at s_t (in agent order): this agent's decision. The caller
-    /// sends `decision.actions[id]`.
+    /// sends `decision.actions[id]`, then calls [`AgentStep::acted`].
     pub fn decide(&mut self, all_q: &[Vec<f32>]) -> Result<Decision, StepError> {
         if !matches!(self.phase, Phase::Acting { .. }) {
             return Err(StepError::OutOfOrder(format!("agent {}: acting Q-values given but none were asked for ({:?})", self.agent.id(), self.phase_name())));
         }
         self.check_tables(all_q, 1)?;
-        let Phase::Acting { episode, step, state } = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
+        let Phase::Acting { episode, step, state, pending } = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
         let decision =
             if self.learning { self.agent.decide(all_q, episode, step) } else { self.agent.decide_greedy(all_q, episode, step) };
-        self.phase = Phase::Acted { episode, step, state, decision: decision.clone() };
+        self.phase = Phase::Decided { acted: Acted { episode, step, state, decision: decision.clone() }, pending };
         Ok(decision)
+    }
+
+    /// This agent's component has been sent: the update drawn at s_t if it runs during the
+    /// physics ([`Need::TrainingQ`]), else [`Need::NextState`]. Kept apart from
+    /// [`AgentStep::decide`] so that the action leaves before Q_phi on the batch is computed.
+    pub fn acted(&mut self) -> Result<Need, StepError> {
+        if !matches!(self.phase, Phase::Decided { .. }) {
+            return Err(StepError::OutOfOrder(format!("agent {}: acted, but it has not decided ({})", self.agent.id(), self.phase_name())));
+        }
+        let Phase::Decided { acted, pending } = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
+        Ok(match pending {
+            Some(batch) => self.training_need(batch, AfterUpdate::NextState(acted)),
+            None => {
+                self.phase = Phase::Acted(acted);
+                Need::NextState
+            }
+        })
     }
 
     fn check_tables(&self, tables: &[Vec<f32>], rows: usize) -> Result<(), StepError> {
@@ -303,16 +378,18 @@ impl AgentStep {
             Phase::Idle => "between episodes",
             Phase::Training { .. } => "waiting for training Q-values",
             Phase::Acting { .. } => "waiting for acting Q-values",
-            Phase::Acted { .. } => "waiting for the sim's next state",
+            Phase::Decided { .. } => "waiting for its action to be sent",
+            Phase::Acted(_) => "waiting for the sim's next state",
         }
     }
 
     fn out_of_order(&self, what: &str, obs: &Observation, phase: &Phase) -> StepError {
         let expected = match phase {
             Phase::Idle => "the state of step 0 of the next episode".to_string(),
-            Phase::Training { episode, step, .. } => format!("every agent's training Q-values at episode {episode} step {step}"),
+            Phase::Training { batch, .. } => format!("every agent's training Q-values of update {}", batch.update),
             Phase::Acting { episode, step, .. } => format!("every agent's acting Q-values at episode {episode} step {step}"),
-            Phase::Acted { episode, step, .. } => format!("the state of episode {episode} step {}", step + 1),
+            Phase::Decided { acted, .. } => format!("its action at episode {} step {} to be sent", acted.episode, acted.step),
+            Phase::Acted(Acted { episode, step, .. }) => format!("the state of episode {episode} step {}", step + 1),
         };
         StepError::OutOfOrder(format!("agent {}: got {what} (episode {} step {}) but expected {expected}", self.agent.id(), obs.episode, obs.step))
     }

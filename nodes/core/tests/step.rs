@@ -5,10 +5,10 @@
 
 use qvec_core::games::MatrixGame;
 use qvec_core::step::{AgentStep, Need, Observation, StepError};
-use qvec_core::{Agent, Config, Environment};
+use qvec_core::{Agent, Config, Environment, StepOrder};
 
-fn cfg() -> Config {
-    let mut c = Config::default();
+fn cfg_in(order: StepOrder) -> Config {
+    let mut c = Config { step_order: order, ..Config::default() };
     for kv in ["hidden=[8]", "batch_size=4", "buffer_size=100", "learning_starts=2", "epsilon_start=0.0", "epsilon_end=0.0"] {
         c.set_pair(kv).unwrap();
     }
@@ -17,11 +17,40 @@ fn cfg() -> Config {
 
 /// Both agents of table1 as step routines, and the game's state.
 fn pair(learning: bool) -> (Vec<AgentStep>, Vec<f32>) {
+    pair_in(learning, StepOrder::LearnBeforeActing)
+}
+
+fn pair_in(learning: bool, order: StepOrder) -> (Vec<AgentStep>, Vec<f32>) {
     let mut game = MatrixGame::preset("table1").unwrap();
     let spec = game.spec().clone();
     let s0 = game.reset(0).unwrap();
-    let steps = (0..2).map(|i| AgentStep::new(Agent::new(i, &spec, &cfg()).unwrap(), learning)).collect();
+    let steps = (0..2).map(|i| AgentStep::new(Agent::new(i, &spec, &cfg_in(order)).unwrap(), learning)).collect();
     (steps, s0)
+}
+
+fn acting(needs: &[Need]) -> Vec<Vec<f32>> {
+    needs
+        .iter()
+        .map(|n| match n {
+            Need::ActingQ { mine } => mine.clone(),
+            other => panic!("expected acting Q-values, got {other:?}"),
+        })
+        .collect()
+}
+
+fn training(needs: &[Need]) -> (Vec<Vec<f32>>, u64) {
+    let mut digest = None;
+    let all = needs
+        .iter()
+        .map(|n| match n {
+            Need::TrainingQ { mine, batch_digest, .. } => {
+                assert_eq!(*digest.get_or_insert(*batch_digest), *batch_digest, "both agents draw the same batch");
+                mine.clone()
+            }
+            other => panic!("expected training Q-values, got {other:?}"),
+        })
+        .collect();
+    (all, digest.unwrap())
 }
 
 fn obs<'a>(step: u64, state: &'a [f32], applied: &'a [usize], rewards: &'a [f32]) -> Observation<'a> {
@@ -31,14 +60,12 @@ fn obs<'a>(step: u64, state: &'a [f32], applied: &'a [usize], rewards: &'a [f32]
 /// Step 0 of episode 0 for both agents, and their decisions.
 fn act(agents: &mut [AgentStep], state: &[f32], step: u64, applied: &[usize], rewards: &[f32]) -> Vec<Vec<usize>> {
     let needs: Vec<Need> = agents.iter_mut().map(|a| a.observe(&obs(step, state, applied, rewards)).unwrap()).collect();
-    let all: Vec<Vec<f32>> = needs
-        .iter()
-        .map(|n| match n {
-            Need::ActingQ { mine } => mine.clone(),
-            other => panic!("expected acting Q-values, got {other:?}"),
-        })
-        .collect();
-    agents.iter_mut().map(|a| a.decide(&all).unwrap().actions).collect()
+    let all = acting(&needs);
+    let decided = agents.iter_mut().map(|a| a.decide(&all).unwrap().actions).collect();
+    for a in agents.iter_mut() {
+        assert_eq!(a.acted().unwrap(), Need::NextState);
+    }
+    decided
 }
 
 #[test]
@@ -69,8 +96,9 @@ fn agents_with_different_batches_disagree() {
             return;
         }
         let all: Vec<Vec<f32>> = needs.iter().map(|n| if let Need::ActingQ { mine } = n { mine.clone() } else { panic!() }).collect();
-        applied = agents.iter_mut().map(|a| a.decide(&all).unwrap().actions).next().unwrap();
-        agents[1].decide(&all).ok();
+        applied = agents[0].decide(&all).unwrap().actions;
+        agents[1].decide(&all).unwrap();
+        agents.iter_mut().for_each(|a| assert_eq!(a.acted().unwrap(), Need::NextState));
     }
     panic!("no update became due");
 }
@@ -90,7 +118,17 @@ fn calls_out_of_order_are_errors_that_say_what_was_expected() {
     // Episode 5 while the agent is due episode 0.
     let e = a.observe(&Observation { episode: 5, ..obs(0, &s, &[], &[]) }).unwrap_err();
     assert!(e.to_string().contains("the sim started episode 5 but agent 0 expected episode 0"), "{e}");
-    let decided = act(&mut agents, &s, 0, &[], &[]);
+    let e = agents[0].acted().unwrap_err();
+    assert!(e.to_string().contains("acted, but it has not decided"), "{e}");
+    // A state while the decision is not yet sent.
+    let all = acting(&agents.iter_mut().map(|a| a.observe(&obs(0, &s, &[], &[])).unwrap()).collect::<Vec<_>>());
+    let d = agents[0].decide(&all).unwrap();
+    let e = agents[0].observe(&obs(1, &s, &d.actions, &[0.0, 0.0])).unwrap_err();
+    assert!(e.to_string().contains("expected its action at episode 0 step 0 to be sent"), "{e}");
+    assert_eq!(agents[0].acted().unwrap(), Need::NextState);
+    agents[1].decide(&all).unwrap();
+    agents[1].acted().unwrap();
+    let decided = vec![d.actions.clone(), d.actions];
     // A skipped step, and a reset while an action waits for its result.
     let e = agents[0].observe(&obs(2, &s, &decided[0], &[0.0, 0.0])).unwrap_err();
     assert!(e.to_string().contains("the sim moved to episode 0 step 2 but agent 0's last action was for episode 0 step 0"), "{e}");
@@ -109,6 +147,7 @@ fn values_of_the_wrong_shape_are_refused() {
     let e = agents[0].decide(&[mine.clone(), vec![0.0; 3]]).unwrap_err();
     assert!(e.to_string().contains("agent 1's Q-values have 3 values; expected 1 x 4"), "{e}");
     let d = agents[0].decide(&[mine.clone(), mine]).unwrap();
+    agents[0].acted().unwrap();
     let e = agents[0].observe(&obs(1, &s, &d.actions, &[1.0])).unwrap_err();
     assert!(e.to_string().contains("1 rewards"), "{e}");
 }
@@ -125,4 +164,60 @@ fn greedy_evaluation_learns_nothing() {
         assert_eq!(a.agent().weights_bytes(), w);
         assert_eq!(a.agent().counters().env_steps, 0);
     }
+}
+
+/// Learning during the physics: the decision at the step an update is drawn uses the networks
+/// before it, the update comes after the decision with the same batch as in the paper's order
+/// (so both orders hold the same weights after it), and at an episode's last state the update
+/// comes before the episode's end.
+#[test]
+fn learning_during_the_physics_moves_the_update_after_the_decision_only() {
+    let (mut paper, s) = pair_in(true, StepOrder::LearnBeforeActing);
+    let (mut overlap, _) = pair_in(true, StepOrder::LearnDuringPhysics);
+    let mut applied = act(&mut paper, &s, 0, &[], &[]).remove(0);
+    assert_eq!(act(&mut overlap, &s, 0, &[], &[]).remove(0), applied);
+    for t in 1..10 {
+        let o = obs(t, &s, &applied, &[1.0, 2.0]);
+        let p_needs: Vec<Need> = paper.iter_mut().map(|a| a.observe(&o).unwrap()).collect();
+        let o_needs: Vec<Need> = overlap.iter_mut().map(|a| a.observe(&o).unwrap()).collect();
+        if !matches!(p_needs[0], Need::TrainingQ { .. }) {
+            assert_eq!(acting(&p_needs), acting(&o_needs));
+            let all = acting(&p_needs);
+            applied = paper[0].decide(&all).unwrap().actions;
+            paper[1].decide(&all).unwrap();
+            for a in overlap.iter_mut() {
+                assert_eq!(a.decide(&all).unwrap().actions, applied);
+            }
+            paper.iter_mut().chain(overlap.iter_mut()).for_each(|a| assert_eq!(a.acted().unwrap(), Need::NextState));
+            continue;
+        }
+        // The first update: the paper's order learns now; the overlapped one acts first, with the
+        // networks before the update.
+        let before = paper[0].agent().q_values(&s);
+        let o_acting = acting(&o_needs);
+        assert_eq!(o_acting[0], before);
+        let (p_all, p_digest) = training(&p_needs);
+        let p_after: Vec<Need> = paper.iter_mut().map(|a| a.learn(&p_all, None).unwrap()).collect();
+        assert_ne!(acting(&p_after)[0], before, "the update changed Q_phi(s_t)");
+        let mut decided = Vec::new();
+        for a in overlap.iter_mut() {
+            decided = a.decide(&o_acting).unwrap().actions;
+        }
+        let o_train: Vec<Need> = overlap.iter_mut().map(|a| a.acted().unwrap()).collect();
+        let (o_all, o_digest) = training(&o_train);
+        assert_eq!((o_digest, &o_all), (p_digest, &p_all), "the same batch and values in both orders");
+        for (o, p) in overlap.iter_mut().zip(&paper) {
+            assert_eq!(o.learn(&o_all, None).unwrap(), Need::NextState);
+            assert_eq!(o.agent().weights_bytes(), p.agent().weights_bytes());
+        }
+        // The next state ends the episode: the overlapped order learns before the end too.
+        let last = Observation { done: true, ..obs(t + 1, &s, &decided, &[0.0, 0.0]) };
+        let needs: Vec<Need> = overlap.iter_mut().map(|a| a.observe(&last).unwrap()).collect();
+        let (all, _) = training(&needs);
+        for a in overlap.iter_mut() {
+            assert!(matches!(a.learn(&all, None).unwrap(), Need::EpisodeEnd(r) if r.updates == 2 && r.steps == t + 1));
+        }
+        return;
+    }
+    panic!("no update became due");
 }

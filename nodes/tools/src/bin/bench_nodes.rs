@@ -9,12 +9,13 @@
 //! publishing a state to holding every agent's action (includes the agents' training exchange).
 //!
 //! `bench_nodes --suite` runs the mock (Table I, nodes/config/mock.toml) and MuJoCo case 1
-//! (nodes/config/arms.toml), each in-process and over DDS side by side, and writes
+//! (nodes/config/arms.toml) in each step order (`learn_before_acting`, `learn_during_physics`),
+//! each in-process and over DDS side by side, and writes
 //! `docs/bench/nodes.json` (steps/s of each, their ratio, latency percentiles, machine load,
 //! commit).
 
 use clap::Parser;
-use qvec_core::dqn::Config;
+use qvec_core::dqn::{Config, StepOrder};
 use qvec_core::env::Environment;
 use qvec_core::games::MatrixGame;
 use qvec_core::runner::Runner;
@@ -48,7 +49,11 @@ struct Args {
     /// Keep the run folder (latency CSVs, logs) here instead of a temporary one.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Run the mock (table1) and MuJoCo case 1, each in-process and over DDS, and write --json.
+    /// The step order of the single case (default: the config's).
+    #[arg(long)]
+    step_order: Option<String>,
+    /// Run the mock (table1) and MuJoCo case 1 in each step order, each in-process and over
+    /// DDS, and write --json.
     #[arg(long)]
     suite: bool,
     /// MuJoCo episodes of --suite (its first 5 have no update: learning_starts 500).
@@ -131,6 +136,8 @@ struct Case {
     sim_bin: String,
     sim_args: Vec<String>,
     config: PathBuf,
+    /// Overrides the config's step order.
+    step_order: Option<StepOrder>,
     episodes: u64,
     inproc: bool,
     agents: usize,
@@ -143,6 +150,7 @@ struct CaseResult {
     episodes: u64,
     steps: u64,
     operator: String,
+    step_order: String,
     in_process_steps_per_s: Option<f64>,
     node_steps_per_s: f64,
     /// node / in-process, measured side by side in this invocation.
@@ -186,28 +194,34 @@ fn main() -> anyhow::Result<()> {
         }
     };
     let cases = if args.suite {
-        vec![
-            Case {
-                name: format!("mock {}", args.game),
+        let mut v = Vec::new();
+        for order in [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics] {
+            v.push(Case {
+                name: format!("mock {}, {order}", args.game),
                 game: Some(args.game.clone()),
                 sim_bin: "mock_sim".into(),
                 sim_args: Vec::new(),
                 config: root.join("nodes/config/mock.toml"),
+                step_order: Some(order),
                 episodes: args.episodes,
                 inproc: true,
                 agents: 2,
-            },
-            Case {
-                name: "mujoco case1".into(),
+            });
+        }
+        for order in [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics] {
+            v.push(Case {
+                name: format!("mujoco case1, {order}"),
                 game: None,
                 sim_bin: "sim_bridge_node".into(),
                 sim_args: vec!["--preset".into(), "case1".into()],
                 config: root.join("nodes/config/arms.toml"),
+                step_order: Some(order),
                 episodes: args.mujoco_episodes,
                 inproc: true,
                 agents: 2,
-            },
-        ]
+            });
+        }
+        v
     } else if args.scaling {
         let base = Config::from_toml_str(&std::fs::read_to_string(root.join("nodes/config/mock.toml"))?)?;
         let mut v = Vec::new();
@@ -223,6 +237,7 @@ fn main() -> anyhow::Result<()> {
                     sim_bin: "mock_sim".into(),
                     sim_args: Vec::new(),
                     config,
+                    step_order: None,
                     episodes: args.episodes,
                     inproc: true,
                     agents: n,
@@ -238,6 +253,12 @@ fn main() -> anyhow::Result<()> {
             sim_bin: args.sim_bin.clone(),
             sim_args: args.sim_args.clone(),
             config: args.config.clone().unwrap_or_else(|| root.join("nodes/config/mock.toml")),
+            step_order: args
+                .step_order
+                .as_deref()
+                .map(|o| toml::Value::String(o.into()).try_into())
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("--step-order {:?}: {e}; expected learn_before_acting or learn_during_physics", args.step_order))?,
             episodes: args.episodes,
             inproc: mock && !args.skip_inproc,
             agents: 2,
@@ -277,7 +298,13 @@ fn main() -> anyhow::Result<()> {
 }
 
 fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::Result<CaseResult> {
-    let cfg = Config::from_toml_str(&std::fs::read_to_string(&case.config)?)?;
+    let mut cfg = Config::from_toml_str(&std::fs::read_to_string(&case.config)?)?;
+    if let Some(order) = case.step_order {
+        cfg.step_order = order;
+    }
+    // The agents read exactly the config the in-process reference ran.
+    let config = out.join("config.toml");
+    std::fs::write(&config, cfg.to_toml_string())?;
     // In-process reference, the same config and seed.
     let (steps, inproc_s, joints) = match (&case.game, case.inproc) {
         (_, false) => (0, 1e-9, Vec::new()),
@@ -328,7 +355,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
             "--agent-id".to_string(),
             i.to_string(),
             "--config".into(),
-            case.config.display().to_string(),
+            config.display().to_string(),
             "--latency-csv".into(),
             lat.display().to_string(),
         ];
@@ -364,11 +391,12 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         .collect();
 
     println!(
-        "bench_nodes: {}, {} episodes ({} steps), operator {}, hidden {:?}, batch {}, load {}",
+        "bench_nodes: {}, {} episodes ({} steps), operator {}, {}, hidden {:?}, batch {}, load {}",
         case.name,
         case.episodes,
         field("steps"),
         cfg.operator,
+        cfg.step_order,
         cfg.hidden,
         cfg.batch_size,
         qvec_tools::manifest::load_average()
@@ -396,6 +424,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         episodes: case.episodes,
         steps: field("steps") as u64,
         operator: cfg.operator.to_string(),
+        step_order: cfg.step_order.to_string(),
         in_process_steps_per_s: (steps > 0).then_some(inproc_sps),
         node_steps_per_s: node_sps,
         ratio: (steps > 0).then(|| node_sps / inproc_sps),
