@@ -4,7 +4,7 @@
 use qvec_core::games::{MatrixGame, StageGame};
 use qvec_core::operators::{pure_equilibria, select};
 use qvec_core::runner::Runner;
-use qvec_core::{Agent, Config, Environment, Operator};
+use qvec_core::{Agent, Config, Environment, Operator, StepOrder};
 
 /// A small, fast configuration for 2x2 repeated games (10 steps an episode).
 pub fn mock_config(op: Operator, seed: u64) -> Config {
@@ -41,19 +41,38 @@ const EPISODES: usize = 250; // 2,500 environment steps
 
 #[test]
 fn learns_each_operators_joint_action_on_tables_one_and_two() {
+    learns_each_operators_joint_action(StepOrder::LearnBeforeActing, 0..3);
+}
+
+#[test]
+fn learns_each_operators_joint_action_learning_during_the_physics() {
+    learns_each_operators_joint_action(StepOrder::LearnDuringPhysics, 0..3);
+}
+
+/// More seeds of both orders (`cargo test --release -p qvec-core --test learning -- --ignored`).
+#[test]
+#[ignore]
+fn both_step_orders_on_six_seeds() {
+    for order in [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics] {
+        learns_each_operators_joint_action(order, 0..6);
+    }
+}
+
+fn learns_each_operators_joint_action(order: StepOrder, seeds: std::ops::Range<u64>) {
     let mut failures = Vec::new();
     for preset in ["table1", "table2"] {
         for op in Operator::ALL {
             let expected = predicted(&StageGame::preset(preset).unwrap(), op);
-            for seed in 0..3 {
-                let mut runner = Runner::new(MatrixGame::preset(preset).unwrap(), &mock_config(op, seed)).unwrap();
+            for seed in seeds.clone() {
+                let cfg = Config { step_order: order, ..mock_config(op, seed) };
+                let mut runner = Runner::new(MatrixGame::preset(preset).unwrap(), &cfg).unwrap();
                 for _ in 0..EPISODES {
                     runner.train_episode().unwrap();
                 }
                 let log = runner.greedy_episode(10_000).unwrap();
                 // Greedy joint action at every step of the episode, not just the first.
                 if !log.record.joints.iter().all(|j| expected.contains(j)) {
-                    failures.push(format!("{preset} {op} seed {seed}: greedy {:?}, expected one of {expected:?}", log.record.joints));
+                    failures.push(format!("{order}: {preset} {op} seed {seed}: greedy {:?}, expected one of {expected:?}", log.record.joints));
                 }
             }
         }
