@@ -15,6 +15,12 @@
 //! c9  sim writes SimState(e,t+1)
 //! ```
 //!
+//! With `learn_during_physics` the training parts follow the action (c7 <= c2 <= c3): the path
+//! is then c0-c5 (state delivery, observe, Q(s_t)), c5-c7 and c7-c9, and the training exchange
+//! runs beside the physics; c3 - c7 (last action to last training part written) is reported
+//! beside the path. An update that outlasts the physics shows as a longer c0-c5 at the next
+//! step (the state waits for the agent).
+//!
 //! The five segments c0-c2, c2-c3, c3-c5, c5-c7, c7-c9 are exact and add up to the step. Each
 //! holds one DDS delivery and the work the receiver then does (state delivery + observe, and Q
 //! on the batch's next states when an update is due; training delivery + update + Q(s_t);
@@ -40,6 +46,13 @@ pub const PHASES: [&str; 5] = [
     "action delivery + physics + next state",
 ];
 
+/// The critical path's segments when the update runs during the physics.
+pub const OVERLAPPED_PHASES: [&str; 3] =
+    ["state delivery + observe + Q(s_t)", "acting Q delivery + operator + action", "action delivery + physics + next state"];
+
+/// Beside the critical path when the update runs during the physics.
+pub const BESIDE_PATH: [&str; 1] = ["last action to last training Q part written (beside the physics)"];
+
 /// One-way deliveries measured at the recorder, per message type.
 pub const DELIVERIES: [&str; 4] = ["SimState", "training QValues (last part)", "acting QValues", "AgentAction"];
 
@@ -63,6 +76,8 @@ pub struct StepKind {
     pub step_p50_us: f64,
     pub step_p99_us: f64,
     pub phases: Vec<PhaseStats>,
+    /// Work beside the critical path (share: of the mean step).
+    pub beside_path: Vec<PhaseStats>,
     /// Recorder-measured one-way deliveries (share: of the mean step).
     pub deliveries: Vec<PhaseStats>,
 }
@@ -125,11 +140,13 @@ pub fn timeline(bag: &Bag, from_episode: u64) -> Result<Timeline> {
     if agents == 0 {
         bail!("{}: no acting Q-values recorded; not a run's bag?", bag.path.display());
     }
-    // Per kind (0: without an update, 1: with one): per segment and per delivery, the values
-    // (us); and the steps.
-    let mut values: [Vec<Vec<f64>>; 2] = [vec![Vec::new(); PHASES.len()], vec![Vec::new(); PHASES.len()]];
-    let mut delivered: [Vec<Vec<f64>>; 2] = [vec![Vec::new(); DELIVERIES.len()], vec![Vec::new(); DELIVERIES.len()]];
-    let mut totals: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    // Per kind (0: without an update, 1: with one before acting, 2: with one during the
+    // physics): per segment and per delivery, the values (us); and the steps.
+    let names: [&[&str]; 3] = [&PHASES, &PHASES, &OVERLAPPED_PHASES];
+    let mut values: [Vec<Vec<f64>>; 3] = names.map(|n| vec![Vec::new(); n.len()]);
+    let mut beside: [Vec<f64>; 3] = Default::default();
+    let mut delivered: [Vec<Vec<f64>>; 3] = std::array::from_fn(|_| vec![Vec::new(); DELIVERIES.len()]);
+    let mut totals: [Vec<f64>; 3] = Default::default();
     let us = |ns: i64| ns as f64 / 1e3;
     for (&(e, t), s0) in &states {
         if e < from_episode {
@@ -146,18 +163,31 @@ pub fn timeline(bag: &Bag, from_episode: u64) -> Result<Timeline> {
         let tq: Option<Vec<(i64, Stamp)>> = ids.iter().map(|&i| training.get(&(e, t, i)).copied()).collect();
         let c0 = s0.write;
         let c5 = aq.iter().map(|s| s.write).max().unwrap();
-        let (c2, c3) = match &tq {
-            Some(tq) => (tq.iter().map(|x| x.0).max().unwrap(), tq.iter().map(|x| x.1.write).max().unwrap()),
-            None => (c5, c5),
-        };
         let c7 = act.iter().map(|s| s.write).max().unwrap();
         let c9 = s1.write;
-        if !(c0 <= c2 && c2 <= c3 && c3 <= c5 && c5 <= c7 && c7 <= c9) {
+        let first_action = act.iter().map(|s| s.write).min().unwrap();
+        let (k, segments) = match &tq {
+            None => (0, vec![c5 - c0, 0, 0, c7 - c5, c9 - c7]),
+            // Every agent's training parts after its action (a part before any action means
+            // the paper's order): learning during the physics.
+            Some(tq) if tq.iter().map(|x| x.0).min().unwrap() >= first_action => {
+                let c3 = tq.iter().map(|x| x.1.write).max().unwrap();
+                beside[2].push(us(c3 - c7));
+                (2, vec![c5 - c0, c7 - c5, c9 - c7])
+            }
+            Some(tq) => {
+                let (c2, c3) = (tq.iter().map(|x| x.0).max().unwrap(), tq.iter().map(|x| x.1.write).max().unwrap());
+                (1, vec![c2 - c0, c3 - c2, c5 - c3, c7 - c5, c9 - c7])
+            }
+        };
+        if segments.iter().any(|&d| d < 0) {
+            if k == 2 {
+                beside[2].pop();
+            }
             continue; // a re-published state or a resent message out of order: not one pass
         }
-        let k = tq.is_some() as usize;
-        for (v, p) in values[k].iter_mut().zip([c2 - c0, c3 - c2, c5 - c3, c7 - c5, c9 - c7]) {
-            v.push(us(p));
+        for (v, p) in values[k].iter_mut().zip(&segments) {
+            v.push(us(*p));
         }
         let mut d = |i: usize, s: &Stamp| delivered[k][i].push(us(s.recv - s.write));
         d(0, s0);
@@ -182,7 +212,7 @@ pub fn timeline(bag: &Bag, from_episode: u64) -> Result<Timeline> {
         }
     };
     let mut kinds = Vec::new();
-    for k in [1, 0] {
+    for k in [1, 2, 0] {
         if totals[k].is_empty() {
             continue;
         }
@@ -190,12 +220,13 @@ pub fn timeline(bag: &Bag, from_episode: u64) -> Result<Timeline> {
         tot.sort_by(f64::total_cmp);
         let step_mean = tot.iter().sum::<f64>() / tot.len() as f64;
         kinds.push(StepKind {
-            kind: if k == 1 { "with an update".into() } else { "without an update".into() },
+            kind: ["without an update", "with an update (learning before acting)", "with an update (learning during the physics)"][k].into(),
             steps: tot.len(),
             step_mean_us: step_mean,
             step_p50_us: percentile(&tot, 0.5),
             step_p99_us: percentile(&tot, 0.99),
-            phases: PHASES.iter().zip(&values[k]).filter(|(_, v)| k == 1 || !v.iter().all(|x| *x == 0.0)).map(|(n, v)| stats(n, v, step_mean)).collect(),
+            phases: names[k].iter().zip(&values[k]).filter(|(_, v)| k > 0 || !v.iter().all(|x| *x == 0.0)).map(|(n, v)| stats(n, v, step_mean)).collect(),
+            beside_path: if k == 2 { vec![stats(BESIDE_PATH[0], &beside[2], step_mean)] } else { Vec::new() },
             deliveries: DELIVERIES.iter().zip(&delivered[k]).filter(|(_, v)| !v.is_empty()).map(|(n, v)| stats(n, v, step_mean)).collect(),
         });
     }
@@ -216,6 +247,9 @@ impl Timeline {
             );
             for p in &k.phases {
                 s += &format!("| {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} % |\n", p.phase, p.mean_us, p.p50_us, p.p99_us, p.max_us, 100.0 * p.share);
+            }
+            for p in &k.beside_path {
+                s += &format!("| *beside the path:* {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} % |\n", p.phase, p.mean_us, p.p50_us, p.p99_us, p.max_us, 100.0 * p.share);
             }
             s += "\nOne-way deliveries, measured at the recorder:\n\n| message | mean (us) | p50 (us) | p99 (us) | max (us) | share of the mean step |\n|---|---|---|---|---|---|\n";
             for p in &k.deliveries {

@@ -36,15 +36,26 @@ fn segments_follow_the_last_writer_and_add_up_to_the_step() {
     w.write_message("/qvec/agent_action", &action(0, 1), t0 + 17 * MS + d, t0 + 17 * MS).unwrap();
     w.write_message("/qvec/agent_action", &action(1, 1), t0 + 35 * MS / 2 + d, t0 + 35 * MS / 2).unwrap();
     w.write_message("/qvec/sim_state", &state(2), t0 + 20 * MS + d, t0 + 20 * MS).unwrap();
+    // Step 2 (update during the physics): acting at 22 and 23 ms, actions at 24 and 24.5 ms,
+    // training parts of agent 0 at 25 and 26 ms, of agent 1 at 25.5 and 27 ms; state 3 at 30 ms.
+    w.write_message("/qvec/q_values", &q(0, 2, QValues::KIND_ACTING), t0 + 22 * MS + d, t0 + 22 * MS).unwrap();
+    w.write_message("/qvec/q_values", &q(1, 2, QValues::KIND_ACTING), t0 + 23 * MS + d, t0 + 23 * MS).unwrap();
+    w.write_message("/qvec/agent_action", &action(0, 2), t0 + 24 * MS + d, t0 + 24 * MS).unwrap();
+    w.write_message("/qvec/agent_action", &action(1, 2), t0 + 49 * MS / 2 + d, t0 + 49 * MS / 2).unwrap();
+    for (agent, at) in [(0, 25 * MS), (0, 26 * MS), (1, 51 * MS / 2), (1, 27 * MS)] {
+        w.write_message("/qvec/q_values", &q(agent, 2, QValues::KIND_TRAINING), t0 + at + d, t0 + at).unwrap();
+    }
+    w.write_message("/qvec/sim_state", &state(3), t0 + 30 * MS + d, t0 + 30 * MS).unwrap();
     // A re-published state 1 later than the first: ignored (the first write counts).
     w.write_message("/qvec/sim_state", &state(1), t0 + 19 * MS, t0 + 19 * MS).unwrap();
     w.finish().unwrap();
 
     let t = qvec_tools::timeline::timeline(&Bag::open(&path).unwrap(), 0).unwrap();
     assert_eq!(t.agents, 2);
-    let with = t.kinds.iter().find(|k| k.kind == "with an update").unwrap();
+    let with = t.kinds.iter().find(|k| k.kind == "with an update (learning before acting)").unwrap();
     let without = t.kinds.iter().find(|k| k.kind == "without an update").unwrap();
-    assert_eq!((with.steps, without.steps), (1, 1));
+    let overlapped = t.kinds.iter().find(|k| k.kind == "with an update (learning during the physics)").unwrap();
+    assert_eq!((with.steps, without.steps, overlapped.steps), (1, 1, 1));
     let us: Vec<f64> = with.phases.iter().map(|p| p.mean_us).collect();
     // c0 9, c2 10.5 (last first write), c3 12, c5 16, c7 17.5, c9 20 ms.
     assert_eq!(us, vec![1500.0, 1500.0, 4000.0, 1500.0, 2500.0], "{:?}", with.phases);
@@ -54,4 +65,9 @@ fn segments_follow_the_last_writer_and_add_up_to_the_step() {
     // Without an update: c0 0, c2 = c5 = 3, c7 5, c9 9 ms.
     let us: Vec<f64> = without.phases.iter().map(|p| p.mean_us).collect();
     assert_eq!(us, vec![3000.0, 2000.0, 4000.0], "{:?}", without.phases);
+    // During the physics: c0 20, c5 23, c7 24.5, c9 30 ms; the last training part at 27 ms.
+    let us: Vec<f64> = overlapped.phases.iter().map(|p| p.mean_us).collect();
+    assert_eq!(us, vec![3000.0, 1500.0, 5500.0], "{:?}", overlapped.phases);
+    assert_eq!(overlapped.beside_path.iter().map(|p| p.mean_us).collect::<Vec<_>>(), vec![2500.0]);
+    assert!(with.beside_path.is_empty() && without.beside_path.is_empty());
 }
