@@ -259,26 +259,39 @@ fn cyclone_dds_peer_joins_a_default_run() {
 }
 
 /// Across a link with a 1500-byte MTU (SUBNET discovery; the sim and agent 0 in one namespace,
-/// agent 1 in the other), RustDDS sends samples above ~1.35 KB as 256-byte fragments, and its
-/// fragment assembler stops a reliable stream after 128 fragmented samples of one writer (with
-/// one ~4 KB message per agent and update this very run stalled at update 129, twice:
-/// docs/performance.md). The agents send their training Q-values in parts of at most
-/// `agent::TRAINING_MSG_FLOATS` floats (1 KB, one datagram each), so this run of 2700 updates
-/// with batch 256 (4 parts per agent and update) ends cleanly.
+/// agent 1 in the other), RustDDS sends samples above ~1.35 KB as 256-byte fragments (see the
+/// next test for what that did to a reliable stream). The agents send their training Q-values in parts of at most
+/// `agent::TRAINING_MSG_FLOATS` floats (1 KB, one datagram each) by default: this run of 2700
+/// updates with batch 256 (4 parts per agent and update) ends cleanly.
 #[test]
 fn training_exchange_across_a_1500_byte_link_does_not_stall() {
-    let ns = Netns::new("mtu");
-    let dom = domain(33);
-    let mut run = Run::new(dom, "mtu33");
+    across_a_1500_byte_link("mtu", 256, domain(33));
+}
+
+/// The same run with each agent's training Q-values in one ~4 KB message per update, which a
+/// 1500-byte link fragments into 256-byte DATAFRAGs: before the vendored RustDDS dropped
+/// fragments of samples it already had (`QVEC-PATCHES.md`), every such sample left an assembly
+/// buffer behind and the 129th stalled the stream (3 of 3 runs, at update 129).
+#[test]
+fn fragmented_training_messages_across_a_1500_byte_link_do_not_stall() {
+    across_a_1500_byte_link("frag", 1024, domain(34));
+}
+
+/// `tag` names the test's namespaces (tests run in parallel).
+fn across_a_1500_byte_link(tag: &str, part_floats: usize, dom: u16) {
+    let ns = Netns::new(tag);
+    let mut run = Run::new(dom, &format!("mtu{dom}"));
     let config = TEST_CONFIG.replace("batch_size = 16", "batch_size = 256").replace("learning_starts = 50", "learning_starts = 300");
     assert!(config.contains("batch_size = 256") && config.contains("learning_starts = 300"), "TEST_CONFIG changed:\n{config}");
     let cfg = run.write_config(&config);
     let subnet = ["--discovery", "subnet"];
+    let part = part_floats.to_string();
+    let agent_args = ["--discovery", "subnet", "--training-part-floats", &part];
     run.wrapper = Netns::exec(&ns.host);
     run.start_sim("table1", 300, 10_000, &subnet);
-    run.start_agent(0, &cfg, 10_000, &subnet);
+    run.start_agent(0, &cfg, 10_000, &agent_args);
     run.wrapper = Netns::exec(&ns.lan);
-    run.start_agent(1, &cfg, 10_000, &subnet);
+    run.start_agent(1, &cfg, 10_000, &agent_args);
     run.expect_success(Duration::from_secs(240));
     assert_eq!(read_joints(&run.path("joints.csv")).len(), 3000, "the run did not play its 3000 steps");
 }

@@ -55,6 +55,9 @@ pub struct AgentArgs {
     /// Per-step negotiation latencies (microseconds) to this CSV (benchmarks).
     #[arg(long)]
     pub latency_csv: Option<PathBuf>,
+    /// At most this many values per training Q-value message (the batch goes in parts).
+    #[arg(long, default_value_t = TRAINING_MSG_FLOATS as u32, value_parser = clap::value_parser!(u32).range(1..))]
+    pub training_part_floats: u32,
 }
 
 impl AgentArgs {
@@ -63,7 +66,8 @@ impl AgentArgs {
     }
 }
 
-/// Values per TRAINING message (about 1 KB of f32).
+/// Values per training message by default (about 1 KB of f32: one datagram even across a
+/// 1500-byte MTU, so no DDS fragmentation; docs/performance.md).
 pub const TRAINING_MSG_FLOATS: usize = 256;
 
 /// What this agent sent for the latest SimState, re-sent if the sim repeats it.
@@ -401,8 +405,8 @@ impl AgentNode {
         let id = self.id();
         let n_joint = self.routine().agent().space().len();
         let b = values.len() / n_joint;
-        // About 1 KB per message: larger samples stall RustDDS streams for seconds (docs/nodes.md).
-        let rows_per_msg = (TRAINING_MSG_FLOATS / n_joint).max(1);
+        // About 1 KB per message by default: one datagram on any link (docs/performance.md).
+        let rows_per_msg = (self.args.training_part_floats as usize / n_joint).max(1);
         for first in (0..b).step_by(rows_per_msg) {
             let rows = rows_per_msg.min(b - first);
             self.publish_q(QValues {
