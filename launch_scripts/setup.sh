@@ -3,7 +3,7 @@
 #
 #   libtorch 2.13.0 for `tch` 0.26        <- PyPI wheel torch==2.13.0 (torch/lib, torch/include)
 #   libmujoco 3.17.0 for `mujoco-rs` 7.0  <- PyPI wheel mujoco==3.17.0 (mujoco/libmujoco.so.3.17.0)
-#   fonts-dejavu-core, iproute2, EGL/Mesa  <- Debian packages, only where they are missing
+#   fonts-dejavu-core, iproute2, nftables, EGL/Mesa  <- Debian packages, only where they are missing
 #
 # The libraries go under .deps/ (git-ignored). .cargo/config.toml points LIBTORCH and
 # MUJOCO_DYNAMIC_LINK_DIR there and bakes an rpath into every binary, so nothing has to be
@@ -19,6 +19,7 @@ stamp="$deps/.installed-torch-$torch_version-mujoco-$mujoco_version"
 # Debian packages the project's tools and tests need, installed only where missing:
 #   fonts-dejavu-core  the return plots' font (bag plot, the results page); the plot test draws
 #   iproute2           `ip netns`, for the tests that run nodes in network namespaces of their own
+#   nftables           `nft`, random packet loss inside such a namespace (launch_scripts/netns_loss.sh)
 #   libegl1 libegl-mesa0 libgl1-mesa-dri
 #                      offscreen rendering (`qvec render`, the results page's frames, the render
 #                      test): EGL and Mesa's software rasteriser, so no GPU or display is needed
@@ -37,6 +38,7 @@ apt_install() { # package: what it is for
 [[ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf || -n "${QVEC_PLOT_FONT:-}" ]] ||
   apt_install fonts-dejavu-core "the font of the return plots"
 command -v ip >/dev/null || apt_install iproute2 "the network-namespace tests"
+command -v nft >/dev/null || [[ -x /usr/sbin/nft ]] || apt_install nftables "packet loss in a network namespace"
 egl_lib() { ldconfig -p 2>/dev/null | grep -q "$1" || compgen -G "/usr/lib/*/$1" >/dev/null; }
 egl_lib libEGL.so.1 || apt_install libegl1 "EGL, for offscreen rendering"
 egl_lib libEGL_mesa.so.0 || apt_install libegl-mesa0 "Mesa's EGL, for offscreen rendering without a GPU"
