@@ -170,6 +170,44 @@ fn runs_on_different_domains_do_not_interfere() {
     }
 }
 
+/// Without a keystore: a second process speaking for agent 0 with well-formed messages (its
+/// acting Q-values and action for every state, and a status saying agent 0 failed) is ignored
+/// and counted as foreign by the sim and both agents, and the run is bitwise unchanged.
+#[test]
+fn a_second_process_speaking_for_an_agent_is_ignored_and_counted() {
+    const EPISODES: u64 = 20;
+    let dom = domain(35);
+    let (weights, joints) = reference(EPISODES);
+    let mut run = Run::new(dom, "forged");
+    let config = run.write_config(TEST_CONFIG);
+    let rogue_log = run.path("rogue.log");
+    // The rogue speaks only once it sees the first state, after the START handshake pinned
+    // the real agent 0.
+    let _rogue = spawn(
+        "rogue",
+        std::path::Path::new(env!("CARGO_BIN_EXE_rogue_peer")),
+        &["--domain-id".into(), dom.to_string(), "--run-id".into(), "forged".into(), "--forge-agent".into(), "0".into()],
+        &rogue_log,
+        &[],
+    );
+    let _ = bin("agent");
+    run.start_sim("table1", EPISODES, 10_000, &[]);
+    for i in 0..2 {
+        run.start_agent(i, &config, 10_000, &[]);
+    }
+    run.expect_success(HANG);
+    assert_eq!(read_joints(&run.path("joints.csv")), joints, "the forged agent 0 changed the run");
+    for (k, p) in run.procs.iter().enumerate() {
+        let out = p.output();
+        assert!(count(&out, "foreign") > 0, "{} ignored no foreign sample:\n{}", p.name, tail(&out, 5));
+        assert!(out.contains("claiming to be agent 0 from participant"), "{} did not name the forged identity:\n{}", p.name, tail(&out, 5));
+        if k > 0 {
+            let w = std::fs::read(run.path(&format!("weights{}.bin", k - 1))).unwrap();
+            assert!(w == weights[k - 1], "agent {}'s weights differ from the in-process run", k - 1);
+        }
+    }
+}
+
 #[test]
 fn malformed_peer_is_rejected_counted_and_the_run_goes_on() {
     const EPISODES: u64 = 20;
@@ -194,9 +232,12 @@ fn malformed_peer_is_rejected_counted_and_the_run_goes_on() {
     assert_eq!(read_joints(&run.path("joints.csv")), joints, "the rogue peer changed the run");
     for i in 0..2 {
         let out = run.procs[1 + i].output();
-        assert!(count(&out, "malformed") > 0, "agent {i} rejected nothing:\n{}", tail(&out, 5));
+        // The rogue is not a participant of the run: its samples of this run are foreign before
+        // their content is looked at (the content checks: the inbox's unit tests, for samples
+        // of the run's own participants).
+        assert!(count(&out, "foreign") > 0, "agent {i} ignored no foreign sample:\n{}", tail(&out, 5));
         assert!(count(&out, "other-run") > 0, "agent {i} ignored no other-run message:\n{}", tail(&out, 5));
-        assert!(out.contains("unknown agent id 7"), "agent {i} did not log the unknown agent id");
+        assert!(out.contains("claiming to be agent 7 from participant"), "agent {i} did not log the unknown agent 7");
         let w = std::fs::read(run.path(&format!("weights{i}.bin"))).unwrap();
         assert!(w == weights[i], "agent {i}'s weights differ from the in-process runner's");
     }

@@ -172,6 +172,9 @@ impl AgentNode {
     fn main(&mut self) -> Result<(), WaitError> {
         self.wait_start()?;
         self.wait_peers()?;
+        // The sim (its START) and every other agent (its status) have been heard: only their
+        // participants speak for them from now on.
+        self.s.pins.lock();
         self.s.set_state(NodeStatus::STATE_READY, "");
         loop {
             if self.finished {
@@ -568,7 +571,7 @@ impl AgentNode {
         };
         if let Some(a) = agent {
             tracing::info!(
-                "agent {}: {} after {} episodes, {} steps, {} updates (weights {:016x}); ignored: {} other-run, {} stale, {} duplicate; rejected {} malformed",
+                "agent {}: {} after {} episodes, {} steps, {} updates (weights {:016x}); ignored: {} other-run, {} stale, {} duplicate, {} foreign; rejected {} malformed",
                 self.id(),
                 reason,
                 a.counters().episodes,
@@ -578,6 +581,7 @@ impl AgentNode {
                 self.s.counters.other_run_ignored,
                 self.s.counters.stale_ignored,
                 self.s.counters.duplicates_ignored,
+                self.s.counters.foreign_ignored,
                 self.s.counters.malformed_rejected
             );
         }

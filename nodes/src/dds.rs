@@ -8,6 +8,7 @@
 //! node's executor thread); dropping the node and context on exit tells peers at once.
 
 use crate::discovery::DdsSettings;
+use crate::pins::{participant_of, Participant};
 use crate::Incoming;
 use futures::Future;
 use qvec_msgs::RosMessage;
@@ -79,15 +80,16 @@ pub struct DdsNode {
     thread: Option<JoinHandle<()>>,
     /// Subscriptions, read on the caller's thread (no hop through another thread).
     subs: Vec<Box<dyn Inbound>>,
-    ready: std::collections::VecDeque<Incoming>,
+    ready: std::collections::VecDeque<(Incoming, Participant)>,
 }
 
-/// A subscription whose samples become [`Incoming`] messages.
+/// A subscription whose samples become [`Incoming`] messages, each with the participant of
+/// the writer that sent it (all zeros for an undecodable sample).
 trait Inbound: Send {
     /// One sample if one is there.
-    fn try_take(&self) -> Option<Incoming>;
+    fn try_take(&self) -> Option<(Incoming, Participant)>;
     /// The next sample, when it comes.
-    fn take_async(&self) -> Pin<Box<dyn Future<Output = Incoming> + '_>>;
+    fn take_async(&self) -> Pin<Box<dyn Future<Output = (Incoming, Participant)> + '_>>;
 }
 
 struct Sub<T: RosMessage> {
@@ -97,18 +99,18 @@ struct Sub<T: RosMessage> {
 }
 
 impl<T: RosMessage> Inbound for Sub<T> {
-    fn try_take(&self) -> Option<Incoming> {
+    fn try_take(&self) -> Option<(Incoming, Participant)> {
         match self.sub.take() {
-            Ok(Some((m, _))) => Some((self.wrap)(m)),
+            Ok(Some((m, info))) => Some(((self.wrap)(m), participant_of(info.publisher_gid().as_bytes()))),
             Ok(None) => None,
-            Err(e) => Some(Incoming::Undecodable { topic: self.topic.clone(), error: format!("{e:?}") }),
+            Err(e) => Some((Incoming::Undecodable { topic: self.topic.clone(), error: format!("{e:?}") }, [0; 12])),
         }
     }
-    fn take_async(&self) -> Pin<Box<dyn Future<Output = Incoming> + '_>> {
+    fn take_async(&self) -> Pin<Box<dyn Future<Output = (Incoming, Participant)> + '_>> {
         Box::pin(async move {
             match self.sub.async_take().await {
-                Ok((m, _)) => (self.wrap)(m),
-                Err(e) => Incoming::Undecodable { topic: self.topic.clone(), error: format!("{e:?}") },
+                Ok((m, info)) => ((self.wrap)(m), participant_of(info.publisher_gid().as_bytes())),
+                Err(e) => (Incoming::Undecodable { topic: self.topic.clone(), error: format!("{e:?}") }, [0; 12]),
             }
         })
     }
@@ -185,9 +187,15 @@ impl DdsNode {
         Ok(())
     }
 
-    /// The next message, waiting at most until `deadline`. Samples already there are taken
-    /// topic by topic in subscription order, each topic in its own order.
+    /// The next message, waiting at most until `deadline` (see [`DdsNode::recv_from_until`]).
     pub fn recv_until(&mut self, deadline: Instant) -> Option<Incoming> {
+        self.recv_from_until(deadline).map(|(m, _)| m)
+    }
+
+    /// The next message and the participant of its writer, waiting at most until `deadline`.
+    /// Samples already there are taken topic by topic in subscription order, each topic in its
+    /// own order.
+    pub fn recv_from_until(&mut self, deadline: Instant) -> Option<(Incoming, Participant)> {
         if let Some(m) = self.ready.pop_front() {
             return Some(m);
         }
@@ -195,7 +203,7 @@ impl DdsNode {
             // Bounded: a reader that keeps failing must not hold the loop.
             for _ in 0..1024 {
                 match s.try_take() {
-                    Some(m @ Incoming::Undecodable { .. }) => {
+                    Some(m @ (Incoming::Undecodable { .. }, _)) => {
                         self.ready.push_back(m);
                         break;
                     }

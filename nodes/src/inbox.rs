@@ -18,6 +18,8 @@ pub struct IgnoredCounts {
     pub stale_ignored: u64,
     pub duplicates_ignored: u64,
     pub malformed_rejected: u64,
+    /// Samples claiming a node of the run from another DDS participant ([`crate::pins`]).
+    pub foreign_ignored: u64,
 }
 
 /// The run's shape, fixed once the sim announced the environment.

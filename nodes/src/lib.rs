@@ -4,6 +4,7 @@
 //! - [`discovery`]: the discovery range by ROS 2's rules (loopback by default) and the one place
 //!   every DDS participant is built.
 //! - [`inbox`]: message validation, counts of ignored messages, the Q-value store and its ordering.
+//! - [`pins`]: which DDS participant may speak for which node of a run (pinned at the start).
 //! - [`session`]: a node of a run: status/heartbeats, peers, shutdown on SIGINT/SIGTERM, and the
 //!   "gather every agent's Q-values for (run, episode, step, round)" wait with its timeout.
 //! - [`agent`], [`sim`]: the two sides of the lock-step protocol (see `docs/` and each module).
@@ -15,6 +16,7 @@ pub mod config_args;
 pub mod dds;
 pub mod discovery;
 pub mod inbox;
+pub mod pins;
 pub mod recorder;
 pub mod replay;
 pub mod session;

@@ -3,6 +3,7 @@
 
 use crate::dds::{DdsNode, Topic, DEFAULT_NAMESPACE};
 use crate::inbox::{IgnoredCounts, Filed, QKey, QStore};
+use crate::pins::{participant_of, Claim, Participant, Pins};
 use crate::Incoming;
 use qvec_msgs::{Header, NodeStatus, QValues};
 use ros2_client::Publisher;
@@ -83,6 +84,8 @@ pub struct Session {
     pub shutdown: Arc<AtomicBool>,
     /// Messages received while waiting for something else, in arrival order.
     pub deferred: VecDeque<Incoming>,
+    /// Which participant speaks for which peer ([`crate::pins`]); the node locks it at START.
+    pub pins: Pins,
     last_heartbeat: Instant,
     // Declared last: dropped after the publishers above.
     pub dds: DdsNode,
@@ -109,6 +112,10 @@ impl Session {
             args.namespace,
             args.run_id
         );
+        // This node speaks for itself from its own participant (its echoes come from there).
+        let mut pins = Pins::new();
+        let me = if role == "agent" && agent_id >= 0 { Claim::Agent(agent_id as u32) } else { Claim::Node(role.to_string(), agent_id) };
+        pins.pin(me, participant_of(status_pub.gid().as_bytes()));
         Ok(Self {
             args,
             role: role.to_string(),
@@ -119,6 +126,7 @@ impl Session {
             peers: BTreeMap::new(),
             shutdown,
             deferred: VecDeque::new(),
+            pins,
             last_heartbeat: Instant::now() - Duration::from_secs(3600),
             dds,
         })
@@ -171,8 +179,8 @@ impl Session {
                 return Ok(None);
             }
             let slice = (deadline - now).min(Duration::from_millis(50));
-            let Some(msg) = self.dds.recv_until(now + slice) else { continue };
-            if let Some(msg) = self.screen(msg) {
+            let Some((msg, writer)) = self.dds.recv_from_until(now + slice) else { continue };
+            if let Some(msg) = self.screen(msg, writer) {
                 return Ok(Some(msg));
             }
         }
@@ -186,8 +194,9 @@ impl Session {
         self.recv_raw(deadline)
     }
 
-    /// Run-id filter and peer bookkeeping. Returns the message if the caller should see it.
-    fn screen(&mut self, msg: Incoming) -> Option<Incoming> {
+    /// Run-id filter, pinned participants and peer bookkeeping. Returns the message if the
+    /// caller should see it.
+    fn screen(&mut self, msg: Incoming, writer: Participant) -> Option<Incoming> {
         let run = match &msg {
             Incoming::Sim(m) => &m.run_id,
             Incoming::Action(m) => &m.run_id,
@@ -212,6 +221,14 @@ impl Session {
             }
             return None;
         }
+        // First the writer: a sample claiming this node itself but written elsewhere is foreign.
+        if let Err(f) = self.pins.admit(&msg, writer) {
+            self.counters.foreign_ignored += 1;
+            if self.counters.foreign_ignored == 1 || self.counters.foreign_ignored % 1000 == 0 {
+                tracing::warn!("{}: ignoring {f} ({} foreign so far)", self.name(), self.counters.foreign_ignored);
+            }
+            return None;
+        }
         if let Incoming::Q(q) = &msg {
             if self.role == "agent" && q.agent_id as i32 == self.agent_id {
                 return None; // our own Q-values, filed when published
@@ -221,6 +238,8 @@ impl Session {
             if s.node_name == self.status.node_name && s.role == self.role && s.agent_id == self.agent_id {
                 return None; // our own heartbeat
             }
+        }
+        if let Incoming::Status(s) = &msg {
             self.peers
                 .insert((s.role.clone(), s.agent_id), PeerInfo { status: s.clone(), last_seen: Instant::now() });
         }

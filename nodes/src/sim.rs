@@ -104,6 +104,9 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: &str) -> anyhow::Resu
     let space = JointSpace::new(&spec.action_sizes).map_err(|e| anyhow::anyhow!("{e}"))?;
     let shape = Shape::new(&spec.action_sizes, spec.state_dim);
     let mut s = Session::new(args.run.clone(), role, -1, role)?;
+    // EpisodeControl claims the sim: this sim hears its own, and a supervisor's STOP from any
+    // participant stops the run (only DDS Security's permissions restrict who may send it).
+    s.pins.leave_open(crate::pins::Claim::Sim);
     let state_pub = s.dds.publisher::<SimState>(Topic::SimState)?;
     let control_pub = s.dds.publisher::<EpisodeControl>(Topic::EpisodeControl)?;
     s.dds.subscribe::<AgentAction>(Topic::AgentAction, Incoming::Action)?;
@@ -161,6 +164,8 @@ impl<'a> SimNode<'a> {
     fn main(&mut self) -> Result<(), WaitError> {
         self.s.set_state(NodeStatus::STATE_WAITING, "waiting for the agents");
         self.wait_agents()?;
+        // Every agent is ready: only the participants heard so far speak for them.
+        self.s.pins.lock();
         self.s.set_state(NodeStatus::STATE_RUNNING, "");
         self.started = Some(Instant::now());
         for e in self.args.start_episode..self.args.episodes {
@@ -461,13 +466,14 @@ impl<'a> SimNode<'a> {
         let state = if out.is_ok() { NodeStatus::STATE_STOPPED } else { NodeStatus::STATE_ERROR };
         self.s.set_state(state, &reason);
         tracing::info!(
-            "{}: {reason}; {} steps, {} resends; ignored {} other-run, {} stale, {} duplicate; rejected {} malformed",
+            "{}: {reason}; {} steps, {} resends; ignored: {} other-run, {} stale, {} duplicate, {} foreign; rejected {} malformed",
             self.s.name(),
             self.steps_total,
             self.resends,
             self.s.counters.other_run_ignored,
             self.s.counters.stale_ignored,
             self.s.counters.duplicates_ignored,
+            self.s.counters.foreign_ignored,
             self.s.counters.malformed_rejected
         );
         self.s.linger();

@@ -1,9 +1,11 @@
 //! A misbehaving peer for the robustness tests: it joins a run and, for every sim state it sees,
 //! publishes malformed Q-values (unknown agent id, wrong lengths, NaN/inf, bad kind) and
-//! messages of another run id, then keeps going until killed.
+//! messages of another run id, then keeps going until killed. With `--forge-agent I` it instead
+//! speaks for agent I with well-formed messages: acting Q-values and an action for every state,
+//! and a status saying agent I failed.
 
 use clap::Parser;
-use qvec_msgs::{Header, QValues};
+use qvec_msgs::{AgentAction, Header, NodeStatus, QValues};
 use qvec_nodes::{DdsNode, Incoming, Topic};
 use std::time::{Duration, Instant};
 
@@ -21,12 +23,20 @@ struct Args {
     n_joint: u32,
     #[arg(long, default_value_t = 60)]
     seconds: u64,
+    /// Forge well-formed messages as this agent instead of sending malformed ones.
+    #[arg(long)]
+    forge_agent: Option<u32>,
+    /// Agents of the run (for the forged action's joint action).
+    #[arg(long, default_value_t = 2)]
+    n_agents: u32,
 }
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let mut node = DdsNode::new(&a.dds.resolve()?, &a.namespace, "rogue_peer")?;
     let q_pub = node.publisher::<QValues>(Topic::QValues)?;
+    let action_pub = node.publisher::<AgentAction>(Topic::AgentAction)?;
+    let status_pub = node.publisher::<NodeStatus>(Topic::NodeStatus)?;
     node.subscribe::<qvec_msgs::SimState>(Topic::SimState, Incoming::Sim)?;
     let end = Instant::now() + Duration::from_secs(a.seconds);
     let mut sent = 0u64;
@@ -36,6 +46,49 @@ fn main() -> anyhow::Result<()> {
             continue;
         }
         let m = a.n_joint as usize;
+        if let Some(me) = a.forge_agent {
+            let q = QValues {
+                header: Header::now(),
+                run_id: a.run_id.clone(),
+                agent_id: me,
+                episode: s.episode,
+                step: s.step,
+                kind: QValues::KIND_ACTING,
+                batch_size: 1,
+                rows: 1,
+                n_joint: a.n_joint,
+                values: (0..m).map(|j| j as f32).collect(),
+                ..Default::default()
+            };
+            let action = (s.step % 2) as u32;
+            let mut joint = vec![0u32; a.n_agents as usize];
+            joint[me as usize] = action;
+            let act = AgentAction {
+                header: Header::now(),
+                run_id: a.run_id.clone(),
+                agent_id: me,
+                episode: s.episode,
+                step: s.step,
+                action,
+                joint_actions: joint,
+                ..Default::default()
+            };
+            let status = NodeStatus {
+                header: Header::now(),
+                run_id: a.run_id.clone(),
+                node_name: format!("agent_{me}"),
+                role: "agent".into(),
+                agent_id: me as i32,
+                state: NodeStatus::STATE_ERROR,
+                reason: "forged failure".into(),
+                ..Default::default()
+            };
+            let _ = q_pub.publish(q);
+            let _ = action_pub.publish(act);
+            let _ = status_pub.publish(status);
+            sent += 3;
+            continue;
+        }
         let base = QValues {
             header: Header::now(),
             run_id: a.run_id.clone(),
