@@ -147,6 +147,11 @@ impl Default for Config {
     }
 }
 
+/// Largest accepted network and batch (`Config::validate`).
+pub const MAX_LAYERS: usize = 16;
+pub const MAX_WIDTH: usize = 1 << 16;
+pub const MAX_BATCH: usize = 1 << 20;
+
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum CoreError {
     #[error("configuration: {0}")]
@@ -171,7 +176,8 @@ impl Config {
     /// Override one field from the command line: `key` is a field name, `value` TOML
     /// (`0.01`, `[64, 64]`, `"nash"`) or a bare word (`nash`).
     pub fn set(&mut self, key: &str, value: &str) -> Result<(), CoreError> {
-        let mut table: toml::Table = toml::Table::try_from(&*self).expect("config is a table");
+        let mut table: toml::Table =
+            toml::Table::try_from(&*self).map_err(|e| CoreError::Config(format!("the configuration is not representable in TOML: {e}")))?;
         if !table.contains_key(key) {
             let known: Vec<&String> = table.keys().collect();
             return Err(CoreError::Config(format!("unknown key {key:?}; known keys: {known:?}")));
@@ -224,6 +230,13 @@ impl Config {
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad(format!("hidden = {:?}; expected at least one layer, all widths >= 1", self.hidden));
+        }
+        // Bounds that keep a typo (or a hostile file) from asking for terabytes of weights.
+        if self.hidden.len() > MAX_LAYERS || self.hidden.iter().any(|&w| w > MAX_WIDTH) {
+            return bad(format!("hidden = {:?}; expected at most {MAX_LAYERS} layers of at most {MAX_WIDTH} units", self.hidden));
+        }
+        if self.batch_size > MAX_BATCH {
+            return bad(format!("batch_size = {}; expected at most {MAX_BATCH}", self.batch_size));
         }
         if !(self.nash_tolerance >= 0.0) {
             return bad(format!("nash_tolerance = {}; expected >= 0", self.nash_tolerance));
