@@ -170,32 +170,32 @@ fn runs_on_different_domains_do_not_interfere() {
     }
 }
 
-/// Without a keystore: a second process speaking for agent 0 with well-formed messages (its
-/// acting Q-values and action for every state, and a status saying agent 0 failed) is ignored
-/// and counted as foreign by the sim and both agents, and the run is bitwise unchanged.
-#[test]
-fn a_second_process_speaking_for_an_agent_is_ignored_and_counted() {
+/// A 20-episode table1 run on `dom` with `rogue_peer ROGUE_ARGS` on the same domain, started
+/// first (it speaks only once it sees the first state, after the START handshake pinned the
+/// real nodes); the run must succeed. Returns the run and the in-process reference.
+fn run_beside_rogue(dom: u16, run_id: &str, rogue_args: &[&str]) -> (Run, Vec<Vec<u8>>, Vec<usize>) {
     const EPISODES: u64 = 20;
-    let dom = domain(35);
     let (weights, joints) = reference(EPISODES);
-    let mut run = Run::new(dom, "forged");
+    let mut run = Run::new(dom, run_id);
     let config = run.write_config(TEST_CONFIG);
-    let rogue_log = run.path("rogue.log");
-    // The rogue speaks only once it sees the first state, after the START handshake pinned
-    // the real agent 0.
-    let _rogue = spawn(
-        "rogue",
-        std::path::Path::new(env!("CARGO_BIN_EXE_rogue_peer")),
-        &["--domain-id".into(), dom.to_string(), "--run-id".into(), "forged".into(), "--forge-agent".into(), "0".into()],
-        &rogue_log,
-        &[],
-    );
+    let mut args: Vec<String> = vec!["--domain-id".into(), dom.to_string(), "--run-id".into(), run_id.into()];
+    args.extend(rogue_args.iter().map(|s| s.to_string()));
+    let _rogue = spawn("rogue", std::path::Path::new(env!("CARGO_BIN_EXE_rogue_peer")), &args, &run.path("rogue.log"), &[]);
     let _ = bin("agent");
     run.start_sim("table1", EPISODES, 10_000, &[]);
     for i in 0..2 {
         run.start_agent(i, &config, 10_000, &[]);
     }
     run.expect_success(HANG);
+    (run, weights, joints)
+}
+
+/// Without a keystore: a second process speaking for agent 0 with well-formed messages (its
+/// acting Q-values and action for every state, and a status saying agent 0 failed) is ignored
+/// and counted as foreign by the sim and both agents, and the run is bitwise unchanged.
+#[test]
+fn a_second_process_speaking_for_an_agent_is_ignored_and_counted() {
+    let (run, weights, joints) = run_beside_rogue(domain(35), "forged", &["--forge-agent", "0"]);
     assert_eq!(read_joints(&run.path("joints.csv")), joints, "the forged agent 0 changed the run");
     for (k, p) in run.procs.iter().enumerate() {
         let out = p.output();
@@ -210,25 +210,7 @@ fn a_second_process_speaking_for_an_agent_is_ignored_and_counted() {
 
 #[test]
 fn malformed_peer_is_rejected_counted_and_the_run_goes_on() {
-    const EPISODES: u64 = 20;
-    let dom = domain(7);
-    let (weights, joints) = reference(EPISODES);
-    let mut run = Run::new(dom, "rogue");
-    let config = run.write_config(TEST_CONFIG);
-    let rogue_log = run.path("rogue.log");
-    let _rogue = spawn(
-        "rogue",
-        std::path::Path::new(env!("CARGO_BIN_EXE_rogue_peer")),
-        &["--domain-id".into(), dom.to_string(), "--run-id".into(), "rogue".into()],
-        &rogue_log,
-        &[],
-    );
-    let _ = bin("agent");
-    run.start_sim("table1", EPISODES, 10_000, &[]);
-    for i in 0..2 {
-        run.start_agent(i, &config, 10_000, &[]);
-    }
-    run.expect_success(HANG);
+    let (run, weights, joints) = run_beside_rogue(domain(7), "rogue", &[]);
     assert_eq!(read_joints(&run.path("joints.csv")), joints, "the rogue peer changed the run");
     for i in 0..2 {
         let out = run.procs[1 + i].output();
