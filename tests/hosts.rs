@@ -9,6 +9,9 @@
 //! - `two_percent_loss_on_every_link_changes_nothing`: the same run with 2 % of UDP packets
 //!   dropped at random as they reach each host (nftables `numgen random`; this kernel has no
 //!   `tc netem`): it completes, bitwise equal, and the drop counters show the loss happened.
+//! - `a_three_second_link_cut_is_repaired_transparently`: agent 1's link to the bridge goes down
+//!   for 3 s in the middle of the run (well inside the 10 s peer timeout): DDS repairs what was
+//!   lost once the link is back, and the run ends bitwise equal to the in-process runner.
 
 use qvec_core::dqn::Config;
 use qvec_core::games::MatrixGame;
@@ -116,8 +119,9 @@ fn reference() -> (Vec<Vec<u8>>, Vec<usize>) {
     (runner.agents.iter().map(|a| a.weights_bytes()).collect(), joints)
 }
 
-/// The sim on host 0, agent i on host i + 1; compared bitwise with the in-process runner.
-fn across_three_hosts(lan: &Lan, dom: u16, run_id: &str) {
+/// The sim on host 0, agent i on host i + 1; `during` runs while the nodes do; compared bitwise
+/// with the in-process runner.
+fn across_three_hosts(lan: &Lan, dom: u16, run_id: &str, during: impl FnOnce(&Run)) {
     let (weights, joints) = reference();
     let mut run = Run::new(dom, run_id);
     let cfg = run.write_config(TEST_CONFIG);
@@ -128,6 +132,7 @@ fn across_three_hosts(lan: &Lan, dom: u16, run_id: &str) {
         run.wrapper = lan.exec(i + 1);
         run.start_agent(i, &cfg, 10_000, &subnet);
     }
+    during(&run);
     run.expect_success(Duration::from_secs(240));
     assert_eq!(read_joints(&run.path("joints.csv")), joints, "the joint actions differ from the in-process runner's");
     for (i, w) in weights.iter().enumerate() {
@@ -138,15 +143,37 @@ fn across_three_hosts(lan: &Lan, dom: u16, run_id: &str) {
 #[test]
 fn three_hosts_equal_the_in_process_runner() {
     let lan = Lan::new("hosts", 3);
-    across_three_hosts(&lan, domain(36), "hosts");
+    across_three_hosts(&lan, domain(36), "hosts", |_| {});
 }
 
 #[test]
 fn two_percent_loss_on_every_link_changes_nothing() {
     let lan = Lan::new("loss", 3);
     lan.drop_udp(20);
-    across_three_hosts(&lan, domain(37), "loss");
+    across_three_hosts(&lan, domain(37), "loss", |_| {});
     let dropped = lan.dropped();
     eprintln!("UDP packets dropped per host (sim, agent 0, agent 1): {dropped:?}");
     assert!(dropped.iter().all(|&d| d > 0), "no packet was dropped on some host: {dropped:?}");
+}
+
+#[test]
+fn a_three_second_link_cut_is_repaired_transparently() {
+    let lan = Lan::new("cut", 3);
+    across_three_hosts(&lan, domain(38), "cut", |run| {
+        // Once the run is under way (episode 5 of 30 in the sim's joint log), cut agent 1's link.
+        let t0 = std::time::Instant::now();
+        let steps = || std::fs::read_to_string(run.path("joints.csv")).map(|t| t.lines().count().saturating_sub(1)).unwrap_or(0);
+        while steps() < 50 {
+            assert!(t0.elapsed() < Duration::from_secs(120), "the run did not get going");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let before = steps();
+        run_cmd("ip", &["-n", &lan.switch, "link", "set", "p2", "down"]).unwrap();
+        std::thread::sleep(Duration::from_secs(3));
+        let during = steps();
+        run_cmd("ip", &["-n", &lan.switch, "link", "set", "p2", "up"]).unwrap();
+        // The sim cannot have gone on without agent 1 (at most the step in flight).
+        assert!(during <= before + 1, "the run went on while agent 1 was cut off: {before} -> {during} steps");
+        eprintln!("link of agent 1 down for 3 s at step {before}; the sim played {} steps meanwhile", during - before);
+    });
 }
