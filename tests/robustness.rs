@@ -93,29 +93,60 @@ fn resume_and_compare(run: &Run, config: &std::path::Path, episodes: u64, timeou
     }
 }
 
-#[test]
-fn killed_agent_stops_the_others_naming_it_and_resume_equals_uninterrupted() {
+/// The crash matrix: SIGKILL one node (`victim`: 0 the sim, 1 + i agent i) at a step drawn from
+/// `seed` (after the checkpoint of episode 10, 15 or 20, plus 0-190 ms): every surviving node
+/// stops with an error naming the dead one within the timeout, nothing is left running, and
+/// resuming every node from the newest common checkpoint ends bitwise equal to an uninterrupted
+/// run.
+fn crash_case(victim: usize, seed: u64, dom: u16) {
     const EPISODES: u64 = 60;
-    let dom = domain(4);
-    let mut run = Run::new(dom, "kill");
+    let names = ["the sim", "agent 0", "agent 1"];
+    let mut run = Run::new(dom, &format!("kill{victim}-{seed}"));
     let config = run.write_config(TEST_CONFIG);
     let timeout_ms = 2000;
     let sim = run.start_sim("table1", EPISODES, timeout_ms, &["--resend-ms", "500"]);
-    let a0 = run.start_agent(0, &config, timeout_ms, &["--checkpoint-every", "5"]);
-    let a1 = run.start_agent(1, &config, timeout_ms, &["--checkpoint-every", "5"]);
-    wait_checkpoint(&run, 10, sim);
-    run.procs[a1].signal(libc::SIGKILL);
-    for i in [a0, sim] {
+    run.start_agent(0, &config, timeout_ms, &["--checkpoint-every", "5"]);
+    run.start_agent(1, &config, timeout_ms, &["--checkpoint-every", "5"]);
+    let at = 10 + 5 * (seed % 3);
+    wait_checkpoint(&run, at, sim);
+    std::thread::sleep(Duration::from_millis(seed.wrapping_mul(37) % 191));
+    run.procs[victim].signal(libc::SIGKILL);
+    let t0 = Instant::now();
+    for i in (0..3).filter(|&i| i != victim) {
         let st = run.procs[i].wait_timeout(HANG);
         let out = run.procs[i].output();
-        let st = st.unwrap_or_else(|| panic!("{} still running after agent 1 was killed:\n{}", run.procs[i].name, tail(&out, 20)));
-        assert!(!st.success(), "{} exited successfully after a peer was killed", run.procs[i].name);
+        let st = st.unwrap_or_else(|| panic!("{} still running after {} was killed:\n{}", run.procs[i].name, names[victim], tail(&out, 20)));
+        assert!(!st.success(), "{} exited successfully after {} was killed", run.procs[i].name, names[victim]);
         let line = error_line(&out);
-        assert!(line.contains("agent 1"), "{}'s error does not name agent 1: {line}", run.procs[i].name);
+        let named = if victim == 0 { line.contains("sim") } else { line.contains(names[victim]) };
+        assert!(named, "{}'s error does not name {}: {line}", run.procs[i].name, names[victim]);
     }
+    // Within the timeouts: a peer's failure is seen at once, a silent sim after 2 x the peer timeout.
+    assert!(t0.elapsed() < Duration::from_millis(3 * timeout_ms + 2000), "the survivors took {:?} to stop", t0.elapsed());
     let done_before = std::fs::read_to_string(run.path("returns.csv")).unwrap().lines().count() - 1;
     assert!(done_before < EPISODES as usize, "the run finished before the kill");
     resume_and_compare(&run, &config, EPISODES, timeout_ms);
+}
+
+#[test]
+fn killed_agent_stops_the_others_naming_it_and_resume_equals_uninterrupted() {
+    for seed in [1, 2] {
+        crash_case(2, seed, domain(4));
+    }
+}
+
+#[test]
+fn killed_first_agent_stops_the_others_naming_it_and_resume_equals_uninterrupted() {
+    for seed in [3, 4] {
+        crash_case(1, seed, domain(39));
+    }
+}
+
+#[test]
+fn killed_sim_stops_the_agents_naming_it_and_resume_equals_uninterrupted() {
+    for seed in [5, 6] {
+        crash_case(0, seed, domain(40));
+    }
 }
 
 #[test]

@@ -176,18 +176,28 @@ impl AgentNode {
         // participants speak for them from now on.
         self.s.pins.lock();
         self.s.set_state(NodeStatus::STATE_READY, "");
+        // The sim's silence is measured from the last thing heard from it (or the end of our
+        // own work on its last state), not from any message: other agents' heartbeats must not
+        // keep this wait alive when the sim is gone.
+        let mut sim_heard = Instant::now();
         loop {
             if self.finished {
                 return Ok(());
             }
-            let deadline = Instant::now() + self.idle_timeout();
+            let deadline = sim_heard + self.idle_timeout();
             match self.s.next(deadline)? {
-                Some(Incoming::Sim(m)) => self.on_sim(m)?,
+                Some(Incoming::Sim(m)) => {
+                    self.on_sim(m)?;
+                    sim_heard = Instant::now();
+                }
                 Some(Incoming::Q(m)) => {
                     let store = self.store.as_mut().expect("started");
                     self.s.file_q(store, m);
                 }
-                Some(Incoming::Control(c)) => self.on_control(c)?,
+                Some(Incoming::Control(c)) => {
+                    self.on_control(c)?;
+                    sim_heard = Instant::now();
+                }
                 Some(_) => {}
                 None => {
                     let (e, t) = self.last_sim.unwrap_or((self.episodes, 0));
