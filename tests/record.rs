@@ -269,3 +269,43 @@ fn the_default_profile_leaves_out_only_the_training_q_values() {
     let log = run.procs[0].output();
     assert!(log.contains("left out by the profile: /qvec/q_values"), "the recorder did not say what it left out:\n{}", tail(&log, 5));
 }
+
+/// A user's `recorder ... 2>&1 | tee log` whose `tee` is killed: the recorder's stderr pipe has
+/// no reader any more, every log line it writes fails (EPIPE), and it must still record the run
+/// and finish a complete bag when the sim says the run is over.
+#[test]
+fn recorder_whose_stderr_pipe_closes_still_finishes_its_bag() {
+    let mut run = Run::new(domain(41), "rec41");
+    let cfg = run.write_config(TEST_CONFIG);
+    let out = run.path("piped.mcap");
+    let mut rec = Command::new(bin("recorder"))
+        .args(["--domain-id", &run.domain.to_string(), "--run-id", &run.run_id, "--output", &out.display().to_string()])
+        .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        .env_remove("ROS_LOCALHOST_ONLY")
+        .env_remove("ROS_STATIC_PEERS")
+        .env("RUST_LOG", "debug")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start the recorder");
+    // The reader of its stderr goes away at once (the killed `tee`).
+    drop(rec.stderr.take());
+    run.start_sim("table1", 20, 10_000, &["--wait-for-recorder"]);
+    run.start_agent(0, &cfg, 10_000, &[]);
+    run.start_agent(1, &cfg, 10_000, &[]);
+    run.expect_success(Duration::from_secs(120));
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = rec.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > Duration::from_secs(60) {
+            let _ = rec.kill();
+            panic!("the recorder did not finish after the run ended");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "the recorder exited with {status}");
+    let b = Bag::open(&out).unwrap_or_else(|e| panic!("the bag is not complete: {e}"));
+    assert_eq!(check_against_sim_logs(&b, &run, false), 200, "every step of the run is in the bag");
+}

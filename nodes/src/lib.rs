@@ -47,6 +47,26 @@ pub fn digest_hex(bytes: &[u8]) -> String {
 
 pub use qvec_core::draw::fnv1a;
 
+/// `eprintln!` that never panics: a node whose stderr is a pipe with no reader any more (a
+/// user's `| tee` killed) drops the line and carries on (`eprintln!` would panic and lose what
+/// the node still has to finish, a bag or a checkpoint).
+#[macro_export]
+macro_rules! report {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
+/// `println!` that never panics (see [`report!`]).
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 /// Logging to stderr; `RUST_LOG` overrides the default level (info).
 pub fn init_logging(prefix: &str) {
     use tracing_subscriber::EnvFilter;
@@ -56,6 +76,10 @@ pub fn init_logging(prefix: &str) {
         .with_writer(std::io::stderr)
         .with_target(false)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        // A log line that cannot be written (stderr a pipe whose reader is gone: a user's
+        // `| tee` killed) is dropped; tracing-subscriber's own report of it would `eprintln!`,
+        // which panics on the same broken pipe and took the node down with its bag unfinished.
+        .log_internal_errors(false)
         .try_init();
     tracing::debug!("{prefix} logging started");
 }

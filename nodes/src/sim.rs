@@ -341,7 +341,7 @@ impl<'a> SimNode<'a> {
         if self.args.progress_every > 0 && (e + 1) % self.args.progress_every == 0 {
             let el = self.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0).max(1e-9);
             let r: Vec<String> = returns.iter().map(|x| format!("{x:.2}")).collect();
-            println!(
+            crate::say!(
                 "episode {}/{} returns [{}] total {total:.2} steps {step} | {:.0} steps/s",
                 e + 1,
                 self.args.episodes,
@@ -499,7 +499,7 @@ impl<'a> SimNode<'a> {
             let mut v = report.step_latencies_us.clone();
             v.sort_unstable();
             let p = |q: f64| v.get((q * (v.len().max(1) - 1) as f64).round() as usize).copied().unwrap_or(0);
-            println!(
+            crate::say!(
                 "summary: episodes={} steps={} wall_s={:.3} steps_per_s={:.1} step_p50_us={} step_p99_us={} step_max_us={} resends={}",
                 report.episodes,
                 report.steps,
@@ -523,14 +523,14 @@ pub fn exit_with<E: Environment>(role: &str, args: SimArgs, env: anyhow::Result<
     let mut env = match env {
         Ok(e) => e,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            crate::report!("error: {e:#}");
             return std::process::ExitCode::from(2);
         }
     };
     match run(args, &mut env, role) {
         Ok(_) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            crate::report!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

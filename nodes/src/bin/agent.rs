@@ -8,7 +8,7 @@ fn main() -> std::process::ExitCode {
     match run(args) {
         Ok(AgentExit::Finished) | Ok(AgentExit::Interrupted) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            qvec_nodes::report!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

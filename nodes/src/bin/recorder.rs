@@ -9,7 +9,7 @@ fn main() -> std::process::ExitCode {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
-            eprintln!("error: cannot install the signal handler: {e}");
+            qvec_nodes::report!("error: cannot install the signal handler: {e}");
             return std::process::ExitCode::FAILURE;
         }
     }
@@ -17,7 +17,7 @@ fn main() -> std::process::ExitCode {
         Ok(r) => {
             let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();
             let skipped: Vec<String> = r.skipped.iter().map(|(t, n)| format!("{t} {n}")).collect();
-            eprintln!(
+            qvec_nodes::report!(
                 "recorder: {} messages ({}){}{}",
                 r.messages,
                 topics.join(", "),
@@ -27,7 +27,7 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            qvec_nodes::report!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

@@ -36,7 +36,7 @@ fn main() -> std::process::ExitCode {
             match qvec_nodes::replay::republish(&a, stop) {
                 Ok(r) => {
                     let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();
-                    println!(
+                    qvec_nodes::say!(
                         "republished {} messages in {:.2} s (recorded span {:.2} s): {}",
                         r.published,
                         r.wall_s,
@@ -46,7 +46,7 @@ fn main() -> std::process::ExitCode {
                     std::process::ExitCode::SUCCESS
                 }
                 Err(e) => {
-                    eprintln!("error: {e:#}");
+                    qvec_nodes::report!("error: {e:#}");
                     std::process::ExitCode::FAILURE
                 }
             }
@@ -59,7 +59,7 @@ fn main() -> std::process::ExitCode {
             cmd.arg("resim").args(&args);
             use std::os::unix::process::CommandExt;
             let e = cmd.exec();
-            eprintln!(
+            qvec_nodes::report!(
                 "error: cannot run {} ({e}); build it with `cargo build -p qvec-sim` (re-simulation needs MuJoCo)",
                 prog.display()
             );
