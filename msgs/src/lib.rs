@@ -172,6 +172,24 @@ impl QValues {
     pub const KIND_ACTING: u8 = 0;
     pub const KIND_TRAINING: u8 = 1;
 
+    /// Agent `agent_id`'s acting Q-values at (`episode`, `step`) of run `run_id`: one row of
+    /// `values.len()` joint actions.
+    pub fn acting(run_id: &str, agent_id: u32, episode: u64, step: u64, values: Vec<f32>) -> Self {
+        QValues {
+            header: Header::now(),
+            run_id: run_id.to_string(),
+            agent_id,
+            episode,
+            step,
+            kind: Self::KIND_ACTING,
+            batch_size: 1,
+            rows: 1,
+            n_joint: values.len() as u32,
+            values,
+            ..Default::default()
+        }
+    }
+
     /// The rows this message holds: (first row, number of rows).
     pub fn row_range(&self) -> (usize, usize) {
         if self.rows == 0 {

@@ -461,21 +461,7 @@ impl AgentNode {
     /// component.
     fn act(&mut self, m: &SimState, values: Vec<f32>) -> Result<(), WaitError> {
         let id = self.id();
-        let msg = QValues {
-            header: Header::now(),
-            run_id: self.s.args.run_id.clone(),
-            agent_id: id as u32,
-            episode: m.episode,
-            step: m.step,
-            round: 0,
-            kind: QValues::KIND_ACTING,
-            batch_digest: 0,
-            batch_size: 1,
-            row_offset: 0,
-            rows: 1,
-            n_joint: values.len() as u32,
-            values,
-        };
+        let msg = QValues::acting(&self.s.args.run_id, id as u32, m.episode, m.step, values);
         let t0 = Instant::now();
         self.publish_q(msg)?;
         let timeout = self.s.args.peer_timeout();

@@ -47,19 +47,7 @@ fn main() -> anyhow::Result<()> {
         }
         let m = a.n_joint as usize;
         if let Some(me) = a.forge_agent {
-            let q = QValues {
-                header: Header::now(),
-                run_id: a.run_id.clone(),
-                agent_id: me,
-                episode: s.episode,
-                step: s.step,
-                kind: QValues::KIND_ACTING,
-                batch_size: 1,
-                rows: 1,
-                n_joint: a.n_joint,
-                values: (0..m).map(|j| j as f32).collect(),
-                ..Default::default()
-            };
+            let q = QValues::acting(&a.run_id, me, s.episode, s.step, (0..m).map(|j| j as f32).collect());
             let action = (s.step % 2) as u32;
             let mut joint = vec![0u32; a.n_agents as usize];
             joint[me as usize] = action;
