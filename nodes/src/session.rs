@@ -325,18 +325,46 @@ impl Session {
                 Some(other @ (Incoming::Sim(_) | Incoming::Control(_) | Incoming::Action(_))) => self.deferred.push_back(other),
                 Some(_) => {}
                 None => {
-                    let missing: Vec<String> = store.missing(&key).iter().map(|i| format!("agent {i}")).collect();
+                    let missing = store.missing(&key);
+                    let names: Vec<String> = missing.iter().map(|i| format!("agent {i}")).collect();
                     return Err(WaitError::Timeout(format!(
-                        "timed out after {:.1} s waiting for {}'s {} Q-values on {} (run {:?}, {key})",
+                        "timed out after {:.1} s waiting for {}'s {} Q-values on {} (run {:?}, {key}){}",
                         start.elapsed().as_secs_f64(),
-                        missing.join(", "),
+                        names.join(", "),
                         key.kind_name(),
                         self.dds.topic_name(Topic::QValues),
-                        self.args.run_id
+                        self.args.run_id,
+                        self.silent_but_alive(&missing)
                     )));
                 }
             }
         }
+    }
+
+    /// For a timeout on agents that still send their status: they are alive, so the likelier
+    /// cause is that they never got the state this node acts on, e.g. the sim died while it
+    /// sent it. Says so, with when the sim was last heard ("" if no missing agent is alive).
+    fn silent_but_alive(&self, missing: &[usize]) -> String {
+        let recent = Duration::from_millis(3 * self.args.heartbeat_ms);
+        let alive: Vec<String> = missing
+            .iter()
+            .filter_map(|&i| self.peers.get(&("agent".to_string(), i as i32)).filter(|p| p.last_seen.elapsed() < recent).map(|p| (i, p)))
+            .map(|(i, p)| format!("agent {i} (status {:.1} s ago)", p.last_seen.elapsed().as_secs_f64()))
+            .collect();
+        if alive.is_empty() {
+            return String::new();
+        }
+        let sim = self
+            .peers
+            .iter()
+            .filter(|((role, id), _)| *id < 0 && role != "recorder")
+            .map(|((role, _), p)| (role.clone(), p.last_seen))
+            .max_by_key(|(_, t)| *t);
+        let sim = match sim {
+            Some((role, t)) => format!("the sim ({role}) was last heard {:.1} s ago", t.elapsed().as_secs_f64()),
+            None => "the sim has not been heard".to_string(),
+        };
+        format!("; {} still alive but silent: did it get the sim's state? {sim}", alive.join(", "))
     }
 
     /// Give the last reliable messages a moment to leave before the node is dropped.
