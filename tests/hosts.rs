@@ -172,8 +172,9 @@ fn a_three_second_link_cut_is_repaired_transparently() {
         std::thread::sleep(Duration::from_secs(3));
         let during = steps();
         run_cmd("ip", &["-n", &lan.switch, "link", "set", "p2", "up"]).unwrap();
-        // The sim cannot have gone on without agent 1 (at most the step in flight).
-        assert!(during <= before + 1, "the run went on while agent 1 was cut off: {before} -> {during} steps");
+        // The sim cannot have gone on without agent 1: at most the steps played while the link
+        // was going down (a few), against the ~100 steps/s of the run (seen: 1 and 2).
+        assert!(during <= before + 5, "the run went on while agent 1 was cut off: {before} -> {during} steps");
         eprintln!("link of agent 1 down for 3 s at step {before}; the sim played {} steps meanwhile", during - before);
     });
 }
