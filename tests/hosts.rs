@@ -13,10 +13,7 @@
 //!   for 3 s in the middle of the run (well inside the 10 s peer timeout): DDS repairs what was
 //!   lost once the link is back, and the run ends bitwise equal to the in-process runner.
 
-use qvec_core::dqn::Config;
-use qvec_core::games::MatrixGame;
-use qvec_core::runner::Runner;
-use qvec_system_tests::{domain, read_joints, Run, TEST_CONFIG};
+use qvec_system_tests::{domain, read_joints, table1_reference, Run, TEST_CONFIG};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -108,21 +105,10 @@ impl Drop for Lan {
 
 const EPISODES: u64 = 30;
 
-/// The in-process reference: every agent's weights and the joint actions.
-fn reference() -> (Vec<Vec<u8>>, Vec<usize>) {
-    let cfg = Config::from_toml_str(TEST_CONFIG).unwrap();
-    let mut runner = Runner::new(MatrixGame::preset("table1").unwrap(), &cfg).unwrap();
-    let mut joints = Vec::new();
-    for _ in 0..EPISODES {
-        joints.extend(runner.train_episode().unwrap().record.joints);
-    }
-    (runner.agents.iter().map(|a| a.weights_bytes()).collect(), joints)
-}
-
 /// The sim on host 0, agent i on host i + 1; `during` runs while the nodes do; compared bitwise
 /// with the in-process runner.
 fn across_three_hosts(lan: &Lan, dom: u16, run_id: &str, during: impl FnOnce(&Run)) {
-    let (weights, joints) = reference();
+    let (weights, joints) = table1_reference(EPISODES);
     let mut run = Run::new(dom, run_id);
     let cfg = run.write_config(TEST_CONFIG);
     let subnet = ["--discovery", "subnet"];

@@ -6,10 +6,7 @@
 //! No wall-clock assertions: every wait is on an event, with a generous timeout that only bounds
 //! a hang (the machine may be loaded).
 
-use qvec_core::dqn::Config;
-use qvec_core::games::MatrixGame;
-use qvec_core::runner::Runner;
-use qvec_system_tests::{bin, domain, read_joints, spawn, tail, Run, TEST_CONFIG};
+use qvec_system_tests::{bin, domain, read_joints, spawn, table1_reference as reference, tail, Run, TEST_CONFIG};
 use std::time::{Duration, Instant};
 
 /// Bounds a hang, not a speed.
@@ -31,17 +28,6 @@ fn count(log: &str, what: &str) -> u64 {
 /// The node's final error line ("error: ...").
 fn error_line(log: &str) -> String {
     log.lines().rev().find(|l| l.starts_with("error:")).unwrap_or_else(|| panic!("no error line in the log:\n{}", tail(log, 10))).to_string()
-}
-
-/// The in-process runner's weights and joint actions after `episodes` episodes of table1.
-fn reference(episodes: u64) -> (Vec<Vec<u8>>, Vec<usize>) {
-    let cfg = Config::from_toml_str(TEST_CONFIG).unwrap();
-    let mut runner = Runner::new(MatrixGame::preset("table1").unwrap(), &cfg).unwrap();
-    let mut joints = Vec::new();
-    for _ in 0..episodes {
-        joints.extend(runner.train_episode().unwrap().record.joints);
-    }
-    (runner.agents.iter().map(|a| a.weights_bytes()).collect(), joints)
 }
 
 /// Wait until both agents have written the checkpoint of `episode`.

@@ -111,6 +111,19 @@ epsilon_decay_steps = 800
 hidden = [32]
 "#;
 
+/// The in-process runner's weights (every agent) and joint actions after `episodes` training
+/// episodes of table1 with [`TEST_CONFIG`]: what a node run of the same must equal bitwise.
+pub fn table1_reference(episodes: u64) -> (Vec<Vec<u8>>, Vec<usize>) {
+    let cfg = qvec_core::dqn::Config::from_toml_str(TEST_CONFIG).unwrap();
+    let game = qvec_core::games::MatrixGame::preset("table1").unwrap();
+    let mut runner = qvec_core::runner::Runner::new(game, &cfg).unwrap();
+    let mut joints = Vec::new();
+    for _ in 0..episodes {
+        joints.extend(runner.train_episode().unwrap().record.joints);
+    }
+    (runner.agents.iter().map(|a| a.weights_bytes()).collect(), joints)
+}
+
 impl Run {
     pub fn new(domain: u16, run_id: &str) -> Run {
         let tmp = tempfile::Builder::new().prefix(&format!("qvec-{run_id}-")).tempdir().expect("tempdir");

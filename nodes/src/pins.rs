@@ -47,14 +47,22 @@ pub enum Claim {
 }
 
 impl Claim {
+    /// Whom a node of `role` and id `agent_id` speaks for (its status, and an agent's data too).
+    pub fn status(role: &str, agent_id: i32) -> Claim {
+        if role == "agent" && agent_id >= 0 {
+            Claim::Agent(agent_id as u32)
+        } else {
+            Claim::Node(role.to_string(), agent_id)
+        }
+    }
+
     /// What `msg` claims; `None` for what claims no one (an undecodable sample).
     pub fn of(msg: &Incoming) -> Option<Claim> {
         Some(match msg {
             Incoming::Sim(_) | Incoming::Control(_) => Claim::Sim,
             Incoming::Q(q) => Claim::Agent(q.agent_id),
             Incoming::Action(a) => Claim::Agent(a.agent_id),
-            Incoming::Status(s) if s.role == "agent" && s.agent_id >= 0 => Claim::Agent(s.agent_id as u32),
-            Incoming::Status(s) => Claim::Node(s.role.clone(), s.agent_id),
+            Incoming::Status(s) => Claim::status(&s.role, s.agent_id),
             Incoming::Undecodable { .. } => return None,
         })
     }

@@ -114,8 +114,7 @@ impl Session {
         );
         // This node speaks for itself from its own participant (its echoes come from there).
         let mut pins = Pins::new();
-        let me = if role == "agent" && agent_id >= 0 { Claim::Agent(agent_id as u32) } else { Claim::Node(role.to_string(), agent_id) };
-        pins.pin(me, participant_of(status_pub.gid().as_bytes()));
+        pins.pin(Claim::status(role, agent_id), participant_of(status_pub.gid().as_bytes()));
         Ok(Self {
             args,
             role: role.to_string(),
@@ -238,8 +237,6 @@ impl Session {
             if s.node_name == self.status.node_name && s.role == self.role && s.agent_id == self.agent_id {
                 return None; // our own heartbeat
             }
-        }
-        if let Incoming::Status(s) = &msg {
             self.peers
                 .insert((s.role.clone(), s.agent_id), PeerInfo { status: s.clone(), last_seen: Instant::now() });
         }

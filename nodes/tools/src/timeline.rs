@@ -144,7 +144,8 @@ pub fn timeline(bag: &Bag, from_episode: u64) -> Result<Timeline> {
     // physics): per segment and per delivery, the values (us); and the steps.
     let names: [&[&str]; 3] = [&PHASES, &PHASES, &OVERLAPPED_PHASES];
     let mut values: [Vec<Vec<f64>>; 3] = names.map(|n| vec![Vec::new(); n.len()]);
-    let mut beside: [Vec<f64>; 3] = Default::default();
+    // Beside the path (only steps that learn during the physics have it).
+    let mut beside: Vec<f64> = Vec::new();
     let mut delivered: [Vec<Vec<f64>>; 3] = std::array::from_fn(|_| vec![Vec::new(); DELIVERIES.len()]);
     let mut totals: [Vec<f64>; 3] = Default::default();
     let us = |ns: i64| ns as f64 / 1e3;
@@ -166,26 +167,23 @@ pub fn timeline(bag: &Bag, from_episode: u64) -> Result<Timeline> {
         let c7 = act.iter().map(|s| s.write).max().unwrap();
         let c9 = s1.write;
         let first_action = act.iter().map(|s| s.write).min().unwrap();
-        let (k, segments) = match &tq {
-            None => (0, vec![c5 - c0, 0, 0, c7 - c5, c9 - c7]),
+        let (k, segments, beside_path) = match &tq {
+            None => (0, vec![c5 - c0, 0, 0, c7 - c5, c9 - c7], None),
             // Every agent's training parts after its action (a part before any action means
             // the paper's order): learning during the physics.
             Some(tq) if tq.iter().map(|x| x.0).min().unwrap() >= first_action => {
                 let c3 = tq.iter().map(|x| x.1.write).max().unwrap();
-                beside[2].push(us(c3 - c7));
-                (2, vec![c5 - c0, c7 - c5, c9 - c7])
+                (2, vec![c5 - c0, c7 - c5, c9 - c7], Some(c3 - c7))
             }
             Some(tq) => {
                 let (c2, c3) = (tq.iter().map(|x| x.0).max().unwrap(), tq.iter().map(|x| x.1.write).max().unwrap());
-                (1, vec![c2 - c0, c3 - c2, c5 - c3, c7 - c5, c9 - c7])
+                (1, vec![c2 - c0, c3 - c2, c5 - c3, c7 - c5, c9 - c7], None)
             }
         };
         if segments.iter().any(|&d| d < 0) {
-            if k == 2 {
-                beside[2].pop();
-            }
             continue; // a re-published state or a resent message out of order: not one pass
         }
+        beside.extend(beside_path.map(us));
         for (v, p) in values[k].iter_mut().zip(&segments) {
             v.push(us(*p));
         }
@@ -226,7 +224,7 @@ pub fn timeline(bag: &Bag, from_episode: u64) -> Result<Timeline> {
             step_p50_us: percentile(&tot, 0.5),
             step_p99_us: percentile(&tot, 0.99),
             phases: names[k].iter().zip(&values[k]).filter(|(_, v)| k > 0 || !v.iter().all(|x| *x == 0.0)).map(|(n, v)| stats(n, v, step_mean)).collect(),
-            beside_path: if k == 2 { vec![stats(BESIDE_PATH[0], &beside[2], step_mean)] } else { Vec::new() },
+            beside_path: if k == 2 { vec![stats(BESIDE_PATH[0], &beside, step_mean)] } else { Vec::new() },
             deliveries: DELIVERIES.iter().zip(&delivered[k]).filter(|(_, v)| !v.is_empty()).map(|(n, v)| stats(n, v, step_mean)).collect(),
         });
     }

@@ -253,12 +253,15 @@ fn main() -> anyhow::Result<()> {
             sim_bin: args.sim_bin.clone(),
             sim_args: args.sim_args.clone(),
             config: args.config.clone().unwrap_or_else(|| root.join("nodes/config/mock.toml")),
-            step_order: args
-                .step_order
-                .as_deref()
-                .map(|o| toml::Value::String(o.into()).try_into())
-                .transpose()
-                .map_err(|e| anyhow::anyhow!("--step-order {:?}: {e}; expected learn_before_acting or learn_during_physics", args.step_order))?,
+            // Parsed as the config key is (`Config::set`), with its error for a bad value.
+            step_order: match args.step_order.as_deref() {
+                Some(o) => {
+                    let mut c = Config::default();
+                    c.set("step_order", o).map_err(|e| anyhow::anyhow!("--step-order: {e}"))?;
+                    Some(c.step_order)
+                }
+                None => None,
+            },
             episodes: args.episodes,
             inproc: mock && !args.skip_inproc,
             agents: 2,
