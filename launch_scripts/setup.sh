@@ -2,6 +2,8 @@
 # One-time, idempotent set-up of the native libraries this workspace links against.
 #
 #   libtorch 2.13.0 for `tch` 0.26        <- PyPI wheel torch==2.13.0 (torch/lib, torch/include)
+#   libcudart/libcupti 13 that libtorch_cpu.so names as needed
+#                                         <- PyPI wheels nvidia-cuda-runtime, nvidia-cuda-cupti
 #   libmujoco 3.17.0 for `mujoco-rs` 7.0  <- PyPI wheel mujoco==3.17.0 (mujoco/libmujoco.so.3.17.0)
 #   fonts-dejavu-core, iproute2, nftables, EGL/Mesa  <- Debian packages, only where they are missing
 #
@@ -51,16 +53,31 @@ fi
 python="${PYTHON:-python3}"
 command -v "$python" >/dev/null || { echo "setup.sh: need python3 with pip to fetch libtorch and libmujoco" >&2; exit 1; }
 
-echo "setup.sh: installing torch==$torch_version and mujoco==$mujoco_version into $py (a few minutes, once)" >&2
+# Only the wheels whose libraries we link, each with --no-deps: torch's own dependencies are the
+# CUDA stack (cuBLAS, cuDNN, NCCL, ...) and triton, 3.4 GB that a CPU build never loads. The one
+# exception is libtorch_cpu.so itself, which names libcudart.so.13 and libcupti.so.13 as needed
+# (its RPATH looks in ../../nvidia/cu13/lib): the versions below are the ones torch 2.13.0's
+# cuda-toolkit==13.0.3 pins. No pip cache either: 1.3 GB installed instead of 5 GB plus a cache,
+# on CI machines whose disk can be nearly full.
+need_mb=3000 # the torch wheel (0.9 GB) while it is unpacked (1.3 GB), with room to spare
 mkdir -p "$py"
-"$python" -m pip install --quiet --disable-pip-version-check --no-warn-script-location \
-  --target "$py" --upgrade "torch==$torch_version" "mujoco==$mujoco_version"
+free_mb=$(df -Pm "$py" | awk 'NR == 2 { print $4 }')
+if [[ -n "$free_mb" && "$free_mb" -lt "$need_mb" ]]; then
+  echo "setup.sh: $free_mb MB free on the disk of $py; installing libtorch and libmujoco needs about $need_mb MB (and the build about 6 GB more)" >&2
+  exit 1
+fi
+echo "setup.sh: installing torch==$torch_version and mujoco==$mujoco_version into $py (a few minutes, once)" >&2
+"$python" -m pip install --quiet --disable-pip-version-check --no-warn-script-location --no-cache-dir \
+  --no-deps --target "$py" --upgrade "torch==$torch_version" "mujoco==$mujoco_version" \
+  "nvidia-cuda-runtime==13.0.96" "nvidia-cuda-cupti==13.0.85" ||
+  { echo "setup.sh: pip could not install the wheels into $py ($(df -Pm "$py" | awk 'NR == 2 { print $4 }') MB free now)" >&2; exit 1; }
 
 # mujoco-rs wants a folder holding a plain `libmujoco.so`; the wheel ships only the versioned name.
 mkdir -p "$deps/mujoco"
 ln -sfn "../py/mujoco/libmujoco.so.$mujoco_version" "$deps/mujoco/libmujoco.so"
 ln -sfn "../py/mujoco/libmujoco.so.$mujoco_version" "$deps/mujoco/libmujoco.so.$mujoco_version"
 test -f "$py/torch/lib/libtorch_cpu.so" || { echo "setup.sh: torch wheel has no lib/libtorch_cpu.so under $py/torch" >&2; exit 1; }
+test -f "$py/nvidia/cu13/lib/libcudart.so.13" || { echo "setup.sh: nvidia-cuda-runtime wheel has no nvidia/cu13/lib/libcudart.so.13 under $py" >&2; exit 1; }
 test -e "$deps/mujoco/libmujoco.so" || { echo "setup.sh: mujoco wheel has no libmujoco.so.$mujoco_version" >&2; exit 1; }
 touch "$stamp"
 echo "setup.sh: done" >&2
