@@ -5,7 +5,7 @@
 #   libcudart/libcupti 13 that libtorch_cpu.so names as needed
 #                                         <- PyPI wheels nvidia-cuda-runtime, nvidia-cuda-cupti
 #   libmujoco 3.17.0 for `mujoco-rs` 7.0  <- PyPI wheel mujoco==3.17.0 (mujoco/libmujoco.so.3.17.0)
-#   fonts-dejavu-core, iproute2, nftables, EGL/Mesa  <- Debian packages, only where they are missing
+#   fonts-dejavu-core, iproute2, nftables, OpenSSL, EGL/Mesa  <- Debian packages, only where missing
 #
 # The libraries go under .deps/ (git-ignored). .cargo/config.toml points LIBTORCH and
 # MUJOCO_DYNAMIC_LINK_DIR there and bakes an rpath into every binary, so nothing has to be
@@ -22,6 +22,8 @@ stamp="$deps/.installed-torch-$torch_version-mujoco-$mujoco_version"
 #   fonts-dejavu-core  the return plots' font (bag plot, the results page); the plot test draws
 #   iproute2           `ip netns`, for the tests that run nodes in network namespaces of their own
 #   nftables           `nft`, random packet loss inside such a namespace (launch_scripts/netns_loss.sh)
+#   libssl-dev pkg-config
+#                      OpenSSL, for DDS Security (RustDDS's security plugins, the enclave checks)
 #   libegl1 libegl-mesa0 libgl1-mesa-dri
 #                      offscreen rendering (`qvec render`, the results page's frames, the render
 #                      test): EGL and Mesa's software rasteriser, so no GPU or display is needed
@@ -41,6 +43,8 @@ apt_install() { # package: what it is for
   apt_install fonts-dejavu-core "the font of the return plots"
 command -v ip >/dev/null || apt_install iproute2 "the network-namespace tests"
 command -v nft >/dev/null || [[ -x /usr/sbin/nft ]] || apt_install nftables "packet loss in a network namespace"
+command -v pkg-config >/dev/null || apt_install pkg-config "finding OpenSSL for the DDS Security build"
+pkg-config --exists openssl 2>/dev/null || apt_install libssl-dev "OpenSSL, for DDS Security"
 egl_lib() { ldconfig -p 2>/dev/null | grep -q "$1" || compgen -G "/usr/lib/*/$1" >/dev/null; }
 egl_lib libEGL.so.1 || apt_install libegl1 "EGL, for offscreen rendering"
 egl_lib libEGL_mesa.so.0 || apt_install libegl-mesa0 "Mesa's EGL, for offscreen rendering without a GPU"
@@ -67,7 +71,7 @@ if [[ -n "$free_mb" && "$free_mb" -lt "$need_mb" ]]; then
   exit 1
 fi
 echo "setup.sh: installing torch==$torch_version and mujoco==$mujoco_version into $py (a few minutes, once)" >&2
-"$python" -m pip install --quiet --disable-pip-version-check --no-warn-script-location --no-cache-dir \
+"$python" -m pip install --quiet --disable-pip-version-check --no-warn-script-location --no-cache-dir --root-user-action=ignore \
   --no-deps --target "$py" --upgrade "torch==$torch_version" "mujoco==$mujoco_version" \
   "nvidia-cuda-runtime==13.0.96" "nvidia-cuda-cupti==13.0.85" ||
   { echo "setup.sh: pip could not install the wheels into $py ($(df -Pm "$py" | awk 'NR == 2 { print $4 }') MB free now)" >&2; exit 1; }

@@ -6,29 +6,11 @@
 //! No wall-clock assertions: every wait is on an event, with a generous timeout that only bounds
 //! a hang (the machine may be loaded).
 
-use qvec_system_tests::{bin, domain, read_joints, spawn, table1_reference as reference, tail, Run, TEST_CONFIG};
+use qvec_system_tests::{bin, counter as count, domain, error_line, read_joints, spawn, table1_reference as reference, tail, Run, TEST_CONFIG};
 use std::time::{Duration, Instant};
 
 /// Bounds a hang, not a speed.
 const HANG: Duration = Duration::from_secs(120);
-
-/// A counter from a node's closing summary line ("...; ignored: 3 other-run, 0 stale, ...;
-/// rejected 12 malformed"). Panics if the node printed no summary: a missing line must not read
-/// as a zero.
-fn count(log: &str, what: &str) -> u64 {
-    let line = log
-        .lines()
-        .rev()
-        .find(|l| l.contains(" ignored: ") && l.contains(" malformed"))
-        .unwrap_or_else(|| panic!("no closing summary line in the log:\n{}", tail(log, 10)));
-    let i = line.find(&format!(" {what}")).unwrap_or_else(|| panic!("no {what:?} counter in {line:?}"));
-    line[..i].split_whitespace().last().and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("no number before {what:?} in {line:?}"))
-}
-
-/// The node's final error line ("error: ...").
-fn error_line(log: &str) -> String {
-    log.lines().rev().find(|l| l.starts_with("error:")).unwrap_or_else(|| panic!("no error line in the log:\n{}", tail(log, 10))).to_string()
-}
 
 /// Wait until both agents have written the checkpoint of `episode`.
 fn wait_checkpoint(run: &Run, episode: u64, sim: usize) {

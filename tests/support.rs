@@ -216,3 +216,21 @@ pub fn tail(text: &str, lines: usize) -> String {
     let v: Vec<&str> = text.lines().collect();
     v[v.len().saturating_sub(lines)..].join("\n")
 }
+
+/// A counter from a node's closing summary line ("...; ignored: 3 other-run, 0 stale, ...;
+/// rejected 12 malformed"). Panics if the node printed no summary: a missing line must not read
+/// as a zero.
+pub fn counter(log: &str, what: &str) -> u64 {
+    let line = log
+        .lines()
+        .rev()
+        .find(|l| l.contains(" ignored: ") && l.contains(" malformed"))
+        .unwrap_or_else(|| panic!("no closing summary line in the log:\n{}", tail(log, 10)));
+    let i = line.find(&format!(" {what}")).unwrap_or_else(|| panic!("no {what:?} counter in {line:?}"));
+    line[..i].split_whitespace().last().and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("no number before {what:?} in {line:?}"))
+}
+
+/// The node's final error line ("error: ...").
+pub fn error_line(log: &str) -> String {
+    log.lines().rev().find(|l| l.starts_with("error:")).unwrap_or_else(|| panic!("no error line in the log:\n{}", tail(log, 10))).to_string()
+}

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod cdr;
 pub mod discovery;
+pub mod security;
 pub mod topics;
 pub use cdr::{cdr_decode, cdr_encode, CdrError, CDR_LE_HEADER};
 pub use topics::{Topic, DEFAULT_NAMESPACE};

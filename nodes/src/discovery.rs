@@ -51,9 +51,25 @@ pub fn resolve(cli: Option<DiscoveryRange>) -> anyhow::Result<Discovery> {
 
 /// The DDS participant of a node on `domain_id` with the discovery range `d`. Every node, the
 /// recorder and the replay tool build theirs here.
-pub fn participant(d: &Discovery, domain_id: u16) -> anyhow::Result<ros2_client::dds::rustdds::DomainParticipant> {
+/// With `enclave`, the participant is secured from it (DDS Security, [`crate::security`]).
+pub fn participant(
+    d: &Discovery,
+    domain_id: u16,
+    enclave: Option<&crate::security::Enclave>,
+) -> anyhow::Result<ros2_client::dds::rustdds::DomainParticipant> {
     use ros2_client::dds::rustdds::DomainParticipantBuilder;
     let builder = DomainParticipantBuilder::new(domain_id);
+    let builder = match enclave {
+        None => builder,
+        Some(e) => {
+            crate::security::check_enclave(e)?;
+            #[cfg(feature = "security")]
+            let b = crate::security::secure(builder, e);
+            #[cfg(not(feature = "security"))]
+            let b = builder;
+            b
+        }
+    };
     let builder = match d.range {
         DiscoveryRange::Localhost => builder
             .with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)])
@@ -69,7 +85,10 @@ pub fn participant(d: &Discovery, domain_id: u16) -> anyhow::Result<ros2_client:
             d.source
         ),
     };
-    builder.build().map_err(|e| anyhow::anyhow!("cannot create DDS participant on domain {domain_id} ({}): {e:?}", d.describe()))
+    let secured = enclave.map(|e| format!(", secured from enclave {} ({})", e.name, e.dir.display())).unwrap_or_default();
+    builder
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot create DDS participant on domain {domain_id} ({}{secured}): {e:?}", d.describe()))
 }
 
 /// The DDS options every node, the recorder and the replay tool take.
@@ -83,6 +102,15 @@ pub struct DdsArgs {
     /// localhost with $ROS_LOCALHOST_ONLY=1, else localhost.
     #[arg(long, value_parser = clap::builder::ValueParser::new(|s: &str| s.parse::<DiscoveryRange>()))]
     pub discovery: Option<DiscoveryRange>,
+    /// DDS Security keystore (SROS2 layout, launch_scripts/keystore.sh): the node joins
+    /// authenticated, encrypted and with its role's permissions only. Default:
+    /// $ROS_SECURITY_KEYSTORE (unless $ROS_SECURITY_ENABLE is not "true"), else unsecured.
+    #[arg(long)]
+    pub keystore: Option<std::path::PathBuf>,
+    /// Enclave within the keystore (default: $ROS_SECURITY_ENCLAVE_OVERRIDE, else the node's
+    /// role: /qvec/agent_<i>, /qvec/sim, /qvec/recorder, /qvec/replay).
+    #[arg(long)]
+    pub enclave: Option<String>,
 }
 
 /// Resolved [`DdsArgs`].
@@ -90,20 +118,34 @@ pub struct DdsArgs {
 pub struct DdsSettings {
     pub domain_id: u16,
     pub discovery: Discovery,
+    /// `Some`: every participant is secured from its enclave in this keystore.
+    pub keystore: Option<crate::security::Keystore>,
 }
 
 impl DdsArgs {
     pub fn resolve(&self) -> anyhow::Result<DdsSettings> {
-        Ok(DdsSettings { domain_id: crate::dds::resolve_domain_id(self.domain_id)?, discovery: resolve(self.discovery)? })
+        let (keystore, warnings) = crate::security::Keystore::resolve_env(self.keystore.as_deref(), self.enclave.as_deref())
+            .map_err(|e| anyhow::anyhow!(e))?;
+        for w in warnings {
+            tracing::warn!("{w}");
+        }
+        Ok(DdsSettings { domain_id: crate::dds::resolve_domain_id(self.domain_id)?, discovery: resolve(self.discovery)?, keystore })
     }
 }
 
 impl DdsSettings {
     /// A ros2-client context over a participant built by [`Discovery::participant`]; logs the
     /// discovery range (every node says at start how far it looks for peers).
+    /// Secured from the node's enclave when there is a keystore (`who`: the node name, which
+    /// picks the enclave by role).
     pub fn context(&self, who: &str) -> anyhow::Result<ros2_client::Context> {
-        let dp = participant(&self.discovery, self.domain_id)?;
-        tracing::info!("{who}: DDS domain {}, {}", self.domain_id, self.discovery.describe());
+        let enclave = self.keystore.as_ref().map(|k| k.enclave(who));
+        let dp = participant(&self.discovery, self.domain_id, enclave.as_ref())?;
+        let secured = match &enclave {
+            Some(e) => format!(", DDS Security from enclave {} ({})", e.name, e.dir.display()),
+            None => ", no DDS Security".into(),
+        };
+        tracing::info!("{who}: DDS domain {}, {}{secured}", self.domain_id, self.discovery.describe());
         ros2_client::Context::from_domain_participant(dp)
             .map_err(|e| anyhow::anyhow!("cannot create DDS context on domain {}: {e:?}", self.domain_id))
     }
@@ -166,7 +208,7 @@ mod tests {
     #[test]
     fn off_is_refused_when_building_a_participant() {
         let d = Discovery { range: DiscoveryRange::Off, source: "--discovery" };
-        let e = participant(&d, 200).map(|_| ()).unwrap_err().to_string();
+        let e = participant(&d, 200, None).map(|_| ()).unwrap_err().to_string();
         assert!(e.contains("OFF") && e.contains("localhost"), "{e}");
     }
 }

@@ -19,6 +19,7 @@ pub mod inbox;
 pub mod pins;
 pub mod recorder;
 pub mod replay;
+pub mod security;
 pub mod session;
 pub mod sim;
 pub mod wire;

@@ -3,6 +3,11 @@
 //! messages of another run id, then keeps going until killed. With `--forge-agent I` it instead
 //! speaks for agent I with well-formed messages: acting Q-values and an action for every state,
 //! and a status saying agent I failed.
+//!
+//! Under DDS Security (`--keystore`, `--enclave`) a publisher its permissions deny is reported
+//! ("rogue_peer: denied publisher on TOPIC: ...") and the peer goes on with what it may do. It
+//! ends with one line counting what it received and sent: "rogue_peer: received N sim states,
+//! sent M messages".
 
 use clap::Parser;
 use qvec_msgs::{AgentAction, Header, NodeStatus, QValues};
@@ -29,19 +34,27 @@ struct Args {
     /// Agents of the run (for the forged action's joint action).
     #[arg(long, default_value_t = 2)]
     n_agents: u32,
+    /// ROS 2 node name (a secured peer's permissions cover its node's parameter services by
+    /// name: the recorder's enclave needs "recorder").
+    #[arg(long, default_value = "rogue_peer")]
+    node_name: String,
 }
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    let mut node = DdsNode::new(&a.dds.resolve()?, &a.namespace, "rogue_peer")?;
-    let q_pub = node.publisher::<QValues>(Topic::QValues)?;
-    let action_pub = node.publisher::<AgentAction>(Topic::AgentAction)?;
-    let status_pub = node.publisher::<NodeStatus>(Topic::NodeStatus)?;
+    let mut node = DdsNode::new(&a.dds.resolve()?, &a.namespace, &a.node_name)?;
+    fn allowed<T>(topic: Topic, p: anyhow::Result<T>) -> Option<T> {
+        p.map_err(|e| eprintln!("rogue_peer: denied publisher on {}: {e:#}", topic.full_name("/qvec"))).ok()
+    }
+    let q_pub = allowed(Topic::QValues, node.publisher::<QValues>(Topic::QValues));
+    let action_pub = allowed(Topic::AgentAction, node.publisher::<AgentAction>(Topic::AgentAction));
+    let status_pub = allowed(Topic::NodeStatus, node.publisher::<NodeStatus>(Topic::NodeStatus));
     node.subscribe::<qvec_msgs::SimState>(Topic::SimState, Incoming::Sim)?;
     let end = Instant::now() + Duration::from_secs(a.seconds);
-    let mut sent = 0u64;
+    let (mut sent, mut states) = (0u64, 0u64);
     while Instant::now() < end {
         let Some(Incoming::Sim(s)) = node.recv_until(Instant::now() + Duration::from_millis(200)) else { continue };
+        states += 1;
         if s.done {
             continue;
         }
@@ -71,10 +84,9 @@ fn main() -> anyhow::Result<()> {
                 reason: "forged failure".into(),
                 ..Default::default()
             };
-            let _ = q_pub.publish(q);
-            let _ = action_pub.publish(act);
-            let _ = status_pub.publish(status);
-            sent += 3;
+            sent += q_pub.as_ref().map_or(0, |p| p.publish(q).is_ok() as u64);
+            sent += action_pub.as_ref().map_or(0, |p| p.publish(act).is_ok() as u64);
+            sent += status_pub.as_ref().map_or(0, |p| p.publish(status).is_ok() as u64);
             continue;
         }
         let base = QValues {
@@ -101,10 +113,9 @@ fn main() -> anyhow::Result<()> {
         bad.push(QValues { agent_id: 1, kind: 9, ..base.clone() }); // unknown kind
         bad.push(QValues { run_id: "someone-else".into(), ..base.clone() }); // other run
         for b in bad {
-            let _ = q_pub.publish(b);
-            sent += 1;
+            sent += q_pub.as_ref().map_or(0, |p| p.publish(b).is_ok() as u64);
         }
     }
-    eprintln!("rogue_peer: sent {sent} bad messages");
+    eprintln!("rogue_peer: received {states} sim states, sent {sent} messages");
     Ok(())
 }

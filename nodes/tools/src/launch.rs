@@ -174,6 +174,8 @@ pub struct NodeOptions {
     pub resume: Vec<PathBuf>,
     /// Greedy evaluation (no learning).
     pub eval: bool,
+    /// DDS Security keystore every node joins from (its role's enclave).
+    pub keystore: Option<PathBuf>,
 }
 
 /// The command lines of a run's nodes, in start order: the recorder (when `paths.bag` is set;
@@ -196,6 +198,9 @@ pub fn node_args(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> Resul
             "--run-id".into(),
             m.run_id.clone(),
         ]);
+        if let Some(k) = &opts.keystore {
+            v.extend(["--keystore".into(), k.display().to_string()]);
+        }
     };
     let s = |x: &Path| x.display().to_string();
     let mut specs = Vec::new();

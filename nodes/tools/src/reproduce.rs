@@ -51,6 +51,10 @@ pub struct ReproduceArgs {
     /// localhost (default) | subnet: every run's discovery range.
     #[arg(long)]
     pub discovery: Option<String>,
+    /// DDS Security keystore every run's nodes join from (default $ROS_SECURITY_KEYSTORE, as
+    /// `qvec train`).
+    #[arg(long)]
+    pub keystore: Option<PathBuf>,
     /// Hyper-parameter override for every run (repeatable; part of the record).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
@@ -132,7 +136,7 @@ impl Layout {
 fn run_one(l: &Layout, a: &ReproduceArgs, cell: &str, seed: u64, domain: u16, stop: &AtomicBool, state: &Mutex<String>) -> Result<RunResult> {
     let name = l.name(cell, seed);
     let dir = l.run_dir(&name);
-    let net = NetArgs { domain_id: Some(domain), discovery: a.discovery.clone(), peer_timeout_ms: 10_000 };
+    let net = NetArgs { domain_id: Some(domain), discovery: a.discovery.clone(), peer_timeout_ms: 10_000, keystore: a.keystore.clone() };
     let t0 = Instant::now();
     let trained = csv_rows(&dir.join("returns.csv")) >= a.episodes as usize && (0..2).all(|i| dir.join(format!("checkpoints/agent{i}-last.ckpt")).exists());
     if !trained {

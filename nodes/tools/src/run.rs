@@ -96,6 +96,11 @@ pub struct NetArgs {
     /// Per-step wait for a peer before a node stops with an error naming it, ms.
     #[arg(long, default_value_t = 10_000)]
     pub peer_timeout_ms: u64,
+    /// DDS Security keystore (launch_scripts/keystore.sh): every node joins from its role's
+    /// enclave there (docs/security.md). Default: $ROS_SECURITY_KEYSTORE (unless
+    /// $ROS_SECURITY_ENABLE is not "true"), else unsecured.
+    #[arg(long)]
+    pub keystore: Option<PathBuf>,
 }
 
 impl NetArgs {
@@ -116,6 +121,23 @@ impl NetArgs {
         }
         anyhow::ensure!(d.range != DiscoveryRange::Off, "discovery range OFF (from {}): the nodes would find no peer; use localhost or subnet", d.source);
         Ok((domain, d.range.cli_name().to_string()))
+    }
+
+    /// The keystore the nodes run secured from (absolute), if any; checked to be one.
+    pub fn keystore(&self) -> Result<Option<PathBuf>> {
+        let (k, warnings) = qvec_msgs::security::Keystore::resolve_env(self.keystore.as_deref(), None).map_err(|e| anyhow!(e))?;
+        for w in warnings {
+            eprintln!("warning: {w}");
+        }
+        let Some(k) = k else { return Ok(None) };
+        let enclaves = k.dir.join("enclaves");
+        anyhow::ensure!(
+            enclaves.is_dir(),
+            "keystore {} (from {}) has no enclaves/ folder; expected a keystore made by launch_scripts/keystore.sh",
+            k.dir.display(),
+            k.source
+        );
+        Ok(Some(std::path::absolute(&k.dir)?))
     }
 }
 
@@ -296,7 +318,7 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
     Ok(TrainPlan {
         manifest,
         paths: RunPaths { dir, bag },
-        opts: NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: a.checkpoint_every, resume, eval: false },
+        opts: NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: a.checkpoint_every, resume, eval: false, keystore: a.net.keystore()? },
         resumed_from: a.resume.then_some(start_episode),
     })
 }
@@ -508,7 +530,7 @@ pub fn eval(a: &EvalArgs, root: &Path, stop: &AtomicBool) -> Result<(RunManifest
         ..trained
     };
     let paths = RunPaths { dir, bag };
-    let specs = node_args(&manifest, &paths, &NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true })?;
+    let specs = node_args(&manifest, &paths, &NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true, keystore: a.net.keystore()? })?;
     let mut progress = EpisodeProgress::new("eval", paths.dir.join("returns.csv"), 0, a.episodes, a.quiet);
     let ended = supervise(&specs, &paths, stop, &mut || progress.show())?;
     progress.finish();

@@ -1,0 +1,227 @@
+//! DDS Security, end to end: keystores made by `launch_scripts/keystore.sh` (the SROS2 layout),
+//! nodes started with `--keystore`, and peers that should get nothing.
+//!
+//! - a secure mock run is bitwise equal to the in-process runner, while a RustDDS peer without a
+//!   certificate (the rogue peer, forging agent 0) and a Cyclone DDS participant without one
+//!   receive no sample of it and reach no node;
+//! - a peer with a valid identity but the recorder's read-only permissions is refused its
+//!   publishers, and one that presents permissions signed by its own CA is refused by the run's
+//!   nodes: neither changes the run;
+//! - a node whose enclave is wrong (a certificate of another CA, a document signed by another
+//!   permissions CA or altered, a missing file, an unknown enclave) stops at start with an error
+//!   naming the file.
+
+use qvec_system_tests::{bin, counter, domain, error_line, read_joints, root, spawn, table1_reference, tail, Proc, Run, TEST_CONFIG};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+const HANG: Duration = Duration::from_secs(180);
+/// Long enough (3000 steps) for the peers started beside it to try their worst.
+const EPISODES: u64 = 300;
+
+/// A keystore made by launch_scripts/keystore.sh in `dir`.
+fn keystore(dir: &Path) -> PathBuf {
+    let out = Command::new(root().join("launch_scripts/keystore.sh")).arg(dir).output().expect("run keystore.sh");
+    assert!(out.status.success(), "keystore.sh failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    dir.to_path_buf()
+}
+
+fn enclave(ks: &Path, role: &str) -> PathBuf {
+    ks.join("enclaves/qvec").join(role)
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    let st = Command::new("cp").arg("-r").arg(from).arg(to).status().unwrap();
+    assert!(st.success());
+}
+
+/// Sign `xml` with `ks`'s permissions CA into `out` (S/MIME, as keystore.sh signs).
+fn sign(ks: &Path, xml: &Path, out: &Path) {
+    let st = Command::new("openssl")
+        .args(["smime", "-sign", "-text", "-in"])
+        .arg(xml)
+        .arg("-out")
+        .arg(out)
+        .arg("-signer")
+        .arg(ks.join("public/permissions_ca.cert.pem"))
+        .arg("-inkey")
+        .arg(ks.join("private/permissions_ca.key.pem"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+}
+
+/// The run's nodes (mock sim, two agents) with `--keystore ks`, checked against the in-process
+/// runner once they end: bitwise equal weights and joint actions, no foreign sample counted,
+/// every node secured from its role's enclave.
+fn secure_run(run: &mut Run, ks: &Path) {
+    let (weights, joints) = table1_reference(EPISODES);
+    let config = run.write_config(TEST_CONFIG);
+    let k = ks.display().to_string();
+    run.start_sim("table1", EPISODES, 10_000, &["--keystore", &k]);
+    for i in 0..2 {
+        run.start_agent(i, &config, 10_000, &["--keystore", &k]);
+    }
+    run.expect_success(HANG);
+    assert_eq!(read_joints(&run.path("joints.csv")), joints, "the secure run's joint actions differ from the in-process runner's");
+    for (p, enclave) in run.procs.iter().zip(["/qvec/sim", "/qvec/agent_0", "/qvec/agent_1"]) {
+        let out = p.output();
+        assert!(out.contains(&format!("DDS Security from enclave {enclave}")), "{} did not run secured from {enclave}:\n{}", p.name, tail(&out, 10));
+        assert_eq!(counter(&out, "foreign"), 0, "{} received samples from outside the run:\n{}", p.name, tail(&out, 5));
+    }
+    for i in 0..2 {
+        let w = std::fs::read(run.path(&format!("weights{i}.bin"))).unwrap();
+        assert!(w == weights[i], "agent {i}'s weights differ from the in-process runner's");
+    }
+}
+
+fn rogue(run: &Run, name: &str, extra: &[&str]) -> Proc {
+    let mut args: Vec<String> = vec!["--domain-id".into(), run.domain.to_string(), "--run-id".into(), run.run_id.clone(), "--seconds".into(), "25".into()];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    spawn(name, Path::new(env!("CARGO_BIN_EXE_rogue_peer")), &args, &run.path(&format!("{name}.log")), &[])
+}
+
+/// The rogue's closing count of the sim states it received.
+fn states_received(p: &mut Proc) -> u64 {
+    let st = p.wait_timeout(Duration::from_secs(60)).unwrap_or_else(|| panic!("{} did not end", p.name));
+    let out = p.output();
+    assert!(st.success(), "{} failed:\n{}", p.name, tail(&out, 10));
+    let line = out.lines().rev().find(|l| l.starts_with("rogue_peer: received ")).unwrap_or_else(|| panic!("{}: no closing line:\n{}", p.name, tail(&out, 10)));
+    line["rogue_peer: received ".len()..].split_whitespace().next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_secure_run_is_bitwise_equal_and_peers_without_a_certificate_get_nothing() {
+    let mut run = Run::new(domain(42), "secure");
+    let ks = keystore(&run.path("ks"));
+    // A RustDDS participant without a certificate, forging agent 0 (as in the pinned-writer
+    // test without a keystore), and a Cyclone DDS one reading the run's topics.
+    let mut forger = rogue(&run, "rogue", &["--forge-agent", "0"]);
+    let out = Command::new(root().join("launch_scripts/setup_pytools.sh")).arg("--cyclone").output().expect("run setup_pytools.sh");
+    assert!(out.status.success(), "setup_pytools.sh --cyclone failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let pypath = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    let mut cyclone = Command::new("python3")
+        .arg(root().join("launch_scripts/cyclone_peer.py"))
+        .args(["--domain-id", &run.domain.to_string(), "--run-id", "secure", "--seconds", "25", "--want", "1"])
+        .env("PYTHONPATH", &pypath)
+        .env_remove("CYCLONEDDS_URI")
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("python3");
+    secure_run(&mut run, &ks);
+    let log = run.procs[0].output();
+    assert!(!log.contains("cyclone-peer"), "the Cyclone peer's status reached the secure sim:\n{}", tail(&log, 20));
+    assert_eq!(states_received(&mut forger), 0, "the peer without a certificate received sim states");
+    let mut text = String::new();
+    std::io::Read::read_to_string(cyclone.stdout.as_mut().unwrap(), &mut text).unwrap();
+    assert!(cyclone.wait().unwrap().success(), "cyclone_peer.py failed: {text}");
+    let got: serde_json::Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("peer printed {text:?}: {e}"));
+    assert_eq!(got["sim_states"].as_u64(), Some(0), "Cyclone DDS without a certificate decoded sim states: {got}");
+    assert_eq!(got["nodes"].as_array().map(|a| a.len()), Some(0), "Cyclone DDS without a certificate heard node statuses: {got}");
+}
+
+#[test]
+fn read_only_permissions_cannot_publish_and_forged_permissions_are_refused() {
+    let mut run = Run::new(domain(43), "readonly");
+    let ks = keystore(&run.path("ks"));
+    // A valid identity with the recorder's permissions (subscribe only), forging agent 0.
+    let k = ks.display().to_string();
+    let mut reader = rogue(&run, "reader", &["--keystore", &k, "--enclave", "/qvec/recorder", "--node-name", "recorder", "--forge-agent", "0"]);
+    // The same identity with permissions of its own making: agent 1's grants for the recorder's
+    // subject, signed by another permissions CA that the rogue's enclave trusts.
+    let other = keystore(&run.path("other"));
+    let forged = run.path("forged");
+    std::fs::create_dir_all(forged.join("enclaves/qvec")).unwrap();
+    copy_dir(&enclave(&ks, "recorder"), &forged.join("enclaves/qvec/recorder"));
+    let e = enclave(&forged, "recorder");
+    let xml = std::fs::read_to_string(enclave(&ks, "agent_1").join("permissions.xml")).unwrap().replace("/qvec/agent_1", "/qvec/recorder");
+    std::fs::write(e.join("permissions.xml"), xml).unwrap();
+    sign(&other, &e.join("permissions.xml"), &e.join("permissions.p7s"));
+    std::fs::copy(other.join("public/permissions_ca.cert.pem"), e.join("permissions_ca.cert.pem")).unwrap();
+    std::fs::copy(other.join("enclaves/governance.p7s"), e.join("governance.p7s")).unwrap();
+    let f = forged.display().to_string();
+    let mut forger = rogue(&run, "forger", &["--keystore", &f, "--enclave", "/qvec/recorder", "--node-name", "recorder", "--forge-agent", "1"]);
+    secure_run(&mut run, &ks);
+
+    // The read-only identity may read (it is the recorder's), and may publish nothing of the run.
+    assert!(states_received(&mut reader) > 0, "the recorder's identity received no sim state:\n{}", tail(&reader.output(), 10));
+    let out = reader.output();
+    for t in ["q_values", "agent_action", "node_status"] {
+        assert!(out.contains(&format!("denied publisher on /qvec/{t}")), "the read-only identity was allowed to publish {t}:\n{}", tail(&out, 10));
+    }
+    // The forged permissions pass the forger's own checks (it created its publishers) and no
+    // node of the run accepts them: it hears nothing.
+    let out = forger.output();
+    assert!(!out.contains("denied publisher"), "the forger's own checks refused it (the test would prove nothing):\n{}", tail(&out, 10));
+    assert_eq!(states_received(&mut forger), 0, "a participant with forged permissions received sim states");
+}
+
+/// Agent 0 started alone from enclave `name` of `ks`: it must fail at once (before any peer
+/// is awaited) with an error line containing every one of `expect`.
+fn agent_fails_at_start(ks: &Path, name: &str, enclave_arg: Option<&str>, expect: &[&str]) {
+    let mut run = Run::new(domain(44), name);
+    let config = run.write_config(TEST_CONFIG);
+    let k = ks.display().to_string();
+    let mut extra = vec!["--keystore", &k];
+    if let Some(e) = enclave_arg {
+        extra.extend(["--enclave", e]);
+    }
+    run.start_agent(0, &config, 10_000, &extra);
+    let p = &mut run.procs[0];
+    let st = p.wait_timeout(Duration::from_secs(20)).unwrap_or_else(|| panic!("{name}: the agent did not stop at start:\n{}", tail(&p.output(), 10)));
+    assert!(!st.success(), "{name}: the agent started from a bad enclave");
+    let line = error_line(&p.output());
+    for e in expect {
+        assert!(line.contains(e), "{name}: the error does not say {e:?}: {line}");
+    }
+}
+
+#[test]
+fn a_bad_enclave_stops_the_node_at_start_naming_the_file() {
+    let _ = bin("agent");
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = keystore(&tmp.path().join("ks"));
+    let other = keystore(&tmp.path().join("other"));
+    let variant = |name: &str, change: &dyn Fn(&Path)| -> PathBuf {
+        let v = tmp.path().join(name);
+        copy_dir(&ks, &v);
+        change(&enclave(&v, "agent_0"));
+        v
+    };
+    // A certificate (and its key) issued by another keystore's identity CA.
+    let v = variant("other-ca", &|e| {
+        for f in ["cert.pem", "key.pem"] {
+            std::fs::copy(enclave(&other, "agent_0").join(f), e.join(f)).unwrap();
+        }
+    });
+    let cert = enclave(&v, "agent_0").join("cert.pem").display().to_string();
+    agent_fails_at_start(&v, "other-ca", None, &[&cert, "not signed by the identity CA"]);
+    // Permissions signed by another permissions CA.
+    let v = variant("other-permissions-ca", &|e| {
+        std::fs::copy(enclave(&other, "agent_0").join("permissions.p7s"), e.join("permissions.p7s")).unwrap();
+    });
+    let p7s = enclave(&v, "agent_0").join("permissions.p7s").display().to_string();
+    agent_fails_at_start(&v, "other-permissions-ca", None, &[&p7s, "not signed by the permissions CA"]);
+    // Permissions altered after signing (sim_state to publish as well).
+    let v = variant("altered", &|e| {
+        let p = e.join("permissions.p7s");
+        let text = std::fs::read_to_string(&p).unwrap().replacen("<topic>rt/qvec/q_values</topic>", "<topic>rt/qvec/sim_state</topic>", 1);
+        std::fs::write(&p, text).unwrap();
+    });
+    let p7s = enclave(&v, "agent_0").join("permissions.p7s").display().to_string();
+    agent_fails_at_start(&v, "altered", None, &[&p7s, "not signed by the permissions CA"]);
+    // A missing key.
+    let v = variant("no-key", &|e| std::fs::remove_file(e.join("key.pem")).unwrap());
+    let key = enclave(&v, "agent_0").join("key.pem").display().to_string();
+    agent_fails_at_start(&v, "no-key", None, &[&key, "cannot read"]);
+    // Another enclave's certificate: permissions without a grant for its subject.
+    let v = variant("wrong-subject", &|e| {
+        for f in ["cert.pem", "key.pem"] {
+            std::fs::copy(enclave(&ks, "sim").join(f), e.join(f)).unwrap();
+        }
+    });
+    agent_fails_at_start(&v, "wrong-subject", None, &["permissions.p7s", "no grant for the subject CN=/qvec/sim"]);
+    // An enclave the keystore does not have.
+    agent_fails_at_start(&ks, "unknown", Some("/qvec/nobody"), &["enclave /qvec/nobody not found"]);
+}
