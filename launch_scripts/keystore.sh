@@ -15,12 +15,14 @@
 #              episode_control, node_status
 #   sim        publishes sim_state, episode_control, node_status; subscribes agent_action,
 #              episode_control, node_status (the mock sim and the MuJoCo bridge alike)
-#   recorder   subscribes every run topic; publishes none
+#   recorder   subscribes every run topic; publishes only node_status (its own: the sim waits for
+#              the recorder's "ready" before the first state, so that the bag misses nothing)
 #   replay     publishes every run topic (it plays a bag back); subscribes none
+#   observer   subscribes every run topic; publishes none (a dashboard, a monitoring script)
 # Every role also has the ROS 2 plumbing a node makes: ros_discovery_info (both ways),
 # rt/parameter_events (both ways), rt/rosout (publish), rt/clock (subscribe), and the parameter
 # services of its own node names (requests rq<ns>/<node>/*, replies rr<ns>/<node>/*: agent_<i>;
-# mock_sim and sim_bridge; recorder; replay).
+# mock_sim and sim_bridge; recorder; replay; observer).
 #
 # Governance: no unauthenticated participant, join access control on; discovery, liveliness
 # and whole RTPS messages encrypted with origin authentication; every topic read- and
@@ -182,8 +184,9 @@ for ((i = 0; i < agents; i++)); do
   enclave "agent_$i" "q_values agent_action node_status" "sim_state q_values episode_control node_status" "agent_$i"
 done
 enclave sim "sim_state episode_control node_status" "agent_action episode_control node_status" "mock_sim sim_bridge"
-enclave recorder "" "${run_topics[*]}" recorder
+enclave recorder node_status "${run_topics[*]}" recorder
 enclave replay "${run_topics[*]}" "" replay
+enclave observer "" "${run_topics[*]}" observer
 chmod 0644 "$dir/public"/*.pem "$dir/enclaves/governance".*
 chmod 0755 "$dir" "$dir/public" "$dir/enclaves" "$dir/enclaves/qvec" "$dir/enclaves/qvec"/*
 echo "keystore.sh: keystore in $dir: enclaves $(cd "$dir/enclaves" && echo qvec/* | sed 's|qvec/|/qvec/|g'), topics under $ns, domains $dmin-$dmax, valid $days days" >&2

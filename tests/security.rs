@@ -4,9 +4,9 @@
 //! - a secure mock run is bitwise equal to the in-process runner, while a RustDDS peer without a
 //!   certificate (the rogue peer, forging agent 0) and a Cyclone DDS participant without one
 //!   receive no sample of it and reach no node;
-//! - a peer with a valid identity but the recorder's read-only permissions is refused its
-//!   publishers, and one that presents permissions signed by its own CA is refused by the run's
-//!   nodes: neither changes the run;
+//! - a peer with a valid identity but read-only permissions (the keystore's observer) is refused
+//!   its publishers, and one that presents permissions signed by its own CA is refused by the
+//!   run's nodes: neither changes the run;
 //! - a node whose enclave is wrong (a certificate of another CA, a document signed by another
 //!   permissions CA or altered, a missing file, an unknown enclave) stops at start with an error
 //!   naming the file.
@@ -125,27 +125,27 @@ fn a_secure_run_is_bitwise_equal_and_peers_without_a_certificate_get_nothing() {
 fn read_only_permissions_cannot_publish_and_forged_permissions_are_refused() {
     let mut run = Run::new(domain(43), "readonly");
     let ks = keystore(&run.path("ks"));
-    // A valid identity with the recorder's permissions (subscribe only), forging agent 0.
+    // A valid identity with read-only permissions (the observer's), forging agent 0.
     let k = ks.display().to_string();
-    let mut reader = rogue(&run, "reader", &["--keystore", &k, "--enclave", "/qvec/recorder", "--node-name", "recorder", "--forge-agent", "0"]);
-    // The same identity with permissions of its own making: agent 1's grants for the recorder's
+    let mut reader = rogue(&run, "reader", &["--keystore", &k, "--enclave", "/qvec/observer", "--node-name", "observer", "--forge-agent", "0"]);
+    // The same identity with permissions of its own making: agent 1's grants for the observer's
     // subject, signed by another permissions CA that the rogue's enclave trusts.
     let other = keystore(&run.path("other"));
     let forged = run.path("forged");
     std::fs::create_dir_all(forged.join("enclaves/qvec")).unwrap();
-    copy_dir(&enclave(&ks, "recorder"), &forged.join("enclaves/qvec/recorder"));
-    let e = enclave(&forged, "recorder");
-    let xml = std::fs::read_to_string(enclave(&ks, "agent_1").join("permissions.xml")).unwrap().replace("/qvec/agent_1", "/qvec/recorder");
+    copy_dir(&enclave(&ks, "observer"), &forged.join("enclaves/qvec/observer"));
+    let e = enclave(&forged, "observer");
+    let xml = std::fs::read_to_string(enclave(&ks, "agent_1").join("permissions.xml")).unwrap().replace("/qvec/agent_1", "/qvec/observer");
     std::fs::write(e.join("permissions.xml"), xml).unwrap();
     sign(&other, &e.join("permissions.xml"), &e.join("permissions.p7s"));
     std::fs::copy(other.join("public/permissions_ca.cert.pem"), e.join("permissions_ca.cert.pem")).unwrap();
     std::fs::copy(other.join("enclaves/governance.p7s"), e.join("governance.p7s")).unwrap();
     let f = forged.display().to_string();
-    let mut forger = rogue(&run, "forger", &["--keystore", &f, "--enclave", "/qvec/recorder", "--node-name", "recorder", "--forge-agent", "1"]);
+    let mut forger = rogue(&run, "forger", &["--keystore", &f, "--enclave", "/qvec/observer", "--node-name", "observer", "--forge-agent", "1"]);
     secure_run(&mut run, &ks);
 
-    // The read-only identity may read (it is the recorder's), and may publish nothing of the run.
-    assert!(states_received(&mut reader) > 0, "the recorder's identity received no sim state:\n{}", tail(&reader.output(), 10));
+    // The read-only identity may read, and may publish nothing of the run.
+    assert!(states_received(&mut reader) > 0, "the observer's identity received no sim state:\n{}", tail(&reader.output(), 10));
     let out = reader.output();
     for t in ["q_values", "agent_action", "node_status"] {
         assert!(out.contains(&format!("denied publisher on /qvec/{t}")), "the read-only identity was allowed to publish {t}:\n{}", tail(&out, 10));

@@ -35,7 +35,7 @@ struct Args {
     #[arg(long, default_value_t = 2)]
     n_agents: u32,
     /// ROS 2 node name (a secured peer's permissions cover its node's parameter services by
-    /// name: the recorder's enclave needs "recorder").
+    /// name: the observer's enclave needs "observer").
     #[arg(long, default_value = "rogue_peer")]
     node_name: String,
 }

@@ -67,6 +67,14 @@ struct Args {
     /// actions) for n = 2, 3, 4, 6 and every operator, in-process and over DDS.
     #[arg(long)]
     scaling: bool,
+    /// DDS Security keystore the single case's nodes join from (launch_scripts/keystore.sh).
+    #[arg(long)]
+    keystore: Option<PathBuf>,
+    /// The cost of DDS Security: the mock (table1) and MuJoCo case 1, each in its config's step
+    /// order, unsecured and secured in turn, twice, with a fresh keystore; writes --json
+    /// (default docs/bench/security.json).
+    #[arg(long)]
+    security: bool,
 }
 
 /// The n-player public-goods game: each agent keeps or gives; a gift costs the giver 2 and
@@ -141,6 +149,8 @@ struct Case {
     episodes: u64,
     inproc: bool,
     agents: usize,
+    /// DDS Security keystore the nodes join from (None: unsecured).
+    keystore: Option<PathBuf>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -159,6 +169,8 @@ struct CaseResult {
     sim_step: Latency,
     resends: u64,
     joint_actions_identical: Option<bool>,
+    /// Nodes secured with DDS Security (keystore.sh's governance).
+    secured: bool,
 }
 
 /// Trains in-process: (steps, wall s, joint actions).
@@ -206,6 +218,7 @@ fn main() -> anyhow::Result<()> {
                 episodes: args.episodes,
                 inproc: true,
                 agents: 2,
+                keystore: None,
             });
         }
         for order in [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics] {
@@ -219,7 +232,43 @@ fn main() -> anyhow::Result<()> {
                 episodes: args.mujoco_episodes,
                 inproc: true,
                 agents: 2,
+                keystore: None,
             });
+        }
+        v
+    } else if args.security {
+        let ks = out.join("keystore");
+        let st = std::process::Command::new(root.join("launch_scripts/keystore.sh")).arg("--force").arg(&ks).status()?;
+        anyhow::ensure!(st.success(), "launch_scripts/keystore.sh {} failed", ks.display());
+        let mut v = Vec::new();
+        for round in 1..=2 {
+            for keystore in [None, Some(ks.clone())] {
+                let secured = if keystore.is_some() { "secured" } else { "unsecured" };
+                v.push(Case {
+                    name: format!("mock {}, {secured}, round {round}", args.game),
+                    game: Some(args.game.clone()),
+                    sim_bin: "mock_sim".into(),
+                    sim_args: Vec::new(),
+                    config: root.join("nodes/config/mock.toml"),
+                    step_order: None,
+                    episodes: args.episodes,
+                    inproc: false,
+                    agents: 2,
+                    keystore: keystore.clone(),
+                });
+                v.push(Case {
+                    name: format!("mujoco case1, {secured}, round {round}"),
+                    game: None,
+                    sim_bin: "sim_bridge_node".into(),
+                    sim_args: vec!["--preset".into(), "case1".into()],
+                    config: root.join("nodes/config/arms.toml"),
+                    step_order: None,
+                    episodes: args.mujoco_episodes,
+                    inproc: false,
+                    agents: 2,
+                    keystore,
+                });
+            }
         }
         v
     } else if args.scaling {
@@ -241,6 +290,7 @@ fn main() -> anyhow::Result<()> {
                     episodes: args.episodes,
                     inproc: true,
                     agents: n,
+                    keystore: None,
                 });
             }
         }
@@ -265,6 +315,7 @@ fn main() -> anyhow::Result<()> {
             episodes: args.episodes,
             inproc: mock && !args.skip_inproc,
             agents: 2,
+            keystore: args.keystore.clone(),
         }]
     };
     let load_before = qvec_tools::manifest::load_average();
@@ -278,6 +329,8 @@ fn main() -> anyhow::Result<()> {
     let json = args.json.clone().or_else(|| {
         if args.suite {
             Some(root.join("docs/bench/nodes.json"))
+        } else if args.security {
+            Some(root.join("docs/bench/security.json"))
         } else {
             args.scaling.then(|| root.join("docs/bench/scaling.json"))
         }
@@ -323,6 +376,9 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     // Node system.
     let common = |v: &mut Vec<String>| {
         v.extend(["--domain-id".into(), domain_id.to_string(), "--run-id".into(), "bench".into()]);
+        if let Some(k) = &case.keystore {
+            v.extend(["--keystore".into(), k.display().to_string()]);
+        }
     };
     let mut sim_args: Vec<String> = match &case.game {
         Some(g) if g.ends_with(".toml") => vec!["--game-file".into(), g.clone()],
@@ -394,7 +450,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         .collect();
 
     println!(
-        "bench_nodes: {}, {} episodes ({} steps), operator {}, {}, hidden {:?}, batch {}, load {}",
+        "bench_nodes: {}, {} episodes ({} steps), operator {}, {}, hidden {:?}, batch {}, {}, load {}",
         case.name,
         case.episodes,
         field("steps"),
@@ -402,6 +458,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         cfg.step_order,
         cfg.hidden,
         cfg.batch_size,
+        if case.keystore.is_some() { "DDS Security" } else { "no DDS Security" },
         qvec_tools::manifest::load_average()
     );
     if steps > 0 {
@@ -435,5 +492,6 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         sim_step,
         resends: field("resends") as u64,
         joint_actions_identical: identical,
+        secured: case.keystore.is_some(),
     })
 }
