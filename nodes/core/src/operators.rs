@@ -38,6 +38,9 @@ pub enum Operator {
     Nash,
     /// P_mm: a*_i = argmax_{a_i} min_{a_-i} Q^i(a_i, a_-i).
     Maximin,
+    /// Not one of the paper's: the welfare maximum a* = argmax_a sum_i Q^i(a), a cooperative
+    /// reference (every agent maximises the team's total, exchanged like the others).
+    Welfare,
 }
 
 /// Which key ranks tied candidates (see the module docs).
@@ -85,12 +88,15 @@ impl TieBreak {
 const LEADER_SUB: u64 = u32::MAX as u64;
 
 impl Operator {
-    pub const ALL: [Operator; 3] = [Operator::Max, Operator::Nash, Operator::Maximin];
+    pub const ALL: [Operator; 4] = [Operator::Max, Operator::Nash, Operator::Maximin, Operator::Welfare];
+    /// The paper's three (section II).
+    pub const PAPER: [Operator; 3] = [Operator::Max, Operator::Nash, Operator::Maximin];
     pub fn name(self) -> &'static str {
         match self {
             Operator::Max => "max",
             Operator::Nash => "nash",
             Operator::Maximin => "maximin",
+            Operator::Welfare => "welfare",
         }
     }
 }
@@ -108,7 +114,8 @@ impl FromStr for Operator {
             "max" => Ok(Operator::Max),
             "nash" => Ok(Operator::Nash),
             "maximin" | "mm" => Ok(Operator::Maximin),
-            other => Err(format!("unknown operator {other:?}; expected one of max, nash, maximin")),
+            "welfare" => Ok(Operator::Welfare),
+            other => Err(format!("unknown operator {other:?}; expected one of max, nash, maximin, welfare")),
         }
     }
 }
@@ -131,7 +138,8 @@ pub struct Outcome {
     pub joint: usize,
     pub kind: OutcomeKind,
     /// For Nash: number of pure equilibria (0 when falling back). For Max and Maximin: the
-    /// largest number of tied candidates any agent drew from.
+    /// largest number of tied candidates any agent drew from. For Welfare: the number of joint
+    /// actions of maximal total.
     pub candidates: usize,
 }
 
@@ -155,6 +163,7 @@ pub fn select_led(
         Operator::Max => select_max(space, q, key),
         Operator::Nash => select_nash(space, q, key, nash_tolerance, leader),
         Operator::Maximin => select_maximin(space, q, key),
+        Operator::Welfare => select_welfare(q, key),
     }
 }
 
@@ -241,6 +250,14 @@ fn select_maximin(space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Outcome {
         joint = space.with_component(joint, i, pick(&best, key, i as u64));
     }
     Outcome { joint, kind: if widest > 1 { OutcomeKind::Tie } else { OutcomeKind::Unique }, candidates: widest }
+}
+
+fn select_welfare(q: &[&[f32]], key: DrawKey) -> Outcome {
+    let mut best = Vec::new();
+    // Summed in agent order, the same in every process (f32 addition is not associative).
+    argmax_all((0..q[0].len()).map(|j| q.iter().map(|t| t[j]).sum::<f32>()), &mut best);
+    let kind = if best.len() > 1 { OutcomeKind::Tie } else { OutcomeKind::Unique };
+    Outcome { joint: pick(&best, key, 0), kind, candidates: best.len() }
 }
 
 /// Regret of each joint action: max_i [best response value of i against a_-i - Q^i(a)].

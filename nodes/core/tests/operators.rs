@@ -245,6 +245,18 @@ proptest! {
     }
 
     #[test]
+    fn welfare_matches_brute_force((sizes, tables) in game_strategy(), seed in 0u64..1000) {
+        let space = JointSpace::new(&sizes).unwrap();
+        let q: Vec<&[f32]> = tables.iter().map(|t| t.as_slice()).collect();
+        let total = |j: usize| q.iter().map(|t| t[j]).sum::<f32>();
+        let best = (0..space.len()).map(total).fold(f32::NEG_INFINITY, f32::max);
+        let ties = (0..space.len()).filter(|&j| total(j) == best).count();
+        let o = select(Operator::Welfare, &space, &q, DrawKey::acting(seed, 1, 2), 0.0);
+        prop_assert_eq!(total(o.joint), best);
+        prop_assert_eq!(o.candidates, ties);
+    }
+
+    #[test]
     fn max_and_maximin_match_brute_force((sizes, tables) in game_strategy(), seed in 0u64..1000) {
         let space = JointSpace::new(&sizes).unwrap();
         let q: Vec<&[f32]> = tables.iter().map(|t| t.as_slice()).collect();

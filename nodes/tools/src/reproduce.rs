@@ -22,6 +22,25 @@ pub fn all_cells() -> Vec<&'static str> {
     behaviour::EXPECTED.iter().map(|e| e.0).collect()
 }
 
+/// The baseline cells (`--cells case1-welfare,case2-welfare`), reported after the paper's.
+pub fn baseline_cells() -> Vec<&'static str> {
+    behaviour::BASELINES.iter().map(|e| e.0).collect()
+}
+
+/// The 95 % Wilson score interval of a success rate of `k` out of `n` (z = 1.96): unlike the
+/// normal approximation it stays inside [0, 1] and is not empty at 0/n or n/n.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n, z) = (k as f64, n as f64, 1.959_964f64);
+    let p = k / n;
+    let denom = 1.0 + z * z / n;
+    let center = (p + z * z / (2.0 * n)) / denom;
+    let half = z / denom * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
+    ((center - half).max(0.0), (center + half).min(1.0))
+}
+
 #[derive(Clone, Debug, clap::Args)]
 pub struct ReproduceArgs {
     /// Cells, comma-separated (default all six).
@@ -293,7 +312,11 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
                             "qvec reproduce: {name}: {} {} ({}; expected {}), pot {:.3} m, tilt {:.1} deg",
                             r.report.label,
                             r.report.share,
-                            if r.report.pass == Some(true) { "pass" } else { "fail" },
+                            match r.report.pass {
+                                Some(true) => "pass",
+                                Some(false) => "fail",
+                                None => "baseline",
+                            },
                             r.report.expected.as_deref().unwrap_or("?"),
                             r.report.final_pot_height_m,
                             r.report.final_tilt_deg
@@ -460,34 +483,46 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
          end, never tilted past 15 deg, both grasps held; one then the other: the later arm's lift starts after the earlier one \
          reached 80 % of its travel; an episode whose pot was thrown (> 3 cm in one step), fell, tipped past 60 deg or slipped out \
          of a grasp is \"dropped\" and never passes). Success rule: `qvec_scene::behaviour::EXPECTED` (`qvec expect`). Bar: 5 of 6 \
-         seeds.\n",
+         seeds; the interval is the 95 % Wilson score interval of the success rate over the seeds run. Baselines (not the paper's \
+         operators, no expected behaviour): `qvec_scene::behaviour::BASELINES`.\n",
         crate::manifest::utc_now(),
         l.out.join("results/runs").strip_prefix(&l.root).unwrap_or(&l.out).display(),
         a.eval_episodes,
         tag = l.tag,
         e = l.episodes
     );
-    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |");
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
-    for cell in all_cells() {
+    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let baselines: Vec<&str> = baseline_cells().into_iter().filter(|c| results.iter().any(|r| r.cell() == *c)).collect();
+    for cell in all_cells().into_iter().chain(baselines.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
         let costs = if cost_case(cell) == "case1" { "(-5,-5)" } else { "(0,-5)" };
-        let exp = behaviour::expected(cell)?.0;
+        let baseline = behaviour::is_baseline(cell);
+        let exp = if baseline { "(baseline)" } else { behaviour::expected(cell)?.0 };
         if rs.is_empty() {
-            let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - |", operator_of(cell));
+            let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - | - |", operator_of(cell));
             continue;
         }
+        let passed = rs.iter().filter(|r| r.report.pass == Some(true)).count();
+        let (success, interval) = if baseline {
+            ("-".to_string(), "-".to_string())
+        } else {
+            let (lo, hi) = wilson(passed, rs.len());
+            (format!("{passed}/{}", rs.len()), format!("{lo:.2}-{hi:.2}"))
+        };
         let n = rs.len() as f64;
         let mean = |f: &dyn Fn(&RunResult) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / n;
-        let observed: Vec<String> =
-            rs.iter().map(|r| format!("s{}: {} {} {}", r.seed, r.report.label, r.report.share, if r.report.pass == Some(true) { "✓" } else { "✗" })).collect();
+        let mark = |r: &RunResult| match r.report.pass {
+            Some(true) => " ✓",
+            Some(false) => " ✗",
+            None => "",
+        };
+        let observed: Vec<String> = rs.iter().map(|r| format!("s{}: {} {}{}", r.seed, r.report.label, r.report.share, mark(r))).collect();
         let _ = writeln!(
             md,
-            "| {cell} | {costs} | {} | {exp} | {} | {}/{} | {} | {:.3} | {:.1} | {:.0} | {:.0} |",
+            "| {cell} | {costs} | {} | {exp} | {} | {success} | {interval} | {} | {:.3} | {:.1} | {:.0} | {:.0} |",
             operator_of(cell),
             observed.join(", "),
-            rs.iter().filter(|r| r.report.pass == Some(true)).count(),
-            rs.len(),
             rs.iter().map(|r| r.report.dropped_episodes).sum::<usize>(),
             mean(&|r| r.report.final_pot_height_m),
             mean(&|r| r.report.final_tilt_deg),
@@ -496,7 +531,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         );
     }
     md.push('\n');
-    for cell in all_cells() {
+    for cell in all_cells().into_iter().chain(baselines.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
         if rs.is_empty() {
             continue;
@@ -519,7 +554,11 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
                 p.label,
                 p.share,
                 p.per_episode.join(" "),
-                if p.pass == Some(true) { "yes" } else { "no" },
+                match p.pass {
+                    Some(true) => "yes",
+                    Some(false) => "no",
+                    None => "-",
+                },
                 p.final_pot_height_m,
                 p.final_tilt_deg,
                 p.max_tilt_deg,
@@ -649,4 +688,19 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
     std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
     eprintln!("qvec reproduce: wrote {}", path.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::wilson;
+
+    #[test]
+    fn wilson_intervals_match_the_formula() {
+        // Reference values of the 95 % Wilson score interval (z = 1.96).
+        for (k, n, lo, hi) in [(6, 6, 0.610, 1.0), (5, 6, 0.436, 0.970), (0, 6, 0.0, 0.390), (10, 10, 0.722, 1.0), (7, 10, 0.397, 0.892)] {
+            let (l, h) = wilson(k, n);
+            assert!((l - lo).abs() < 0.002 && (h - hi).abs() < 0.002, "{k}/{n}: {l:.3}-{h:.3}, expected {lo}-{hi}");
+        }
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+    }
 }

@@ -398,16 +398,30 @@ pub const EXPECTED: [(&str, &str, &[Behaviour]); 6] = [
     ("case2-maximin", "both", &[Behaviour::Both]),
 ];
 
-/// The expectation of a cell ("case1-max", ...): its description and accepted behaviours.
-pub fn expected(cell: &str) -> Result<(&'static str, &'static [Behaviour])> {
-    EXPECTED
-        .iter()
-        .find(|(c, _, _)| *c == cell)
-        .map(|(_, d, b)| (*d, *b))
-        .ok_or_else(|| anyhow!("unknown cell {cell:?}; expected one of {:?}", EXPECTED.iter().map(|e| e.0).collect::<Vec<_>>()))
+/// Baseline cells (issue 12): not the paper's, so no behaviour is expected of them; they are
+/// trained and classified as the paper's cells are and reported beside them: (cell, what it is).
+pub const BASELINES: [(&str, &str); 2] = [
+    ("case1-welfare", "baseline: argmax of the summed Q-values (welfare maximum), no expectation"),
+    ("case2-welfare", "baseline: argmax of the summed Q-values (welfare maximum), no expectation"),
+];
+
+/// Whether `cell` is one of the [`BASELINES`].
+pub fn is_baseline(cell: &str) -> bool {
+    BASELINES.iter().any(|(c, _)| *c == cell)
 }
 
-/// Whether `b` is the expected behaviour of `cell`.
+/// The expectation of a cell ("case1-max", ...): its description and accepted behaviours (none
+/// for a baseline).
+pub fn expected(cell: &str) -> Result<(&'static str, &'static [Behaviour])> {
+    EXPECTED.iter().find(|(c, _, _)| *c == cell).map(|(_, d, b)| (*d, *b)).or_else(|| BASELINES.iter().find(|(c, _)| *c == cell).map(|(_, d)| (*d, &[][..]))).ok_or_else(|| {
+        anyhow!(
+            "unknown cell {cell:?}; expected one of {:?}",
+            EXPECTED.iter().map(|e| e.0).chain(BASELINES.iter().map(|b| b.0)).collect::<Vec<_>>()
+        )
+    })
+}
+
+/// Whether `b` is the expected behaviour of `cell` (never, for a baseline).
 pub fn meets(cell: &str, b: Behaviour) -> Result<bool> {
     Ok(expected(cell)?.1.contains(&b))
 }
@@ -481,6 +495,7 @@ pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Resu
     let dropped: Vec<DroppedEpisode> =
         cs.iter().zip(episodes).filter_map(|(c, e)| c.dropped.as_ref().map(|why| DroppedEpisode { episode: e.episode, why: why.clone() })).collect();
     let (expected_desc, pass) = match cell {
+        Some(cell) if is_baseline(cell) => (Some(expected(cell)?.0.to_string()), None),
         Some(cell) => (Some(expected(cell)?.0.to_string()), Some(meets(cell, b)?)),
         None => (None, None),
     };

@@ -200,7 +200,7 @@ impl ProbedGame {
         let q: Vec<Vec<f32>> = (0..2).map(|i| cells.iter().map(|c| c.returns[i] as f32).collect()).collect();
         let qs: Vec<&[f32]> = q.iter().map(|v| v.as_slice()).collect();
         let mut picks = Vec::new();
-        for op in [Operator::Max, Operator::Nash, Operator::Maximin] {
+        for op in Operator::ALL {
             let out = select(op, &space, &qs, DrawKey::acting(0, 0, 0), 1e-3);
             let a = space.decode(out.joint);
             picks.push((op, [a[0] == 1, a[1] == 1], out.candidates));
