@@ -31,7 +31,7 @@ pub struct TrainArgs {
     /// Steps per episode (mock; default the game's).
     #[arg(long)]
     pub horizon: Option<u64>,
-    /// max | nash | maximin (default: the config's).
+    /// max | nash | maximin (the paper's), welfare (baseline; default: the config's).
     #[arg(long)]
     pub operator: Option<String>,
     /// Run seed (default 0).
