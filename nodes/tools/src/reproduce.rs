@@ -308,16 +308,15 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
                         if let Err(e) = std::fs::write(&path, text) {
                             progress.println(&format!("qvec reproduce: cannot write {}: {e}", path.display()));
                         }
+                        let verdict = match r.report.pass {
+                            Some(true) => format!("pass; expected {}", r.report.expected.as_deref().unwrap_or("?")),
+                            Some(false) => format!("fail; expected {}", r.report.expected.as_deref().unwrap_or("?")),
+                            None => "a baseline, no expectation".to_string(),
+                        };
                         progress.println(&format!(
-                            "qvec reproduce: {name}: {} {} ({}; expected {}), pot {:.3} m, tilt {:.1} deg",
+                            "qvec reproduce: {name}: {} {} ({verdict}), pot {:.3} m, tilt {:.1} deg",
                             r.report.label,
                             r.report.share,
-                            match r.report.pass {
-                                Some(true) => "pass",
-                                Some(false) => "fail",
-                                None => "baseline",
-                            },
-                            r.report.expected.as_deref().unwrap_or("?"),
                             r.report.final_pot_height_m,
                             r.report.final_tilt_deg
                         ));
