@@ -29,11 +29,9 @@ pub struct RepublishArgs {
     #[arg(long = "topic")]
     pub topics: Vec<String>,
     /// Wait this long (ms) before the first message, for subscribers to discover the publishers
-    /// (RustDDS takes about 130-210 ms on one host). Default 1500, and 4000 with a keystore:
-    /// authentication and the key exchange come first, and a sample written before a reader's
-    /// keys arrived never reaches it.
-    #[arg(long)]
-    pub wait_ms: Option<u64>,
+    /// (RustDDS takes about 130-210 ms on one host).
+    #[arg(long, default_value_t = 1500)]
+    pub wait_ms: u64,
     /// Keep the publishers alive this long (ms) after the last message, so reliable readers
     /// receive everything.
     #[arg(long, default_value_t = 1000)]
@@ -53,10 +51,6 @@ pub struct RepublishReport {
     pub wall_s: f64,
     pub recorded_s: f64,
 }
-
-/// Default `--wait-ms`, unsecured and with a keystore.
-const WAIT_MS: u64 = 1500;
-const SECURED_WAIT_MS: u64 = 4000;
 
 /// Republish; `stop` ends it early (signal).
 pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RepublishReport> {
@@ -92,8 +86,7 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
     msgs.sort_by_key(|m| m.log_time); // stable: file order within one time
     let writers = RawWriters::new(&dds, specs.clone())?;
     let t_wait = Instant::now();
-    let wait_ms = args.wait_ms.unwrap_or(if dds.keystore.is_some() { SECURED_WAIT_MS } else { WAIT_MS });
-    while t_wait.elapsed() < Duration::from_millis(wait_ms) && !stop.load(Ordering::Relaxed) {
+    while t_wait.elapsed() < Duration::from_millis(args.wait_ms) && !stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(20));
     }
     let mut report = RepublishReport::default();
