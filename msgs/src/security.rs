@@ -50,7 +50,7 @@ pub struct Enclave {
 /// its own (`agent_0` -> `/qvec/agent_0`).
 pub fn default_enclave(node_name: &str) -> String {
     match node_name {
-        "sim_bridge" | "mock_sim" | "sim" => "/qvec/sim".into(),
+        "sim_bridge" | "mock_sim" => "/qvec/sim".into(),
         n => format!("/qvec/{n}"),
     }
 }

@@ -61,14 +61,7 @@ pub fn participant(
     let builder = DomainParticipantBuilder::new(domain_id);
     let builder = match enclave {
         None => builder,
-        Some(e) => {
-            crate::security::check_enclave(e)?;
-            #[cfg(feature = "security")]
-            let b = crate::security::secure(builder, e);
-            #[cfg(not(feature = "security"))]
-            let b = builder;
-            b
-        }
+        Some(e) => crate::security::secure(builder, e)?,
     };
     let builder = match d.range {
         DiscoveryRange::Localhost => builder

@@ -123,21 +123,23 @@ mod checks {
     }
 }
 
-/// Check `e`'s files (see the module's comment); the error names the file at fault.
-pub fn check_enclave(e: &Enclave) -> anyhow::Result<()> {
-    #[cfg(feature = "security")]
-    return checks::check(e);
-    #[cfg(not(feature = "security"))]
-    anyhow::bail!("enclave {}: this build has no DDS Security (build qvec-nodes with its `security` feature, the default)", e.name)
-}
-
-/// Add DDS Security from enclave `e` to a participant builder.
-#[cfg(feature = "security")]
+/// Add DDS Security from enclave `e` to a participant builder, once its files pass the checks
+/// of the module's comment (the error names the file at fault). A build without the `security`
+/// feature refuses every enclave.
 pub fn secure(
     builder: ros2_client::dds::rustdds::DomainParticipantBuilder,
     e: &Enclave,
-) -> ros2_client::dds::rustdds::DomainParticipantBuilder {
-    use ros2_client::dds::rustdds::DomainParticipantSecurityConfigFiles;
-    // The participant key is unencrypted (RustDDS cannot decrypt one), hence no password.
-    builder.builtin_security(DomainParticipantSecurityConfigFiles::with_ros_default_names(&e.dir, String::new()))
+) -> anyhow::Result<ros2_client::dds::rustdds::DomainParticipantBuilder> {
+    #[cfg(feature = "security")]
+    {
+        use ros2_client::dds::rustdds::DomainParticipantSecurityConfigFiles;
+        checks::check(e)?;
+        // The participant key is unencrypted (RustDDS cannot decrypt one), hence no password.
+        Ok(builder.builtin_security(DomainParticipantSecurityConfigFiles::with_ros_default_names(&e.dir, String::new())))
+    }
+    #[cfg(not(feature = "security"))]
+    {
+        let _ = builder;
+        anyhow::bail!("enclave {}: this build has no DDS Security (build qvec-nodes with its `security` feature, the default)", e.name)
+    }
 }

@@ -205,36 +205,36 @@ fn main() -> anyhow::Result<()> {
             tmp
         }
     };
+    // The two standard cases (the mock on its game, MuJoCo case 1), each over DDS; `name` tells
+    // the variant apart.
+    let mock = |name: String, step_order: Option<StepOrder>, inproc: bool, keystore: Option<PathBuf>| Case {
+        name,
+        game: Some(args.game.clone()),
+        sim_bin: "mock_sim".into(),
+        sim_args: Vec::new(),
+        config: root.join("nodes/config/mock.toml"),
+        step_order,
+        episodes: args.episodes,
+        inproc,
+        agents: 2,
+        keystore,
+    };
+    let mujoco = |name: String, step_order: Option<StepOrder>, inproc: bool, keystore: Option<PathBuf>| Case {
+        name,
+        game: None,
+        sim_bin: "sim_bridge_node".into(),
+        sim_args: vec!["--preset".into(), "case1".into()],
+        config: root.join("nodes/config/arms.toml"),
+        step_order,
+        episodes: args.mujoco_episodes,
+        inproc,
+        agents: 2,
+        keystore,
+    };
+    let orders = [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics];
     let cases = if args.suite {
-        let mut v = Vec::new();
-        for order in [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics] {
-            v.push(Case {
-                name: format!("mock {}, {order}", args.game),
-                game: Some(args.game.clone()),
-                sim_bin: "mock_sim".into(),
-                sim_args: Vec::new(),
-                config: root.join("nodes/config/mock.toml"),
-                step_order: Some(order),
-                episodes: args.episodes,
-                inproc: true,
-                agents: 2,
-                keystore: None,
-            });
-        }
-        for order in [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics] {
-            v.push(Case {
-                name: format!("mujoco case1, {order}"),
-                game: None,
-                sim_bin: "sim_bridge_node".into(),
-                sim_args: vec!["--preset".into(), "case1".into()],
-                config: root.join("nodes/config/arms.toml"),
-                step_order: Some(order),
-                episodes: args.mujoco_episodes,
-                inproc: true,
-                agents: 2,
-                keystore: None,
-            });
-        }
+        let mut v: Vec<Case> = orders.iter().map(|&o| mock(format!("mock {}, {o}", args.game), Some(o), true, None)).collect();
+        v.extend(orders.iter().map(|&o| mujoco(format!("mujoco case1, {o}"), Some(o), true, None)));
         v
     } else if args.security {
         let ks = out.join("keystore");
@@ -244,30 +244,8 @@ fn main() -> anyhow::Result<()> {
         for round in 1..=2 {
             for keystore in [None, Some(ks.clone())] {
                 let secured = if keystore.is_some() { "secured" } else { "unsecured" };
-                v.push(Case {
-                    name: format!("mock {}, {secured}, round {round}", args.game),
-                    game: Some(args.game.clone()),
-                    sim_bin: "mock_sim".into(),
-                    sim_args: Vec::new(),
-                    config: root.join("nodes/config/mock.toml"),
-                    step_order: None,
-                    episodes: args.episodes,
-                    inproc: false,
-                    agents: 2,
-                    keystore: keystore.clone(),
-                });
-                v.push(Case {
-                    name: format!("mujoco case1, {secured}, round {round}"),
-                    game: None,
-                    sim_bin: "sim_bridge_node".into(),
-                    sim_args: vec!["--preset".into(), "case1".into()],
-                    config: root.join("nodes/config/arms.toml"),
-                    step_order: None,
-                    episodes: args.mujoco_episodes,
-                    inproc: false,
-                    agents: 2,
-                    keystore,
-                });
+                v.push(mock(format!("mock {}, {secured}, round {round}", args.game), None, false, keystore.clone()));
+                v.push(mujoco(format!("mujoco case1, {secured}, round {round}"), None, false, keystore));
             }
         }
         v
