@@ -208,6 +208,18 @@ fn learning_during_the_physics() {
     check_mock("arms-table1-nash-overlap", "table1", &arms, 70, domain(28));
 }
 
+#[test]
+fn independent_learners_exchange_nothing() {
+    // The independent-DQN baseline: each node learns over its own actions and sends no
+    // Q-values; the sim takes components computed apart. In one process and as nodes, the same.
+    let ind = test_config(&[("learner", "independent")]);
+    check_mock("t1-independent", "table1", &ind, 30, domain(45));
+    let mut arms = arms_config();
+    arms.set("seed", "5").unwrap();
+    arms.set("learner", "independent").unwrap();
+    check_mock("arms-table1-independent", "table1", &arms, 70, domain(46));
+}
+
 fn arms_config() -> Config {
     let text = std::fs::read_to_string(root().join("nodes/config/arms.toml")).unwrap();
     Config::from_toml_str(&text).unwrap()

@@ -14,7 +14,8 @@ string action_label
 
 # The whole joint action a_t this agent computed from every agent's Q-values (row-major joint
 # index, agent 0 most significant, and its components). Every agent computes the same one; the
-# sim checks they agree.
+# sim checks they agree. An independent learner (no Q exchange) computes none: joint_actions is
+# empty and joint_index 0, and the sim checks only the agents that sent one.
 uint64 joint_index
 uint32[] joint_actions
 

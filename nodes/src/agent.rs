@@ -15,7 +15,7 @@
 use crate::inbox::{validate_sim, QKey, QStore, Shape};
 use crate::session::{RunArgs, Session, WaitError};
 use crate::{digest_hex, Incoming, Topic};
-use qvec_core::dqn::{Agent, Config};
+use qvec_core::dqn::{Agent, Config, Decision};
 use qvec_core::env::EnvSpec;
 use qvec_core::step::{AgentStep, EpisodeRecord, Need, Observation};
 use qvec_msgs::{AgentAction, EpisodeControl, Header, NodeStatus, QValues, SimState};
@@ -265,13 +265,13 @@ impl AgentNode {
             )));
         }
         tracing::info!(
-            "agent {}: {} with {} agents, actions {:?}, state {}; operator {}, seed {}, from episode {}{}",
+            "agent {}: {} with {} agents, actions {:?}, state {}; {}, seed {}, from episode {}{}",
             self.id(),
             spec.name,
             spec.n_agents(),
             spec.action_sizes,
             spec.state_dim,
-            self.cfg.operator,
+            self.cfg.describe_method(),
             self.cfg.seed,
             c.episode,
             if self.args.eval { " (greedy evaluation)" } else { "" }
@@ -400,7 +400,12 @@ impl AgentNode {
                     self.routine().learn(&tables, Some(&digests)).map_err(|e| WaitError::Fatal(e.to_string()))?
                 }
                 Need::ActingQ { mine } => {
-                    self.act(&m, mine)?;
+                    let (decision, negotiation) = self.exchange_acting(&m, mine)?;
+                    self.send_action(&m, &decision, Some(negotiation))?;
+                    self.routine().acted().map_err(|e| WaitError::Fatal(e.to_string()))?
+                }
+                Need::Act(decision) => {
+                    self.send_action(&m, &decision, None)?;
                     self.routine().acted().map_err(|e| WaitError::Fatal(e.to_string()))?
                 }
                 Need::EpisodeEnd(record) => return self.end_episode(record),
@@ -416,7 +421,7 @@ impl AgentNode {
     /// Publish this agent's training Q-values in ~1 KB parts and gather every agent's.
     fn exchange_training(&mut self, m: &SimState, update: u64, digest: u64, values: Vec<f32>) -> Result<Vec<QValues>, WaitError> {
         let id = self.id();
-        let n_joint = self.routine().agent().space().len();
+        let n_joint = self.routine().agent().q_space().len();
         let b = values.len() / n_joint;
         // About 1 KB per message by default: one datagram on any link (docs/performance.md).
         let rows_per_msg = (self.args.training_part_floats as usize / n_joint).max(1);
@@ -457,9 +462,9 @@ impl AgentNode {
         Ok(())
     }
 
-    /// The acting exchange at s_t: publish, gather every agent's, decide, publish this agent's
-    /// component.
-    fn act(&mut self, m: &SimState, values: Vec<f32>) -> Result<(), WaitError> {
+    /// The acting exchange at s_t: publish, gather every agent's, decide (and how long the
+    /// exchange took).
+    fn exchange_acting(&mut self, m: &SimState, values: Vec<f32>) -> Result<(Decision, Duration), WaitError> {
         let id = self.id();
         let msg = QValues::acting(&self.s.args.run_id, id as u32, m.episode, m.step, values);
         let t0 = Instant::now();
@@ -469,23 +474,26 @@ impl AgentNode {
         let negotiation = t0.elapsed();
         let tables: Vec<Vec<f32>> = all.into_iter().map(|q| q.values).collect();
         let decision = self.routine().decide(&tables).map_err(|e| WaitError::Fatal(e.to_string()))?;
-        let label = self
-            .spec
-            .as_ref()
-            .and_then(|s| s.action_labels.get(id))
-            .and_then(|l| l.get(decision.actions[id]))
-            .cloned()
-            .unwrap_or_default();
+        Ok((decision, negotiation))
+    }
+
+    /// Publish this agent's component of the decision at s_t (`negotiation`: the acting
+    /// exchange's time, for the latency log; none for an independent learner).
+    fn send_action(&mut self, m: &SimState, decision: &Decision, negotiation: Option<Duration>) -> Result<(), WaitError> {
+        let id = self.id();
+        let label = self.spec.as_ref().and_then(|s| s.action_labels.get(id)).and_then(|l| l.get(decision.own)).cloned().unwrap_or_default();
+        // An independent learner computes no joint action: it sends none (AgentAction.msg).
+        let exchanges = self.routine().agent().exchanges();
         let action = AgentAction {
             header: Header::now(),
             run_id: self.s.args.run_id.clone(),
             agent_id: id as u32,
             episode: m.episode,
             step: m.step,
-            action: decision.actions[id] as u32,
+            action: decision.own as u32,
             action_label: label,
-            joint_index: decision.joint as u64,
-            joint_actions: decision.actions.iter().map(|&a| a as u32).collect(),
+            joint_index: if exchanges { decision.joint as u64 } else { 0 },
+            joint_actions: if exchanges { decision.actions.iter().map(|&a| a as u32).collect() } else { Vec::new() },
             explored: decision.explored,
             epsilon: decision.epsilon,
             outcome: format!("{:?}", decision.outcome.kind),
@@ -493,7 +501,7 @@ impl AgentNode {
         self.action_pub
             .publish(action.clone())
             .map_err(|e| WaitError::Fatal(format!("cannot publish the action on {}: {e:?}", self.s.dds.topic_name(Topic::AgentAction))))?;
-        if let Some(f) = self.latency.as_mut() {
+        if let (Some(f), Some(negotiation)) = (self.latency.as_mut(), negotiation) {
             let _ = writeln!(f, "{},{},{}", m.episode, m.step, negotiation.as_micros());
         }
         if let Some(sent) = self.sent.as_mut() {

@@ -34,7 +34,7 @@ impl ConfigArgs {
             cfg.set_pair(s).map_err(|e| anyhow::anyhow!("--set {s}: {e}"))?;
         }
         if let Some(op) = &self.operator {
-            cfg.set("operator", op).map_err(|e| anyhow::anyhow!("--operator {op}: {e}"))?;
+            cfg.set_method(op).map_err(|e| anyhow::anyhow!("--operator {op}: {e}"))?;
         }
         if let Some(seed) = self.seed {
             cfg.set("seed", &seed.to_string()).map_err(|e| anyhow::anyhow!("--seed {seed}: {e}"))?;

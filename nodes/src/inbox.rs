@@ -149,8 +149,12 @@ pub fn validate_action(msg: &AgentAction, shape: &Shape) -> Result<(), String> {
     if msg.action as usize >= shape.action_sizes[i] {
         return Err(format!("{who}: action {} out of range 0..{}", msg.action, shape.action_sizes[i]));
     }
+    // Empty: an independent learner, which computes no joint action (AgentAction.msg).
+    if msg.joint_actions.is_empty() {
+        return if msg.joint_index == 0 { Ok(()) } else { Err(format!("{who}: joint_index {} without joint_actions; expected 0 (no joint action computed)", msg.joint_index)) };
+    }
     if msg.joint_actions.len() != shape.n_agents {
-        return Err(format!("{who}: joint_actions has {} components; expected {}", msg.joint_actions.len(), shape.n_agents));
+        return Err(format!("{who}: joint_actions has {} components; expected {} (or none, from an independent learner)", msg.joint_actions.len(), shape.n_agents));
     }
     if msg.joint_actions[i] != msg.action {
         return Err(format!("{who}: its own component of joint_actions {:?} is not its action {}", msg.joint_actions, msg.action));

@@ -127,7 +127,7 @@ pub fn run_metadata(args: &RecordArgs, dds: &crate::discovery::DdsSettings) -> a
             m.insert(format!("config.{k}"), v);
         }
     }
-    m.insert("operator".into(), format!("{}", cfg.operator));
+    m.insert("operator".into(), cfg.method());
     m.insert("seed".into(), cfg.seed.to_string());
     m.insert("config_toml".into(), toml_text.clone());
     m.insert("config_digest".into(), crate::digest_hex(toml_text.as_bytes()));

@@ -289,7 +289,8 @@ impl<'a> SimNode<'a> {
             let index = self.space.encode(&joint).ok_or_else(|| WaitError::Fatal(format!("joint action {joint:?} outside the joint space")))?;
             let disagreeing: Vec<String> = actions
                 .iter()
-                .filter(|a| a.joint_index as usize != index)
+                // Agents that computed a joint action (an independent learner sends none).
+                .filter(|a| !a.joint_actions.is_empty() && a.joint_index as usize != index)
                 .map(|a| format!("agent {} computed {:?}", a.agent_id, a.joint_actions))
                 .collect();
             let result = self.env.step(&joint).map_err(|err| WaitError::Fatal(format!("episode {e} step {step}: {err}")))?;

@@ -170,9 +170,9 @@ impl Agent {
             [h] if (n < cfg.buffer_size && *h == n as i64) || (n == cfg.buffer_size && (0..n as i64).contains(h)) => r.head = *h as usize,
             _ => return Err(err(path, format!("replay.head {head:?} is out of range for {n} transitions in a buffer of {}; expected {expected}", cfg.buffer_size))),
         }
-        let m = agent.space.len() as i64;
+        let m = agent.q_space.len() as i64;
         if let Some((k, j)) = r.joints.iter().enumerate().find(|(_, j)| !(0..m).contains(*j)) {
-            return Err(err(path, format!("replay.joints[{k}] = {j} is not a joint action of this game (0..{m})")));
+            return Err(err(path, format!("replay.joints[{k}] = {j} is not an action of this agent's networks (0..{m})")));
         }
         if let Some((k, t)) = r.terminals.iter().enumerate().find(|(_, t)| **t != 0.0 && **t != 1.0) {
             return Err(err(path, format!("replay.terminals[{k}] = {t}; expected 0 or 1")));

@@ -47,6 +47,30 @@ pub enum Exploration {
     PerAgent,
 }
 
+/// What each agent's networks learn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Learner {
+    /// The paper's: Q^i over the joint actions; the agents exchange Q-values to pick a* = P{Q}.
+    QVector,
+    /// The independent-DQN baseline (not the paper's): Q^i over agent i's own actions only; the
+    /// other agents are part of the environment. Nothing is exchanged: each agent acts on
+    /// argmax Q^i with its own epsilon test (per agent, whatever `exploration` says: a shared
+    /// joint test would be coordination) and bootstraps from its own greedy next action
+    /// (y = r^i + gamma Q^i_theta(s', argmax Q^i_phi(s', .)), the Q-vector target with one
+    /// agent). `operator` plays no part.
+    Independent,
+}
+
+impl std::fmt::Display for Learner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Learner::QVector => "q_vector",
+            Learner::Independent => "independent",
+        })
+    }
+}
+
 /// Where each agent's update runs within a control step (see [`crate::step`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -77,6 +101,8 @@ impl std::fmt::Display for StepOrder {
 pub struct Config {
     /// Run seed: network initialisation, tie-breaks, exploration and replay draws.
     pub seed: u64,
+    /// Q-vectors with an operator (the paper), or the independent-DQN baseline.
+    pub learner: Learner,
     /// The action-selection operator P, for acting and for targets.
     pub operator: Operator,
     /// P_nash accepts a profile if no agent gains more than this by deviating.
@@ -121,6 +147,7 @@ impl Default for Config {
     fn default() -> Self {
         Self {
             seed: 0,
+            learner: Learner::QVector,
             operator: Operator::Nash,
             nash_tolerance: 0.0,
             tie_break: TieBreak::PerStep,
@@ -244,6 +271,36 @@ impl Config {
         Ok(())
     }
 
+    /// How the agents choose: the operator's name, or "independent" for that learner (run names,
+    /// reports).
+    pub fn method(&self) -> String {
+        match self.learner {
+            Learner::QVector => self.operator.to_string(),
+            Learner::Independent => Learner::Independent.to_string(),
+        }
+    }
+
+    /// [`Config::method`] in words, for logs and summaries.
+    pub fn describe_method(&self) -> String {
+        match self.learner {
+            Learner::QVector => format!("operator {}", self.operator),
+            Learner::Independent => "independent learners (no Q exchange)".into(),
+        }
+    }
+
+    /// Choose the method by name, as `--operator` does: an operator for Q-vector learners
+    /// (max, nash, maximin, welfare), or "independent" for the independent learner.
+    pub fn set_method(&mut self, name: &str) -> Result<(), CoreError> {
+        if name.trim().eq_ignore_ascii_case("independent") {
+            self.learner = Learner::Independent;
+            return Ok(());
+        }
+        let op: Operator = name.parse().map_err(|e: String| CoreError::Config(format!("{e}, or independent (the independent-DQN baseline)")))?;
+        self.learner = Learner::QVector;
+        self.operator = op;
+        Ok(())
+    }
+
     /// Linear schedule (CleanRL's `linear_schedule`) at environment step `t`.
     pub fn epsilon(&self, t: u64) -> f64 {
         if self.epsilon_decay_steps == 0 {
@@ -258,6 +315,8 @@ impl Config {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Transition {
     pub state: Vec<f32>,
+    /// The action taken, in the space the networks are over ([`Agent::q_space`]): the joint
+    /// action (Q-vector), or this agent's own (independent).
     pub joint: usize,
     pub reward: f32,
     pub next_state: Vec<f32>,
@@ -357,6 +416,11 @@ impl Batch {
 /// What an agent decided for one step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Decision {
+    /// This agent's own component: what it sends to the sim.
+    pub own: usize,
+    /// The decision in the space the networks are over ([`Agent::q_space`]): the joint action
+    /// every agent computes (Q-vector), or this agent's own action (independent: `actions` is
+    /// `[own]`).
     pub joint: usize,
     pub actions: Vec<usize>,
     pub explored: bool,
@@ -428,6 +492,8 @@ pub struct Agent {
     pub(crate) cfg: Config,
     pub(crate) spec: EnvSpec,
     pub(crate) space: JointSpace,
+    /// The space the networks are over: `space` (Q-vector), or this agent's own actions.
+    pub(crate) q_space: JointSpace,
     pub(crate) q_phi: QNet,
     pub(crate) q_theta: QNet,
     pub(crate) adam: Adam,
@@ -449,7 +515,11 @@ impl Agent {
             )));
         }
         tch::set_num_threads(1);
-        let shape = NetShape { inputs: spec.state_dim, hidden: cfg.hidden.clone(), outputs: space.len(), head: cfg.head };
+        let q_space = match cfg.learner {
+            Learner::QVector => space.clone(),
+            Learner::Independent => JointSpace::own(space.sizes()[id]).map_err(|e| CoreError::Input(e.to_string()))?,
+        };
+        let shape = NetShape { inputs: spec.state_dim, hidden: cfg.hidden.clone(), outputs: q_space.len(), head: cfg.head };
         let q_phi = QNet::new(shape.clone(), derive_seed(cfg.seed, Purpose::Init, id as u64));
         let mut q_theta = QNet::new(shape, 0);
         q_theta.copy_from(&q_phi);
@@ -460,6 +530,7 @@ impl Agent {
             spec: spec.clone(),
             replay: ReplayBuffer::new(spec.state_dim, cfg.buffer_size),
             space,
+            q_space,
             q_phi,
             q_theta,
             adam,
@@ -476,8 +547,33 @@ impl Agent {
     pub fn spec(&self) -> &EnvSpec {
         &self.spec
     }
+    /// The game's joint action space.
     pub fn space(&self) -> &JointSpace {
         &self.space
+    }
+    /// The space the networks' outputs are over: the joint actions (Q-vector), or this agent's
+    /// own actions (independent).
+    pub fn q_space(&self) -> &JointSpace {
+        &self.q_space
+    }
+    /// Whether the agents exchange Q-values (false for the independent learner).
+    pub fn exchanges(&self) -> bool {
+        self.cfg.learner == Learner::QVector
+    }
+    /// The operator applied to the networks' tables: the configured one, or, for the
+    /// independent learner (one agent over its own actions), the plain argmax.
+    fn q_operator(&self) -> Operator {
+        match self.cfg.learner {
+            Learner::QVector => self.cfg.operator,
+            Learner::Independent => Operator::Max,
+        }
+    }
+    /// This agent's component of a decision in [`Agent::q_space`].
+    fn own_of(&self, joint: usize) -> usize {
+        match self.cfg.learner {
+            Learner::QVector => self.space.component(joint, self.id),
+            Learner::Independent => joint,
+        }
     }
     pub fn counters(&self) -> Counters {
         self.counters
@@ -500,12 +596,14 @@ impl Agent {
         tch::no_grad(|| tensor_to_vec(&self.q_phi.forward(&self.states_tensor(states))))
     }
 
-    /// The greedy joint action a* = P{q} for the state of (episode, step).
+    /// The greedy choice for the state of (episode, step): the joint action a* = P{q} from every
+    /// agent's table (Q-vector), or argmax of this agent's own table (independent: `all_q` is
+    /// `[mine]`).
     pub fn greedy(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Outcome {
         let tables: Vec<&[f32]> = all_q.iter().map(|q| q.as_slice()).collect();
         let key = self.cfg.tie_break.acting_key(self.cfg.seed, episode, step);
-        let leader = self.cfg.tie_break.leader(self.cfg.seed, self.space.n_agents());
-        select_led(self.cfg.operator, &self.space, &tables, key, self.cfg.nash_tolerance, leader)
+        let leader = self.cfg.tie_break.leader(self.cfg.seed, self.q_space.n_agents());
+        select_led(self.q_operator(), &self.q_space, &tables, key, self.cfg.nash_tolerance, leader)
     }
 
     /// Step 2: a* = P{q}, then epsilon-greedy. All draws are shared (keyed by seed, episode,
@@ -515,6 +613,14 @@ impl Agent {
         let key = DrawKey::acting(self.cfg.seed, episode, step);
         let outcome = self.greedy(all_q, episode, step);
         let epsilon = self.cfg.epsilon(self.counters.env_steps);
+        if self.cfg.learner == Learner::Independent {
+            // This agent's own test, with the draws a per-agent exploring Q-vector agent uses
+            // for its component.
+            let i = self.id as u64;
+            let explored = key.unit(Purpose::Explore, i) < epsilon;
+            let own = if explored { key.below(Purpose::RandomAction, i, self.q_space.len()) } else { outcome.joint };
+            return Decision { own, joint: own, actions: vec![own], explored, outcome, epsilon };
+        }
         let (joint, explored) = match self.cfg.exploration {
             Exploration::Joint => {
                 let explored = key.unit(Purpose::Explore, 0) < epsilon;
@@ -532,13 +638,14 @@ impl Agent {
                 (self.space.encode(&actions).expect("components are in range"), explored)
             }
         };
-        Decision { joint, actions: self.space.decode(joint), explored, outcome, epsilon }
+        Decision { own: self.own_of(joint), joint, actions: self.space.decode(joint), explored, outcome, epsilon }
     }
 
     /// The greedy decision (epsilon = 0), for evaluation.
     pub fn decide_greedy(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Decision {
         let outcome = self.greedy(all_q, episode, step);
-        Decision { joint: outcome.joint, actions: self.space.decode(outcome.joint), explored: false, outcome, epsilon: 0.0 }
+        let j = outcome.joint;
+        Decision { own: self.own_of(j), joint: j, actions: self.q_space.decode(j), explored: false, outcome, epsilon: 0.0 }
     }
 
     /// Step 4: store the transition with this agent's own reward.
@@ -569,7 +676,8 @@ impl Agent {
         self.q_values_batch(&batch.next_states)
     }
 
-    /// Steps 5c-7: a* from every agent's Q_phi(s', .), the target from this agent's Q_theta,
+    /// Steps 5c-7: a* from every agent's Q_phi(s', .) (independent: `[mine]`, a* its argmax),
+    /// the target from this agent's Q_theta,
     /// one Adam step on this agent's Q_phi, and the target copy every C updates.
     pub fn learn(&mut self, batch: &Batch, all_q_next: &[Vec<f32>]) -> LearnStats {
         let b = batch.indices.len();
@@ -577,8 +685,8 @@ impl Agent {
         let tables: Vec<&[f32]> = all_q_next.iter().map(|q| q.as_slice()).collect();
         let (tie, seed, update) = (self.cfg.tie_break, self.cfg.seed, batch.update);
         let key_of = |sample| tie.training_key(seed, update, sample);
-        let leader = tie.leader(seed, self.space.n_agents());
-        let outcomes = select_batch(self.cfg.operator, &self.space, &tables, b, key_of, self.cfg.nash_tolerance, leader);
+        let leader = tie.leader(seed, self.q_space.n_agents());
+        let outcomes = select_batch(self.q_operator(), &self.q_space, &tables, b, key_of, self.cfg.nash_tolerance, leader);
         let a_star: Vec<i64> = outcomes.iter().map(|o| o.joint as i64).collect();
 
         let idx = &batch.indices;

@@ -28,7 +28,7 @@ pub mod runner;
 pub mod space;
 pub mod step;
 
-pub use dqn::{Agent, Config, CoreError, Exploration, StepOrder};
+pub use dqn::{Agent, Config, CoreError, Exploration, Learner, StepOrder};
 pub use env::{EnvSpec, Environment, StepResult};
 pub use operators::{Operator, Outcome, OutcomeKind, TieBreak};
 pub use space::JointSpace;

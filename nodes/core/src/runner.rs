@@ -6,6 +6,7 @@
 //! agents' next-state Q-values when an update is due, every agent decides from all agents'
 //! Q_phi(s_t), and the environment applies the joint action made of each agent's own component
 //! (with `learn_during_physics`, the update comes after the decision: [`crate::step`]).
+//! Independent learners decide and learn alone; the runner only assembles their components.
 
 use crate::dqn::{Agent, Config, CoreError};
 use crate::env::{EnvError, Environment};
@@ -101,14 +102,24 @@ impl<E: Environment> Runner<E> {
                 }
                 return Ok((records, diagnostics));
             }
-            let mut all = Vec::new();
-            for need in &needs {
-                let Need::ActingQ { mine } = need else { return Err(out_of_step(episode, step, &needs)) };
-                all.push(mine.clone());
-            }
-            let decisions = agents.iter_mut().map(|a| a.decide(&all)).collect::<Result<Vec<_>, _>>()?;
+            let decisions = if matches!(needs[0], Need::Act(_)) {
+                // Independent learners decided alone.
+                let mut decisions = Vec::new();
+                for need in &needs {
+                    let Need::Act(d) = need else { return Err(out_of_step(episode, step, &needs)) };
+                    decisions.push(d.clone());
+                }
+                decisions
+            } else {
+                let mut all = Vec::new();
+                for need in &needs {
+                    let Need::ActingQ { mine } = need else { return Err(out_of_step(episode, step, &needs)) };
+                    all.push(mine.clone());
+                }
+                agents.iter_mut().map(|a| a.decide(&all)).collect::<Result<Vec<_>, _>>()?
+            };
             // Each agent's own component, as the sim assembles them from the agents' messages.
-            let joint: Vec<usize> = decisions.iter().enumerate().map(|(i, d)| d.actions[i]).collect();
+            let joint: Vec<usize> = decisions.iter().map(|d| d.own).collect();
             // The updates of `learn_during_physics` (one process: before the physics, not beside
             // it; the environment does not depend on the agents, so the result is the same).
             let needs = agents.iter_mut().map(|a| a.acted()).collect::<Result<Vec<_>, _>>()?;
@@ -151,6 +162,7 @@ fn out_of_step(episode: u64, step: u64, needs: &[Need]) -> RunError {
             let k = match n {
                 Need::TrainingQ { .. } => "training Q-values",
                 Need::ActingQ { .. } => "acting Q-values",
+                Need::Act(_) => "to send its action",
                 Need::EpisodeEnd(_) => "the episode's end",
                 Need::NextState => "the next state",
             };

@@ -42,6 +42,15 @@ impl JointSpace {
         Ok(Self { sizes: sizes.to_vec(), strides, len })
     }
 
+    /// One agent's own `k` actions: the space an independent learner's networks are over (a
+    /// game needs at least two agents; this is not a game).
+    pub fn own(k: usize) -> Result<Self, SpaceError> {
+        if k == 0 {
+            return Err(SpaceError::EmptyAgent { agent: 0, size: 0 });
+        }
+        Ok(Self { sizes: vec![k], strides: vec![1], len: k })
+    }
+
     pub fn n_agents(&self) -> usize {
         self.sizes.len()
     }

@@ -25,6 +25,11 @@
 //! The two orders draw the same batches from the same buffer; they differ only in whether the
 //! decision at s_t sees the update drawn at s_t ([`StepOrder`]).
 //!
+//! The independent learner ([`crate::dqn::Learner::Independent`]) needs nothing from the others:
+//! it runs its updates where the steps above exchange training Q-values, and instead of
+//! [`Need::ActingQ`] and [`AgentStep::decide`] it decides on its own values and returns
+//! [`Need::Act`]. It checks only its own component of the joint action the sim applied.
+//!
 //! Every call checks it comes in this order for the right (episode, step), so a peer or sim
 //! out of step is an error naming what was expected, never a silent divergence.
 
@@ -59,6 +64,9 @@ pub enum Need {
     TrainingQ { update: u64, batch_digest: u64, mine: Vec<f32> },
     /// Send `mine` = Q_phi(s_t) and pass every agent's, in agent order, to [`AgentStep::decide`].
     ActingQ { mine: Vec<f32> },
+    /// (independent learner) This agent decided at s_t on its own values: send `own`, then
+    /// call [`AgentStep::acted`].
+    Act(Decision),
     /// s_t ends the episode; nothing to send.
     EpisodeEnd(EpisodeRecord),
     /// Nothing more at this step: the next call is [`AgentStep::observe`] of s_{t+1}.
@@ -232,7 +240,13 @@ impl AgentStep {
             )));
         }
         let Phase::Acted(acted) = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
-        if obs.applied != acted.decision.actions.as_slice() {
+        // A Q-vector agent computed the whole joint action; an independent one only its own part.
+        let agrees = if self.agent.exchanges() {
+            obs.applied == acted.decision.actions.as_slice()
+        } else {
+            obs.applied.len() == n && obs.applied[id] == acted.decision.own
+        };
+        if !agrees {
             let e = StepError::Disagreement {
                 agent: id,
                 episode,
@@ -247,13 +261,21 @@ impl AgentStep {
             self.phase = Phase::Acted(acted);
             return Err(StepError::Input(format!("{} rewards at episode {episode} step {}; expected one per agent ({n})", obs.rewards.len(), obs.step)));
         }
+        let Some(applied_joint) = self.agent.space().encode(obs.applied) else {
+            self.phase = Phase::Acted(acted);
+            return Err(StepError::Input(format!(
+                "the sim applied {:?} at episode {episode} step {step}, outside the joint action space {:?}",
+                obs.applied,
+                self.agent.space().sizes()
+            )));
+        };
         let Acted { state, decision, .. } = acted;
         let rec = self.record.as_mut().expect("an episode is in progress");
         for (i, r) in obs.rewards.iter().enumerate() {
             rec.returns[i] += *r as f64;
         }
         rec.steps += 1;
-        rec.joints.push(decision.joint);
+        rec.joints.push(applied_joint);
         rec.explored += decision.explored as u64;
         rec.no_pure_nash += (decision.outcome.kind == OutcomeKind::NoPureNash) as u64;
         rec.epsilon = decision.epsilon;
@@ -279,12 +301,31 @@ impl AgentStep {
         }
     }
 
-    /// Ask for every agent's Q_phi on `batch`'s next states; `then` follows the update.
+    /// Ask for every agent's Q_phi on `batch`'s next states; `then` follows the update. The
+    /// independent learner needs no one's: it updates now and goes on.
     fn training_need(&mut self, batch: Batch, then: AfterUpdate) -> Need {
         let mine = self.agent.q_next(&batch);
+        if !self.agent.exchanges() {
+            return self.update(&batch, &[mine], then);
+        }
         let (update, batch_digest) = (batch.update, batch.digest());
         self.phase = Phase::Training { batch, then };
         Need::TrainingQ { update, batch_digest, mine }
+    }
+
+    /// Steps 5-7 on this agent's networks, then what follows the update.
+    fn update(&mut self, batch: &Batch, all_q_next: &[Vec<f32>], then: AfterUpdate) -> Need {
+        let stats = self.agent.learn(batch, all_q_next);
+        let rec = self.record.as_mut().expect("an episode is in progress");
+        rec.updates += 1;
+        self.loss_sum += stats.loss;
+        match then {
+            AfterUpdate::Act { episode, step, state, done } => self.after_learning(episode, step, state, done, None),
+            AfterUpdate::NextState(acted) => {
+                self.phase = Phase::Acted(acted);
+                Need::NextState
+            }
+        }
     }
 
     /// Every agent's training Q-values for the batch asked for (in agent order), with the
@@ -301,17 +342,7 @@ impl AgentStep {
             }
         }
         let Phase::Training { batch, then } = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
-        let stats = self.agent.learn(&batch, all_q_next);
-        let rec = self.record.as_mut().expect("an episode is in progress");
-        rec.updates += 1;
-        self.loss_sum += stats.loss;
-        Ok(match then {
-            AfterUpdate::Act { episode, step, state, done } => self.after_learning(episode, step, state, done, None),
-            AfterUpdate::NextState(acted) => {
-                self.phase = Phase::Acted(acted);
-                Need::NextState
-            }
-        })
+        Ok(self.update(&batch, all_q_next, then))
     }
 
     /// After the update before acting (if any): the episode's end, or the acting exchange.
@@ -328,11 +359,16 @@ impl AgentStep {
         }
         let mine = self.agent.q_values(&state);
         self.phase = Phase::Acting { episode, step, state, pending };
+        if !self.agent.exchanges() {
+            let decision = self.decide(&[mine]).expect("this agent's own table has its network's shape");
+            return Need::Act(decision);
+        }
         Need::ActingQ { mine }
     }
 
-    /// Every agent's acting Q-values at s_t (in agent order): this agent's decision. The caller
-    /// sends `decision.actions[id]`, then calls [`AgentStep::acted`].
+    /// Every agent's acting Q-values at s_t (in agent order; the independent learner calls it
+    /// itself with its own): this agent's decision. The caller sends `decision.own`, then calls
+    /// [`AgentStep::acted`].
     pub fn decide(&mut self, all_q: &[Vec<f32>]) -> Result<Decision, StepError> {
         if !matches!(self.phase, Phase::Acting { .. }) {
             return Err(StepError::OutOfOrder(format!("agent {}: acting Q-values given but none were asked for ({:?})", self.agent.id(), self.phase_name())));
@@ -363,9 +399,11 @@ impl AgentStep {
     }
 
     fn check_tables(&self, tables: &[Vec<f32>], rows: usize) -> Result<(), StepError> {
-        let (n, m) = (self.n_agents(), self.agent.space().len());
+        // One table per agent over the joint actions, or the independent learner's own.
+        let (n, m) = (self.agent.q_space().n_agents(), self.agent.q_space().len());
         if tables.len() != n {
-            return Err(StepError::Input(format!("{} agents' Q-values given; the game has {n} agents", tables.len())));
+            let whose = if self.agent.exchanges() { format!("the game has {n} agents") } else { "an independent learner takes only its own".into() };
+            return Err(StepError::Input(format!("{} agents' Q-values given; {whose}", tables.len())));
         }
         if let Some((i, t)) = tables.iter().enumerate().find(|(_, t)| t.len() != rows * m) {
             return Err(StepError::Input(format!("agent {i}'s Q-values have {} values; expected {rows} x {m}", t.len())));

@@ -229,3 +229,60 @@ fn learning_during_the_physics_moves_the_update_after_the_decision_only() {
     }
     panic!("no update became due");
 }
+
+/// The independent learner asks the others for nothing: a whole training run of table1 (with
+/// updates in both step orders) shows only [`Need::Act`], [`Need::NextState`] and the episodes'
+/// ends; its networks are over its own actions, and it checks only its own component.
+#[test]
+fn independent_learners_need_nothing_from_the_others() {
+    for order in [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics] {
+        let mut game = MatrixGame::preset("table1").unwrap();
+        let spec = game.spec().clone();
+        let mut c = cfg_in(order);
+        c.set("learner", "independent").unwrap();
+        c.set("epsilon_start", "0.5").unwrap();
+        let mut agents: Vec<AgentStep> = (0..2).map(|i| AgentStep::new(Agent::new(i, &spec, &c).unwrap(), true)).collect();
+        assert_eq!(agents[0].agent().q_space().len(), spec.action_sizes[0]);
+        for episode in 0..3u64 {
+            let mut state = game.reset(episode).unwrap();
+            let (mut applied, mut rewards, mut done) = (Vec::new(), Vec::new(), false);
+            for step in 0.. {
+                let o = Observation { episode, step, state: &state, applied: &applied, rewards: &rewards, terminal: false, done };
+                let needs: Vec<Need> = agents.iter_mut().map(|a| a.observe(&o).unwrap()).collect();
+                if needs.iter().all(|n| matches!(n, Need::EpisodeEnd(_))) {
+                    break;
+                }
+                let joint: Vec<usize> = needs
+                    .iter()
+                    .map(|n| match n {
+                        Need::Act(d) => d.own,
+                        other => panic!("an independent learner asked for {other:?}"),
+                    })
+                    .collect();
+                for a in agents.iter_mut() {
+                    assert_eq!(a.acted().unwrap(), Need::NextState);
+                }
+                let r = game.step(&joint).unwrap();
+                done = r.done() || step + 1 >= spec.horizon;
+                (state, applied, rewards) = (r.state, joint, r.rewards);
+            }
+        }
+        assert!(agents[0].agent().counters().updates > 0, "no update ran ({order})");
+        // The other's component is not checked: only a wrong own component is a disagreement.
+        let mut state = game.reset(3).unwrap();
+        let needs: Vec<Need> = agents.iter_mut().map(|a| a.observe(&obs3(0, &state, &[], &[])).unwrap()).collect();
+        let own: Vec<usize> = needs.iter().map(|n| if let Need::Act(d) = n { d.own } else { panic!() }).collect();
+        agents.iter_mut().for_each(|a| assert_eq!(a.acted().unwrap(), Need::NextState));
+        let r = game.step(&own).unwrap();
+        state = r.state;
+        let mut other = own.clone();
+        other[1] = (own[1] + 1) % spec.action_sizes[1];
+        assert!(agents[0].observe(&obs3(1, &state, &other, &r.rewards)).is_ok(), "agent 0 checked agent 1's component");
+        let e = agents[1].observe(&obs3(1, &state, &other, &r.rewards)).unwrap_err();
+        assert!(matches!(e, StepError::Disagreement { agent: 1, .. }), "{e}");
+    }
+}
+
+fn obs3<'a>(step: u64, state: &'a [f32], applied: &'a [usize], rewards: &'a [f32]) -> Observation<'a> {
+    Observation { episode: 3, step, state, applied, rewards, terminal: false, done: false }
+}

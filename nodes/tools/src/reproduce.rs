@@ -22,7 +22,7 @@ pub fn all_cells() -> Vec<&'static str> {
     behaviour::EXPECTED.iter().map(|e| e.0).collect()
 }
 
-/// The baseline cells (`--cells case1-welfare,case2-welfare`), reported after the paper's.
+/// The baseline cells (welfare maximum, independent DQN), reported after the paper's.
 pub fn baseline_cells() -> Vec<&'static str> {
     behaviour::BASELINES.iter().map(|e| e.0).collect()
 }
@@ -627,7 +627,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let _ = writeln!(md, "## Hyper-parameters\n");
         let _ = writeln!(
             md,
-            "Agents (the effective `qvec_core::Config` of the runs, from the first run's manifest, or its config.toml for runs made before the manifest; `seed` and `operator` are per run){}:\n",
+            "Agents (the effective `qvec_core::Config` of the runs, from the first run's manifest, or its config.toml for runs made before the manifest; `seed`, `operator` and `learner` are per run){}:\n",
             if a.sets.is_empty() { String::new() } else { format!("; overrides: `{}`", a.sets.join(" ")) }
         );
         let config = crate::manifest::RunManifest::read(&l.run_dir(&first.name).join(crate::manifest::FILE))
@@ -645,7 +645,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         md.push_str("```toml\n");
         match &config {
             Some(c) => {
-                for line in c.to_toml_string().lines().filter(|l| !l.starts_with("seed =") && !l.starts_with("operator =")) {
+                for line in c.to_toml_string().lines().filter(|l| !l.starts_with("seed =") && !l.starts_with("operator =") && !l.starts_with("learner =")) {
                     let _ = writeln!(md, "{line}");
                 }
             }

@@ -31,7 +31,8 @@ pub struct TrainArgs {
     /// Steps per episode (mock; default the game's).
     #[arg(long)]
     pub horizon: Option<u64>,
-    /// max | nash | maximin (the paper's), welfare (baseline; default: the config's).
+    /// max | nash | maximin (the paper's); baselines: welfare, or independent (independent DQN,
+    /// no Q exchange: learner = independent). Default: the config's.
     #[arg(long)]
     pub operator: Option<String>,
     /// Run seed (default 0).
@@ -191,7 +192,7 @@ pub fn load_config(path: &Path, sets: &[String], operator: Option<&str>, seed: u
         cfg.set_pair(s).map_err(|e| anyhow!("--set {s}: {e}"))?;
     }
     if let Some(op) = operator {
-        cfg.set("operator", op).map_err(|e| anyhow!("--operator {op}: {e}"))?;
+        cfg.set_method(op).map_err(|e| anyhow!("--operator {op}: {e}"))?;
     }
     cfg.seed = seed;
     Ok(cfg)
@@ -272,7 +273,7 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
     anyhow::ensure!(a.checkpoint_every >= 1, "--checkpoint-every {}: expected at least 1", a.checkpoint_every);
     let config_path = a.config.clone().unwrap_or_else(|| root.join(default_config));
     let config = load_config(&config_path, &a.sets, a.operator.as_deref(), a.seed)?;
-    let name = a.name.clone().unwrap_or_else(|| format!("{}-{}-s{}", sim.label(), config.operator, a.seed));
+    let name = a.name.clone().unwrap_or_else(|| format!("{}-{}-s{}", sim.label(), config.method(), a.seed));
     check_name(&name)?;
     let (domain_id, discovery) = a.net.resolve()?;
     let dir = if a.runs_dir.is_absolute() { a.runs_dir.join(&name) } else { root.join(&a.runs_dir).join(&name) };
@@ -546,10 +547,10 @@ pub fn eval_summary(m: &RunManifest, paths: &RunPaths) -> Result<String> {
     let n = m.agents;
     let mean = |k: usize| rows.iter().map(|r| r.get(k).copied().unwrap_or(0.0)).sum::<f64>() / rows.len().max(1) as f64;
     out.push_str(&format!(
-        "Greedy evaluation of {} ({} episodes, operator {}): mean returns {} (total {:.2})\n",
+        "Greedy evaluation of {} ({} episodes, {}): mean returns {} (total {:.2})\n",
         m.eval_of.as_deref().unwrap_or(&m.name),
         rows.len(),
-        m.config.operator,
+        m.config.describe_method(),
         (0..n).map(|i| format!("{:.2}", mean(2 + i))).collect::<Vec<_>>().join(" "),
         mean(2 + n)
     ));

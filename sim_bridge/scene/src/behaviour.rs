@@ -400,9 +400,11 @@ pub const EXPECTED: [(&str, &str, &[Behaviour]); 6] = [
 
 /// Baseline cells (issue 12): not the paper's, so no behaviour is expected of them; they are
 /// trained and classified as the paper's cells are and reported beside them: (cell, what it is).
-pub const BASELINES: [(&str, &str); 2] = [
+pub const BASELINES: [(&str, &str); 4] = [
     ("case1-welfare", "baseline: argmax of the summed Q-values (welfare maximum), no expectation"),
     ("case2-welfare", "baseline: argmax of the summed Q-values (welfare maximum), no expectation"),
+    ("case1-independent", "baseline: independent DQN (own actions only, no Q exchange), no expectation"),
+    ("case2-independent", "baseline: independent DQN (own actions only, no Q exchange), no expectation"),
 ];
 
 /// Whether `cell` is one of the [`BASELINES`].
