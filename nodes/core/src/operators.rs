@@ -300,6 +300,45 @@ fn select_nash(space: &JointSpace, q: &[&[f32]], key: DrawKey, tolerance: f32, l
     Outcome { joint: pick(&least, key, 0), kind: OutcomeKind::NoPureNash, candidates: 0 }
 }
 
+/// Every joint action `op` may choose on the tables `q` under some tie-break, ascending: what
+/// [`select`] picks from, with values within `tolerance` of the best counted as ties (a game
+/// measured by simulation is not exact). Max and Maximin: the product of each agent's
+/// candidates; Nash: the pure equilibria (regret <= tolerance), else the least-regret joint
+/// actions; Welfare: the joint actions of maximal total. The leader refinement of
+/// [`TieBreak::Leader`] is not applied: any equilibrium is a Nash choice.
+pub fn choices(op: Operator, space: &JointSpace, q: &[&[f32]], tolerance: f32) -> Vec<usize> {
+    let near_best = |values: &[f32]| -> Vec<usize> {
+        let best = values.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        (0..values.len()).filter(|&j| values[j] >= best - tolerance).collect()
+    };
+    // Per agent, a value for each of its own actions; the product of the near-best sets.
+    let product = |own_value: &dyn Fn(usize, &[f32], usize) -> f32| -> Vec<usize> {
+        let sets: Vec<Vec<usize>> = q
+            .iter()
+            .enumerate()
+            .map(|(i, t)| near_best(&(0..space.sizes()[i]).map(|a| own_value(i, t, a)).collect::<Vec<_>>()))
+            .collect();
+        (0..space.len()).filter(|&j| sets.iter().enumerate().all(|(i, set)| set.contains(&space.component(j, i)))).collect()
+    };
+    let over_line = |i: usize, t: &[f32], a: usize, f: fn(f32, f32) -> f32, init: f32| {
+        (0..space.len()).filter(|&j| space.component(j, i) == a).map(|j| t[j]).fold(init, f)
+    };
+    match op {
+        Operator::Max => product(&|i, t, a| over_line(i, t, a, f32::max, f32::NEG_INFINITY)),
+        Operator::Maximin => product(&|i, t, a| over_line(i, t, a, f32::min, f32::INFINITY)),
+        Operator::Nash => {
+            let regret = max_regret(space, q);
+            let eq = within(&regret, tolerance);
+            if eq.is_empty() {
+                near_best(&regret.iter().map(|r| -r).collect::<Vec<_>>())
+            } else {
+                eq
+            }
+        }
+        Operator::Welfare => near_best(&(0..space.len()).map(|j| q.iter().map(|t| t[j]).sum::<f32>()).collect::<Vec<_>>()),
+    }
+}
+
 /// Every pure equilibrium (regret <= tolerance), ascending. For tests, probes and logs.
 pub fn pure_equilibria(space: &JointSpace, q: &[&[f32]], tolerance: f32) -> Vec<usize> {
     within(&max_regret(space, q), tolerance)

@@ -277,6 +277,38 @@ proptest! {
     }
 
     #[test]
+    fn every_pick_is_among_the_operators_choices((sizes, tables) in game_strategy(), seed in 0u64..1000) {
+        let space = JointSpace::new(&sizes).unwrap();
+        let q: Vec<&[f32]> = tables.iter().map(|t| t.as_slice()).collect();
+        for op in Operator::ALL {
+            let set = qvec_core::operators::choices(op, &space, &q, 0.0);
+            prop_assert!(!set.is_empty());
+            for k in 0..8 {
+                for leader in [None, Some(k as usize % space.n_agents())] {
+                    let o = qvec_core::operators::select_led(op, &space, &q, DrawKey::acting(seed, k, 5), 0.0, leader);
+                    prop_assert!(set.contains(&o.joint), "{op}: pick {} not in {set:?}", o.joint);
+                }
+            }
+        }
+        // Nash: exactly the brute-force equilibria when there are any.
+        let brute: Vec<usize> = (0..space.len()).filter(|&j| brute_force_is_nash(&space, &q, j)).collect();
+        if !brute.is_empty() {
+            prop_assert_eq!(qvec_core::operators::choices(Operator::Nash, &space, &q, 0.0), brute);
+        }
+        // Welfare: exactly the joint actions of maximal total.
+        let total = |j: usize| q.iter().map(|t| t[j]).sum::<f32>();
+        let best = (0..space.len()).map(total).fold(f32::NEG_INFINITY, f32::max);
+        let ties: Vec<usize> = (0..space.len()).filter(|&j| total(j) == best).collect();
+        prop_assert_eq!(qvec_core::operators::choices(Operator::Welfare, &space, &q, 0.0), ties);
+        // A tolerance only adds choices.
+        for op in Operator::ALL {
+            let exact = qvec_core::operators::choices(op, &space, &q, 0.0);
+            let loose = qvec_core::operators::choices(op, &space, &q, 1.5);
+            prop_assert!(exact.iter().all(|j| loose.contains(j)), "{op}: {exact:?} vs {loose:?}");
+        }
+    }
+
+    #[test]
     fn batched_equals_one_by_one((sizes, tables) in game_strategy(), seed in 0u64..1000) {
         let space = JointSpace::new(&sizes).unwrap();
         // Stack the same game three times with shifted values.

@@ -4,6 +4,7 @@
 //! (summary, plots, recovery) and `bench_nodes`.
 
 pub mod launch;
+pub mod agreement;
 pub mod manifest;
 pub mod plot;
 pub mod progress;

@@ -222,7 +222,10 @@ pub fn episode_qpos(bag: &Bag, episode: Option<u64>) -> Result<(SceneConfig, u64
     let mut env = TwoArmLift::new(cfg.clone(), seed).map_err(|x| anyhow!("{x}"))?;
     let mut rep = ResimReport::default();
     let mut out = Vec::new();
-    replay_episode(&mut env, e, steps, DEFAULT_STATE_TOL, DEFAULT_REWARD_TOL, &mut rep, &mut |t, env| out.push((t, env.data().qpos().to_vec())))?;
+    replay_episode(&mut env, e, steps, DEFAULT_STATE_TOL, DEFAULT_REWARD_TOL, &mut rep, &mut |t, env| {
+        out.push((t, env.data().qpos().to_vec()));
+        Ok(())
+    })?;
     if let Some(d) = rep.divergence {
         bail!("{}: the scene does not re-create the recorded episode ({d}); frames would not show it", bag.path.display());
     }

@@ -6,6 +6,7 @@
 //! results. An interrupted reproduction resumes: finished runs are skipped, stopped ones
 //! continue from their checkpoints.
 
+use crate::agreement::Agreement;
 use crate::run::{csv_rows, eval, train, Ended, EvalArgs, NetArgs, TrainArgs};
 use anyhow::{anyhow, bail, Context, Result};
 use qvec_scene::behaviour::{self, Report};
@@ -101,6 +102,10 @@ pub struct RunResult {
     pub source: String,
     #[serde(flatten)]
     pub report: Report,
+    /// Operator agreement of the evaluation episodes ([`crate::agreement`]); absent in results
+    /// made before it, which the next `qvec reproduce` of their cells fills in.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub agreement: Option<Agreement>,
 }
 
 impl RunResult {
@@ -216,8 +221,11 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: &str, seed: u64, domain: u16, st
         Ended::Stopped => bail!("stopped"),
         Ended::Failed(why) => bail!("evaluation failed: {why}"),
     }
-    let episodes = crate::episodes_from_bag(&qvec_bag::Bag::open(&bag)?)?;
+    let recorded = qvec_bag::Bag::open(&bag)?;
+    let episodes = crate::episodes_from_bag(&recorded)?;
     let report = behaviour::report(&episodes, &behaviour::Thresholds::default(), Some(cell))?;
+    *state.lock().unwrap() = "agreement".into();
+    let agreement = crate::agreement::agreement(&recorded).context("operator agreement")?;
     Ok(RunResult {
         name,
         seed,
@@ -227,7 +235,66 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: &str, seed: u64, domain: u16, st
         domain,
         source: bag.strip_prefix(&l.root).unwrap_or(&bag).display().to_string(),
         report,
+        agreement: Some(agreement),
     })
+}
+
+/// The operator agreement of finished runs whose results predate it, from their evaluation
+/// bags, `jobs` at a time; each result is rewritten with it.
+fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &AtomicBool) -> Result<()> {
+    let todo: Vec<PathBuf> = runs
+        .iter()
+        .map(|(c, s)| l.result(c, *s))
+        .filter(|p| std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str::<RunResult>(&t).ok()).is_some_and(|r| r.agreement.is_none()))
+        .collect();
+    if todo.is_empty() {
+        return Ok(());
+    }
+    eprintln!("qvec reproduce: operator agreement of {} finished run(s) made before it", todo.len());
+    let queue = Mutex::new(VecDeque::from(todo));
+    let failed = Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| loop {
+                if stop.load(Ordering::Relaxed) {
+                    return;
+                }
+                let Some(path) = queue.lock().unwrap().pop_front() else { return };
+                let done = (|| -> Result<String> {
+                    let mut r: RunResult = serde_json::from_str(&std::fs::read_to_string(&path)?)?;
+                    let a = crate::agreement::agreement(&qvec_bag::Bag::open(&l.root.join(&r.source))?)?;
+                    let own = agreement_op(r.cell()).and_then(|op| a.rate(op)).map(|x| format!("{:.2}", x)).unwrap_or_else(|| "-".into());
+                    r.agreement = Some(a);
+                    std::fs::write(&path, serde_json::to_string_pretty(&r)? + "\n")?;
+                    Ok(format!("{}: agreement with its operator {own}", r.name))
+                })();
+                match done {
+                    Ok(line) => eprintln!("qvec reproduce: {line}"),
+                    Err(e) => {
+                        eprintln!("qvec reproduce: {}: operator agreement failed: {e:#}", path.display());
+                        failed.lock().unwrap().push(path.display().to_string());
+                    }
+                }
+            });
+        }
+    });
+    let failed = failed.into_inner().unwrap();
+    anyhow::ensure!(failed.is_empty(), "operator agreement failed for {}", failed.join(", "));
+    Ok(())
+}
+
+/// The operator whose agreement a cell is judged by (none for the independent learners, which
+/// apply no operator).
+fn agreement_op(cell: &str) -> Option<&str> {
+    let op = operator_of(cell);
+    qvec_core::Operator::ALL.iter().any(|o| o.name() == op).then_some(op)
+}
+
+/// Agreement pooled over runs: states where the learned joint action was `op`'s choice, over
+/// all states (None when no run has it).
+fn pooled_agreement(rs: &[&RunResult], op: &str) -> Option<(usize, usize)> {
+    let with: Vec<&Agreement> = rs.iter().filter_map(|r| r.agreement.as_ref()).collect();
+    (!with.is_empty()).then(|| (with.iter().map(|a| a.matched.get(op).copied().unwrap_or(0)).sum(), with.iter().map(|a| a.states).sum()))
 }
 
 fn fmt_dur(s: f64) -> String {
@@ -356,6 +423,10 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         }
         progress.finish();
     });
+    if !stop.load(Ordering::Relaxed) {
+        let selected: Vec<(String, u64)> = cells.iter().flat_map(|c| seeds.iter().map(move |&s| (c.clone(), s))).collect();
+        fill_agreement(&l, &selected, jobs, stop)?;
+    }
     write_report(&l, a, jobs, started, cmdline)?;
     let (done, failed) = { let f = finished.lock().unwrap(); (f.0, f.1.clone()) };
     if stop.load(Ordering::Relaxed) {
@@ -468,6 +539,44 @@ impl Invocation {
     }
 }
 
+/// The operator agreement section: per cell, pooled over its seeds and evaluation episodes,
+/// the share of visited states where the learned joint action was each operator's choice on
+/// the true one-step game; the cell's own operator in bold.
+fn write_agreement(md: &mut String, results: &[RunResult], baselines: &[&str]) {
+    let ops: Vec<&str> = qvec_core::Operator::ALL.iter().map(|o| o.name()).collect();
+    let _ = writeln!(
+        md,
+        "## Operator agreement\n\n`qvec_tools::agreement` (`qvec agreement BAG`): at every state a greedy evaluation episode \
+         visited, the true one-step game r^i(s, a) of all {} joint actions, simulated from that state's full MuJoCo state, and \
+         whether the joint action the agents took there is among each operator's choices on it (ties within {} reward). Pooled \
+         over a cell's seeds and evaluation episodes; the cell's own operator in bold (the independent learners apply none). The \
+         learned Q^i(s, a) = r^i + gamma V^i(s') also values the next state (gamma: see the hyper-parameters below), so an \
+         operator on the learned game may rightly differ from the one-step game where the joint actions lead to states of \
+         different value: agreement measures how much of the policy the immediate game explains, not a pass mark.\n",
+        qvec_scene::ARM_ACTIONS.len().pow(2),
+        crate::agreement::TIE_TOLERANCE,
+    );
+    let _ = writeln!(md, "| cell | runs | states | {} |", ops.join(" | "));
+    let _ = writeln!(md, "|---|---|---|{}", "---|".repeat(ops.len()));
+    for cell in all_cells().into_iter().chain(baselines.iter().copied()) {
+        let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell && r.agreement.is_some()).collect();
+        if rs.is_empty() {
+            continue;
+        }
+        let rates: Vec<String> = ops
+            .iter()
+            .map(|op| {
+                let (k, n) = pooled_agreement(&rs, op).expect("runs with agreement");
+                let x = format!("{:.2}", k as f64 / n.max(1) as f64);
+                if agreement_op(cell) == Some(*op) { format!("**{x}**") } else { x }
+            })
+            .collect();
+        let states: usize = rs.iter().filter_map(|r| r.agreement.as_ref()).map(|a| a.states).sum();
+        let _ = writeln!(md, "| {cell} | {} | {states} | {} |", rs.len(), rates.join(" | "));
+    }
+    md.push('\n');
+}
+
 fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cmdline: &str) -> Result<()> {
     let results = load_results(l)?;
     let mut md = String::new();
@@ -490,8 +599,8 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         tag = l.tag,
         e = l.episodes
     );
-    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |");
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | operator agreement | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let baselines: Vec<&str> = baseline_cells().into_iter().filter(|c| results.iter().any(|r| r.cell() == *c)).collect();
     for cell in all_cells().into_iter().chain(baselines.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
@@ -499,7 +608,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let baseline = behaviour::is_baseline(cell);
         let exp = if baseline { "(baseline)" } else { behaviour::expected(cell)?.0 };
         if rs.is_empty() {
-            let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - | - |", operator_of(cell));
+            let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - | - | - |", operator_of(cell));
             continue;
         }
         let passed = rs.iter().filter(|r| r.report.pass == Some(true)).count();
@@ -519,9 +628,10 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let observed: Vec<String> = rs.iter().map(|r| format!("s{}: {} {}{}", r.seed, r.report.label, r.report.share, mark(r))).collect();
         let _ = writeln!(
             md,
-            "| {cell} | {costs} | {} | {exp} | {} | {success} | {interval} | {} | {:.3} | {:.1} | {:.0} | {:.0} |",
+            "| {cell} | {costs} | {} | {exp} | {} | {success} | {interval} | {} | {} | {:.3} | {:.1} | {:.0} | {:.0} |",
             operator_of(cell),
             observed.join(", "),
+            agreement_op(cell).and_then(|op| pooled_agreement(&rs, op)).map(|(k, n)| format!("{:.2}", k as f64 / n as f64)).unwrap_or_else(|| "-".into()),
             rs.iter().map(|r| r.report.dropped_episodes).sum::<usize>(),
             mean(&|r| r.report.final_pot_height_m),
             mean(&|r| r.report.final_tilt_deg),
@@ -530,6 +640,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         );
     }
     md.push('\n');
+    write_agreement(&mut md, &results, &baselines);
     for cell in all_cells().into_iter().chain(baselines.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
         if rs.is_empty() {

@@ -110,7 +110,8 @@ fn first_over(rec: &[f32], sim: &[f32], tol: f64) -> (f64, Option<(usize, f64, f
 
 /// One recorded episode re-simulated step by step and checked against the recording: `visit`
 /// sees the scene after the reset (step 0) and after each recorded step. Stops at the first
-/// divergence, which it leaves in `rep` (the scene is then no longer the recorded one).
+/// divergence, which it leaves in `rep` (the scene is then no longer the recorded one). A visitor
+/// that steps the scene must leave it as it found it (`TwoArmLift::snapshot`/`restore`).
 pub fn replay_episode(
     env: &mut TwoArmLift,
     e: u64,
@@ -118,7 +119,7 @@ pub fn replay_episode(
     state_tol: f64,
     reward_tol: f64,
     rep: &mut ResimReport,
-    visit: &mut dyn FnMut(u64, &TwoArmLift),
+    visit: &mut dyn FnMut(u64, &mut TwoArmLift) -> Result<()>,
 ) -> Result<()> {
     let names = env.spec().state_names.clone();
     let agent = |i: usize| match i {
@@ -149,7 +150,7 @@ pub fn replay_episode(
         rep.divergence = Some(diverge(0, "state", f, state_tol, names.get(f.0).cloned().unwrap_or_default()));
         return Ok(());
     }
-    visit(0, env);
+    visit(0, env)?;
     let last = *steps.keys().next_back().unwrap();
     for t in 1..=last {
         let Some(s) = steps.get(&t) else { bail!("episode {e}: step {t} is missing from the bag (damaged or partial recording)") };
@@ -173,7 +174,7 @@ pub fn replay_episode(
             rep.divergence = Some(diverge(t, "done", f, 0.0, "episode end".into()));
             return Ok(());
         }
-        visit(t, env);
+        visit(t, env)?;
     }
     Ok(())
 }
@@ -198,7 +199,7 @@ pub fn resim(bag: &Bag, cfg: SceneConfig, seed: u64, state_tol: f64, reward_tol:
         if episodes.is_some_and(|v| !v.contains(&e)) {
             continue;
         }
-        replay_episode(&mut env, e, steps, state_tol, reward_tol, &mut rep, &mut |_, _| {})?;
+        replay_episode(&mut env, e, steps, state_tol, reward_tol, &mut rep, &mut |_, _| Ok(()))?;
         if rep.divergence.is_some() {
             return Ok(rep);
         }

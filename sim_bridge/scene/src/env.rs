@@ -565,6 +565,52 @@ impl TwoArmLift {
     }
 }
 
+/// Everything a [`TwoArmLift`] carries from one step to the next (the MuJoCo data in full,
+/// the controllers, the reading the next reward compares against), to go back to a state.
+pub struct Snapshot {
+    data: MjData<Arc<MjModel>>,
+    control: [ArmControl; 2],
+    rest_z: f64,
+    rest_handle_z: [f64; 2],
+    last_reading: PotReading,
+    last_pot_pos: [f64; 3],
+    last_step_move: f64,
+    step: u64,
+    episode: Option<u64>,
+}
+
+impl TwoArmLift {
+    /// The scene's state now, for [`TwoArmLift::restore`]: stepping after a restore gives
+    /// exactly what stepping from here gives (mj_copyData copies the warm start too).
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            data: self.data.clone(),
+            control: self.control.clone(),
+            rest_z: self.rest_z,
+            rest_handle_z: self.rest_handle_z,
+            last_reading: self.last_reading,
+            last_pot_pos: self.last_pot_pos,
+            last_step_move: self.last_step_move,
+            step: self.step,
+            episode: self.episode,
+        }
+    }
+
+    /// Go back to the state of `snap` (taken from this scene).
+    pub fn restore(&mut self, snap: &Snapshot) -> Result<(), EnvError> {
+        snap.data.copy_to(&mut self.data).map_err(|e| EnvError::new(format!("two_arm_lift: cannot restore a snapshot of another model: {e}")))?;
+        self.control = snap.control.clone();
+        self.rest_z = snap.rest_z;
+        self.rest_handle_z = snap.rest_handle_z;
+        self.last_reading = snap.last_reading;
+        self.last_pot_pos = snap.last_pot_pos;
+        self.last_step_move = snap.last_step_move;
+        self.step = snap.step;
+        self.episode = snap.episode;
+        Ok(())
+    }
+}
+
 impl TwoArmLift {
     /// Starts (or stops, returning it) a log of the ctrl vector of every physics step.
     pub fn log_ctrl(&mut self, on: bool) -> Option<Vec<f64>> {

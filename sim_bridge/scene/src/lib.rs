@@ -19,4 +19,4 @@ pub mod probe;
 pub mod viewer;
 
 pub use config::{ControllerGains, RewardWeights, SceneConfig, PRESETS};
-pub use env::{PotReading, TwoArmLift, ARM_ACTIONS, DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS};
+pub use env::{PotReading, Snapshot, TwoArmLift, ARM_ACTIONS, DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS};

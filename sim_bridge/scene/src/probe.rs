@@ -184,6 +184,26 @@ pub fn step_game(env: &mut TwoArmLift, lead: &[[usize; 2]]) -> Result<(ProbedGam
     Ok((ProbedGame::from_cells(env.config().costs, cells)?, detail))
 }
 
+/// The true one-step game at the scene's current state: each arm's reward r^i(s, a) for one
+/// step of every joint action a (row-major over both arms' actions, left arm most significant:
+/// the order of the networks' tables), simulated from a snapshot of s. The scene is back at s
+/// afterwards. Where [`step_game`] looks at the four joint-2 actions of a lead-in state, this
+/// covers the whole joint action space at any state (operator agreement).
+pub fn one_step_game(env: &mut TwoArmLift) -> Result<Vec<Vec<f32>>, EnvError> {
+    let space = JointSpace::new(&env.spec().action_sizes).map_err(|e| EnvError::new(e.to_string()))?;
+    let at = env.snapshot();
+    let mut q = vec![vec![0.0f32; space.len()]; space.n_agents()];
+    for j in 0..space.len() {
+        let r = env.step(&space.decode(j));
+        env.restore(&at)?;
+        let r = r?;
+        for (i, table) in q.iter_mut().enumerate() {
+            table[j] = r.rewards[i];
+        }
+    }
+    Ok(q)
+}
+
 impl ProbedGame {
     /// The game for cost vector `costs` on already simulated cells (physics does not depend
     /// on the costs), with the operators' picks.

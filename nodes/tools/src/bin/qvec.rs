@@ -1,5 +1,5 @@
 //! `qvec`: the launcher (train, eval, reproduce, report) and the scene's tools (probe, audit,
-//! bench, classify, resim, expect, scene-config). The nodes it starts are separate programs
+//! bench, classify, resim, agreement, expect, scene-config). The nodes it starts are separate programs
 //! (agent, mock_sim, sim_bridge_node, recorder); `qvec` itself speaks no DDS.
 
 use std::time::Instant;
@@ -115,6 +115,10 @@ enum Cmd {
         #[arg(long)]
         lenient: bool,
     },
+    /// Operator agreement of a recorded MuJoCo evaluation: at every visited state, the true
+    /// one-step game by simulation from that state, and whether the joint action taken was each
+    /// operator's choice on it (qvec_tools::agreement). Prints one JSON line.
+    Agreement { bag: std::path::PathBuf },
     /// Classify the behaviour of an evaluation (qvec_scene::behaviour: no_arm, left, right, both,
     /// left_then_right, right_then_left, uneven, dropped) from a bag's SimState diagnostics, or from a sim joint
     /// log re-simulated in the scene. Prints one JSON line: behaviour, mean final pot height and
@@ -359,6 +363,11 @@ fn run(cli: Cli) -> Result<()> {
                     r.frames_dir.map(|d| format!(", {}/", d.display())).unwrap_or_default()
                 );
             }
+        }
+        Cmd::Agreement { bag } => {
+            let a = qvec_tools::agreement::agreement(&qvec_bag::Bag::open(&bag)?)?;
+            let rates: std::collections::BTreeMap<&str, f64> = a.matched.keys().map(|k| (k.as_str(), a.rate(k).unwrap_or(0.0))).collect();
+            println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "states": a.states, "tie_tolerance": a.tie_tolerance, "matched": a.matched, "rate": rates }));
         }
         Cmd::Resim { bag, preset, costs, seed, state_tol, reward_tol, episodes, lenient } => {
             let b = if lenient { qvec_bag::Bag::open_lenient(&bag)? } else { qvec_bag::Bag::open(&bag)? };

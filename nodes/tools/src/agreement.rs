@@ -1,0 +1,81 @@
+//! Operator agreement (issue 12): did the networks learn the game their operator needs?
+//!
+//! For every state a recorded greedy episode visited, the true one-step game is computed by
+//! simulation ([`qvec_scene::probe::one_step_game`]: from that state's full MuJoCo state, one
+//! step of every joint action, each arm's reward), and the joint action the agents took there
+//! is checked against each operator's choices on that game ([`qvec_core::operators::choices`],
+//! ties within [`TIE_TOLERANCE`]). The states are the recording's, reached by re-simulating its
+//! applied joint actions and checked against it step by step ([`crate::resim`]).
+//!
+//! The one-step game is r(s, a), not the learned Q(s, a) = r + gamma V(s'): with gamma > 0 an
+//! operator applied to the true Q may choose otherwise where the next state's value differs
+//! between joint actions. Agreement is therefore the share of states where the learned choice
+//! is also the immediate game's, a direct measure beside the behaviour class, not a pass mark.
+
+use crate::resim::{replay_episode, scene_of, states_by_episode, ResimReport, DEFAULT_REWARD_TOL, DEFAULT_STATE_TOL};
+use anyhow::{anyhow, bail, Result};
+use qvec_bag::{summary::sim_states, Bag};
+use qvec_core::operators::{choices, Operator};
+use qvec_core::{Environment, JointSpace};
+use qvec_scene::probe::one_step_game;
+use qvec_scene::TwoArmLift;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Rewards within this of the best count as ties on the simulated game (reward units; the
+/// per-step rewards are O(1)-O(10), and a simulated game is not exact to the last bit).
+pub const TIE_TOLERANCE: f32 = 1e-3;
+
+/// How often the learned joint action was each operator's choice on the true one-step game.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Agreement {
+    /// States visited (every step of every episode, the last state excluded: no action there).
+    pub states: usize,
+    pub tie_tolerance: f32,
+    /// Per operator ("max", "nash", "maximin", "welfare"): states where the learned joint action
+    /// was among its choices.
+    pub matched: BTreeMap<String, usize>,
+}
+
+impl Agreement {
+    /// The share of states where the learned joint action was `op`'s choice.
+    pub fn rate(&self, op: &str) -> Option<f64> {
+        (self.states > 0).then(|| self.matched.get(op).copied().unwrap_or(0) as f64 / self.states as f64)
+    }
+}
+
+/// The operator agreement of a recorded MuJoCo evaluation (or training) bag.
+pub fn agreement(bag: &Bag) -> Result<Agreement> {
+    let (cfg, seed) = scene_of(bag, None, None, None)?;
+    let states = sim_states(bag)?;
+    anyhow::ensure!(!states.is_empty(), "{}: no SimState messages", bag.path.display());
+    let by_ep = states_by_episode(&states);
+    let mut env = TwoArmLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
+    let space = JointSpace::new(&env.spec().action_sizes).map_err(|e| anyhow!("{e}"))?;
+    let mut out = Agreement { tie_tolerance: TIE_TOLERANCE, ..Default::default() };
+    for op in Operator::ALL {
+        out.matched.insert(op.to_string(), 0);
+    }
+    let mut rep = ResimReport::default();
+    for (&e, steps) in &by_ep {
+        replay_episode(&mut env, e, steps, DEFAULT_STATE_TOL, DEFAULT_REWARD_TOL, &mut rep, &mut |t, env| {
+            // The joint action taken at s_t is the one applied in the state of step t + 1.
+            let Some(next) = steps.get(&(t + 1)) else { return Ok(()) };
+            let taken: Vec<usize> = next.applied_actions.iter().map(|&a| a as usize).collect();
+            let j = space.encode(&taken).ok_or_else(|| anyhow!("episode {e} step {t}: applied {taken:?} outside the joint space"))?;
+            let q = one_step_game(env).map_err(|x| anyhow!("episode {e} step {t}: {x}"))?;
+            let tables: Vec<&[f32]> = q.iter().map(|v| v.as_slice()).collect();
+            out.states += 1;
+            for op in Operator::ALL {
+                if choices(op, &space, &tables, TIE_TOLERANCE).contains(&j) {
+                    *out.matched.get_mut(op.name()).expect("every operator has a count") += 1;
+                }
+            }
+            Ok(())
+        })?;
+        if let Some(d) = &rep.divergence {
+            bail!("{}: the re-simulation left the recording, so its states are not the visited ones: {d}", bag.path.display());
+        }
+    }
+    Ok(out)
+}
