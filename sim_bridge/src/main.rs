@@ -11,7 +11,9 @@ use qvec_scene::viewer::Viewed;
 #[derive(Parser, Debug)]
 #[command(name = "sim_bridge_node", about = "MuJoCo two-arm pot-lift sim bridge, over DDS.")]
 struct Args {
-    /// Cost preset: case1 (c = (-5,-5), the default without --scene-config) or case2 (c = (0,-5)).
+    /// Scene preset: case1 (c = (-5,-5), the default without --scene-config), case2 (c = (0,-5))
+    /// or table3 (case 2 with the delta effect of the paper's Table III); with --scene-config only
+    /// its costs apply.
     #[arg(long)]
     preset: Option<String>,
     /// Elevation costs "c1,c2", or a preset name (overrides --preset).
@@ -39,9 +41,11 @@ fn build(args: &Args) -> anyhow::Result<Viewed> {
         }
         None => SceneConfig::default(),
     };
-    // A scene file carries its costs; a preset (or case1 without a file) sets them.
+    // A scene file carries its costs; a preset (or case1 without a file) sets them. Without a
+    // file the preset is the whole scene (table3 also sets reward weights).
     match (&args.preset, &args.scene_config) {
-        (Some(p), _) => cfg.costs = SceneConfig::preset(p)?.costs,
+        (Some(p), None) => cfg = SceneConfig::preset(p)?,
+        (Some(p), Some(_)) => cfg.costs = SceneConfig::preset(p)?.costs,
         (None, None) => cfg.costs = SceneConfig::preset("case1")?.costs,
         (None, Some(_)) => {}
     }

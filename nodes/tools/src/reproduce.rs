@@ -23,6 +23,11 @@ pub fn all_cells() -> Vec<&'static str> {
     behaviour::EXPECTED.iter().map(|e| e.0).collect()
 }
 
+/// The Table III cells (the "table3" scene preset), reported after the paper's.
+pub fn table3_cells() -> Vec<&'static str> {
+    behaviour::TABLE_III.iter().map(|e| e.0).collect()
+}
+
 /// The baseline cells (welfare maximum, independent DQN), reported after the paper's.
 pub fn baseline_cells() -> Vec<&'static str> {
     behaviour::BASELINES.iter().map(|e| e.0).collect()
@@ -601,10 +606,15 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
     );
     let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | operator agreement | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    let baselines: Vec<&str> = baseline_cells().into_iter().filter(|c| results.iter().any(|r| r.cell() == *c)).collect();
+    // Cells beyond the paper's six, where run: the Table III cells, then the baselines.
+    let baselines: Vec<&str> = table3_cells().into_iter().chain(baseline_cells()).filter(|c| results.iter().any(|r| r.cell() == *c)).collect();
     for cell in all_cells().into_iter().chain(baselines.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
-        let costs = if cost_case(cell) == "case1" { "(-5,-5)" } else { "(0,-5)" };
+        let costs = match cost_case(cell) {
+            "case1" => "(-5,-5)",
+            "table3" => "(0,-5), table3 scene",
+            _ => "(0,-5)",
+        };
         let baseline = behaviour::is_baseline(cell);
         let exp = if baseline { "(baseline)" } else { behaviour::expected(cell)?.0 };
         if rs.is_empty() {
@@ -763,7 +773,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
             None => md.push_str("# (neither the run folder nor the evaluation bag of the first run is on this machine)\n"),
         }
         md.push_str("```\n\n");
-        let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`; the torque limits are the MJCF motors' `ctrlrange`, 150 N m for joints 1-3 and 28 N m for the wrists):\n");
+        let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`, table3 (the Table III cells) is case2 with `weights.angle_sq = {}`; the torque limits are the MJCF motors' `ctrlrange`, 150 N m for joints 1-3 and 28 N m for the wrists):\n", qvec_scene::config::TABLE3_ANGLE_SQ);
         let _ = writeln!(md, "```toml\n{}```\n", toml::to_string(&qvec_scene::SceneConfig::preset("case1")?)?);
         let wall: f64 = results.iter().map(|r| r.train_wall_s + r.eval_wall_s).sum();
         // The invocation that ran the runs is kept beside the per-run results, so that a page

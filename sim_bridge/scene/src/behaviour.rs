@@ -398,6 +398,14 @@ pub const EXPECTED: [(&str, &str, &[Behaviour]); 6] = [
     ("case2-maximin", "both", &[Behaviour::Both]),
 ];
 
+/// The Table III cells (issue 12): case 2 costs on the "table3" scene preset, where the one-step
+/// game at the left-lifted states is the paper's Table III. Nash should then sometimes lift the
+/// left arm and then the right (the paper's Fig. "Nash05_1"); Max should still lift the left.
+pub const TABLE_III: [(&str, &str, &[Behaviour]); 2] = [
+    ("table3-nash", "left then right (Table III), or left", &[Behaviour::OneThenOther { first: Arm::Left }, Behaviour::Left]),
+    ("table3-max", "left", &[Behaviour::Left]),
+];
+
 /// Baseline cells (issue 12): not the paper's, so no behaviour is expected of them; they are
 /// trained and classified as the paper's cells are and reported beside them: (cell, what it is).
 pub const BASELINES: [(&str, &str); 4] = [
@@ -415,12 +423,18 @@ pub fn is_baseline(cell: &str) -> bool {
 /// The expectation of a cell ("case1-max", ...): its description and accepted behaviours (none
 /// for a baseline).
 pub fn expected(cell: &str) -> Result<(&'static str, &'static [Behaviour])> {
-    EXPECTED.iter().find(|(c, _, _)| *c == cell).map(|(_, d, b)| (*d, *b)).or_else(|| BASELINES.iter().find(|(c, _)| *c == cell).map(|(_, d)| (*d, &[][..]))).ok_or_else(|| {
-        anyhow!(
-            "unknown cell {cell:?}; expected one of {:?}",
-            EXPECTED.iter().map(|e| e.0).chain(BASELINES.iter().map(|b| b.0)).collect::<Vec<_>>()
-        )
-    })
+    EXPECTED
+        .iter()
+        .chain(TABLE_III.iter())
+        .find(|(c, _, _)| *c == cell)
+        .map(|(_, d, b)| (*d, *b))
+        .or_else(|| BASELINES.iter().find(|(c, _)| *c == cell).map(|(_, d)| (*d, &[][..])))
+        .ok_or_else(|| {
+            anyhow!(
+                "unknown cell {cell:?}; expected one of {:?}",
+                EXPECTED.iter().chain(TABLE_III.iter()).map(|e| e.0).chain(BASELINES.iter().map(|b| b.0)).collect::<Vec<_>>()
+            )
+        })
 }
 
 /// Whether `b` is the expected behaviour of `cell` (never, for a baseline).

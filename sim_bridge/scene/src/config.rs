@@ -171,21 +171,33 @@ impl Default for SceneConfig {
 }
 
 /// Names accepted by [`SceneConfig::preset`].
-pub const PRESETS: [&str; 2] = ["case1", "case2"];
+pub const PRESETS: [&str; 3] = ["case1", "case2", "table3"];
+
+/// The tilt-squared weight of the "table3" preset (reward per rad^2 of tilt, change form): the
+/// smallest of the probed weights (300, 450, 600, 900, 1500) at which the one-step game at the
+/// left-lifted states l12-l32 is the paper's Table III while the reset state keeps Table II
+/// (docs/reward-design.md, section 5).
+pub const TABLE3_ANGLE_SQ: f64 = 600.0;
 
 impl SceneConfig {
-    /// The paper's two cost settings: "case1" c = (-5, -5), "case2" c = (0, -5).
+    /// The paper's two cost settings: "case1" c = (-5, -5), "case2" c = (0, -5); and "table3":
+    /// case 2 with the delta effect of the paper's Table III, a levelling reward that grows
+    /// with the tilt (`weights.angle_sq`), small at the level reset state and, once the left
+    /// arm has lifted alone, larger than the right arm's cost of a lift.
     pub fn preset(name: &str) -> Result<Self, EnvError> {
-        let costs = match name {
-            "case1" => [-5.0, -5.0],
-            "case2" => [0.0, -5.0],
+        let (costs, angle_sq) = match name {
+            "case1" => ([-5.0, -5.0], 0.0),
+            "case2" => ([0.0, -5.0], 0.0),
+            "table3" => ([0.0, -5.0], TABLE3_ANGLE_SQ),
             other => {
                 return Err(EnvError::new(format!(
                     "unknown scene preset {other:?}; expected one of {PRESETS:?}"
                 )))
             }
         };
-        Ok(Self { costs, ..Self::default() })
+        let mut cfg = Self { costs, ..Self::default() };
+        cfg.weights.angle_sq = angle_sq;
+        Ok(cfg)
     }
 
     pub fn with_costs(mut self, costs: [f64; 2]) -> Self {

@@ -204,6 +204,33 @@ pub fn one_step_game(env: &mut TwoArmLift) -> Result<Vec<Vec<f32>>, EnvError> {
     Ok(q)
 }
 
+/// One episode played on the true one-step game: at every state, the joint action `op` picks
+/// on [`one_step_game`] (the shared tie-break of episode 0), i.e. what the operator would do if
+/// the agents had learned the immediate game exactly (gamma = 0). Returns the joint actions
+/// taken and the episode's behaviour class: what a reward design asks of each operator, before
+/// any training.
+pub fn one_step_rollout(env: &mut TwoArmLift, op: Operator, episode: u64) -> Result<(Vec<usize>, crate::behaviour::Classification), EnvError> {
+    let space = JointSpace::new(&env.spec().action_sizes).map_err(|e| EnvError::new(e.to_string()))?;
+    let names = env.spec().diagnostics.clone();
+    let mut series = crate::behaviour::Series::default();
+    let bad = |e: anyhow::Error| EnvError::new(format!("{e:#}"));
+    env.reset(episode)?;
+    series.push_diagnostics(&names, &env.diagnostics()).map_err(bad)?;
+    let mut joints = Vec::new();
+    for step in 0.. {
+        let q = one_step_game(env)?;
+        let tables: Vec<&[f32]> = q.iter().map(|t| t.as_slice()).collect();
+        let j = select(op, &space, &tables, DrawKey::acting(0, episode, step), 1e-3).joint;
+        joints.push(j);
+        let r = env.step(&space.decode(j))?;
+        series.push_diagnostics(&names, &r.diagnostics).map_err(bad)?;
+        if r.done() {
+            break;
+        }
+    }
+    Ok((joints, crate::behaviour::classify(&series, &crate::behaviour::Thresholds::default())))
+}
+
 impl ProbedGame {
     /// The game for cost vector `costs` on already simulated cells (physics does not depend
     /// on the costs), with the operators' picks.
@@ -243,6 +270,23 @@ pub fn render_step(lead: &str, game: &ProbedGame, cells: &[StepCell]) -> String 
         r[0].returns[0], r[0].returns[1], r[1].returns[0], r[1].returns[1],
         r[2].returns[0], r[2].returns[1], r[3].returns[0], r[3].returns[1],
         picks.join("  ")
+    );
+    // The paper's Table III in cell form (case 2 costs included in the returns): the left arm
+    // gains more by holding while the right levels than by lifting with it (p1 + delta > p2),
+    // the right arm loses more by holding while the left lifts on than by lifting with it
+    // (p1 - delta < p2 - 5), and the Nash action is (0, -0.1).
+    let nash = game.pick(qvec_core::Operator::Nash);
+    let (a, b) = (r[1].returns[0] > r[3].returns[0], r[2].returns[1] < r[3].returns[1]);
+    s += &format!(
+        "    Table III {}: left (0,-.1) {:.2} {} (-.1,-.1) {:.2} [p1 + delta > p2]; right (-.1,0) {:.2} {} (-.1,-.1) {:.2} [p1 - delta < p2 - 5]; Nash (0, -0.1): {}\n",
+        if a && b && nash == [false, true] { "holds" } else { "does not hold" },
+        r[1].returns[0],
+        if a { ">" } else { "<=" },
+        r[3].returns[0],
+        r[2].returns[1],
+        if b { "<" } else { ">=" },
+        r[3].returns[1],
+        if nash == [false, true] { "yes" } else { "no" }
     );
     for c in cells {
         s += &format!(

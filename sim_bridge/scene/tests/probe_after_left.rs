@@ -17,3 +17,28 @@ fn after_the_left_arm_reached_its_limit_its_own_action_no_longer_matters() {
     let e = stage_game_after(&cfg, 1, 100).unwrap_err().to_string();
     assert!(e.contains("100") && e.contains("no step"), "{e}");
 }
+
+/// The "table3" preset: the reset state keeps case 2's Table II, and once the left arm has
+/// lifted alone the one-step game is the paper's Table III. In that game Max picks the Nash
+/// action too: its inequalities make (0, -0.1) each arm's best cell.
+#[test]
+fn the_table3_preset_gives_table_ii_at_reset_and_table_iii_after_the_left_arm_lifted() {
+    use qvec_core::Operator;
+    use qvec_scene::probe::{lead_in, step_game};
+    let cfg = SceneConfig::preset("table3").unwrap();
+    assert_eq!(cfg.costs, SceneConfig::preset("case2").unwrap().costs);
+    assert_eq!(SceneConfig::preset("case2").unwrap().weights.angle_sq, 0.0, "the case presets are unchanged");
+    let mut env = qvec_scene::TwoArmLift::new(cfg, 0).unwrap();
+    let (b0, _) = step_game(&mut env, &lead_in("b0").unwrap()).unwrap();
+    assert_eq!(b0.pick(Operator::Max), [true, false]);
+    assert_eq!(b0.pick(Operator::Nash), [true, false]);
+    assert_eq!(b0.pick(Operator::Maximin), [true, true]);
+    for lead in ["l16", "l24"] {
+        let (g, _) = step_game(&mut env, &lead_in(lead).unwrap()).unwrap();
+        let r = |cell: usize, arm: usize| g.cells[cell].returns[arm];
+        assert!(r(1, 0) > r(3, 0), "{lead}: p1 + delta > p2 fails: {} vs {}", r(1, 0), r(3, 0));
+        assert!(r(2, 1) < r(3, 1), "{lead}: p1 - delta < p2 - 5 fails: {} vs {}", r(2, 1), r(3, 1));
+        assert_eq!(g.pick(Operator::Nash), [false, true], "{lead}");
+        assert_eq!(g.pick(Operator::Max), [false, true], "{lead}");
+    }
+}

@@ -49,6 +49,12 @@ enum Cmd {
         /// `--scene 'weights = { height = 800.0 }'`: the game under a reward being tuned.
         #[arg(long = "scene", value_name = "TOML")]
         scene: Vec<String>,
+        /// Instead: play an episode on the true one-step game with this operator (repeatable):
+        /// at each state the operator's pick on every joint action's simulated reward, as if
+        /// the agents had learned the immediate game exactly; prints the joint-2 course and the
+        /// behaviour class.
+        #[arg(long = "rollout", value_name = "OPERATOR")]
+        rollout: Vec<String>,
     },
     /// Control steps/s of the environment vs raw mj_step/s x substeps, single thread.
     Bench {
@@ -390,7 +396,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
-        Cmd::Probe { costs, preset, seeds, after_left, at, scene } => {
+        Cmd::Probe { costs, preset, seeds, after_left, at, scene, rollout } => {
             let mut cfg = SceneConfig::preset(&preset)?;
             if let Some(c) = costs {
                 cfg = cfg.with_costs(qvec_scene::config::parse_costs(&c)?);
@@ -399,6 +405,31 @@ fn run(cli: Cli) -> Result<()> {
                 cfg = cfg.patched(&scene)?;
             }
             let t = Instant::now();
+            if !rollout.is_empty() {
+                let mut env = TwoArmLift::new(cfg.clone(), 0)?;
+                for op in &rollout {
+                    let o: qvec_core::Operator = op.parse().map_err(|e: String| anyhow::anyhow!("--rollout {op}: {e}"))?;
+                    let (joints, c) = probe::one_step_rollout(&mut env, o, 0)?;
+                    // Runs of equal joint actions, as (left, right) per-arm action indices x steps.
+                    let mut runs: Vec<(usize, usize)> = Vec::new();
+                    for &j in &joints {
+                        match runs.last_mut() {
+                            Some((k, n)) if *k == j => *n += 1,
+                            _ => runs.push((j, 1)),
+                        }
+                    }
+                    let course: Vec<String> = runs.iter().map(|(j, n)| format!("({},{})x{n}", j / 4, j % 4)).collect();
+                    println!(
+                        "{o}: {} (joint-2 travel {:.3}, {:.3} rad); actions (left, right) x steps: {}",
+                        c.behaviour,
+                        c.max_travel[0],
+                        c.max_travel[1],
+                        course.join(" ")
+                    );
+                }
+                println!("({:.1} s)", t.elapsed().as_secs_f64());
+                return Ok(());
+            }
             if !at.is_empty() {
                 let leads = at.iter().map(|l| probe::lead_in(l)).collect::<Result<Vec<_>, _>>()?;
                 let mut env = TwoArmLift::new(cfg.clone(), 0)?;
