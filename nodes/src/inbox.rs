@@ -322,6 +322,21 @@ mod tests {
     }
 
     #[test]
+    fn actions_with_and_without_a_joint_action() {
+        let shape = Shape::new(&[4, 4], 12);
+        let a = |action: u32, joint_actions: Vec<u32>, joint_index: u64| AgentAction { agent_id: 1, action, joint_actions, joint_index, ..Default::default() };
+        assert_eq!(validate_action(&a(2, vec![3, 2], 14), &shape), Ok(()));
+        // An independent learner sends its component only.
+        assert_eq!(validate_action(&a(2, vec![], 0), &shape), Ok(()));
+        let e = validate_action(&a(2, vec![], 14), &shape).unwrap_err();
+        assert!(e.contains("joint_index 14 without joint_actions"), "{e}");
+        let e = validate_action(&a(2, vec![2], 0), &shape).unwrap_err();
+        assert!(e.contains("1 components; expected 2"), "{e}");
+        let e = validate_action(&a(4, vec![], 0), &shape).unwrap_err();
+        assert!(e.contains("action 4 out of range 0..4"), "{e}");
+    }
+
+    #[test]
     fn store_orders_and_rejects() {
         let mut s = QStore::new(Shape::new(&[2, 2], 2), 4, StepOrder::LearnBeforeActing);
         assert_eq!(s.file(q(0, 0, 1, vec![0.0; 4])), Filed::Stored);
