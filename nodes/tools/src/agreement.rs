@@ -44,8 +44,26 @@ impl Agreement {
     }
 }
 
+/// One visited state: the joint action taken and each operator's choices on the true game.
+#[derive(Clone, Debug, Serialize)]
+pub struct StateCheck {
+    pub episode: u64,
+    pub step: u64,
+    /// Per-arm action indices of the joint action taken.
+    pub taken: Vec<usize>,
+    /// Per operator, its choices (per-arm action indices).
+    pub choices: BTreeMap<String, Vec<Vec<usize>>>,
+    /// The true one-step game, one table per arm over the joint actions (row-major).
+    pub game: Vec<Vec<f32>>,
+}
+
 /// The operator agreement of a recorded MuJoCo evaluation (or training) bag.
 pub fn agreement(bag: &Bag) -> Result<Agreement> {
+    agreement_with(bag, &mut |_| {})
+}
+
+/// [`agreement`], handing every visited state's check to `visit`.
+pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Agreement> {
     let (cfg, seed) = scene_of(bag, None, None, None)?;
     let states = sim_states(bag)?;
     anyhow::ensure!(!states.is_empty(), "{}: no SimState messages", bag.path.display());
@@ -66,11 +84,16 @@ pub fn agreement(bag: &Bag) -> Result<Agreement> {
             let q = one_step_game(env).map_err(|x| anyhow!("episode {e} step {t}: {x}"))?;
             let tables: Vec<&[f32]> = q.iter().map(|v| v.as_slice()).collect();
             out.states += 1;
+            let mut check = StateCheck { episode: e, step: t, taken, choices: BTreeMap::new(), game: Vec::new() };
             for op in Operator::ALL {
-                if choices(op, &space, &tables, TIE_TOLERANCE).contains(&j) {
+                let set = choices(op, &space, &tables, TIE_TOLERANCE);
+                if set.contains(&j) {
                     *out.matched.get_mut(op.name()).expect("every operator has a count") += 1;
                 }
+                check.choices.insert(op.to_string(), set.iter().map(|&c| space.decode(c)).collect());
             }
+            check.game = q;
+            visit(check);
             Ok(())
         })?;
         if let Some(d) = &rep.divergence {

@@ -124,7 +124,13 @@ enum Cmd {
     /// Operator agreement of a recorded MuJoCo evaluation: at every visited state, the true
     /// one-step game by simulation from that state, and whether the joint action taken was each
     /// operator's choice on it (qvec_tools::agreement). Prints one JSON line.
-    Agreement { bag: std::path::PathBuf },
+    Agreement {
+        bag: std::path::PathBuf,
+        /// Also print every visited state (JSON lines before the summary): the joint action taken,
+        /// each operator's choices and the true one-step game.
+        #[arg(long)]
+        states: bool,
+    },
     /// Classify the behaviour of an evaluation (qvec_scene::behaviour: no_arm, left, right, both,
     /// left_then_right, right_then_left, uneven, dropped) from a bag's SimState diagnostics, or from a sim joint
     /// log re-simulated in the scene. Prints one JSON line: behaviour, mean final pot height and
@@ -370,8 +376,14 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
         }
-        Cmd::Agreement { bag } => {
-            let a = qvec_tools::agreement::agreement(&qvec_bag::Bag::open(&bag)?)?;
+        Cmd::Agreement { bag, states } => {
+            let a = qvec_tools::agreement::agreement_with(&qvec_bag::Bag::open(&bag)?, &mut |c| {
+                if states {
+                    // A closed pipe (`| head`) ends the listing, not the program.
+                    use std::io::Write as _;
+                    let _ = writeln!(std::io::stdout(), "{}", serde_json::to_string(&c).expect("serialises"));
+                }
+            })?;
             let rates: std::collections::BTreeMap<&str, f64> = a.matched.keys().map(|k| (k.as_str(), a.rate(k).unwrap_or(0.0))).collect();
             println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "states": a.states, "tie_tolerance": a.tie_tolerance, "matched": a.matched, "rate": rates }));
         }
