@@ -92,13 +92,10 @@ pub struct PotReading {
     pub step_move: f64,
 }
 
-pub struct TwoArmLift {
-    cfg: SceneConfig,
-    seed: u64,
-    spec: EnvSpec,
-    data: MjData<Arc<MjModel>>,
-    arms: [ArmIndex; 2],
-    pot_body: usize,
+/// What a [`TwoArmLift`] carries from one control step to the next besides the MuJoCo data:
+/// the controllers and the readings the next reward compares against.
+#[derive(Clone, Debug, Default)]
+struct Carried {
     control: [ArmControl; 2],
     rest_z: f64,
     /// Each handle's height at rest (after the settle phase), m.
@@ -110,6 +107,17 @@ pub struct TwoArmLift {
     last_step_move: f64,
     step: u64,
     episode: Option<u64>,
+}
+
+pub struct TwoArmLift {
+    cfg: SceneConfig,
+    seed: u64,
+    spec: EnvSpec,
+    data: MjData<Arc<MjModel>>,
+    arms: [ArmIndex; 2],
+    pot_body: usize,
+    /// What the scene carries from step to step besides the MuJoCo data.
+    now: Carried,
     /// When set, every physics step's ctrl vector is appended (benchmark replay).
     ctrl_log: Option<Vec<f64>>,
     /// Index of [`GRASP_KEY`] and the arm joint angles it holds, per arm.
@@ -209,14 +217,7 @@ impl TwoArmLift {
             data,
             arms,
             pot_body,
-            control: Default::default(),
-            rest_z: 0.0,
-            rest_handle_z: [0.0; 2],
-            last_reading: PotReading::default(),
-            last_pot_pos: [0.0; 3],
-            last_step_move: 0.0,
-            step: 0,
-            episode: None,
+            now: Carried::default(),
             ctrl_log: None,
             grasp_key,
             grasp_pose,
@@ -242,7 +243,7 @@ impl TwoArmLift {
     pub fn integral_torque(&self) -> [[f64; 6]; 2] {
         let g = &self.cfg.gains;
         let mut t = [[0.0; 6]; 2];
-        for (a, ctl) in self.control.iter().enumerate() {
+        for (a, ctl) in self.now.control.iter().enumerate() {
             for j in 0..6 {
                 t[a][j] = g.ki_ratio * g.kp[j] * ctl.summed[j];
             }
@@ -266,7 +267,7 @@ impl TwoArmLift {
 
     /// Control steps taken in the current episode.
     pub fn steps_taken(&self) -> u64 {
-        self.step
+        self.now.step
     }
 
     fn state(&self) -> Vec<f32> {
@@ -278,7 +279,7 @@ impl TwoArmLift {
     fn substep(&mut self) {
         let g = &self.cfg.gains;
         for (a, arm) in self.arms.iter().enumerate() {
-            let ctl = &mut self.control[a];
+            let ctl = &mut self.now.control[a];
             let mut torque = [0.0; 6];
             let mut clipped = false;
             for j in 0..6 {
@@ -352,7 +353,7 @@ impl TwoArmLift {
 
     pub fn reading(&self) -> PotReading {
         let d = &self.data;
-        let height = d.xpos()[self.pot_body][2] - self.rest_z;
+        let height = d.xpos()[self.pot_body][2] - self.now.rest_z;
         let tilt = d.xmat()[self.pot_body][8].clamp(-1.0, 1.0).acos();
         let mut r = PotReading {
             height,
@@ -362,18 +363,18 @@ impl TwoArmLift {
             j2_travel: [0.0; 2],
             j3_travel: [0.0; 2],
             handle_rise: [0.0; 2],
-            step_move: self.last_step_move,
+            step_move: self.now.last_step_move,
         };
         for (a, arm) in self.arms.iter().enumerate() {
             let g = d.site_xpos()[arm.grip_site];
             let h = d.site_xpos()[arm.handle_site];
             let dist = ((g[0] - h[0]).powi(2) + (g[1] - h[1]).powi(2) + (g[2] - h[2]).powi(2)).sqrt();
             r.grip_dist[a] = dist;
-            r.handle_rise[a] = h[2] - self.rest_handle_z[a];
+            r.handle_rise[a] = h[2] - self.now.rest_handle_z[a];
             r.grasp[a] = dist < self.cfg.grasp_distance && self.pads_touch(arm);
             // Positive = elevated (the joint angle went down).
-            r.j2_travel[a] = self.control[a].origin[1] - d.qpos()[arm.qpos[1]];
-            r.j3_travel[a] = self.control[a].origin[2] - d.qpos()[arm.qpos[2]];
+            r.j2_travel[a] = self.now.control[a].origin[1] - d.qpos()[arm.qpos[1]];
+            r.j3_travel[a] = self.now.control[a].origin[2] - d.qpos()[arm.qpos[2]];
         }
         r
     }
@@ -481,7 +482,7 @@ impl TwoArmLift {
                 origin[j] = self.grasp_pose[a][j] + self.cfg.reset_noise * n;
                 self.data.qpos_mut()[arm.qpos[j]] = origin[j];
             }
-            self.control[a] = ArmControl { origin, ..Default::default() };
+            self.now.control[a] = ArmControl { origin, ..Default::default() };
         }
         self.close_fingers_on_handles();
         for _ in 0..self.cfg.settle_steps {
@@ -491,18 +492,18 @@ impl TwoArmLift {
         // Travel counts from the settled pose, which is where the episode's state starts.
         for (a, arm) in arms.iter().enumerate() {
             for j in 0..6 {
-                self.control[a].origin[j] = self.data.qpos()[arm.qpos[j]];
+                self.now.control[a].origin[j] = self.data.qpos()[arm.qpos[j]];
             }
         }
-        self.rest_z = self.data.xpos()[self.pot_body][2];
-        self.last_pot_pos = self.data.xpos()[self.pot_body];
-        self.last_step_move = 0.0;
+        self.now.rest_z = self.data.xpos()[self.pot_body][2];
+        self.now.last_pot_pos = self.data.xpos()[self.pot_body];
+        self.now.last_step_move = 0.0;
         for (a, arm) in arms.iter().enumerate() {
-            self.rest_handle_z[a] = self.data.site_xpos()[arm.handle_site][2];
+            self.now.rest_handle_z[a] = self.data.site_xpos()[arm.handle_site][2];
         }
-        self.last_reading = self.reading();
-        self.step = 0;
-        self.episode = Some(episode);
+        self.now.last_reading = self.reading();
+        self.now.step = 0;
+        self.now.episode = Some(episode);
         Ok(self.state())
     }
 
@@ -510,19 +511,19 @@ impl TwoArmLift {
     /// follows the pot through the substeps; it changes nothing).
     pub fn step_observed(&mut self, joint: &[usize], observe: &mut dyn FnMut(&MjData<Arc<MjModel>>)) -> Result<StepResult, EnvError> {
         check_joint_action(&self.spec, joint)?;
-        if self.episode.is_none() {
+        if self.now.episode.is_none() {
             return Err(EnvError::new("two_arm_lift: step() before reset(); call reset(episode) first"));
         }
-        if self.step >= self.cfg.horizon {
+        if self.now.step >= self.cfg.horizon {
             return Err(EnvError::new(format!(
                 "two_arm_lift: step {} is past the horizon {}; call reset(episode) for a new episode",
-                self.step + 1,
+                self.now.step + 1,
                 self.cfg.horizon
             )));
         }
         for (a, &act) in joint.iter().enumerate() {
             let (j2, j3) = ARM_ACTIONS[act];
-            let ctl = &mut self.control[a];
+            let ctl = &mut self.now.control[a];
             ctl.target = [0.0; 6];
             ctl.target[1] = joint_speed(j2, self.cfg.action_speed);
             ctl.target[2] = joint_speed(j3, self.cfg.action_speed);
@@ -531,14 +532,14 @@ impl TwoArmLift {
             self.substep();
             observe(&self.data);
         }
-        self.step += 1;
+        self.now.step += 1;
         let p = self.data.xpos()[self.pot_body];
-        let q = self.last_pot_pos;
-        self.last_step_move = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
-        self.last_pot_pos = p;
-        let before = self.last_reading;
+        let q = self.now.last_pot_pos;
+        self.now.last_step_move = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        self.now.last_pot_pos = p;
+        let before = self.now.last_reading;
         let reading = self.reading();
-        self.last_reading = reading;
+        self.now.last_reading = reading;
         let mut rewards = Vec::with_capacity(2);
         let mut reward_terms = Vec::with_capacity(2);
         for (a, &act) in joint.iter().enumerate() {
@@ -551,7 +552,7 @@ impl TwoArmLift {
         if state.iter().any(|x| !x.is_finite()) {
             return Err(EnvError::new(format!(
                 "two_arm_lift: simulation diverged at step {} of episode {:?} (non-finite joint angle)",
-                self.step, self.episode
+                self.now.step, self.now.episode
             )));
         }
         Ok(StepResult {
@@ -559,54 +560,30 @@ impl TwoArmLift {
             rewards,
             reward_terms,
             terminal: false,
-            truncated: self.step == self.cfg.horizon,
+            truncated: self.now.step == self.cfg.horizon,
             diagnostics: Self::diagnostics_of(&reading),
         })
     }
 }
 
-/// Everything a [`TwoArmLift`] carries from one step to the next (the MuJoCo data in full,
-/// the controllers, the reading the next reward compares against), to go back to a state.
+/// Everything a [`TwoArmLift`] carries from one step to the next (the MuJoCo data in full and
+/// the [`Carried`] state), to go back to a state.
 pub struct Snapshot {
     data: MjData<Arc<MjModel>>,
-    control: [ArmControl; 2],
-    rest_z: f64,
-    rest_handle_z: [f64; 2],
-    last_reading: PotReading,
-    last_pot_pos: [f64; 3],
-    last_step_move: f64,
-    step: u64,
-    episode: Option<u64>,
+    now: Carried,
 }
 
 impl TwoArmLift {
     /// The scene's state now, for [`TwoArmLift::restore`]: stepping after a restore gives
     /// exactly what stepping from here gives (mj_copyData copies the warm start too).
     pub fn snapshot(&self) -> Snapshot {
-        Snapshot {
-            data: self.data.clone(),
-            control: self.control.clone(),
-            rest_z: self.rest_z,
-            rest_handle_z: self.rest_handle_z,
-            last_reading: self.last_reading,
-            last_pot_pos: self.last_pot_pos,
-            last_step_move: self.last_step_move,
-            step: self.step,
-            episode: self.episode,
-        }
+        Snapshot { data: self.data.clone(), now: self.now.clone() }
     }
 
     /// Go back to the state of `snap` (taken from this scene).
     pub fn restore(&mut self, snap: &Snapshot) -> Result<(), EnvError> {
         snap.data.copy_to(&mut self.data).map_err(|e| EnvError::new(format!("two_arm_lift: cannot restore a snapshot of another model: {e}")))?;
-        self.control = snap.control.clone();
-        self.rest_z = snap.rest_z;
-        self.rest_handle_z = snap.rest_handle_z;
-        self.last_reading = snap.last_reading;
-        self.last_pot_pos = snap.last_pot_pos;
-        self.last_step_move = snap.last_step_move;
-        self.step = snap.step;
-        self.episode = snap.episode;
+        self.now = snap.now.clone();
         Ok(())
     }
 }
