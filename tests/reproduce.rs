@@ -66,6 +66,9 @@ fn reproduce_one_cell_then_resume() {
     let marker = out.path().join("results/runs").join(format!("{name}.json"));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&marker).expect("marker")).unwrap();
     assert!(v["behaviour"].is_string() && v["pass"].is_boolean() && v["returns"].as_array().unwrap().len() == 2, "{v}");
+    // Operator agreement: every visited state of the evaluation (5 episodes x 100 steps).
+    assert_eq!(v["agreement"]["states"], 500, "{v}");
+    assert!(md.contains("## Operator agreement") && md.lines().any(|l| l.starts_with("| case1-maximin | 1 | 500 |")), "{md}");
     assert!(root().join("bags").join(format!("{name}-eval.mcap")).exists(), "no evaluation bag");
     let trained = std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap();
 
@@ -83,7 +86,8 @@ fn reproduce_one_cell_then_resume() {
 /// The committed evaluation bags of docs/results.md (`bags/repro-CELL-sSEED-eEPISODES-eval.mcap`,
 /// one per result in docs/results/runs: the paper's cells and the baselines), classified again
 /// with the rule of their cell: the class of every episode, the run's class, its expectation and
-/// pass (none for a baseline) equal what the reproduction recorded.
+/// pass (none for a baseline) equal what the reproduction recorded; and one run's operator
+/// agreement, computed again, is the recorded one.
 #[test]
 fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
     let bags: Vec<PathBuf> = std::fs::read_dir(root().join("bags"))
@@ -122,4 +126,13 @@ fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+    // The agreement of one committed run, computed again from its bag, is the recorded one.
+    let first = bags.iter().min().expect("at least one bag");
+    let name = first.file_name().unwrap().to_string_lossy().trim_end_matches("-eval.mcap").to_string();
+    let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root().join("docs/results/runs").join(format!("{name}.json"))).unwrap()).unwrap();
+    let o = Command::new(&qvec).arg("agreement").arg(first).output().expect("run qvec agreement");
+    assert!(o.status.success(), "qvec agreement {name} failed: {}", String::from_utf8_lossy(&o.stderr));
+    let got: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(got["matched"], want["agreement"]["matched"], "{name}: agreement now vs recorded");
+    assert_eq!(got["states"], want["agreement"]["states"], "{name}");
 }
