@@ -778,32 +778,41 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`, table3 (the Table III cells) is case2 with `weights.angle_sq = {}`; the torque limits are the MJCF motors' `ctrlrange`, 150 N m for joints 1-3 and 28 N m for the wrists):\n", qvec_scene::config::TABLE3_ANGLE_SQ);
         let _ = writeln!(md, "```toml\n{}```\n", toml::to_string(&qvec_scene::SceneConfig::preset("case1")?)?);
         let wall: f64 = results.iter().map(|r| r.train_wall_s + r.eval_wall_s).sum();
-        // The invocation that ran the runs is kept beside the per-run results, so that a page
-        // rebuilt with --report-only still says how, where and at which commit they were made.
+        // The invocations that ran the runs are kept beside the per-run results (appended, one
+        // per call that ran or completed runs), so that a page rebuilt with --report-only still
+        // says how, where and at which commit they were made. An older record is one object.
         let record = l.out.join("results/invocation.json");
-        let inv = if a.report_only {
-            std::fs::read_to_string(&record).ok().and_then(|t| serde_json::from_str::<Invocation>(&t).ok())
-        } else {
-            let inv = Invocation::now(&l.root, jobs, started.elapsed().as_secs_f64(), cmdline);
-            std::fs::write(&record, serde_json::to_string_pretty(&inv)? + "\n").with_context(|| format!("cannot write {}", record.display()))?;
-            Some(inv)
-        };
+        let mut invs: Vec<Invocation> = std::fs::read_to_string(&record)
+            .ok()
+            .and_then(|t| serde_json::from_str::<Vec<Invocation>>(&t).ok().or_else(|| serde_json::from_str::<Invocation>(&t).ok().map(|i| vec![i])))
+            .unwrap_or_default();
+        if !a.report_only {
+            invs.push(Invocation::now(&l.root, jobs, started.elapsed().as_secs_f64(), cmdline));
+            std::fs::write(&record, serde_json::to_string_pretty(&invs)? + "\n").with_context(|| format!("cannot write {}", record.display()))?;
+        }
         let _ = writeln!(md, "## Wall time and machine\n");
         let _ = writeln!(md, "- sum of the runs' train + eval wall times: {} ({} runs)", fmt_dur(wall), results.len());
-        match &inv {
-            Some(i) => {
-                let _ = writeln!(md, "- the invocation that ran them: {} with --jobs {}, finished {}", fmt_dur(i.wall_s), i.jobs, i.finished_utc);
-                let _ = writeln!(md, "- machine: {}, load average at the end {}", i.machine, i.load);
-                let _ = writeln!(md, "- git commit {}", i.commit);
-            }
-            None => {
-                let _ = writeln!(md, "- the invocation that ran them left no record in `{}`", record.display());
-            }
+        if invs.is_empty() {
+            let _ = writeln!(md, "- the invocations that ran them left no record in `{}`", record.display());
+        }
+        for i in &invs {
+            let _ = writeln!(
+                md,
+                "- `{}`: {} with --jobs {}, finished {}; machine: {}, load average at the end {}; git commit {}",
+                i.command,
+                fmt_dur(i.wall_s),
+                i.jobs,
+                i.finished_utc,
+                i.machine,
+                i.load,
+                i.commit
+            );
         }
         if a.report_only {
             let _ = writeln!(md, "- this page rebuilt from the per-run results by `{cmdline}` at commit {}", crate::manifest::Versions::current(&l.root).git_commit);
         }
-        let cmdline = inv.as_ref().map(|i| i.command.as_str()).unwrap_or(cmdline);
+        let commands: Vec<&str> = if invs.is_empty() { vec![cmdline] } else { invs.iter().map(|i| i.command.as_str()).collect() };
+        let cmdline = commands.join("\n");
         let _ = writeln!(md, "\n## Command\n\n```sh\n{cmdline}\n```");
     }
     let path = l.out.join("results.md");
