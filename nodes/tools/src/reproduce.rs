@@ -597,7 +597,8 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
          reached 80 % of its travel; an episode whose pot was thrown (> 3 cm in one step), fell, tipped past 60 deg or slipped out \
          of a grasp is \"dropped\" and never passes). Success rule: `qvec_scene::behaviour::EXPECTED` (`qvec expect`). Bar: 5 of 6 \
          seeds; the interval is the 95 % Wilson score interval of the success rate over the seeds run. The Table III cells (case 2 \
-         costs on the `table3` scene preset, docs/reward-design.md section 5): `qvec_scene::behaviour::TABLE_III`. Baselines (not \
+         costs on the `table3` scene preset, docs/reward-design.md section 5; bars 2 of 6 seeds \"left then right\" for Nash, 5 of 6 \
+         \"left\" for Max): `qvec_scene::behaviour::TABLE_III`. Baselines (not \
          the paper's operators, no expected behaviour): `qvec_scene::behaviour::BASELINES` (welfare: argmax of the summed \
          Q-values, exchanged like the operators; independent: each agent learns Q over its own actions and exchanges nothing).\n",
         crate::manifest::utc_now(),

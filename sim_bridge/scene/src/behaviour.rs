@@ -399,10 +399,11 @@ pub const EXPECTED: [(&str, &str, &[Behaviour]); 6] = [
 ];
 
 /// The Table III cells (issue 12): case 2 costs on the "table3" scene preset, where the one-step
-/// game at the left-lifted states is the paper's Table III. Nash should then sometimes lift the
-/// left arm and then the right (the paper's Fig. "Nash05_1"); Max should still lift the left.
+/// game at the left-lifted states is the paper's Table III. Nash should then lift the left arm
+/// and then the right in some seeds (the paper's Fig. "Nash05_1"; issue 12's bar: 2 of 6), so
+/// only that passes here; Max should still lift the left alone (bar 5 of 6).
 pub const TABLE_III: [(&str, &str, &[Behaviour]); 2] = [
-    ("table3-nash", "left then right (Table III), or left", &[Behaviour::OneThenOther { first: Arm::Left }, Behaviour::Left]),
+    ("table3-nash", "left then right (Table III; bar 2 of 6 seeds)", &[Behaviour::OneThenOther { first: Arm::Left }]),
     ("table3-max", "left", &[Behaviour::Left]),
 ];
 
