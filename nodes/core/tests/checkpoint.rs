@@ -67,6 +67,26 @@ fn a_good_checkpoint_loads() {
 }
 
 #[test]
+fn an_independent_learners_checkpoint_round_trips_and_is_not_a_q_vector_agents() {
+    let dir = tempfile::tempdir().unwrap();
+    let game = MatrixGame::preset("table1").unwrap();
+    let spec = game.spec().clone();
+    let mut ind = cfg();
+    ind.set("learner", "independent").unwrap();
+    let mut r = Runner::new(game, &ind).unwrap();
+    for _ in 0..10 {
+        r.train_episode().unwrap();
+    }
+    let p = dir.path().join("agent1.ckpt");
+    r.agents[1].save_checkpoint(&p).unwrap();
+    let back = Agent::load_checkpoint(&p, 1, &spec, &ind).unwrap();
+    assert_eq!(back.weights_bytes(), r.agents[1].weights_bytes());
+    assert_eq!(back.q_space().len(), spec.action_sizes[1]);
+    // Networks over one agent's actions do not load as a Q-vector agent's (over joint actions).
+    assert!(Agent::load_checkpoint(&p, 1, &spec, &cfg()).is_err());
+}
+
+#[test]
 fn truncated_and_garbage_files() {
     let dir = tempfile::tempdir().unwrap();
     let (p, spec) = saved(dir.path());
@@ -135,7 +155,7 @@ fn values_out_of_range() {
         let _ = j.get(0).fill_(99);
         replace(n, "replay.joints", j);
     });
-    refused(&q, &spec, &c, "not a joint action");
+    refused(&q, &spec, &c, "is not an action of this agent's networks (0..4)");
     let q = edited(&p, "nan-reward", |n| {
         let r = n.iter().find(|(k, _)| k == "replay.rewards").unwrap().1.copy();
         let _ = r.get(3).fill_(f64::NAN);
