@@ -776,7 +776,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
             None => md.push_str("# (neither the run folder nor the evaluation bag of the first run is on this machine)\n"),
         }
         md.push_str("```\n\n");
-        let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`, table3 (the Table III cells) is case2 with `weights.angle_sq = {}`; the torque limits are the MJCF motors' `ctrlrange`, 150 N m for joints 1-3 and 28 N m for the wrists):\n", qvec_scene::config::TABLE3_ANGLE_SQ);
+        let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`, table3 (the Table III cells) is case2 with `weights.angle_sq = {}`, `weights.angle_sq_above = {}`; the torque limits are the MJCF motors' `ctrlrange`, 150 N m for joints 1-3 and 28 N m for the wrists):\n", qvec_scene::config::TABLE3_ANGLE_SQ, qvec_scene::config::TABLE3_ANGLE_SQ_ABOVE);
         let _ = writeln!(md, "```toml\n{}```\n", toml::to_string(&qvec_scene::SceneConfig::preset("case1")?)?);
         let wall: f64 = results.iter().map(|r| r.train_wall_s + r.eval_wall_s).sum();
         // The invocations that ran the runs are kept beside the per-run results (appended, one

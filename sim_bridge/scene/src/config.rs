@@ -42,6 +42,10 @@ pub struct RewardWeights {
     pub angle: f64,
     /// Weight of the tilt squared, per rad^2.
     pub angle_sq: f64,
+    /// Form `change` only: the tilt-squared change pays only in steps that end with the pot's
+    /// centre at least this high, m (0: in every step). Levelling then matters once the pot is
+    /// up, not while it is being lifted (the "table3" design, docs/reward-design.md section 5).
+    pub angle_sq_above: f64,
     pub gripper: f64,
 }
 
@@ -59,6 +63,7 @@ impl Default for RewardWeights {
             // One arm's step tilts the pot ~0.7 deg: ~0.3, small against the margins above.
             angle: 25.0,
             angle_sq: 0.0,
+            angle_sq_above: 0.0,
             gripper: 100.0,
         }
     }
@@ -173,22 +178,27 @@ impl Default for SceneConfig {
 /// Names accepted by [`SceneConfig::preset`].
 pub const PRESETS: [&str; 3] = ["case1", "case2", "table3"];
 
-/// The tilt-squared weight of the "table3" preset (reward per rad^2 of tilt, change form): the
-/// smallest of the probed weights (300, 450, 600, 900, 1500) at which the one-step game at the
-/// left-lifted states l12-l32 is the paper's Table III while the reset state keeps Table II
-/// (docs/reward-design.md, section 5).
-pub const TABLE3_ANGLE_SQ: f64 = 600.0;
+/// The levelling reward of the "table3" preset: tilt-squared weight (reward per rad^2 of tilt,
+/// change form) and the centre height from which it pays, m (`weights.angle_sq`,
+/// `weights.angle_sq_above`). Below 7.5 cm the game is case 2's (Table II all along the left
+/// arm's lone lift); once the left arm alone has raised the pot there (l32 of the probe, near
+/// the 8 cm height cap) the one-step game is the paper's Table III. Chosen with
+/// `qvec probe --rollout`: the smallest probed pair whose one-step Nash episode is "left then
+/// right" (docs/reward-design.md section 5, with the ungated weights that failed).
+pub const TABLE3_ANGLE_SQ: f64 = 2000.0;
+pub const TABLE3_ANGLE_SQ_ABOVE: f64 = 0.075;
 
 impl SceneConfig {
     /// The paper's two cost settings: "case1" c = (-5, -5), "case2" c = (0, -5); and "table3":
-    /// case 2 with the delta effect of the paper's Table III, a levelling reward that grows
-    /// with the tilt (`weights.angle_sq`), small at the level reset state and, once the left
-    /// arm has lifted alone, larger than the right arm's cost of a lift.
+    /// case 2 with the delta effect of the paper's Table III: a levelling reward that grows
+    /// with the tilt and pays once the pot is up (`weights.angle_sq`, `angle_sq_above`), so that
+    /// once the left arm has lifted the pot alone, levelling is worth more than the right arm's
+    /// cost of a lift.
     pub fn preset(name: &str) -> Result<Self, EnvError> {
-        let (costs, angle_sq) = match name {
-            "case1" => ([-5.0, -5.0], 0.0),
-            "case2" => ([0.0, -5.0], 0.0),
-            "table3" => ([0.0, -5.0], TABLE3_ANGLE_SQ),
+        let (costs, (angle_sq, angle_sq_above)) = match name {
+            "case1" => ([-5.0, -5.0], (0.0, 0.0)),
+            "case2" => ([0.0, -5.0], (0.0, 0.0)),
+            "table3" => ([0.0, -5.0], (TABLE3_ANGLE_SQ, TABLE3_ANGLE_SQ_ABOVE)),
             other => {
                 return Err(EnvError::new(format!(
                     "unknown scene preset {other:?}; expected one of {PRESETS:?}"
@@ -197,6 +207,7 @@ impl SceneConfig {
         };
         let mut cfg = Self { costs, ..Self::default() };
         cfg.weights.angle_sq = angle_sq;
+        cfg.weights.angle_sq_above = angle_sq_above;
         Ok(cfg)
     }
 
@@ -234,7 +245,7 @@ impl SceneConfig {
     pub fn validate(&self) -> Result<(), EnvError> {
         let w = &self.weights;
         let g = &self.gains;
-        let finite: [(&str, f64); 14] = [
+        let finite: [(&str, f64); 15] = [
             ("costs[0]", self.costs[0]),
             ("costs[1]", self.costs[1]),
             ("weights.height", w.height),
@@ -243,6 +254,7 @@ impl SceneConfig {
             ("weights.angle", w.angle),
             ("weights.gripper", w.gripper),
             ("weights.angle_sq", w.angle_sq),
+            ("weights.angle_sq_above", w.angle_sq_above),
             ("weights.height_temperature", w.height_temperature),
             ("max_travel_elbow", self.max_travel_elbow.unwrap_or(0.0)),
             ("reset_noise", self.reset_noise),

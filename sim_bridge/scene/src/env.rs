@@ -434,7 +434,12 @@ impl TwoArmLift {
                     let s = w.rise_per_step * w.height / w.height_cap;
                     height = s * (height / s).tanh();
                 }
-                [height, now[1] - was[1], now[2] - was[2]]
+                let mut angle = now[1] - was[1];
+                if w.angle_sq_above > 0.0 && after.height < w.angle_sq_above {
+                    // Below the gate the tilt-squared part of the change does not count.
+                    angle += w.angle_sq * (after.tilt * after.tilt - before.tilt * before.tilt);
+                }
+                [height, angle, now[2] - was[2]]
             }
         };
         let lifts_joint2 = ARM_ACTIONS[action].0 != 0.0;

@@ -33,7 +33,12 @@ fn the_table3_preset_gives_table_ii_at_reset_and_table_iii_after_the_left_arm_li
     assert_eq!(b0.pick(Operator::Max), [true, false]);
     assert_eq!(b0.pick(Operator::Nash), [true, false]);
     assert_eq!(b0.pick(Operator::Maximin), [true, true]);
-    for lead in ["l16", "l24"] {
+    // Below the gate height (l16-l28) the left arm's lone lift is still Table II.
+    for lead in ["l16", "l28"] {
+        let (g, _) = step_game(&mut env, &lead_in(lead).unwrap()).unwrap();
+        assert_eq!(g.pick(Operator::Nash), [true, false], "{lead}");
+    }
+    for lead in ["l32"] {
         let (g, _) = step_game(&mut env, &lead_in(lead).unwrap()).unwrap();
         let r = |cell: usize, arm: usize| g.cells[cell].returns[arm];
         assert!(r(1, 0) > r(3, 0), "{lead}: p1 + delta > p2 fails: {} vs {}", r(1, 0), r(3, 0));
