@@ -183,8 +183,9 @@ pub const PRESETS: [&str; 3] = ["case1", "case2", "table3"];
 /// `weights.angle_sq_above`). Below 7.5 cm the game is case 2's (Table II all along the left
 /// arm's lone lift); once the left arm alone has raised the pot there (l32 of the probe, near
 /// the 8 cm height cap) the one-step game is the paper's Table III. Chosen with
-/// `qvec probe --rollout`: the smallest probed pair whose one-step Nash episode is "left then
-/// right" (docs/reward-design.md section 5, with the ungated weights that failed).
+/// `qvec probe --rollout`: of the probed pairs whose one-step Nash episode is "left then right",
+/// the one whose right arm lifts furthest past the 0.1 rad of a lift (docs/reward-design.md
+/// section 5, with the ungated weights that failed).
 pub const TABLE3_ANGLE_SQ: f64 = 2000.0;
 pub const TABLE3_ANGLE_SQ_ABOVE: f64 = 0.075;
 
