@@ -547,7 +547,7 @@ impl Invocation {
 /// The operator agreement section: per cell, pooled over its seeds and evaluation episodes,
 /// the share of visited states where the learned joint action was each operator's choice on
 /// the true one-step game; the cell's own operator in bold.
-fn write_agreement(md: &mut String, results: &[RunResult], baselines: &[&str]) {
+fn write_agreement(md: &mut String, results: &[RunResult], extra: &[&str]) {
     let ops: Vec<&str> = qvec_core::Operator::ALL.iter().map(|o| o.name()).collect();
     let _ = writeln!(
         md,
@@ -563,7 +563,7 @@ fn write_agreement(md: &mut String, results: &[RunResult], baselines: &[&str]) {
     );
     let _ = writeln!(md, "| cell | runs | states | {} |", ops.join(" | "));
     let _ = writeln!(md, "|---|---|---|{}", "---|".repeat(ops.len()));
-    for cell in all_cells().into_iter().chain(baselines.iter().copied()) {
+    for cell in all_cells().into_iter().chain(extra.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell && r.agreement.is_some()).collect();
         if rs.is_empty() {
             continue;
@@ -610,8 +610,8 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
     let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | operator agreement | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     // Cells beyond the paper's six, where run: the Table III cells, then the baselines.
-    let baselines: Vec<&str> = table3_cells().into_iter().chain(baseline_cells()).filter(|c| results.iter().any(|r| r.cell() == *c)).collect();
-    for cell in all_cells().into_iter().chain(baselines.iter().copied()) {
+    let extra: Vec<&str> = table3_cells().into_iter().chain(baseline_cells()).filter(|c| results.iter().any(|r| r.cell() == *c)).collect();
+    for cell in all_cells().into_iter().chain(extra.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
         let costs = match cost_case(cell) {
             "case1" => "(-5,-5)",
@@ -653,8 +653,8 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         );
     }
     md.push('\n');
-    write_agreement(&mut md, &results, &baselines);
-    for cell in all_cells().into_iter().chain(baselines.iter().copied()) {
+    write_agreement(&mut md, &results, &extra);
+    for cell in all_cells().into_iter().chain(extra.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
         if rs.is_empty() {
             continue;

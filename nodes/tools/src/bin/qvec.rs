@@ -430,7 +430,14 @@ fn run(cli: Cli) -> Result<()> {
                             _ => runs.push((j, 1)),
                         }
                     }
-                    let course: Vec<String> = runs.iter().map(|(j, n)| format!("({},{})x{n}", j / 4, j % 4)).collect();
+                    let space = qvec_core::JointSpace::new(&env.spec().action_sizes)?;
+                    let course: Vec<String> = runs
+                        .iter()
+                        .map(|(j, n)| {
+                            let a = space.decode(*j);
+                            format!("({},{})x{n}", a[0], a[1])
+                        })
+                        .collect();
                     println!(
                         "{o}: {} (joint-2 travel {:.3}, {:.3} rad); actions (left, right) x steps: {}",
                         c.behaviour,
