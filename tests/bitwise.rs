@@ -13,7 +13,7 @@ use qvec_core::dqn::Config;
 use qvec_core::env::{EnvError, EnvSpec, Environment, StepResult};
 use qvec_core::games::MatrixGame;
 use qvec_core::runner::Runner;
-use qvec_system_tests::{domain, root, Run, TEST_CONFIG};
+use qvec_system_tests::{domain, root, NodeCommand, Run, SimBridgeArgs, TEST_CONFIG};
 use std::time::Duration;
 
 /// A three-player game with two pure equilibria (everyone contributes, or nobody does) and a
@@ -120,9 +120,9 @@ fn check_mock(tag: &str, game: &str, cfg: &Config, episodes: u64, dom: u16) {
     let n = env.spec().n_agents();
     let reference = in_process(env, cfg, episodes);
     let config = run.write_config(&cfg.to_toml_string());
-    run.start_sim(&sim_game, episodes, 10_000, &[]);
+    run.start_sim(&sim_game, episodes, 10_000, |_| {});
     for i in 0..n {
-        run.start_agent(i, &config, 10_000, &[]);
+        run.start_agent(i, &config, 10_000, |_| {});
     }
     run.expect_success(Duration::from_secs(180));
     compare(&run, &reference, n);
@@ -139,21 +139,21 @@ fn test_config(sets: &[(&str, &str)]) -> Config {
 #[test]
 fn table1_max_nash_maximin() {
     for (k, op) in ["max", "nash", "maximin"].iter().enumerate() {
-        check_mock(&format!("t1-{op}"), "table1", &test_config(&[("operator", op)]), 30, domain([0, 9, 10][k]));
+        check_mock(&format!("t1-{op}"), "table1", &test_config(&[("method", op)]), 30, domain([0, 9, 10][k]));
     }
 }
 
 #[test]
 fn table2_maximin() {
-    check_mock("t2-maximin", "table2", &test_config(&[("operator", "maximin")]), 30, domain(1));
+    check_mock("t2-maximin", "table2", &test_config(&[("method", "maximin")]), 30, domain(1));
 }
 
 #[test]
 fn tie_breaks_and_per_agent_exploration() {
     let cases = [
-        ("t1-nash-per-run", vec![("operator", "nash"), ("tie_break", "per_run")]),
-        ("t1-nash-leader-per-agent", vec![("operator", "nash"), ("tie_break", "leader"), ("exploration", "per_agent")]),
-        ("t2-maximin-per-agent", vec![("operator", "maximin"), ("exploration", "per_agent")]),
+        ("t1-nash-per-run", vec![("method", "nash"), ("tie_break", "per_run")]),
+        ("t1-nash-leader-per-agent", vec![("method", "nash"), ("tie_break", "leader"), ("exploration", "per_agent")]),
+        ("t2-maximin-per-agent", vec![("method", "maximin"), ("exploration", "per_agent")]),
     ];
     for (k, (tag, sets)) in cases.iter().enumerate() {
         let game = if tag.starts_with("t2") { "table2" } else { "table1" };
@@ -174,13 +174,13 @@ fn shipped_arms_config_on_the_mock() {
 #[test]
 fn three_agents_on_a_three_player_game() {
     for (k, op) in ["nash", "maximin"].iter().enumerate() {
-        check_mock(&format!("pg3-{op}"), THREE_PLAYER_GAME, &test_config(&[("operator", op)]), 30, domain(15 + k as u16));
+        check_mock(&format!("pg3-{op}"), THREE_PLAYER_GAME, &test_config(&[("method", op)]), 30, domain(15 + k as u16));
     }
 }
 
 #[test]
 fn no_pure_nash_fallback() {
-    check_mock("pennies-nash", "pennies", &test_config(&[("operator", "nash")]), 30, domain(17));
+    check_mock("pennies-nash", "pennies", &test_config(&[("method", "nash")]), 30, domain(17));
 }
 
 #[test]
@@ -189,7 +189,7 @@ fn learning_during_the_physics() {
     // flips a greedy choice), and the same actions mean the same buffer, batches and weights.
     // With a large step size the orders part (measured: 2 of 300 steps), so this case tells a
     // node that ignored the order from one that kept it.
-    let sets = [("operator", "nash"), ("learning_rate", "0.05")];
+    let sets = [("method", "nash"), ("learning_rate", "0.05")];
     let mut paper = test_config(&sets);
     paper.set("step_order", "learn_before_acting").unwrap();
     let overlap = Config { step_order: qvec_core::StepOrder::LearnDuringPhysics, ..paper.clone() };
@@ -198,9 +198,9 @@ fn learning_during_the_physics() {
     assert_ne!(p.joints, o.joints, "the step order changed no joint action");
     assert!(p.weights != o.weights, "the step order changed no weight");
     check_mock("t1-nash-overlap", "table1", &overlap, 30, domain(25));
-    let sets = [("operator", "maximin"), ("exploration", "per_agent"), ("step_order", "learn_during_physics")];
+    let sets = [("method", "maximin"), ("exploration", "per_agent"), ("step_order", "learn_during_physics")];
     check_mock("t2-maximin-overlap", "table2", &test_config(&sets), 30, domain(26));
-    let sets = [("operator", "nash"), ("step_order", "learn_during_physics")];
+    let sets = [("method", "nash"), ("step_order", "learn_during_physics")];
     check_mock("pg3-nash-overlap", THREE_PLAYER_GAME, &test_config(&sets), 30, domain(27));
     let mut arms = arms_config();
     arms.set("seed", "4").unwrap();
@@ -238,19 +238,17 @@ fn mujoco_bridge_equals_the_in_process_scene_learning_during_the_physics() {
 fn mujoco_case(order: &str, dom: u16) {
     // Two episodes of the real scene, learning from step 100 on, as the reproduction's runs do.
     let mut cfg = arms_config();
-    for (k, v) in [("seed", "1"), ("operator", "maximin"), ("learning_starts", "100"), ("batch_size", "16"), ("step_order", order)] {
+    for (k, v) in [("seed", "1"), ("method", "maximin"), ("learning_starts", "100"), ("batch_size", "16"), ("step_order", order)] {
         cfg.set(k, v).unwrap();
     }
     let env = qvec_scene::TwoArmLift::new(qvec_scene::SceneConfig::preset("case2").unwrap(), 1).unwrap();
     let reference = in_process(env, &cfg, 2);
     let mut run = Run::new(dom, &format!("bitwise-mujoco-{order}"));
     let config = run.write_config(&cfg.to_toml_string());
-    let mut a = vec!["--preset".to_string(), "case2".into(), "--seed".into(), "1".into(), "--episodes".into(), "2".into()];
-    a.extend(run.common(20_000));
-    a.extend(["--joint-log".into(), run.path("joints.csv").display().to_string(), "--progress-every".into(), "0".into()]);
-    run.start("sim_bridge_node", "sim_bridge_node", a);
+    let sim = SimBridgeArgs { preset: Some("case2".into()), ..SimBridgeArgs::new(None, 1, run.sim_args(2, 20_000)) };
+    run.start_node("sim_bridge_node", &NodeCommand::SimBridge(sim));
     for i in 0..2 {
-        run.start_agent(i, &config, 20_000, &[]);
+        run.start_agent(i, &config, 20_000, |_| {});
     }
     run.expect_success(Duration::from_secs(300));
     compare(&run, &reference, 2);

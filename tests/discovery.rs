@@ -15,7 +15,7 @@
 //!   default run, and the run's nodes receive (and count as another run's) its NodeStatus.
 
 use qvec_nodes::discovery::{Discovery, DiscoveryRange};
-use qvec_system_tests::{domain, read_joints, tail, Run, TEST_CONFIG};
+use qvec_system_tests::{domain, read_joints, tail, AgentArgs, DdsArgs, NodeCommand, RecorderArgs, Run, TEST_CONFIG};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -129,21 +129,21 @@ impl Drop for Listener {
     }
 }
 
-/// A run as train.sh starts it (recorder, mock sim, two agents), inside `ns.host`, with
-/// `extra` (e.g. `--discovery subnet`) given to every node.
-fn run_in_host(ns: &Netns, dom: u16, run_id: &str, extra: &[&str]) -> Run {
+/// A run as train.sh starts it (recorder, mock sim, two agents), inside `ns.host`, every node
+/// with the discovery range `discovery` (None: the default).
+fn run_in_host(ns: &Netns, dom: u16, run_id: &str, discovery: Option<DiscoveryRange>) -> Run {
     let mut run = Run::new(dom, run_id);
     run.wrapper = Netns::exec(&ns.host);
     let cfg = run.write_config(TEST_CONFIG);
-    let mut rec = vec!["--domain-id".to_string(), dom.to_string(), "--run-id".into(), run_id.into()];
-    rec.extend(["--output".into(), run.path("run.mcap").display().to_string()]);
-    rec.extend(extra.iter().map(|s| s.to_string()));
-    run.start("recorder", "recorder", rec);
-    let mut sim_extra = vec!["--wait-for-recorder"];
-    sim_extra.extend(extra);
-    run.start_sim("table1", 10, 10_000, &sim_extra);
-    run.start_agent(0, &cfg, 10_000, extra);
-    run.start_agent(1, &cfg, 10_000, extra);
+    let dds = DdsArgs { domain_id: Some(dom), discovery, ..DdsArgs::default() };
+    run.start_node("recorder", &NodeCommand::Recorder(RecorderArgs::new(dds, run_id, run.path("run.mcap"))));
+    run.start_sim("table1", 10, 10_000, |s| {
+        s.sim.wait_for_recorder = true;
+        s.sim.run.dds.discovery = discovery;
+    });
+    for i in 0..2 {
+        run.start_agent(i, &cfg, 10_000, |a| a.run.dds.discovery = discovery);
+    }
     run.expect_success(Duration::from_secs(120));
     // The recorder stops by itself after the sim's STOP.
     run
@@ -157,7 +157,7 @@ fn default_run_sends_nothing_off_host() {
     // Default discovery: nothing reaches the listener, nothing leaves through the link.
     let listener = Listener::start(&ns, dom);
     let tx0 = ns.host_tx_packets();
-    let run = run_in_host(&ns, dom, "disc-default", &[]);
+    let run = run_in_host(&ns, dom, "disc-default", None);
     let tx1 = ns.host_tx_packets();
     let heard = listener.finish();
     assert_eq!(heard["total"], 0, "the default run reached the listener on the other side of the link: {heard}");
@@ -171,7 +171,7 @@ fn default_run_sends_nothing_off_host() {
 
     // The same run with SUBNET is heard: the listener works, and the default is what kept it quiet.
     let listener = Listener::start(&ns, dom);
-    let run = run_in_host(&ns, dom, "disc-subnet", &["--discovery", "subnet"]);
+    let run = run_in_host(&ns, dom, "disc-subnet", Some(DiscoveryRange::Subnet));
     let heard = listener.finish();
     assert!(heard["spdp_multicast"].as_u64().unwrap() > 0, "SUBNET discovery was not heard on the link: {heard}");
     assert!(heard["sources"].as_array().unwrap().iter().any(|s| s == "10.231.0.1"), "{heard}");
@@ -241,9 +241,9 @@ fn cyclone_dds_peer_joins_a_default_run() {
         .expect("python3");
     let cfg = run.write_config(TEST_CONFIG);
     // Long enough for the peer to join: 400 episodes of 10 steps.
-    run.start_sim("table1", 400, 10_000, &[]);
-    run.start_agent(0, &cfg, 10_000, &[]);
-    run.start_agent(1, &cfg, 10_000, &[]);
+    run.start_sim("table1", 400, 10_000, |_| {});
+    run.start_agent(0, &cfg, 10_000, |_| {});
+    run.start_agent(1, &cfg, 10_000, |_| {});
     let mut text = String::new();
     std::io::Read::read_to_string(peer.stdout.as_mut().unwrap(), &mut text).unwrap();
     let status = peer.wait().unwrap();
@@ -284,14 +284,16 @@ fn across_a_1500_byte_link(tag: &str, part_floats: usize, dom: u16) {
     let config = TEST_CONFIG.replace("batch_size = 16", "batch_size = 256").replace("learning_starts = 50", "learning_starts = 300");
     assert!(config.contains("batch_size = 256") && config.contains("learning_starts = 300"), "TEST_CONFIG changed:\n{config}");
     let cfg = run.write_config(&config);
-    let subnet = ["--discovery", "subnet"];
-    let part = part_floats.to_string();
-    let agent_args = ["--discovery", "subnet", "--training-part-floats", &part];
+    let subnet = Some(DiscoveryRange::Subnet);
+    let agent = |a: &mut AgentArgs| {
+        a.run.dds.discovery = subnet;
+        a.training_part_floats = part_floats as u32;
+    };
     run.wrapper = Netns::exec(&ns.host);
-    run.start_sim("table1", 300, 10_000, &subnet);
-    run.start_agent(0, &cfg, 10_000, &agent_args);
+    run.start_sim("table1", 300, 10_000, |s| s.sim.run.dds.discovery = subnet);
+    run.start_agent(0, &cfg, 10_000, agent);
     run.wrapper = Netns::exec(&ns.lan);
-    run.start_agent(1, &cfg, 10_000, &agent_args);
+    run.start_agent(1, &cfg, 10_000, agent);
     run.expect_success(Duration::from_secs(240));
     assert_eq!(read_joints(&run.path("joints.csv")).len(), 3000, "the run did not play its 3000 steps");
 }

@@ -13,7 +13,7 @@
 //!   for 3 s in the middle of the run (well inside the 10 s peer timeout): DDS repairs what was
 //!   lost once the link is back, and the run ends bitwise equal to the in-process runner.
 
-use qvec_system_tests::{domain, read_joints, table1_reference, Run, TEST_CONFIG};
+use qvec_system_tests::{domain, read_joints, table1_reference, DiscoveryRange, Run, TEST_CONFIG};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -111,12 +111,12 @@ fn across_three_hosts(lan: &Lan, dom: u16, run_id: &str, during: impl FnOnce(&Ru
     let (weights, joints) = table1_reference(EPISODES);
     let mut run = Run::new(dom, run_id);
     let cfg = run.write_config(TEST_CONFIG);
-    let subnet = ["--discovery", "subnet"];
+    let subnet = Some(DiscoveryRange::Subnet);
     run.wrapper = lan.exec(0);
-    run.start_sim("table1", EPISODES, 10_000, &subnet);
+    run.start_sim("table1", EPISODES, 10_000, |s| s.sim.run.dds.discovery = subnet);
     for i in 0..2 {
         run.wrapper = lan.exec(i + 1);
-        run.start_agent(i, &cfg, 10_000, &subnet);
+        run.start_agent(i, &cfg, 10_000, |a| a.run.dds.discovery = subnet);
     }
     during(&run);
     run.expect_success(Duration::from_secs(240));

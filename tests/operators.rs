@@ -25,19 +25,22 @@ fn predicted(game: &str, op: Operator) -> BTreeSet<usize> {
 fn learn_and_eval(game: &str, op: Operator, dom: u16) {
     let want = predicted(game, op);
     let mut run = Run::new(dom, &format!("ops-{game}-{op}"));
-    let config = run.write_config(&format!("{TEST_CONFIG}\n").replace("operator = \"nash\"", &format!("operator = \"{op}\"")));
-    run.start_sim(game, EPISODES, 10_000, &[]);
+    let config = run.write_config(&format!("{TEST_CONFIG}\n").replace("method = \"nash\"", &format!("method = \"{op}\"")));
+    run.start_sim(game, EPISODES, 10_000, |_| {});
     for i in 0..2 {
-        run.start_agent(i, &config, 10_000, &["--checkpoint-every", "0"]);
+        run.start_agent(i, &config, 10_000, |a| a.checkpoint_every = 0);
     }
     run.expect_success(Duration::from_secs(180));
 
     // Greedy evaluation from the exit checkpoints, in a fresh run.
     let mut eval = Run::new(dom, &format!("eval-{game}-{op}"));
-    eval.start_sim(game, 1, 10_000, &[]);
+    eval.start_sim(game, 1, 10_000, |_| {});
     for i in 0..2 {
-        let ckpt = run.path(&format!("ckpt/agent{i}-last.ckpt")).display().to_string();
-        eval.start_agent(i, &config, 10_000, &["--eval", "--resume", &ckpt]);
+        let ckpt = run.path(&format!("ckpt/agent{i}-last.ckpt"));
+        eval.start_agent(i, &config, 10_000, |a| {
+            a.eval = true;
+            a.resume = Some(ckpt);
+        });
     }
     eval.expect_success(Duration::from_secs(60));
     let joints = eval.joints();

@@ -14,15 +14,6 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-fn start_recorder(run: &mut Run, name: &str, out: &Path, extra: &[&str]) -> usize {
-    let mut a = vec!["--domain-id".to_string(), run.domain.to_string(), "--run-id".into(), run.run_id.clone()];
-    a.extend(["--output".into(), out.display().to_string()]);
-    a.extend(extra.iter().map(|s| s.to_string()));
-    // No sleep for discovery: a sim started with --wait-for-recorder holds the run until the
-    // recorder has announced itself and subscribed.
-    run.start(name, "recorder", a)
-}
-
 /// Every (episode, step) SimState of a bag, first copy of each.
 fn states(b: &Bag) -> BTreeMap<(u64, u64), SimState> {
     bag::summary::sim_states(b).unwrap()
@@ -80,10 +71,14 @@ fn record_mock_run_reads_back_what_was_published() {
     let mut run = Run::new(domain(20), "rec20");
     let cfg = run.write_config(TEST_CONFIG);
     let out = run.path("run.mcap");
-    start_recorder(&mut run, "recorder", &out, &["--config-file", &cfg.display().to_string(), "--meta", "game=table1", "--profile", "all"]);
-    run.start_sim("table1", 6, 10_000, &["--wait-for-recorder"]);
-    run.start_agent(0, &cfg, 10_000, &[]);
-    run.start_agent(1, &cfg, 10_000, &[]);
+    run.start_recorder("recorder", &out, |r| {
+        r.cfg = ConfigArgs::file(&cfg);
+        r.meta = vec!["game=table1".into()];
+        r.profile = qvec_bag::RecordProfile::All;
+    });
+    run.start_sim("table1", 6, 10_000, |s| s.sim.wait_for_recorder = true);
+    run.start_agent(0, &cfg, 10_000, |_| {});
+    run.start_agent(1, &cfg, 10_000, |_| {});
     run.expect_success(Duration::from_secs(120));
     let b = Bag::open(&out).unwrap_or_else(|e| panic!("{e}"));
     assert!(b.damage.is_none());
@@ -160,10 +155,12 @@ fn republish_puts_the_same_bytes_on_the_wire() {
     w.finish().unwrap();
 
     let out = run.path("copy.mcap");
-    start_recorder(&mut run, "recorder", &out, &["--namespace", "/rp", "--linger-ms", "800"]);
-    let mut a = vec!["republish".to_string(), src.display().to_string(), "--domain-id".into(), run.domain.to_string()];
-    a.extend(["--speed".into(), "2".into()]);
-    run.start("replay", "replay", a);
+    run.start_recorder("recorder", &out, |r| {
+        r.namespace = "/rp".into();
+        r.linger_ms = 800;
+    });
+    let dds = DdsArgs { domain_id: Some(run.domain), ..DdsArgs::default() };
+    run.start_node("replay", &NodeCommand::Republish(RepublishArgs { speed: Some(2.0), ..RepublishArgs::new(src.clone(), dds) }));
     run.expect_success(Duration::from_secs(120));
     let orig = Bag::open(&src).unwrap();
     let copy = Bag::open(&out).unwrap_or_else(|e| panic!("{e}"));
@@ -193,10 +190,13 @@ fn sigkill_recorder_then_recover_complete_chunks() {
     let mut run = Run::new(domain(22), "rec22");
     let cfg = run.write_config(TEST_CONFIG);
     let out = run.path("killed.mcap");
-    let rec = start_recorder(&mut run, "recorder", &out, &["--flush-ms", "200", "--no-episode-flush"]);
-    run.start_sim("table1", 40, 10_000, &["--wait-for-recorder"]);
-    run.start_agent(0, &cfg, 10_000, &[]);
-    run.start_agent(1, &cfg, 10_000, &[]);
+    let rec = run.start_recorder("recorder", &out, |r| {
+        r.flush_ms = 200;
+        r.no_episode_flush = true;
+    });
+    run.start_sim("table1", 40, 10_000, |s| s.sim.wait_for_recorder = true);
+    run.start_agent(0, &cfg, 10_000, |_| {});
+    run.start_agent(1, &cfg, 10_000, |_| {});
     // Kill the recorder once it has flushed some chunks, mid-run.
     let deadline = Instant::now() + Duration::from_secs(60);
     while std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0) < 8_000 && Instant::now() < deadline {
@@ -253,10 +253,10 @@ fn the_default_profile_leaves_out_only_the_training_q_values() {
     let mut run = Run::new(domain(24), "rec24");
     let cfg = run.write_config(TEST_CONFIG);
     let out = run.path("run.mcap");
-    start_recorder(&mut run, "recorder", &out, &["--config-file", &cfg.display().to_string()]);
-    run.start_sim("table1", 6, 10_000, &["--wait-for-recorder"]);
-    run.start_agent(0, &cfg, 10_000, &[]);
-    run.start_agent(1, &cfg, 10_000, &[]);
+    run.start_recorder("recorder", &out, |r| r.cfg = ConfigArgs::file(&cfg));
+    run.start_sim("table1", 6, 10_000, |s| s.sim.wait_for_recorder = true);
+    run.start_agent(0, &cfg, 10_000, |_| {});
+    run.start_agent(1, &cfg, 10_000, |_| {});
     run.expect_success(Duration::from_secs(120));
     let b = Bag::open(&out).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(b.metadata_named(bag::RUN_METADATA).unwrap().get("record_profile").map(String::as_str), Some("default"));
@@ -279,7 +279,7 @@ fn recorder_whose_stderr_pipe_closes_still_finishes_its_bag() {
     let cfg = run.write_config(TEST_CONFIG);
     let out = run.path("piped.mcap");
     let mut rec = Command::new(bin("recorder"))
-        .args(["--domain-id", &run.domain.to_string(), "--run-id", &run.run_id, "--output", &out.display().to_string()])
+        .args(NodeCommand::Recorder(RecorderArgs::new(DdsArgs { domain_id: Some(run.domain), ..DdsArgs::default() }, &run.run_id, out.clone())).argv())
         .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
         .env_remove("ROS_LOCALHOST_ONLY")
         .env_remove("ROS_STATIC_PEERS")
@@ -290,9 +290,9 @@ fn recorder_whose_stderr_pipe_closes_still_finishes_its_bag() {
         .expect("start the recorder");
     // The reader of its stderr goes away at once (the killed `tee`).
     drop(rec.stderr.take());
-    run.start_sim("table1", 20, 10_000, &["--wait-for-recorder"]);
-    run.start_agent(0, &cfg, 10_000, &[]);
-    run.start_agent(1, &cfg, 10_000, &[]);
+    run.start_sim("table1", 20, 10_000, |s| s.sim.wait_for_recorder = true);
+    run.start_agent(0, &cfg, 10_000, |_| {});
+    run.start_agent(1, &cfg, 10_000, |_| {});
     run.expect_success(Duration::from_secs(120));
     let t0 = Instant::now();
     let status = loop {

@@ -38,13 +38,15 @@ fn resume_and_compare(run: &Run, config: &std::path::Path, episodes: u64, timeou
     let mut resumed = Run::new(run.domain, &run.run_id);
     resumed.dir = run.dir.clone();
     resumed.log_prefix = "resumed-".into();
-    let start = e.to_string();
     // The resumed sim appends to the same joint log: the stopped part is its first lines.
     let stopped = read_joints(&run.path("joints.csv"));
-    resumed.start_sim("table1", episodes, timeout_ms, &["--start-episode", &start]);
+    resumed.start_sim("table1", episodes, timeout_ms, |s| s.sim.start_episode = e);
     for i in 0..2 {
-        let ckpt = run.path(&format!("ckpt/agent{i}-ep{e:06}.ckpt")).display().to_string();
-        resumed.start_agent(i, config, timeout_ms, &["--resume", &ckpt, "--checkpoint-every", "5"]);
+        let ckpt = run.path(&format!("ckpt/agent{i}-ep{e:06}.ckpt"));
+        resumed.start_agent(i, config, timeout_ms, |a| {
+            a.resume = Some(ckpt);
+            a.checkpoint_every = 5;
+        });
     }
     resumed.expect_success(HANG);
     let (weights, joints) = reference(episodes);
@@ -72,9 +74,9 @@ fn crash_case(victim: usize, seed: u64, dom: u16) {
     let mut run = Run::new(dom, &format!("kill{victim}-{seed}"));
     let config = run.write_config(TEST_CONFIG);
     let timeout_ms = 2000;
-    let sim = run.start_sim("table1", EPISODES, timeout_ms, &["--resend-ms", "500"]);
-    run.start_agent(0, &config, timeout_ms, &["--checkpoint-every", "5"]);
-    run.start_agent(1, &config, timeout_ms, &["--checkpoint-every", "5"]);
+    let sim = run.start_sim("table1", EPISODES, timeout_ms, |s| s.sim.resend_ms = 500);
+    run.start_agent(0, &config, timeout_ms, |a| a.checkpoint_every = 5);
+    run.start_agent(1, &config, timeout_ms, |a| a.checkpoint_every = 5);
     let at = 10 + 5 * (seed % 3);
     wait_checkpoint(&run, at, sim);
     std::thread::sleep(Duration::from_millis(seed.wrapping_mul(37) % 191));
@@ -123,9 +125,9 @@ fn sigterm_stops_every_node_cleanly_and_resume_equals_uninterrupted() {
     let dom = domain(8);
     let mut run = Run::new(dom, "term");
     let config = run.write_config(TEST_CONFIG);
-    let sim = run.start_sim("table1", EPISODES, 10_000, &[]);
+    let sim = run.start_sim("table1", EPISODES, 10_000, |_| {});
     for i in 0..2 {
-        run.start_agent(i, &config, 10_000, &["--checkpoint-every", "5"]);
+        run.start_agent(i, &config, 10_000, |a| a.checkpoint_every = 5);
     }
     wait_checkpoint(&run, 10, sim);
     for p in &run.procs {
@@ -149,9 +151,9 @@ fn runs_on_different_domains_do_not_interfere() {
     let mut b = Run::new(domain(6), "twin");
     for r in [&mut a, &mut b] {
         let config = r.write_config(TEST_CONFIG);
-        r.start_sim("table2", 20, 10_000, &[]);
+        r.start_sim("table2", 20, 10_000, |_| {});
         for i in 0..2 {
-            r.start_agent(i, &config, 10_000, &[]);
+            r.start_agent(i, &config, 10_000, |_| {});
         }
     }
     a.expect_success(HANG);
@@ -181,9 +183,9 @@ fn run_beside_rogue(dom: u16, run_id: &str, rogue_args: &[&str]) -> (Run, Vec<Ve
     args.extend(rogue_args.iter().map(|s| s.to_string()));
     let _rogue = spawn("rogue", std::path::Path::new(env!("CARGO_BIN_EXE_rogue_peer")), &args, &run.path("rogue.log"), &[]);
     let _ = bin("agent");
-    run.start_sim("table1", EPISODES, 10_000, &[]);
+    run.start_sim("table1", EPISODES, 10_000, |_| {});
     for i in 0..2 {
-        run.start_agent(i, &config, 10_000, &[]);
+        run.start_agent(i, &config, 10_000, |_| {});
     }
     run.expect_success(HANG);
     (run, weights, joints)
@@ -233,11 +235,10 @@ fn end_of_run_is_clean_every_time() {
         let mut run = Run::new(domain(23), &format!("end{k}"));
         let cfg = run.write_config(TEST_CONFIG);
         let bag = run.path("run.mcap");
-        let a = vec!["--domain-id".to_string(), run.domain.to_string(), "--run-id".into(), run.run_id.clone(), "--output".into(), bag.display().to_string()];
-        run.start("recorder", "recorder", a);
-        run.start_sim("table1", 3, 10_000, &["--wait-for-recorder"]);
+        run.start_recorder("recorder", &bag, |_| {});
+        run.start_sim("table1", 3, 10_000, |s| s.sim.wait_for_recorder = true);
         for i in 0..2 {
-            run.start_agent(i, &cfg, 10_000, &[]);
+            run.start_agent(i, &cfg, 10_000, |_| {});
         }
         run.expect_success(HANG);
         for p in &run.procs {

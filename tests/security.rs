@@ -58,10 +58,10 @@ fn sign(ks: &Path, xml: &Path, out: &Path) {
 fn secure_run(run: &mut Run, ks: &Path) {
     let (weights, joints) = table1_reference(EPISODES);
     let config = run.write_config(TEST_CONFIG);
-    let k = ks.display().to_string();
-    run.start_sim("table1", EPISODES, 10_000, &["--keystore", &k]);
+    let k = Some(ks.to_path_buf());
+    run.start_sim("table1", EPISODES, 10_000, |s| s.sim.run.dds.keystore = k.clone());
     for i in 0..2 {
-        run.start_agent(i, &config, 10_000, &["--keystore", &k]);
+        run.start_agent(i, &config, 10_000, |a| a.run.dds.keystore = k.clone());
     }
     run.expect_success(HANG);
     assert_eq!(read_joints(&run.path("joints.csv")), joints, "the secure run's joint actions differ from the in-process runner's");
@@ -162,12 +162,10 @@ fn read_only_permissions_cannot_publish_and_forged_permissions_are_refused() {
 fn agent_fails_at_start(ks: &Path, name: &str, enclave_arg: Option<&str>, expect: &[&str]) {
     let mut run = Run::new(domain(44), name);
     let config = run.write_config(TEST_CONFIG);
-    let k = ks.display().to_string();
-    let mut extra = vec!["--keystore", &k];
-    if let Some(e) = enclave_arg {
-        extra.extend(["--enclave", e]);
-    }
-    run.start_agent(0, &config, 10_000, &extra);
+    run.start_agent(0, &config, 10_000, |a| {
+        a.run.dds.keystore = Some(ks.to_path_buf());
+        a.run.dds.enclave = enclave_arg.map(str::to_string);
+    });
     let p = &mut run.procs[0];
     let st = p.wait_timeout(Duration::from_secs(20)).unwrap_or_else(|| panic!("{name}: the agent did not stop at start:\n{}", tail(&p.output(), 10)));
     assert!(!st.success(), "{name}: the agent started from a bad enclave");

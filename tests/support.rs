@@ -5,8 +5,10 @@
 //! them: [`bin`] builds them once with the same cargo and profile as the running test and
 //! returns their path in the target folder.
 
-use std::path::{Path, PathBuf};
+pub use qvec_args::{AgentArgs, ConfigArgs, DdsArgs, Fault, GameSource, MockSimArgs, NodeCommand, RecorderArgs, RepublishArgs, RunArgs, SimArgs, SimBridgeArgs};
+pub use qvec_msgs::discovery::DiscoveryRange;
 pub use qvec_tools::launch::{NodeProc, NodeSpec, SpawnOptions, DDS_ENV};
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
@@ -18,7 +20,7 @@ fn profile_dir() -> PathBuf {
     deps.parent().expect("profile dir").to_path_buf()
 }
 
-/// The repository root.
+/// The repository root (the tests' own crate lives in its `tests/` folder).
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
 }
@@ -97,7 +99,7 @@ pub struct Run {
 /// Hyper-parameters for the matrix-game tests: small and fast.
 pub const TEST_CONFIG: &str = r#"
 seed = 7
-operator = "nash"
+method = "nash"
 gamma = 0.5
 learning_rate = 0.01
 batch_size = 16
@@ -142,20 +144,14 @@ impl Run {
         p
     }
 
-    /// Common arguments: domain, run id, timeouts.
-    pub fn common(&self, peer_timeout_ms: u64) -> Vec<String> {
-        vec![
-            "--domain-id".into(),
-            self.domain.to_string(),
-            "--run-id".into(),
-            self.run_id.clone(),
-            "--peer-timeout-ms".into(),
-            peer_timeout_ms.to_string(),
-            "--start-timeout-ms".into(),
-            "30000".into(),
-        ]
+    /// The options every node of this run takes: its domain and run id, `peer_timeout_ms`, and
+    /// a 30 s start timeout.
+    pub fn run_args(&self, peer_timeout_ms: u64) -> RunArgs {
+        RunArgs { peer_timeout_ms, start_timeout_ms: 30_000, ..RunArgs::on(self.domain, &self.run_id) }
     }
 
+    /// Start `program` (a binary of the build) with raw arguments: for programs that are not
+    /// the run's nodes (test peers), and for the command-line tests' deliberately bad input.
     pub fn start(&mut self, name: &str, program: &str, args: Vec<String>) -> usize {
         let log = self.path(&format!("{}{name}.log", self.log_prefix));
         let p = spawn(name, &bin(program), &args, &log, &self.wrapper);
@@ -163,28 +159,54 @@ impl Run {
         self.procs.len() - 1
     }
 
-    /// Start mock_sim with `game` (a preset name, or a game file ending in .toml) for
-    /// `episodes` (extra arguments appended).
-    pub fn start_sim(&mut self, game: &str, episodes: u64, peer_timeout_ms: u64, extra: &[&str]) -> usize {
-        let flag = if game.ends_with(".toml") { "--game-file" } else { "--game" };
-        let mut a = vec![flag.into(), game.into(), "--episodes".into(), episodes.to_string()];
-        a.extend(self.common(peer_timeout_ms));
-        a.extend(["--joint-log".into(), self.path("joints.csv").display().to_string()]);
-        a.extend(["--csv".into(), self.path("returns.csv").display().to_string()]);
-        a.extend(["--progress-every".into(), "0".into()]);
-        a.extend(extra.iter().map(|s| s.to_string()));
-        self.start("mock_sim", "mock_sim", a)
+    /// Start one of the run's nodes.
+    pub fn start_node(&mut self, name: &str, command: &NodeCommand) -> usize {
+        self.start(name, command.program(), command.argv())
     }
 
-    /// Start agent `id` with the run's config (extra arguments appended).
-    pub fn start_agent(&mut self, id: usize, config: &Path, peer_timeout_ms: u64, extra: &[&str]) -> usize {
-        let mut a = vec!["--agent-id".into(), id.to_string(), "--config".into(), config.display().to_string()];
-        a.extend(self.common(peer_timeout_ms));
-        a.extend(["--checkpoint-dir".into(), self.path("ckpt").display().to_string()]);
-        a.extend(["--csv".into(), self.path(&format!("agent{id}.csv")).display().to_string()]);
-        a.extend(["--weights-out".into(), self.path(&format!("weights{id}.bin")).display().to_string()]);
-        a.extend(extra.iter().map(|s| s.to_string()));
-        self.start(&format!("agent{id}"), "agent", a)
+    /// The sim options of a run of `episodes`: its joint log and returns in the run folder, no
+    /// progress lines.
+    pub fn sim_args(&self, episodes: u64, peer_timeout_ms: u64) -> SimArgs {
+        SimArgs {
+            joint_log: Some(self.path("joints.csv")),
+            csv: Some(self.path("returns.csv")),
+            progress_every: 0,
+            ..SimArgs::new(self.run_args(peer_timeout_ms), episodes)
+        }
+    }
+
+    /// Start mock_sim with `game` for `episodes`, `edit` applied to its options.
+    pub fn start_sim(&mut self, game: &str, episodes: u64, peer_timeout_ms: u64, edit: impl FnOnce(&mut MockSimArgs)) -> usize {
+        let mut a = MockSimArgs::new(GameSource::from_arg(game), self.sim_args(episodes, peer_timeout_ms));
+        edit(&mut a);
+        self.start_node("mock_sim", &NodeCommand::MockSim(a))
+    }
+
+    /// Start a recorder of this run writing `out`, `edit` applied to its options. (No sleep for
+    /// discovery: a sim started with `wait_for_recorder` holds the run until the recorder has
+    /// announced itself and subscribed.)
+    pub fn start_recorder(&mut self, name: &str, out: &Path, edit: impl FnOnce(&mut RecorderArgs)) -> usize {
+        let dds = DdsArgs { domain_id: Some(self.domain), ..DdsArgs::default() };
+        let mut a = RecorderArgs::new(dds, &self.run_id.clone(), out.to_path_buf());
+        edit(&mut a);
+        self.start_node(name, &NodeCommand::Recorder(a))
+    }
+
+    /// Agent `id` with the run's config: checkpoints, CSV and weights in the run folder.
+    pub fn agent_args(&self, id: usize, config: &Path, peer_timeout_ms: u64) -> AgentArgs {
+        AgentArgs {
+            checkpoint_dir: Some(self.path("ckpt")),
+            csv: Some(self.path(&format!("agent{id}.csv"))),
+            weights_out: Some(self.path(&format!("weights{id}.bin"))),
+            ..AgentArgs::new(id, self.run_args(peer_timeout_ms), ConfigArgs::file(config))
+        }
+    }
+
+    /// Start agent `id` with the run's config, `edit` applied to its options.
+    pub fn start_agent(&mut self, id: usize, config: &Path, peer_timeout_ms: u64, edit: impl FnOnce(&mut AgentArgs)) -> usize {
+        let mut a = self.agent_args(id, config, peer_timeout_ms);
+        edit(&mut a);
+        self.start_node(&format!("agent{id}"), &NodeCommand::Agent(a))
     }
 
     /// Wait for every process to exit within `timeout`; panics with their logs otherwise or if

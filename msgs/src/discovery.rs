@@ -9,6 +9,36 @@ use std::str::FromStr;
 pub const ROS_AUTOMATIC_DISCOVERY_RANGE_ENV: &str = "ROS_AUTOMATIC_DISCOVERY_RANGE";
 pub const ROS_LOCALHOST_ONLY_ENV: &str = "ROS_LOCALHOST_ONLY";
 pub const ROS_STATIC_PEERS_ENV: &str = "ROS_STATIC_PEERS";
+/// The environment variable ROS 2 takes the domain id from.
+pub const ROS_DOMAIN_ID_ENV: &str = "ROS_DOMAIN_ID";
+/// The largest domain id: RTPS's port mapping (7400 + 250 * domain plus the participants' ports)
+/// must fit a u16 port.
+pub const MAX_DOMAIN_ID: u16 = 232;
+
+/// `cli` (`--domain-id`) if given, else `ROS_DOMAIN_ID` (read through `env`; empty counts as
+/// unset), else 0; checked to be at most [`MAX_DOMAIN_ID`].
+pub fn resolve_domain_id_with(cli: Option<u16>, env: impl Fn(&str) -> Option<String>) -> Result<u16, String> {
+    let d = match cli {
+        Some(d) => d,
+        None => match env(ROS_DOMAIN_ID_ENV).filter(|v| !v.trim().is_empty()) {
+            Some(v) => v
+                .trim()
+                .parse()
+                .map_err(|_| format!("{ROS_DOMAIN_ID_ENV}={v:?} is not a domain id; expected an integer 0..={MAX_DOMAIN_ID}"))?,
+            None => 0,
+        },
+    };
+    if d > MAX_DOMAIN_ID {
+        let from = if cli.is_some() { "--domain-id" } else { ROS_DOMAIN_ID_ENV };
+        return Err(format!("domain id {d} (from {from}) out of range; expected 0..={MAX_DOMAIN_ID} (RTPS port mapping)"));
+    }
+    Ok(d)
+}
+
+/// [`resolve_domain_id_with`] on this process's environment.
+pub fn resolve_domain_id(cli: Option<u16>) -> Result<u16, String> {
+    resolve_domain_id_with(cli, |k| std::env::var(k).ok())
+}
 
 /// How far a participant looks for peers (ROS 2's `ROS_AUTOMATIC_DISCOVERY_RANGE`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -50,6 +80,13 @@ impl DiscoveryRange {
 impl fmt::Display for DiscoveryRange {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.ros_name())
+    }
+}
+
+/// Written as the command line spells it (`--discovery localhost`).
+impl serde::Serialize for DiscoveryRange {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.cli_name())
     }
 }
 

@@ -16,8 +16,10 @@ pub mod cdr;
 pub mod discovery;
 pub mod security;
 pub mod topics;
+pub mod vocab;
 pub use cdr::{cdr_decode, cdr_encode, CdrError, CDR_LE_HEADER};
 pub use topics::{Topic, DEFAULT_NAMESPACE};
+pub use vocab::{OutcomeKind, Role, StopReason};
 
 /// A message type with a ROS 2 definition.
 pub trait RosMessage: Serialize + for<'de> Deserialize<'de> + Clone + Send + Sync + 'static {

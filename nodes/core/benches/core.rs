@@ -94,7 +94,7 @@ fn main() {
     println!("{:<8} {:>16} {:>18} {:>16}", "operator", "update (us)", "operator (us)", "operator share");
     let spec = arms_spec();
     for op in Operator::ALL {
-        let cfg = Config { operator: op, learning_starts: 0, ..Config::default() };
+        let cfg = Config { method: qvec_core::Method::QVector(op), learning_starts: 0, ..Config::default() };
         let mut agents: Vec<Agent> = (0..2).map(|i| Agent::new(i, &spec, &cfg).unwrap()).collect();
         for t in 0..2_000u64 {
             let s: Vec<f32> = (0..12).map(|k| DrawKey::acting(3, t, k).unit(Purpose::Init, 0) as f32).collect();

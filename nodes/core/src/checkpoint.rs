@@ -10,7 +10,8 @@
 //!   so a checkpoint is never silently continued with other hyper-parameters.
 //!
 //! This is the one place the core touches files. Writes go to a temporary file renamed into
-//! place, so a crash mid-write leaves the previous checkpoint intact.
+//! place, so a crash or a full disk mid-write leaves the previous checkpoint intact (the
+//! temporary file is removed when the write fails).
 
 use crate::dqn::{Adam, Agent, Config, CoreError, Counters};
 use crate::env::EnvSpec;
@@ -55,6 +56,12 @@ fn check_finite(path: &Path, name: &str, t: &Tensor) -> Result<(), CoreError> {
     read_floats(path, name, t).map(|_| ())
 }
 
+/// Flushes a written file to the disk, so that a full disk is an error here and not a short
+/// file later.
+fn sync(path: &Path) -> std::io::Result<()> {
+    std::fs::File::open(path)?.sync_all()
+}
+
 impl Agent {
     pub fn save_checkpoint(&self, path: &Path) -> Result<(), CoreError> {
         let mut named: Vec<(String, Tensor)> = Vec::new();
@@ -82,8 +89,14 @@ impl Agent {
             std::fs::create_dir_all(dir).map_err(|e| err(path, format!("cannot create folder: {e}")))?;
         }
         let tmp = path.with_extension("tmp");
-        Tensor::write_safetensors(&named, &tmp).map_err(|e| err(path, e.to_string()))?;
-        std::fs::rename(&tmp, path).map_err(|e| err(path, format!("cannot move into place: {e}")))
+        let written = Tensor::write_safetensors(&named, &tmp)
+            .map_err(|e| err(path, format!("cannot write {}: {e}", tmp.display())))
+            .and_then(|()| sync(&tmp).map_err(|e| err(path, format!("cannot write {} to disk: {e}", tmp.display()))))
+            .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| err(path, format!("cannot move {} into place: {e}", tmp.display()))));
+        if written.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        written
     }
 
     /// Load agent `id`'s checkpoint; `cfg` must equal the configuration it was saved with.

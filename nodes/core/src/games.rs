@@ -180,6 +180,37 @@ pub struct MatrixGame {
 
 pub const DEFAULT_HORIZON: u64 = 10;
 
+/// Whether a game argument (`qvec train --mock`, the tests) names a game file rather than a
+/// preset: it ends in `.toml` or holds a `/`.
+pub fn names_a_file(arg: &str) -> bool {
+    arg.ends_with(".toml") || arg.contains('/')
+}
+
+/// The matrix game of a mock run, the one place it is built from its parts: the text of a game
+/// file ([`GameFile`]) if given, else the preset `preset` with the paper's tables' cost override
+/// `costs`; then `horizon` over the game's.
+pub fn build_game(preset: &str, file_text: Option<&str>, costs: Option<[f32; 2]>, horizon: Option<u64>) -> Result<MatrixGame, EnvError> {
+    let g = match file_text {
+        Some(text) => {
+            if costs.is_some() {
+                return Err(EnvError("--costs applies to the paper's tables (table1, table2, table3), not to a game file".into()));
+            }
+            MatrixGame::from_toml_str(text)?
+        }
+        None => {
+            let stage = match costs {
+                Some(c) => StageGame::preset_with_costs(preset, c)?,
+                None => StageGame::preset(preset)?,
+            };
+            MatrixGame::new(stage, DEFAULT_HORIZON)?
+        }
+    };
+    match horizon {
+        Some(h) => MatrixGame::new(g.game, h),
+        None => Ok(g),
+    }
+}
+
 impl MatrixGame {
     pub fn new(game: StageGame, horizon: u64) -> Result<Self, EnvError> {
         if horizon == 0 {

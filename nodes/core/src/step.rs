@@ -25,7 +25,7 @@
 //! The two orders draw the same batches from the same buffer; they differ only in whether the
 //! decision at s_t sees the update drawn at s_t ([`StepOrder`]).
 //!
-//! The independent learner ([`crate::dqn::Learner::Independent`]) needs nothing from the others:
+//! The independent learner ([`crate::config::Method::Independent`]) needs nothing from the others:
 //! it runs its updates where the steps above exchange training Q-values, and instead of
 //! [`Need::ActingQ`] and [`AgentStep::decide`] it decides on its own values and returns
 //! [`Need::Act`]. It checks only its own component of the joint action the sim applied.

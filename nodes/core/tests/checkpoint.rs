@@ -72,7 +72,7 @@ fn an_independent_learners_checkpoint_round_trips_and_is_not_a_q_vector_agents()
     let game = MatrixGame::preset("table1").unwrap();
     let spec = game.spec().clone();
     let mut ind = cfg();
-    ind.set("learner", "independent").unwrap();
+    ind.set("method", "independent").unwrap();
     let mut r = Runner::new(game, &ind).unwrap();
     for _ in 0..10 {
         r.train_episode().unwrap();

@@ -4,11 +4,11 @@
 use qvec_core::games::{MatrixGame, StageGame};
 use qvec_core::operators::{pure_equilibria, select};
 use qvec_core::runner::Runner;
-use qvec_core::{Agent, Config, Environment, Operator, StepOrder};
+use qvec_core::{Agent, Config, Environment, Method, Operator, StepOrder};
 
 /// A small, fast configuration for 2x2 repeated games (10 steps an episode).
 pub fn mock_config(op: Operator, seed: u64) -> Config {
-    let mut c = Config { seed, operator: op, ..Config::default() };
+    let mut c = Config { seed, method: qvec_core::Method::QVector(op), ..Config::default() };
     for kv in [
         "gamma=0.5",
         "learning_rate=0.002",
@@ -135,7 +135,7 @@ fn checkpoint_with_other_config_or_agent_is_refused() {
     let spec = r.env.spec().clone();
     let other = mock_config(Operator::Max, 1);
     let e = Agent::load_checkpoint(&path, 0, &spec, &other).unwrap_err().to_string();
-    assert!(e.contains("different configuration") && e.contains("operator"), "{e}");
+    assert!(e.contains("different configuration") && e.contains("method"), "{e}");
     let e = Agent::load_checkpoint(&path, 1, &spec, &cfg).unwrap_err().to_string();
     assert!(e.contains("expected agent 1"), "{e}");
     let e = Agent::load_checkpoint(&dir.path().join("missing"), 0, &spec, &cfg).unwrap_err().to_string();
@@ -145,15 +145,21 @@ fn checkpoint_with_other_config_or_agent_is_refused() {
 #[test]
 fn config_overrides_name_the_bad_value() {
     let mut c = Config::default();
+    c.set("method", "maximin").unwrap();
+    assert_eq!(c.method, Method::QVector(Operator::Maximin));
+    // The keys of the form before `method` still name it.
+    c.set("operator", "max").unwrap();
+    assert_eq!(c.method, Method::QVector(Operator::Max));
+    c.set("learner", "independent").unwrap();
+    assert_eq!(c.method, Method::Independent);
     c.set("operator", "maximin").unwrap();
-    assert_eq!(c.operator, Operator::Maximin);
     c.set("hidden", "[16, 8]").unwrap();
     assert_eq!(c.hidden, vec![16, 8]);
     let e = c.set("gama", "0.9").unwrap_err().to_string();
     assert!(e.contains("\"gama\"") && e.contains("gamma"), "{e}");
     let e = c.set("gamma", "1.5").unwrap_err().to_string();
     assert!(e.contains("gamma = 1.5") && e.contains("[0, 1]"), "{e}");
-    let e = c.set("operator", "minimax").unwrap_err().to_string();
+    let e = c.set("method", "minimax").unwrap_err().to_string();
     assert!(e.contains("minimax"), "{e}");
     let e = c.set_pair("batch_size").unwrap_err().to_string();
     assert!(e.contains("key=value"), "{e}");

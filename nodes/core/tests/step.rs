@@ -239,7 +239,7 @@ fn independent_learners_need_nothing_from_the_others() {
         let mut game = MatrixGame::preset("table1").unwrap();
         let spec = game.spec().clone();
         let mut c = cfg_in(order);
-        c.set("learner", "independent").unwrap();
+        c.set("method", "independent").unwrap();
         c.set("epsilon_start", "0.5").unwrap();
         let mut agents: Vec<AgentStep> = (0..2).map(|i| AgentStep::new(Agent::new(i, &spec, &c).unwrap(), true)).collect();
         assert_eq!(agents[0].agent().q_space().len(), spec.action_sizes[0]);

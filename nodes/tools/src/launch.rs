@@ -1,11 +1,12 @@
 //! Starting and supervising node processes: the one place runs, tests and benchmarks start
 //! nodes from. A [`NodeProc`] is one child process with its output in a log file, killed if it
-//! is still running when dropped; [`node_args`] builds the command lines of a run's nodes from
-//! its [`RunManifest`], so that `qvec train`, `qvec eval`, the reproduction, the tests and the
-//! benchmark all start them the same way.
+//! is still running when dropped; [`node_args`] builds the typed command lines
+//! ([`qvec_args::NodeCommand`]) of a run's nodes from its [`RunManifest`], so that `qvec train`,
+//! `qvec eval`, the reproduction, the tests and the benchmark all start them the same way.
 
 use crate::manifest::{RunManifest, Sim};
 use anyhow::{Context, Result};
+use qvec_args::{AgentArgs, ConfigArgs, DdsArgs, GameSource, MockSimArgs, NodeCommand, RecorderArgs, RunArgs, SimArgs, SimBridgeArgs};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -22,9 +23,10 @@ pub fn bin_dir() -> PathBuf {
     }
 }
 
-/// The repository root this build belongs to.
-pub fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."))
+/// The repository root, by the rule of [`qvec_scene::root`] ($QVEC_ROOT, then the executable's
+/// location, then the current folder).
+pub fn repo_root() -> Result<PathBuf> {
+    qvec_scene::root::repo_root().map_err(|e| anyhow::anyhow!(e))
 }
 
 /// The ROS 2 variables that would change how a node finds its peers: cleared for the tests,
@@ -39,6 +41,13 @@ pub struct NodeSpec {
     /// The binary's name in [`bin_dir`], or a path.
     pub program: String,
     pub args: Vec<String>,
+}
+
+impl NodeSpec {
+    /// One of the run's node binaries, named `name`.
+    pub fn node(name: &str, command: &NodeCommand) -> Self {
+        Self { name: name.into(), program: command.program().into(), args: command.argv() }
+    }
 }
 
 /// A running (or finished) node process.
@@ -174,95 +183,89 @@ pub struct NodeOptions {
     pub resume: Vec<PathBuf>,
     /// Greedy evaluation (no learning).
     pub eval: bool,
-    /// DDS Security keystore every node joins from (its role's enclave).
-    pub keystore: Option<PathBuf>,
+    /// DDS Security: the keystore every node joins from (its role's enclave, or the override).
+    pub dds: crate::run::NodeDds,
+    /// Open MuJoCo's viewer on the sim's scene (MuJoCo runs).
+    pub viewer: bool,
 }
 
-/// The command lines of a run's nodes, in start order: the recorder (when `paths.bag` is set;
-/// the sim then waits for it), the sim, one agent per agent. Writes the files the nodes read
-/// (config.toml, scene.toml or game.toml) into the run folder.
-pub fn node_args(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> Result<Vec<NodeSpec>> {
+/// The run's nodes, in start order: the recorder (when `paths.bag` is set; the sim then waits
+/// for it), the sim, one agent per agent. Writes the files the nodes read (config.toml,
+/// scene.toml or game.toml) and the manifest into the run folder.
+pub fn node_commands(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> Result<Vec<(String, NodeCommand)>> {
     std::fs::create_dir_all(paths.dir.join("logs"))?;
     let config = paths.file("config.toml");
-    std::fs::write(&config, m.config.to_toml_string()).with_context(|| format!("cannot write {}", config.display()))?;
+    write(&config, &m.config.to_toml_string())?;
     let manifest = paths.file(crate::manifest::FILE);
     m.write(&manifest)?;
-    let common = |v: &mut Vec<String>| {
-        v.extend([
-            "--domain-id".to_string(),
-            m.domain_id.to_string(),
-            "--discovery".into(),
-            m.discovery.clone(),
-            "--namespace".into(),
-            m.namespace.clone(),
-            "--run-id".into(),
-            m.run_id.clone(),
-        ]);
-        if let Some(k) = &opts.keystore {
-            v.extend(["--keystore".into(), k.display().to_string()]);
-        }
-    };
-    let s = |x: &Path| x.display().to_string();
-    let mut specs = Vec::new();
+    let discovery = m.discovery.parse().map_err(|e: String| anyhow::anyhow!("run manifest discovery: {e}"))?;
+    let dds = DdsArgs { domain_id: Some(m.domain_id), discovery: Some(discovery), keystore: opts.dds.keystore.clone(), enclave: opts.dds.enclave.clone() };
+    let run = RunArgs { dds: dds.clone(), namespace: m.namespace.clone(), run_id: m.run_id.clone(), peer_timeout_ms: opts.peer_timeout_ms, ..RunArgs::default() };
+    let mut nodes = Vec::new();
     if let Some(bag) = &paths.bag {
-        let mut a = Vec::new();
-        common(&mut a);
-        a.extend(["--output".into(), s(bag), "--config-file".into(), s(&config), "--manifest".into(), s(&manifest)]);
-        a.extend(["--meta".into(), format!("sim={}", m.sim.label()), "--meta".into(), format!("agents={}", m.agents)]);
-        a.extend(["--profile".into(), m.record_profile.to_string()]);
-        if let Some(of) = &m.eval_of {
-            a.extend(["--meta".into(), format!("eval_of={of}")]);
-        }
-        specs.push(NodeSpec { name: "recorder".into(), program: "recorder".into(), args: a });
+        let mut meta = vec![format!("sim={}", m.sim.label()), format!("agents={}", m.agents)];
+        meta.extend(m.eval_of.iter().map(|of| format!("eval_of={of}")));
+        let r = RecorderArgs {
+            namespace: m.namespace.clone(),
+            cfg: ConfigArgs::file(&config),
+            manifest: Some(manifest),
+            meta,
+            profile: m.record_profile,
+            ..RecorderArgs::new(dds, &m.run_id, bag.clone())
+        };
+        nodes.push(("recorder".to_string(), NodeCommand::Recorder(r)));
     }
-    let mut a = Vec::new();
-    common(&mut a);
-    a.extend(["--peer-timeout-ms".into(), opts.peer_timeout_ms.to_string()]);
-    a.extend(["--episodes".into(), m.episodes.to_string(), "--start-episode".into(), m.start_episode.to_string()]);
-    a.extend(["--progress-every".into(), "0".into(), "--csv".into(), s(&paths.file("returns.csv")), "--joint-log".into(), s(&paths.file("joints.csv"))]);
-    if paths.bag.is_some() {
-        a.push("--wait-for-recorder".into());
-    }
-    let program = match &m.sim {
+    let sim = SimArgs {
+        start_episode: m.start_episode,
+        progress_every: 0,
+        csv: Some(paths.file("returns.csv")),
+        joint_log: Some(paths.file("joints.csv")),
+        report: Some(paths.file(SIM_REPORT)),
+        wait_for_recorder: paths.bag.is_some(),
+        ..SimArgs::new(run.clone(), m.episodes)
+    };
+    let sim = match &m.sim {
         Sim::Mock { game, game_file, costs, horizon } => {
-            match game_file {
+            let source = match game_file {
                 Some(text) => {
                     let p = paths.file("game.toml");
-                    std::fs::write(&p, text)?;
-                    a.extend(["--game-file".into(), s(&p)]);
+                    write(&p, text)?;
+                    GameSource::File(p)
                 }
-                None => a.extend(["--game".into(), game.clone()]),
-            }
-            if let Some(c) = costs {
-                a.extend(["--costs".into(), format!("{},{}", c[0], c[1])]);
-            }
-            if let Some(h) = horizon {
-                a.extend(["--horizon".into(), h.to_string()]);
-            }
-            "mock_sim"
+                None => GameSource::Preset(game.clone()),
+            };
+            let costs = costs.map(|c| format!("{},{}", c[0], c[1]));
+            NodeCommand::MockSim(MockSimArgs { costs, horizon: *horizon, ..MockSimArgs::new(source, sim) })
         }
         Sim::Mujoco { scene } => {
             let p = paths.file("scene.toml");
-            std::fs::write(&p, toml::to_string(scene)?)?;
-            a.extend(["--scene-config".into(), s(&p), "--seed".into(), m.config.seed.to_string()]);
-            "sim_bridge_node"
+            write(&p, &toml::to_string(scene)?)?;
+            NodeCommand::SimBridge(SimBridgeArgs { viewer: opts.viewer, ..SimBridgeArgs::new(Some(p), m.config.seed, sim) })
         }
     };
-    specs.push(NodeSpec { name: "sim".into(), program: program.into(), args: a });
+    nodes.push(("sim".to_string(), sim));
     for i in 0..m.agents {
-        let mut a = vec!["--agent-id".to_string(), i.to_string(), "--config".into(), s(&config)];
-        common(&mut a);
-        a.extend(["--peer-timeout-ms".into(), opts.peer_timeout_ms.to_string()]);
-        a.extend(["--csv".into(), s(&paths.file(&format!("agent{i}.csv")))]);
-        if opts.eval {
-            a.push("--eval".into());
-        } else {
-            a.extend(["--checkpoint-dir".into(), s(&paths.checkpoints()), "--checkpoint-every".into(), opts.checkpoint_every.to_string()]);
-        }
-        if let Some(r) = opts.resume.get(i) {
-            a.extend(["--resume".into(), s(r)]);
-        }
-        specs.push(NodeSpec { name: format!("agent{i}"), program: "agent".into(), args: a });
+        let a = AgentArgs {
+            csv: Some(paths.file(&format!("agent{i}.csv"))),
+            eval: opts.eval,
+            checkpoint_dir: (!opts.eval).then(|| paths.checkpoints()),
+            checkpoint_every: opts.checkpoint_every,
+            resume: opts.resume.get(i).cloned(),
+            ..AgentArgs::new(i, run.clone(), ConfigArgs::file(&config))
+        };
+        nodes.push((format!("agent{i}"), NodeCommand::Agent(a)));
     }
-    Ok(specs)
+    Ok(nodes)
+}
+
+/// [`node_commands`] as the specs [`NodeProc::spawn`] starts.
+pub fn node_args(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> Result<Vec<NodeSpec>> {
+    Ok(node_commands(m, paths, opts)?.iter().map(|(name, c)| NodeSpec::node(name, c)).collect())
+}
+
+/// The sim's summary of a run in its run folder ([`qvec_args::SimReport`]).
+pub const SIM_REPORT: &str = "sim_report.json";
+
+fn write(p: &Path, text: &str) -> Result<()> {
+    std::fs::write(p, text).with_context(|| format!("cannot write {}", p.display()))
 }

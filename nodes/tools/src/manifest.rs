@@ -125,7 +125,12 @@ impl RunManifest {
     }
 
     pub fn from_toml(text: &str) -> Result<Self> {
-        let m: RunManifest = toml::from_str(text).context("run manifest")?;
+        // Manifests written before the method was one value name it by `learner` and `operator`.
+        let mut table: toml::Table = toml::from_str(text).context("run manifest")?;
+        if let Some(toml::Value::Table(cfg)) = table.get_mut("config") {
+            qvec_core::config::migrate_legacy(cfg).map_err(|e| anyhow!("run manifest: {e}"))?;
+        }
+        let m: RunManifest = table.try_into().context("run manifest")?;
         m.config.validate().map_err(|e| anyhow!("run manifest: {e}"))?;
         if let Sim::Mujoco { scene } = &m.sim {
             scene.validate().map_err(|e| anyhow!("run manifest: {e}"))?;

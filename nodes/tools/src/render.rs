@@ -42,7 +42,7 @@ impl SceneRenderer {
         if std::env::var_os("EGL_PLATFORM").is_none() && std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
             std::env::set_var("EGL_PLATFORM", "surfaceless");
         }
-        let path = cfg.model_path();
+        let path = cfg.model_path()?;
         let model = Arc::new(MjModel::from_xml(&path).map_err(|e| anyhow!("cannot load scene {}: {e}", path.display()))?);
         let camera_id = model.name_to_id(MjtObjBase::mjOBJ_CAMERA, camera).ok_or_else(|| {
             anyhow!("--camera {camera:?}: the scene {} has no such camera; expected one of {}", path.display(), CAMERAS.join(", "))

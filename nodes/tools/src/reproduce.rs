@@ -9,7 +9,7 @@
 use crate::agreement::Agreement;
 use crate::run::{csv_rows, eval, train, Ended, EvalArgs, NetArgs, TrainArgs};
 use anyhow::{anyhow, bail, Context, Result};
-use qvec_scene::behaviour::{self, Report};
+use qvec_scene::behaviour::{self, Cell, Report};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::fmt::Write as _;
@@ -133,12 +133,9 @@ fn parse_seeds(s: &str) -> Result<Vec<u64>> {
     s.split(',').map(|x| x.trim().parse::<u64>().map_err(|_| bad())).collect()
 }
 
-fn cost_case(cell: &str) -> &str {
-    cell.split('-').next().unwrap_or(cell)
-}
-
-fn operator_of(cell: &str) -> &str {
-    cell.split_once('-').map(|(_, o)| o).unwrap_or("")
+/// A cell of this crate's tables, typed (they are checked by the tables' own test).
+fn cell_of(cell: &str) -> Cell {
+    cell.parse().unwrap_or_else(|e| panic!("a table's cell does not parse: {e}"))
 }
 
 struct Layout {
@@ -162,23 +159,22 @@ impl Layout {
 
 /// Train (or resume), evaluate and classify one run; its result is written when it passes
 /// all three.
-fn run_one(l: &Layout, a: &ReproduceArgs, cell: &str, seed: u64, domain: u16, stop: &AtomicBool, state: &Mutex<String>) -> Result<RunResult> {
-    let name = l.name(cell, seed);
+fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, stop: &AtomicBool, state: &Mutex<String>) -> Result<RunResult> {
+    let name = l.name(&cell.to_string(), seed);
     let dir = l.run_dir(&name);
-    let net = NetArgs { domain_id: Some(domain), discovery: a.discovery.clone(), peer_timeout_ms: 10_000, keystore: a.keystore.clone() };
+    let discovery = a.discovery.as_deref().map(str::parse).transpose().map_err(|e: String| anyhow!("--discovery: {e}"))?;
+    let dds = qvec_args::DdsArgs { domain_id: Some(domain), discovery, keystore: a.keystore.clone(), enclave: None };
+    let net = NetArgs { dds, peer_timeout_ms: 10_000 };
     let t0 = Instant::now();
     let trained = csv_rows(&dir.join("returns.csv")) >= a.episodes as usize && (0..2).all(|i| dir.join(format!("checkpoints/agent{i}-last.ckpt")).exists());
     if !trained {
         *state.lock().unwrap() = "train".into();
         let t = TrainArgs {
             mock: None,
-            costs: Some(cost_case(cell).into()),
+            costs: Some(cell.preset.into()),
             horizon: None,
-            operator: Some(operator_of(cell).into()),
-            seed,
+            cfg: qvec_args::ConfigArgs { config: None, sets: a.sets.clone(), method: Some(cell.method), seed: Some(seed) },
             episodes: Some(a.episodes),
-            config: None,
-            sets: a.sets.clone(),
             agents: None,
             name: Some(name.clone()),
             net: net.clone(),
@@ -228,7 +224,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: &str, seed: u64, domain: u16, st
     }
     let recorded = qvec_bag::Bag::open(&bag)?;
     let episodes = crate::episodes_from_bag(&recorded)?;
-    let report = behaviour::report(&episodes, &behaviour::Thresholds::default(), Some(cell))?;
+    let report = behaviour::report(&episodes, &behaviour::Thresholds::default(), Some(&cell.to_string()))?;
     *state.lock().unwrap() = "agreement".into();
     let agreement = crate::agreement::agreement(&recorded).context("operator agreement")?;
     Ok(RunResult {
@@ -290,9 +286,11 @@ fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &Atomic
 
 /// The operator whose agreement a cell is judged by (none for the independent learners, which
 /// apply no operator).
-fn agreement_op(cell: &str) -> Option<&str> {
-    let op = operator_of(cell);
-    qvec_core::Operator::ALL.iter().any(|o| o.name() == op).then_some(op)
+fn agreement_op(cell: &str) -> Option<&'static str> {
+    match cell_of(cell).method {
+        qvec_core::Method::QVector(op) => Some(op.name()),
+        qvec_core::Method::Independent => None,
+    }
 }
 
 /// Agreement pooled over runs: states where the learned joint action was `op`'s choice, over
@@ -310,12 +308,15 @@ fn fmt_dur(s: f64) -> String {
 /// Run the reproduction (or with --report-only just the report). Returns the number of failed
 /// runs.
 pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &str) -> Result<usize> {
-    let cells: Vec<String> = match &a.cells {
+    let names: Vec<String> = match &a.cells {
         None => all_cells().into_iter().map(String::from).collect(),
         Some(c) => c.split(',').map(|x| x.trim().to_string()).collect(),
     };
-    for c in &cells {
-        behaviour::expected(c).map_err(|e| anyhow!("--cells: {e}"))?;
+    let mut cells = Vec::new();
+    for c in &names {
+        let cell: Cell = c.parse().map_err(|e| anyhow!("--cells: {e}"))?;
+        behaviour::expected(&cell.to_string()).map_err(|e| anyhow!("--cells: {e}"))?;
+        cells.push(cell);
     }
     let seeds = parse_seeds(&a.seeds)?;
     anyhow::ensure!(a.episodes >= 1 && a.eval_episodes >= 1, "--episodes and --eval-episodes must be at least 1");
@@ -332,7 +333,8 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
     }
     let mut queue = VecDeque::new();
     let mut done_before = 0;
-    for c in &cells {
+    for &cell in &cells {
+        let c = &cell.to_string();
         for &s in &seeds {
             let name = l.name(c, s);
             if a.redo {
@@ -345,7 +347,7 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
             if l.result(c, s).exists() {
                 done_before += 1;
             } else {
-                queue.push_back((c.clone(), s));
+                queue.push_back((cell, s));
             }
         }
     }
@@ -362,7 +364,7 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
     let queue = Arc::new(Mutex::new(queue));
     let finished = Arc::new(Mutex::new((0usize, Vec::<String>::new())));
     let states: Vec<Arc<Mutex<String>>> = (0..jobs).map(|_| Arc::new(Mutex::new(String::new()))).collect();
-    let running: Vec<Arc<Mutex<Option<(String, u64)>>>> = (0..jobs).map(|_| Arc::new(Mutex::new(None))).collect();
+    let running: Vec<Arc<Mutex<Option<(Cell, u64)>>>> = (0..jobs).map(|_| Arc::new(Mutex::new(None))).collect();
     std::thread::scope(|scope| {
         for k in 0..jobs {
             let (queue, finished, state, slot, l, stop) = (queue.clone(), finished.clone(), states[k].clone(), running[k].clone(), &l, stop);
@@ -371,14 +373,18 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
                     return;
                 }
                 let Some((cell, seed)) = queue.lock().unwrap().pop_front() else { return };
-                *slot.lock().unwrap() = Some((cell.clone(), seed));
-                let name = l.name(&cell, seed);
-                match run_one(l, a, &cell, seed, a.domain_base + k as u16, stop, &state) {
+                *slot.lock().unwrap() = Some((cell, seed));
+                let name = l.name(&cell.to_string(), seed);
+                match run_one(l, a, cell, seed, a.domain_base + k as u16, stop, &state) {
                     Ok(r) => {
-                        let path = l.result(&cell, seed);
+                        let path = l.result(&cell.to_string(), seed);
                         let text = serde_json::to_string_pretty(&r).expect("serialises") + "\n";
                         if let Err(e) = std::fs::write(&path, text) {
-                            progress.println(&format!("qvec reproduce: cannot write {}: {e}", path.display()));
+                            // The run's result is what counts it as done: without it, it failed.
+                            progress.println(&format!("qvec reproduce: {name} failed: cannot write {}: {e}", path.display()));
+                            finished.lock().unwrap().1.push(name);
+                            *slot.lock().unwrap() = None;
+                            continue;
                         }
                         let verdict = match r.report.pass {
                             Some(true) => format!("pass; expected {}", r.report.expected.as_deref().unwrap_or("?")),
@@ -410,9 +416,9 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
                 .iter()
                 .zip(&states)
                 .filter_map(|(slot, st)| {
-                    let (c, s) = slot.lock().unwrap().clone()?;
+                    let (c, s) = (*slot.lock().unwrap())?;
                     let phase = st.lock().unwrap().clone();
-                    let e = csv_rows(&l.run_dir(&l.name(&c, s)).join("returns.csv")) as u64;
+                    let e = csv_rows(&l.run_dir(&l.name(&c.to_string(), s)).join("returns.csv")) as u64;
                     played += if phase == "eval" { a.episodes } else { e.min(a.episodes) };
                     Some(if phase == "eval" { format!("{c} s{s} eval") } else { format!("{c} s{s} ep {e}/{}", a.episodes) })
                 })
@@ -429,7 +435,7 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         progress.finish();
     });
     if !stop.load(Ordering::Relaxed) {
-        let selected: Vec<(String, u64)> = cells.iter().flat_map(|c| seeds.iter().map(move |&s| (c.clone(), s))).collect();
+        let selected: Vec<(String, u64)> = cells.iter().flat_map(|c| seeds.iter().map(move |&s| (c.to_string(), s))).collect();
         fill_agreement(&l, &selected, jobs, stop)?;
     }
     write_report(&l, a, jobs, started, cmdline)?;
@@ -613,7 +619,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
     let extra: Vec<&str> = table3_cells().into_iter().chain(baseline_cells()).filter(|c| results.iter().any(|r| r.cell() == *c)).collect();
     for cell in all_cells().into_iter().chain(extra.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
-        let costs = match cost_case(cell) {
+        let costs = match cell_of(cell).preset {
             "case1" => "(-5,-5)",
             "table3" => "(0,-5), table3 scene",
             _ => "(0,-5)",
@@ -621,7 +627,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let baseline = behaviour::is_baseline(cell);
         let exp = if baseline { "(baseline)" } else { behaviour::expected(cell)?.0 };
         if rs.is_empty() {
-            let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - | - | - |", operator_of(cell));
+            let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - | - | - |", cell_of(cell).method);
             continue;
         }
         let passed = rs.iter().filter(|r| r.report.pass == Some(true)).count();
@@ -642,7 +648,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let _ = writeln!(
             md,
             "| {cell} | {costs} | {} | {exp} | {} | {success} | {interval} | {} | {} | {:.3} | {:.1} | {:.0} | {:.0} |",
-            operator_of(cell),
+            cell_of(cell).method,
             observed.join(", "),
             agreement_op(cell).and_then(|op| pooled_agreement(&rs, op)).map(|(k, n)| format!("{:.2}", k as f64 / n as f64)).unwrap_or_else(|| "-".into()),
             rs.iter().map(|r| r.report.dropped_episodes).sum::<usize>(),

@@ -70,20 +70,17 @@ pub fn scene_of(bag: &Bag, preset: Option<&str>, costs: Option<&str>, seed: Opti
     }
     let empty = BTreeMap::new();
     let meta = bag.metadata_named(RUN_METADATA).unwrap_or(&empty);
-    let mut cfg = match (preset, meta.get("scene_config_json")) {
-        (None, Some(j)) => serde_json::from_str::<SceneConfig>(j).context("bag metadata scene_config_json")?,
-        (p, _) => {
-            let name = p.or(meta.get("scene_preset").map(String::as_str)).unwrap_or("case1");
-            SceneConfig::preset(name).map_err(|e| anyhow!("{e}"))?
-        }
+    // A bag's whole scene (scene_config_json) unless a preset is asked for; its preset otherwise.
+    let base = match (preset, meta.get("scene_config_json")) {
+        (None, Some(j)) => Some(serde_json::from_str::<SceneConfig>(j).context("bag metadata scene_config_json")?),
+        _ => None,
     };
-    if let Some(c) = costs.or(if preset.is_none() && meta.contains_key("scene_config_json") { None } else { meta.get("costs").map(String::as_str) }) {
-        if qvec_scene::PRESETS.contains(&c) {
-            cfg = cfg.with_costs(SceneConfig::preset(c).map_err(|e| anyhow!("{e}"))?.costs);
-        } else {
-            cfg = cfg.with_costs(qvec_core::env::parse_costs(c)?);
-        }
-    }
+    let preset = match &base {
+        Some(_) => None,
+        None => Some(preset.or(meta.get("scene_preset").map(String::as_str)).unwrap_or("case1")),
+    };
+    let costs = costs.or(if base.is_some() { None } else { meta.get("costs").map(String::as_str) });
+    let cfg = SceneConfig::resolve(base, preset, costs).map_err(|e| anyhow!("{e}"))?;
     let seed = match seed {
         Some(s) => s,
         None => match meta.get("env_seed").or(meta.get("seed")) {

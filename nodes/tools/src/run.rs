@@ -9,9 +9,9 @@
 use crate::launch::{node_args, NodeOptions, NodeProc, NodeSpec, RunPaths, SpawnOptions};
 use crate::manifest::{utc_now, RunManifest, Sim, Versions};
 use anyhow::{anyhow, bail, Context, Result};
-use qvec_core::games::{MatrixGame, StageGame};
-use qvec_core::{Config, Environment};
-use qvec_msgs::discovery::{Discovery, DiscoveryRange};
+use qvec_core::Environment;
+use qvec_args::{ConfigArgs, DdsArgs, DdsSettings};
+use qvec_msgs::discovery::DiscoveryRange;
 use qvec_scene::SceneConfig;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -31,22 +31,13 @@ pub struct TrainArgs {
     /// Steps per episode (mock; default the game's).
     #[arg(long)]
     pub horizon: Option<u64>,
-    /// max | nash | maximin (the paper's); baselines: welfare, or independent (independent DQN,
-    /// no Q exchange: learner = independent). Default: the config's.
-    #[arg(long)]
-    pub operator: Option<String>,
-    /// Run seed (default 0).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    /// The hyper-parameters: --config (default nodes/config/mock.toml or nodes/config/arms.toml),
+    /// then --set, --operator, --seed.
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
     /// Episodes to train (default 300 mock, 1000 MuJoCo).
     #[arg(long)]
     pub episodes: Option<u64>,
-    /// Hyper-parameters TOML (default nodes/config/mock.toml or nodes/config/arms.toml).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Override one hyper-parameter (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
     /// Number of agents (default: the game's; the arms have 2).
     #[arg(long)]
     pub agents: Option<usize>,
@@ -84,62 +75,53 @@ pub struct TrainArgs {
     pub bags_dir: PathBuf,
 }
 
-/// DDS options a run's nodes share.
+/// DDS options a run's nodes share: the nodes' own ([`DdsArgs`]: domain, discovery, keystore,
+/// enclave override), passed on to each, and the per-step peer timeout.
 #[derive(Clone, Debug, clap::Args)]
 pub struct NetArgs {
-    /// DDS domain (default $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    pub domain_id: Option<u16>,
-    /// localhost (default: all DDS traffic on loopback) | subnet | off | system_default; default
-    /// from $ROS_AUTOMATIC_DISCOVERY_RANGE or $ROS_LOCALHOST_ONLY.
-    #[arg(long)]
-    pub discovery: Option<String>,
+    #[command(flatten)]
+    pub dds: DdsArgs,
     /// Per-step wait for a peer before a node stops with an error naming it, ms.
     #[arg(long, default_value_t = 10_000)]
     pub peer_timeout_ms: u64,
-    /// DDS Security keystore (launch_scripts/keystore.sh): every node joins from its role's
-    /// enclave there (docs/security.md). Default: $ROS_SECURITY_KEYSTORE (unless
-    /// $ROS_SECURITY_ENABLE is not "true"), else unsecured.
-    #[arg(long)]
-    pub keystore: Option<PathBuf>,
 }
 
 impl NetArgs {
-    /// Domain id and discovery range (ROS 2 name), checked.
-    pub fn resolve(&self) -> Result<(u16, String)> {
-        let domain = match self.domain_id {
-            Some(d) => d,
-            None => match std::env::var("ROS_DOMAIN_ID") {
-                Ok(v) if !v.trim().is_empty() => v.trim().parse().map_err(|_| anyhow!("ROS_DOMAIN_ID={v:?} is not a domain id; expected 0..=232"))?,
-                _ => 0,
-            },
-        };
-        anyhow::ensure!(domain <= 232, "--domain-id {domain}: expected 0..=232 (RTPS port mapping)");
-        let cli = self.discovery.as_deref().map(str::parse::<DiscoveryRange>).transpose().map_err(|e| anyhow!("--discovery: {e}"))?;
-        let (d, warnings) = Discovery::resolve_env(cli).map_err(|e| anyhow!(e))?;
-        for w in warnings {
-            eprintln!("warning: {w}");
+    /// The domain id, discovery range (ROS 2's rules, the nodes' own resolution) and keystore
+    /// the nodes will run with, checked before any starts.
+    pub fn resolve(&self) -> Result<DdsSettings> {
+        let s = self.dds.resolve()?;
+        anyhow::ensure!(
+            s.discovery.range != DiscoveryRange::Off,
+            "discovery range OFF (from {}): the nodes would find no peer; use localhost or subnet",
+            s.discovery.source
+        );
+        if let Some(k) = &s.keystore {
+            let enclaves = k.dir.join("enclaves");
+            anyhow::ensure!(
+                enclaves.is_dir(),
+                "keystore {} (from {}) has no enclaves/ folder; expected a keystore made by launch_scripts/keystore.sh",
+                k.dir.display(),
+                k.source
+            );
         }
-        anyhow::ensure!(d.range != DiscoveryRange::Off, "discovery range OFF (from {}): the nodes would find no peer; use localhost or subnet", d.source);
-        Ok((domain, d.range.cli_name().to_string()))
+        Ok(s)
     }
 
-    /// The keystore the nodes run secured from (absolute), if any; checked to be one.
-    pub fn keystore(&self) -> Result<Option<PathBuf>> {
-        let (k, warnings) = qvec_msgs::security::Keystore::resolve_env(self.keystore.as_deref(), None).map_err(|e| anyhow!(e))?;
-        for w in warnings {
-            eprintln!("warning: {w}");
-        }
-        let Some(k) = k else { return Ok(None) };
-        let enclaves = k.dir.join("enclaves");
-        anyhow::ensure!(
-            enclaves.is_dir(),
-            "keystore {} (from {}) has no enclaves/ folder; expected a keystore made by launch_scripts/keystore.sh",
-            k.dir.display(),
-            k.source
-        );
-        Ok(Some(std::path::absolute(&k.dir)?))
+    /// What the nodes are started with: the resolved settings written out (the keystore
+    /// absolute, so that the nodes need not share the launcher's folder or environment).
+    pub fn node_options(&self, s: &DdsSettings) -> Result<(u16, String, NodeDds)> {
+        let keystore = s.keystore.as_ref().map(|k| std::path::absolute(&k.dir)).transpose()?;
+        let enclave = s.keystore.as_ref().and_then(|k| k.enclave_override.clone());
+        Ok((s.domain_id, s.discovery.range.cli_name().to_string(), NodeDds { keystore, enclave }))
     }
+}
+
+/// The DDS Security settings every node of a run is started with.
+#[derive(Clone, Debug, Default)]
+pub struct NodeDds {
+    pub keystore: Option<PathBuf>,
+    pub enclave: Option<String>,
 }
 
 /// How a run ended.
@@ -153,49 +135,24 @@ pub enum Ended {
     Failed(String),
 }
 
-/// A matrix game by preset name or file, with the launcher's cost and horizon overrides.
+/// A matrix game by preset name or file, with the launcher's cost and horizon overrides
+/// (checked by building it as the mock sim will).
 fn mock_sim(game: &str, costs: Option<&str>, horizon: Option<u64>) -> Result<(Sim, usize)> {
-    let is_file = game.ends_with(".toml") || game.contains('/');
     let costs = costs.map(|c| qvec_core::env::parse_costs(c).map(|[a, b]| [a as f32, b as f32])).transpose()?;
-    if is_file {
+    let (label, text) = if qvec_core::games::names_a_file(game) {
         let p = Path::new(game);
         let text = std::fs::read_to_string(p).map_err(|e| anyhow!("--mock {game}: cannot read the game file: {e}"))?;
-        let g = MatrixGame::from_toml_str(&text).map_err(|e| anyhow!("--mock {game}: {e}"))?;
-        anyhow::ensure!(costs.is_none(), "--costs applies to the paper's tables, not to a game file ({game})");
-        let label = p.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "game".into());
-        Ok((Sim::Mock { game: label, game_file: Some(text), costs: None, horizon }, g.spec().n_agents()))
+        (p.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "game".into()), Some(text))
     } else {
-        let stage = match costs {
-            Some(c) => StageGame::preset_with_costs(game, c),
-            None => StageGame::preset(game),
-        }
-        .map_err(|e| anyhow!("--mock {game}: {e}"))?;
-        Ok((Sim::Mock { game: game.into(), game_file: None, costs, horizon }, stage.space.n_agents()))
-    }
+        (game.to_string(), None)
+    };
+    let g = qvec_core::games::build_game(game, text.as_deref(), costs, horizon).map_err(|e| anyhow!("--mock {game}: {e}"))?;
+    let costs = if text.is_some() { None } else { costs };
+    Ok((Sim::Mock { game: label, game_file: text, costs, horizon }, g.spec().n_agents()))
 }
 
 fn scene_of(costs: Option<&str>) -> Result<SceneConfig> {
-    Ok(match costs {
-        None => SceneConfig::default(),
-        Some(c) if qvec_scene::PRESETS.contains(&c) => SceneConfig::preset(c)?,
-        Some(c) => SceneConfig::default().with_costs(
-            qvec_scene::config::parse_costs(c).map_err(|e| anyhow!("{e}; expected a preset ({}) or two numbers c1,c2", qvec_scene::PRESETS.join(", ")))?,
-        ),
-    })
-}
-
-/// The effective hyper-parameters: a file, then the overrides.
-pub fn load_config(path: &Path, sets: &[String], operator: Option<&str>, seed: u64) -> Result<Config> {
-    let text = std::fs::read_to_string(path).map_err(|e| anyhow!("--config {}: cannot read: {e}", path.display()))?;
-    let mut cfg = Config::from_toml_str(&text).map_err(|e| anyhow!("--config {}: {e}", path.display()))?;
-    for s in sets {
-        cfg.set_pair(s).map_err(|e| anyhow!("--set {s}: {e}"))?;
-    }
-    if let Some(op) = operator {
-        cfg.set_method(op).map_err(|e| anyhow!("--operator {op}: {e}"))?;
-    }
-    cfg.seed = seed;
-    Ok(cfg)
+    SceneConfig::resolve(None, None, costs).map_err(|e| anyhow!("--costs: {e}"))
 }
 
 /// Rows of a CSV (header excluded); 0 if it does not exist.
@@ -271,11 +228,11 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
     let episodes = a.episodes.unwrap_or(default_episodes);
     anyhow::ensure!(episodes >= 1, "--episodes {episodes}: expected at least 1");
     anyhow::ensure!(a.checkpoint_every >= 1, "--checkpoint-every {}: expected at least 1", a.checkpoint_every);
-    let config_path = a.config.clone().unwrap_or_else(|| root.join(default_config));
-    let config = load_config(&config_path, &a.sets, a.operator.as_deref(), a.seed)?;
-    let name = a.name.clone().unwrap_or_else(|| format!("{}-{}-s{}", sim.label(), config.method(), a.seed));
+    let config = a.cfg.load_or(&root.join(default_config))?;
+    let name = a.name.clone().unwrap_or_else(|| format!("{}-{}-s{}", sim.label(), config.method, config.seed));
     check_name(&name)?;
-    let (domain_id, discovery) = a.net.resolve()?;
+    let dds = a.net.resolve()?;
+    let (domain_id, discovery, node_dds) = a.net.node_options(&dds)?;
     let dir = if a.runs_dir.is_absolute() { a.runs_dir.join(&name) } else { root.join(&a.runs_dir).join(&name) };
     let bags = if a.bags_dir.is_absolute() { a.bags_dir.clone() } else { root.join(&a.bags_dir) };
     let played = csv_rows(&dir.join("returns.csv"));
@@ -319,7 +276,7 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
     Ok(TrainPlan {
         manifest,
         paths: RunPaths { dir, bag },
-        opts: NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: a.checkpoint_every, resume, eval: false, keystore: a.net.keystore()? },
+        opts: NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: a.checkpoint_every, resume, eval: false, dds: node_dds, viewer: a.viewer },
         resumed_from: a.resume.then_some(start_episode),
     })
 }
@@ -429,13 +386,10 @@ pub fn train(a: &TrainArgs, root: &Path, stop: &AtomicBool) -> Result<(TrainPlan
             }
         }
     }
-    let mut specs = node_args(&plan.manifest, &plan.paths, &plan.opts)?;
-    if a.viewer {
-        match specs.iter_mut().find(|s| s.program.ends_with("sim_bridge_node")) {
-            Some(sim) => sim.args.push("--viewer".into()),
-            None => eprintln!("qvec train: --viewer shows the MuJoCo scene; a --mock run has none, going on without it"),
-        }
+    if a.viewer && a.mock.is_some() {
+        eprintln!("qvec train: --viewer shows the MuJoCo scene; a --mock run has none, going on without it");
     }
+    let specs = node_args(&plan.manifest, &plan.paths, &plan.opts)?;
     let m = &plan.manifest;
     eprintln!(
         "qvec train: run {} on domain {} (discovery {}): {}; logs in {}",
@@ -504,7 +458,8 @@ pub fn eval(a: &EvalArgs, root: &Path, stop: &AtomicBool) -> Result<(RunManifest
     for c in &ckpts {
         anyhow::ensure!(c.exists(), "checkpoint {} not found", c.display());
     }
-    let (domain_id, discovery) = a.net.resolve()?;
+    let dds = a.net.resolve()?;
+    let (domain_id, discovery, node_dds) = a.net.node_options(&dds)?;
     let bags = if a.bags_dir.is_absolute() { a.bags_dir.clone() } else { root.join(&a.bags_dir) };
     let bag = if a.no_record { None } else { Some(a.bag.clone().unwrap_or_else(|| bags.join(format!("{}-eval.mcap", a.name)))) };
     let dir = run_dir.join("eval");
@@ -531,7 +486,8 @@ pub fn eval(a: &EvalArgs, root: &Path, stop: &AtomicBool) -> Result<(RunManifest
         ..trained
     };
     let paths = RunPaths { dir, bag };
-    let specs = node_args(&manifest, &paths, &NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true, keystore: a.net.keystore()? })?;
+    let opts = NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true, dds: node_dds, viewer: false };
+    let specs = node_args(&manifest, &paths, &opts)?;
     let mut progress = EpisodeProgress::new("eval", paths.dir.join("returns.csv"), 0, a.episodes, a.quiet);
     let ended = supervise(&specs, &paths, stop, &mut || progress.show())?;
     progress.finish();
@@ -550,7 +506,7 @@ pub fn eval_summary(m: &RunManifest, paths: &RunPaths) -> Result<String> {
         "Greedy evaluation of {} ({} episodes, {}): mean returns {} (total {:.2})\n",
         m.eval_of.as_deref().unwrap_or(&m.name),
         rows.len(),
-        m.config.describe_method(),
+        m.config.method.describe(),
         (0..n).map(|i| format!("{:.2}", mean(2 + i))).collect::<Vec<_>>().join(" "),
         mean(2 + n)
     ));

@@ -34,6 +34,7 @@
 //! The success rule of issue 6 (the paper's Tables I-III and section IV-B) is [`EXPECTED`], the
 //! one table the reproduction script asks through `sim_bridge classify --expect CELL`.
 
+use qvec_core::Method;
 use anyhow::{anyhow, bail, Context, Result};
 use qvec_core::env::Environment;
 use std::collections::BTreeMap;
@@ -436,6 +437,42 @@ pub fn expected(cell: &str) -> Result<(&'static str, &'static [Behaviour])> {
                 EXPECTED.iter().chain(TABLE_III.iter()).map(|e| e.0).chain(BASELINES.iter().map(|b| b.0)).collect::<Vec<_>>()
             )
         })
+}
+
+/// A cell of the reproduction: a scene preset ([`crate::PRESETS`]) and a method, written
+/// `PRESET-METHOD` ("case1-nash", "case2-independent"). Parsing checks both parts, so a cell
+/// that names no preset or method is an error where it is given.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Cell {
+    /// The scene preset (its costs and reward weights).
+    pub preset: &'static str,
+    pub method: Method,
+}
+
+impl Cell {
+    /// Whether it is one of the cells this crate knows an expectation (or a baseline) for.
+    pub fn known(&self) -> bool {
+        expected(&self.to_string()).is_ok()
+    }
+}
+
+impl std::fmt::Display for Cell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}-{}", self.preset, self.method)
+    }
+}
+
+impl std::str::FromStr for Cell {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        let (preset, method) = s.trim().split_once('-').ok_or_else(|| anyhow!("cell {s:?}: expected PRESET-METHOD, e.g. case1-nash"))?;
+        let preset = crate::PRESETS
+            .iter()
+            .find(|p| **p == preset)
+            .ok_or_else(|| anyhow!("cell {s:?}: unknown scene preset {preset:?}; expected one of {:?}", crate::PRESETS))?;
+        let method = method.parse::<Method>().map_err(|e| anyhow!("cell {s:?}: {e}"))?;
+        Ok(Cell { preset, method })
+    }
 }
 
 /// Whether `b` is the expected behaviour of `cell` (never, for a baseline).

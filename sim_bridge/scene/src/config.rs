@@ -152,7 +152,7 @@ pub struct SceneConfig {
     pub max_travel_elbow: Option<f64>,
     /// A grasp counts as held while the grip point is within this distance of its handle, m.
     pub grasp_distance: f64,
-    /// MJCF scene; defaults to the copy in this repository's assets/.
+    /// MJCF scene; defaults to the repository's assets/two_arm_lift.xml ([`SceneConfig::model_path`]).
     pub model_path: Option<PathBuf>,
 }
 
@@ -212,6 +212,31 @@ impl SceneConfig {
         Ok(cfg)
     }
 
+    /// The scene of a command line, the one place it is resolved: `base` (a whole scene, from
+    /// a file or a bag) if given, with the preset's costs over it; else the preset `preset`
+    /// (whole); else case 1's scene, or, when `costs` names a preset, that whole preset. Then
+    /// `costs` over it: "c1,c2", or a preset's name for that preset's costs.
+    pub fn resolve(base: Option<SceneConfig>, preset: Option<&str>, costs: Option<&str>) -> Result<Self, EnvError> {
+        let mut cfg = match (base, preset) {
+            (Some(b), None) => b,
+            (Some(b), Some(p)) => b.with_costs(Self::preset(p)?.costs),
+            (None, Some(p)) => Self::preset(p)?,
+            (None, None) => match costs {
+                Some(c) if PRESETS.contains(&c) => Self::preset(c)?,
+                _ => Self::default(),
+            },
+        };
+        if let Some(c) = costs {
+            cfg.costs = if PRESETS.contains(&c) {
+                Self::preset(c)?.costs
+            } else {
+                parse_costs(c).map_err(|e| EnvError::new(format!("{e}; expected a preset ({}) or two numbers c1,c2", PRESETS.join(", "))))?
+            };
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     pub fn with_costs(mut self, costs: [f64; 2]) -> Self {
         self.costs = costs;
         self
@@ -236,10 +261,13 @@ impl SceneConfig {
         Ok(cfg)
     }
 
-    pub fn model_path(&self) -> PathBuf {
-        self.model_path
-            .clone()
-            .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/two_arm_lift.xml")))
+    /// The MJCF to load: `model_path`, else the repository's `assets/two_arm_lift.xml`
+    /// ([`crate::root`] says how the repository is found).
+    pub fn model_path(&self) -> Result<PathBuf, EnvError> {
+        match &self.model_path {
+            Some(p) => Ok(p.clone()),
+            None => crate::root::repo_file(crate::root::MARKER).map_err(EnvError::new),
+        }
     }
 
     /// Rejects values the simulation cannot run with, naming the field and what it expects.

@@ -134,7 +134,7 @@ fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, EnvError> 
 impl TwoArmLift {
     pub fn new(cfg: SceneConfig, seed: u64) -> Result<Self, EnvError> {
         cfg.validate()?;
-        let path = cfg.model_path();
+        let path = cfg.model_path()?;
         let model = MjModel::from_xml(&path)
             .map_err(|e| EnvError::new(format!("cannot load scene {}: {e}", path.display())))?;
         let mut arms = Vec::new();

@@ -16,6 +16,7 @@ pub mod behaviour;
 pub mod config;
 pub mod env;
 pub mod probe;
+pub mod root;
 pub mod viewer;
 
 pub use config::{ControllerGains, RewardWeights, SceneConfig, PRESETS};

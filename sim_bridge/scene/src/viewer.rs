@@ -25,7 +25,7 @@ impl LiveViewer {
             eprintln!("--viewer: no display here (DISPLAY and WAYLAND_DISPLAY are unset); going on without the viewer");
             return None;
         }
-        let model = match MjModel::from_xml(env.config().model_path()) {
+        let model = match env.config().model_path().map_err(|e| e.to_string()).and_then(|p| MjModel::from_xml(p).map_err(|e| e.to_string())) {
             Ok(m) => Arc::new(m),
             Err(e) => {
                 eprintln!("--viewer: cannot load the scene for the viewer ({e}); going on without it");

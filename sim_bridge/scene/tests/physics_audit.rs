@@ -31,7 +31,7 @@ fn audit_catches_a_scene_that_throws_the_pot() {
     // The line-search cap this scene used to have (ls_iterations = 10): the audit must see the
     // launches it caused. A copy of the scene with only that option changed.
     let dir = tempfile::tempdir().unwrap();
-    let assets = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets");
+    let assets = qvec_scene::root::repo_file("assets").unwrap();
     for f in ["two_arm_lift.xml", "ur5e_2f85.xml"] {
         let text = std::fs::read_to_string(assets.join(f)).unwrap();
         let text = text.replace(r#"iterations="100" ls_iterations="50""#, r#"iterations="30" ls_iterations="10""#);

@@ -17,10 +17,11 @@
 use clap::Parser;
 use qvec_core::dqn::{Config, StepOrder};
 use qvec_core::env::Environment;
-use qvec_core::games::MatrixGame;
 use qvec_core::runner::Runner;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
+use anyhow::Context;
+use qvec_args::{AgentArgs, ConfigArgs, DdsArgs, GameSource, MockSimArgs, NodeCommand, RunArgs, SimArgs, SimBridgeArgs, SimReport};
 use qvec_tools::launch::{NodeProc, NodeSpec, SpawnOptions};
 use std::time::Instant;
 
@@ -36,13 +37,10 @@ struct Args {
     config: Option<PathBuf>,
     #[arg(long, default_value_t = 45)]
     domain_id: u16,
-    /// Sim binary beside this one for the node system (mock_sim, or sim_bridge_node for MuJoCo:
-    /// then --skip-inproc and time the in-process runner with qvec-sim's train_local example).
-    #[arg(long, default_value = "mock_sim")]
-    sim_bin: String,
-    /// Extra argument for the sim (repeatable), e.g. --sim-arg=--preset --sim-arg=case1.
-    #[arg(long = "sim-arg", allow_hyphen_values = true)]
-    sim_args: Vec<String>,
+    /// The single case on the MuJoCo scene with this preset (case1, case2, table3) instead of
+    /// the mock's --game.
+    #[arg(long)]
+    mujoco: Option<String>,
     /// Skip the in-process reference (it only knows the matrix games).
     #[arg(long)]
     skip_inproc: bool,
@@ -139,10 +137,10 @@ fn stats(name: &str, mut v: Vec<u64>) -> Latency {
 /// One benchmark case: an environment and config, in-process and over DDS.
 struct Case {
     name: String,
-    /// Matrix game preset, or None for the MuJoCo scene (case 1).
+    /// Matrix game preset or file, or None for the MuJoCo scene.
     game: Option<String>,
-    sim_bin: String,
-    sim_args: Vec<String>,
+    /// The MuJoCo scene's preset.
+    preset: String,
     config: PathBuf,
     /// Overrides the config's step order.
     step_order: Option<StepOrder>,
@@ -191,7 +189,7 @@ fn in_process<E: Environment>(env: E, cfg: &Config, episodes: u64) -> anyhow::Re
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let root = qvec_tools::launch::repo_root();
+    let root = qvec_tools::launch::repo_root()?;
     let bin_dir = std::env::current_exe()?.parent().expect("bin dir").to_path_buf();
     let tmp;
     let out = match &args.out {
@@ -210,8 +208,7 @@ fn main() -> anyhow::Result<()> {
     let mock = |name: String, step_order: Option<StepOrder>, inproc: bool, keystore: Option<PathBuf>| Case {
         name,
         game: Some(args.game.clone()),
-        sim_bin: "mock_sim".into(),
-        sim_args: Vec::new(),
+        preset: String::new(),
         config: root.join("nodes/config/mock.toml"),
         step_order,
         episodes: args.episodes,
@@ -222,8 +219,7 @@ fn main() -> anyhow::Result<()> {
     let mujoco = |name: String, step_order: Option<StepOrder>, inproc: bool, keystore: Option<PathBuf>| Case {
         name,
         game: None,
-        sim_bin: "sim_bridge_node".into(),
-        sim_args: vec!["--preset".into(), "case1".into()],
+        preset: "case1".into(),
         config: root.join("nodes/config/arms.toml"),
         step_order,
         episodes: args.mujoco_episodes,
@@ -257,12 +253,11 @@ fn main() -> anyhow::Result<()> {
             std::fs::write(&game, public_goods(n))?;
             for op in qvec_core::Operator::ALL {
                 let config = out.join(format!("mock-{n}-{}.toml", op.name()));
-                std::fs::write(&config, Config { operator: op, ..base.clone() }.to_toml_string())?;
+                std::fs::write(&config, Config { method: qvec_core::Method::QVector(op), ..base.clone() }.to_toml_string())?;
                 v.push(Case {
                     name: format!("public_goods_{n} {}", op.name()),
                     game: Some(game.display().to_string()),
-                    sim_bin: "mock_sim".into(),
-                    sim_args: Vec::new(),
+                    preset: String::new(),
                     config,
                     step_order: None,
                     episodes: args.episodes,
@@ -274,12 +269,14 @@ fn main() -> anyhow::Result<()> {
         }
         v
     } else {
-        let mock = args.sim_bin == "mock_sim";
+        let mock = args.mujoco.is_none();
         vec![Case {
-            name: if mock { format!("mock {}", args.game) } else { format!("{} {:?}", args.sim_bin, args.sim_args) },
+            name: match &args.mujoco {
+                None => format!("mock {}", args.game),
+                Some(p) => format!("mujoco {p}"),
+            },
             game: mock.then(|| args.game.clone()),
-            sim_bin: args.sim_bin.clone(),
-            sim_args: args.sim_args.clone(),
+            preset: args.mujoco.clone().unwrap_or_default(),
             config: args.config.clone().unwrap_or_else(|| root.join("nodes/config/mock.toml")),
             // Parsed as the config key is (`Config::set`), with its error for a bad value.
             step_order: match args.step_order.as_deref() {
@@ -342,62 +339,46 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     // In-process reference, the same config and seed.
     let (steps, inproc_s, joints) = match (&case.game, case.inproc) {
         (_, false) => (0, 1e-9, Vec::new()),
-        (Some(g), true) if g.ends_with(".toml") => in_process(MatrixGame::from_toml_str(&std::fs::read_to_string(g)?)?, &cfg, case.episodes)?,
-        (Some(g), true) => in_process(MatrixGame::preset(g)?, &cfg, case.episodes)?,
+        (Some(g), true) => in_process(MockSimArgs::new(GameSource::from_arg(g), SimArgs::default()).game()?, &cfg, case.episodes)?,
         (None, true) => {
-            let scene = qvec_scene::SceneConfig::preset("case1")?;
+            let scene = qvec_scene::SceneConfig::preset(&case.preset)?;
             in_process(qvec_scene::TwoArmLift::new(scene, cfg.seed)?, &cfg, case.episodes)?
         }
     };
     let inproc_sps = steps as f64 / inproc_s;
 
-    // Node system.
-    let common = |v: &mut Vec<String>| {
-        v.extend(["--domain-id".into(), domain_id.to_string(), "--run-id".into(), "bench".into()]);
-        if let Some(k) = &case.keystore {
-            v.extend(["--keystore".into(), k.display().to_string()]);
-        }
+    // Node system, started as every run's nodes are (qvec_args, qvec_tools::launch).
+    let run = RunArgs {
+        dds: DdsArgs { domain_id: Some(domain_id), keystore: case.keystore.clone(), ..DdsArgs::default() },
+        ..RunArgs::on(domain_id, "bench")
     };
-    let mut sim_args: Vec<String> = match &case.game {
-        Some(g) if g.ends_with(".toml") => vec!["--game-file".into(), g.clone()],
-        Some(g) => vec!["--game".into(), g.clone()],
-        None => Vec::new(),
+    let sim = SimArgs {
+        progress_every: 0,
+        joint_log: Some(out.join("joints.csv")),
+        step_latency_csv: Some(out.join("step_latency.csv")),
+        report: Some(out.join("sim_report.json")),
+        ..SimArgs::new(run.clone(), case.episodes)
     };
-    sim_args.extend(case.sim_args.iter().cloned());
-    if case.game.is_none() {
+    let sim = match &case.game {
+        Some(g) => NodeCommand::MockSim(MockSimArgs::new(GameSource::from_arg(g), sim)),
         // The bridge's reset noise seed: the one the in-process scene got.
-        sim_args.extend(["--seed".to_string(), cfg.seed.to_string()]);
+        None => NodeCommand::SimBridge(SimBridgeArgs { preset: Some(case.preset.clone()), ..SimBridgeArgs::new(None, cfg.seed, sim) }),
+    };
+    for f in ["joints.csv", "sim_report.json"] {
+        let _ = std::fs::remove_file(out.join(f));
     }
-    sim_args.extend([
-        "--episodes".to_string(),
-        case.episodes.to_string(),
-        "--progress-every".into(),
-        "0".into(),
-        "--joint-log".into(),
-        out.join("joints.csv").display().to_string(),
-        "--step-latency-csv".into(),
-        out.join("step_latency.csv").display().to_string(),
-    ]);
-    common(&mut sim_args);
-    let _ = std::fs::remove_file(out.join("joints.csv"));
-    // Started as every run's nodes are (qvec_tools::launch).
     let opts = SpawnOptions::default();
     let mut children = Vec::new();
-    let spec = |name: &str, program: &str, args: Vec<String>| NodeSpec { name: name.into(), program: bin_dir.join(program).display().to_string(), args };
-    children.push(NodeProc::spawn(&spec("sim", &case.sim_bin, sim_args.clone()), &out.join("sim.log"), &opts)?);
+    let in_bin_dir = |mut spec: NodeSpec| {
+        spec.program = bin_dir.join(&spec.program).display().to_string();
+        spec
+    };
+    children.push(NodeProc::spawn(&in_bin_dir(NodeSpec::node("sim", &sim)), &out.join("sim.log"), &opts)?);
     for i in 0..case.agents {
         let lat = out.join(format!("latency{i}.csv"));
         let _ = std::fs::remove_file(&lat);
-        let mut a = vec![
-            "--agent-id".to_string(),
-            i.to_string(),
-            "--config".into(),
-            config.display().to_string(),
-            "--latency-csv".into(),
-            lat.display().to_string(),
-        ];
-        common(&mut a);
-        children.push(NodeProc::spawn(&spec(&format!("agent{i}"), "agent", a), &out.join(format!("agent{i}.log")), &opts)?);
+        let a = AgentArgs { latency_csv: Some(lat), ..AgentArgs::new(i, run.clone(), ConfigArgs::file(&config)) };
+        children.push(NodeProc::spawn(&in_bin_dir(NodeSpec::node(&format!("agent{i}"), &NodeCommand::Agent(a))), &out.join(format!("agent{i}.log")), &opts)?);
     }
     // Progress from the sim's joint log (one row per step; the first column is the episode).
     let progress = qvec_tools::progress::Progress::new("node system", "episodes", case.episodes, false);
@@ -415,12 +396,10 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     }
     progress.set_position(case.episodes);
     progress.finish();
-    let summary = std::fs::read_to_string(out.join("sim.log"))?;
-    let line = summary.lines().find(|l| l.starts_with("summary:")).ok_or_else(|| anyhow::anyhow!("no summary from {}", case.sim_bin))?;
-    let field = |k: &str| -> f64 {
-        line.split_whitespace().find_map(|w| w.strip_prefix(&format!("{k}="))).and_then(|v| v.parse().ok()).unwrap_or(0.0)
-    };
-    let node_sps = field("steps_per_s");
+    let report_path = out.join("sim_report.json");
+    let report: SimReport = serde_json::from_str(&std::fs::read_to_string(&report_path).with_context(|| format!("the sim's report {}", report_path.display()))?)
+        .with_context(|| format!("the sim's report {}", report_path.display()))?;
+    let node_sps = report.steps_per_s;
     let node_joints: Vec<usize> = std::fs::read_to_string(out.join("joints.csv"))?
         .lines()
         .skip(1)
@@ -431,8 +410,8 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         "bench_nodes: {}, {} episodes ({} steps), operator {}, {}, hidden {:?}, batch {}, {}, load {}",
         case.name,
         case.episodes,
-        field("steps"),
-        cfg.operator,
+        report.steps,
+        cfg.method,
         cfg.step_order,
         cfg.hidden,
         cfg.batch_size,
@@ -441,9 +420,9 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     );
     if steps > 0 {
         println!("in-process runner                  {inproc_sps:>8.1} steps/s ({inproc_s:.2} s)");
-        println!("node system ({} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", case.sim_bin, case.agents, field("wall_s"), node_sps / inproc_sps);
+        println!("node system ({} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", sim.program(), case.agents, report.wall_s, node_sps / inproc_sps);
     } else {
-        println!("node system ({} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)", case.sim_bin, case.agents, field("wall_s"));
+        println!("node system ({} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)", sim.program(), case.agents, report.wall_s);
     }
     let mut neg = Vec::new();
     for i in 0..case.agents {
@@ -453,22 +432,22 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     let sim_step = stats("sim step (state -> all actions)", read_latencies(&out.join("step_latency.csv"), 2));
     let identical = (steps > 0).then(|| node_joints == joints);
     match identical {
-        Some(same) => println!("resends {}; joint actions identical to in-process: {same}", field("resends")),
-        None => println!("resends {}", field("resends")),
+        Some(same) => println!("resends {}; joint actions identical to in-process: {same}", report.resends),
+        None => println!("resends {}", report.resends),
     }
     Ok(CaseResult {
         case: case.name.clone(),
         agents: case.agents,
         episodes: case.episodes,
-        steps: field("steps") as u64,
-        operator: cfg.operator.to_string(),
+        steps: report.steps,
+        operator: cfg.method.to_string(),
         step_order: cfg.step_order.to_string(),
         in_process_steps_per_s: (steps > 0).then_some(inproc_sps),
         node_steps_per_s: node_sps,
         ratio: (steps > 0).then(|| node_sps / inproc_sps),
         negotiation,
         sim_step,
-        resends: field("resends") as u64,
+        resends: report.resends,
         joint_actions_identical: identical,
         secured: case.keystore.is_some(),
     })

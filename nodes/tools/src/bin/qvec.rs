@@ -28,166 +28,218 @@ enum Cmd {
     /// runs in parallel, resumable; writes OUT/results.md with plots and OUT/results/runs/*.json.
     Reproduce(qvec_tools::reproduce::ReproduceArgs),
     /// Empirical 2x2 stage game of the four constant policies and the operators' picks.
-    Probe {
-        /// Cost vector c = (c1, c2), e.g. "-5,-5".
-        #[arg(long, allow_hyphen_values = true)]
-        costs: Option<String>,
-        /// Scene preset (case1, case2); --costs overrides its costs.
-        #[arg(long, default_value = "case1")]
-        preset: String,
-        #[arg(long, default_value_t = 3)]
-        seeds: u64,
-        /// Play the game from the state after this many left-only lifting steps (the paper's
-        /// Table III: which arm moves next once the left arm has lifted alone).
-        #[arg(long, default_value_t = 0)]
-        after_left: u64,
-        /// Instead: the one-step game at the state a lead-in reaches (repeatable): `b10` = both
-        /// arms lift 10 steps, `l4` the left alone 4, `r4` the right alone, joined by commas.
-        #[arg(long = "at", value_name = "LEAD_IN")]
-        at: Vec<String>,
-        /// TOML patch of the scene configuration (repeatable), e.g.
-        /// `--scene 'weights = { height = 800.0 }'`: the game under a reward being tuned.
-        #[arg(long = "scene", value_name = "TOML")]
-        scene: Vec<String>,
-        /// Instead: play an episode on the true one-step game with this operator (repeatable):
-        /// at each state the operator's pick on every joint action's simulated reward, as if
-        /// the agents had learned the immediate game exactly; prints the joint-2 course and the
-        /// behaviour class.
-        #[arg(long = "rollout", value_name = "OPERATOR")]
-        rollout: Vec<String>,
-    },
+    Probe(ProbeArgs),
     /// Control steps/s of the environment vs raw mj_step/s x substeps, single thread.
-    Bench {
-        #[arg(long, default_value_t = 4)]
-        episodes: u64,
-    },
+    Bench(BenchArgs),
     /// Render a recorded episode offscreen (headless: EGL, Mesa's software renderer without a
     /// GPU): the episode is re-simulated from the bag's joint actions and checked against the
     /// recording, then drawn from the MJCF cameras into OUT/epE-CAMERA.gif (animation),
     /// -sheet.png (key frames, left to right in time), -first.png, -last.png and, with --frames,
     /// OUT/frames/CAMERA-STEP.png
-    Render {
-        /// A run's bag (evaluation or training), e.g. bags/NAME-eval.mcap.
-        bag: std::path::PathBuf,
-        /// Episode (default: the bag's first).
-        #[arg(long)]
-        episode: Option<u64>,
-        /// Camera: front, side (repeatable; default front).
-        #[arg(long = "camera")]
-        cameras: Vec<String>,
-        #[arg(long, default_value_t = 480)]
-        width: u32,
-        #[arg(long, default_value_t = 360)]
-        height: u32,
-        /// Animation frames per second (the scene runs 4 control steps per second).
-        #[arg(long, default_value_t = 8.0)]
-        fps: f64,
-        /// Draw every k-th control step (the last step is always drawn).
-        #[arg(long, default_value_t = 1)]
-        every: u64,
-        /// Also write every frame as a PNG.
-        #[arg(long)]
-        frames: bool,
-        /// Output folder (default: renders/BAG-STEM next to the bag's folder).
-        #[arg(long)]
-        out: Option<std::path::PathBuf>,
-        /// No progress display.
-        #[arg(long)]
-        quiet: bool,
-    },
+    Render(RenderArgs),
     /// Re-simulate a bag: feed its joint actions to the scene from each recorded reset and check
     /// every recorded state and reward (exit status 1 and the first divergence if one differs).
-    Resim {
-        bag: std::path::PathBuf,
-        /// Scene preset (default: the bag's metadata, else case1).
-        #[arg(long)]
-        preset: Option<String>,
-        /// Costs "c1,c2" or a preset name (default: the bag's metadata).
-        #[arg(long, allow_hyphen_values = true)]
-        costs: Option<String>,
-        /// Env seed (default: the bag's metadata).
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Absolute tolerance per state component.
-        #[arg(long, default_value_t = qvec_tools::resim::DEFAULT_STATE_TOL)]
-        state_tol: f64,
-        /// Absolute tolerance per reward.
-        #[arg(long, default_value_t = qvec_tools::resim::DEFAULT_REWARD_TOL)]
-        reward_tol: f64,
-        /// Only these episodes (repeatable).
-        #[arg(long = "episode")]
-        episodes: Vec<u64>,
-        /// Re-simulate a damaged bag up to its damage.
-        #[arg(long)]
-        lenient: bool,
-    },
+    Resim(ResimArgs),
     /// Operator agreement of a recorded MuJoCo evaluation: at every visited state, the true
     /// one-step game by simulation from that state, and whether the joint action taken was each
     /// operator's choice on it (qvec_tools::agreement). Prints one JSON line.
-    Agreement {
-        bag: std::path::PathBuf,
-        /// Also print every visited state (JSON lines before the summary): the joint action taken,
-        /// each operator's choices and the true one-step game.
-        #[arg(long)]
-        states: bool,
-    },
+    Agreement(AgreementArgs),
     /// Classify the behaviour of an evaluation (qvec_scene::behaviour: no_arm, left, right, both,
     /// left_then_right, right_then_left, uneven, dropped) from a bag's SimState diagnostics, or from a sim joint
     /// log re-simulated in the scene. Prints one JSON line: behaviour, mean final pot height and
     /// tilt, mean returns per arm, and with --expect CELL the expectation and pass.
-    Classify {
-        /// Evaluation bag (.mcap).
-        bag: Option<std::path::PathBuf>,
-        /// Sim joint log (runs/NAME/eval/joints.csv) instead of a bag; re-simulated with --costs
-        /// and --seed (default: the run's settings.env next to it, else case1 and 0).
-        #[arg(long, conflicts_with = "bag")]
-        joint_log: Option<std::path::PathBuf>,
-        /// Costs "c1,c2" or a preset name, for --joint-log.
-        #[arg(long, allow_hyphen_values = true)]
-        costs: Option<String>,
-        /// Env seed, for --joint-log.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Cell (case1-max, case1-nash, ..., case2-maximin): add the expected behaviour and pass.
-        #[arg(long)]
-        expect: Option<String>,
-        /// Override a classification threshold (repeatable), e.g. `--threshold both_min_height=0.06`;
-        /// the names and defaults are qvec_scene::behaviour::Thresholds (printed in the JSON).
-        #[arg(long = "threshold", value_name = "NAME=VALUE")]
-        thresholds: Vec<String>,
-    },
+    Classify(ClassifyArgs),
     /// Physics audit (qvec_scene::audit): every policy kind over many reset seeds; prints the
     /// figures per policy (largest pot move in one step, highest rise, largest tilt, grasps held,
     /// pot off the table) and writes them to --out as Markdown. Exit status 1 if a target fails.
-    Audit {
-        /// Scene presets to audit (repeatable; default both, case1 and case2).
-        #[arg(long = "preset")]
-        presets: Vec<String>,
-        /// Reset seeds per policy.
-        #[arg(long, default_value_t = 1000)]
-        seeds: u64,
-        /// Worker threads (default: the machine's cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// TOML patch of the scene configuration (repeatable), as for probe.
-        #[arg(long = "scene", value_name = "TOML")]
-        scene: Vec<String>,
-        /// Write the report here (Markdown), e.g. docs/physics.md.
-        #[arg(long)]
-        out: Option<std::path::PathBuf>,
-        /// Write the figures here as JSON.
-        #[arg(long)]
-        json: Option<std::path::PathBuf>,
-    },
+    Audit(AuditArgs),
     /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
     /// per line: CELL<TAB>description<TAB>accepted codes.
-    Expect { cell: Option<String> },
+    Expect(ExpectArgs),
     /// The effective scene configuration (TOML) for a cost preset or vector: the weights, gains
     /// and limits every run of that preset uses.
-    SceneConfig {
-        #[arg(long, allow_hyphen_values = true, default_value = "case1")]
-        costs: String,
-    },
+    SceneConfig(SceneConfigArgs),
+}
+
+/// Empirical 2x2 stage game of the four constant policies and the operators' picks.
+#[derive(clap::Args)]
+struct ProbeArgs {
+    /// Cost vector c = (c1, c2), e.g. "-5,-5".
+    #[arg(long, allow_hyphen_values = true)]
+    costs: Option<String>,
+    /// Scene preset (case1, case2); --costs overrides its costs.
+    #[arg(long, default_value = "case1")]
+    preset: String,
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Play the game from the state after this many left-only lifting steps (the paper's
+    /// Table III: which arm moves next once the left arm has lifted alone).
+    #[arg(long, default_value_t = 0)]
+    after_left: u64,
+    /// Instead: the one-step game at the state a lead-in reaches (repeatable): `b10` = both
+    /// arms lift 10 steps, `l4` the left alone 4, `r4` the right alone, joined by commas.
+    #[arg(long = "at", value_name = "LEAD_IN")]
+    at: Vec<String>,
+    /// TOML patch of the scene configuration (repeatable), e.g.
+    /// `--scene 'weights = { height = 800.0 }'`: the game under a reward being tuned.
+    #[arg(long = "scene", value_name = "TOML")]
+    scene: Vec<String>,
+    /// Instead: play an episode on the true one-step game with this operator (repeatable):
+    /// at each state the operator's pick on every joint action's simulated reward, as if
+    /// the agents had learned the immediate game exactly; prints the joint-2 course and the
+    /// behaviour class.
+    #[arg(long = "rollout", value_name = "OPERATOR")]
+    rollout: Vec<String>,
+}
+
+/// Control steps/s of the environment vs raw mj_step/s x substeps, single thread.
+#[derive(clap::Args)]
+struct BenchArgs {
+    #[arg(long, default_value_t = 4)]
+    episodes: u64,
+}
+
+/// Render a recorded episode offscreen (headless: EGL, Mesa's software renderer without a
+/// GPU): the episode is re-simulated from the bag's joint actions and checked against the
+/// recording, then drawn from the MJCF cameras into OUT/epE-CAMERA.gif (animation),
+/// -sheet.png (key frames, left to right in time), -first.png, -last.png and, with --frames,
+/// OUT/frames/CAMERA-STEP.png
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// A run's bag (evaluation or training), e.g. bags/NAME-eval.mcap.
+    bag: std::path::PathBuf,
+    /// Episode (default: the bag's first).
+    #[arg(long)]
+    episode: Option<u64>,
+    /// Camera: front, side (repeatable; default front).
+    #[arg(long = "camera")]
+    cameras: Vec<String>,
+    #[arg(long, default_value_t = 480)]
+    width: u32,
+    #[arg(long, default_value_t = 360)]
+    height: u32,
+    /// Animation frames per second (the scene runs 4 control steps per second).
+    #[arg(long, default_value_t = 8.0)]
+    fps: f64,
+    /// Draw every k-th control step (the last step is always drawn).
+    #[arg(long, default_value_t = 1)]
+    every: u64,
+    /// Also write every frame as a PNG.
+    #[arg(long)]
+    frames: bool,
+    /// Output folder (default: renders/BAG-STEM next to the bag's folder).
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+    /// No progress display.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Re-simulate a bag: feed its joint actions to the scene from each recorded reset and check
+/// every recorded state and reward (exit status 1 and the first divergence if one differs).
+#[derive(clap::Args)]
+struct ResimArgs {
+    bag: std::path::PathBuf,
+    /// Scene preset (default: the bag's metadata, else case1).
+    #[arg(long)]
+    preset: Option<String>,
+    /// Costs "c1,c2" or a preset name (default: the bag's metadata).
+    #[arg(long, allow_hyphen_values = true)]
+    costs: Option<String>,
+    /// Env seed (default: the bag's metadata).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Absolute tolerance per state component.
+    #[arg(long, default_value_t = qvec_tools::resim::DEFAULT_STATE_TOL)]
+    state_tol: f64,
+    /// Absolute tolerance per reward.
+    #[arg(long, default_value_t = qvec_tools::resim::DEFAULT_REWARD_TOL)]
+    reward_tol: f64,
+    /// Only these episodes (repeatable).
+    #[arg(long = "episode")]
+    episodes: Vec<u64>,
+    /// Re-simulate a damaged bag up to its damage.
+    #[arg(long)]
+    lenient: bool,
+}
+
+/// Operator agreement of a recorded MuJoCo evaluation: at every visited state, the true
+/// one-step game by simulation from that state, and whether the joint action taken was each
+/// operator's choice on it (qvec_tools::agreement). Prints one JSON line.
+#[derive(clap::Args)]
+struct AgreementArgs {
+    bag: std::path::PathBuf,
+    /// Also print every visited state (JSON lines before the summary): the joint action taken,
+    /// each operator's choices and the true one-step game.
+    #[arg(long)]
+    states: bool,
+}
+
+/// Classify the behaviour of an evaluation (qvec_scene::behaviour: no_arm, left, right, both,
+/// left_then_right, right_then_left, uneven, dropped) from a bag's SimState diagnostics, or from a sim joint
+/// log re-simulated in the scene. Prints one JSON line: behaviour, mean final pot height and
+/// tilt, mean returns per arm, and with --expect CELL the expectation and pass.
+#[derive(clap::Args)]
+struct ClassifyArgs {
+    /// Evaluation bag (.mcap).
+    bag: Option<std::path::PathBuf>,
+    /// Sim joint log (runs/NAME/eval/joints.csv) instead of a bag; re-simulated with --costs
+    /// and --seed (default: the run's settings.env next to it, else case1 and 0).
+    #[arg(long, conflicts_with = "bag")]
+    joint_log: Option<std::path::PathBuf>,
+    /// Costs "c1,c2" or a preset name, for --joint-log.
+    #[arg(long, allow_hyphen_values = true)]
+    costs: Option<String>,
+    /// Env seed, for --joint-log.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Cell (case1-max, case1-nash, ..., case2-maximin): add the expected behaviour and pass.
+    #[arg(long)]
+    expect: Option<String>,
+    /// Override a classification threshold (repeatable), e.g. `--threshold both_min_height=0.06`;
+    /// the names and defaults are qvec_scene::behaviour::Thresholds (printed in the JSON).
+    #[arg(long = "threshold", value_name = "NAME=VALUE")]
+    thresholds: Vec<String>,
+}
+
+/// Physics audit (qvec_scene::audit): every policy kind over many reset seeds; prints the
+/// figures per policy (largest pot move in one step, highest rise, largest tilt, grasps held,
+/// pot off the table) and writes them to --out as Markdown. Exit status 1 if a target fails.
+#[derive(clap::Args)]
+struct AuditArgs {
+    /// Scene presets to audit (repeatable; default both, case1 and case2).
+    #[arg(long = "preset")]
+    presets: Vec<String>,
+    /// Reset seeds per policy.
+    #[arg(long, default_value_t = 1000)]
+    seeds: u64,
+    /// Worker threads (default: the machine's cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// TOML patch of the scene configuration (repeatable), as for probe.
+    #[arg(long = "scene", value_name = "TOML")]
+    scene: Vec<String>,
+    /// Write the report here (Markdown), e.g. docs/physics.md.
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+    /// Write the figures here as JSON.
+    #[arg(long)]
+    json: Option<std::path::PathBuf>,
+}
+
+/// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
+/// per line: CELL<TAB>description<TAB>accepted codes.
+#[derive(clap::Args)]
+struct ExpectArgs {
+    cell: Option<String>,
+}
+
+/// The effective scene configuration (TOML) for a cost preset or vector: the weights, gains
+/// and limits every run of that preset uses.
+#[derive(clap::Args)]
+struct SceneConfigArgs {
+    #[arg(long, allow_hyphen_values = true, default_value = "case1")]
+    costs: String,
 }
 
 /// Costs and seed of the run a joint log belongs to (runs/NAME/settings.env, written by train.sh).
@@ -207,11 +259,7 @@ fn run_settings(joint_log: &std::path::Path) -> (Option<String>, Option<u64>) {
 }
 
 fn scene_for(costs: &str) -> Result<SceneConfig> {
-    Ok(if qvec_scene::PRESETS.contains(&costs) {
-        SceneConfig::preset(costs)?
-    } else {
-        SceneConfig::default().with_costs(qvec_scene::config::parse_costs(costs)?)
-    })
+    Ok(SceneConfig::resolve(None, None, Some(costs))?)
 }
 
 fn main() -> std::process::ExitCode {
@@ -230,286 +278,320 @@ fn run(cli: Cli) -> Result<()> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         let _ = signal_hook::flag::register(sig, stop.clone());
     }
-    let root = qvec_tools::launch::repo_root();
+    let root = qvec_tools::launch::repo_root()?;
     match cli.cmd {
-        Cmd::Train(a) => {
-            use qvec_tools::run::Ended;
-            let (plan, ended) = qvec_tools::run::train(&a, &root, &stop)?;
-            let dir = plan.paths.dir.display();
-            match ended {
-                Ended::Finished => eprintln!("qvec train: done: {dir} (returns.csv, agent*.csv, checkpoints/{})", plan.paths.bag.as_ref().map(|b| format!(", {}", b.display())).unwrap_or_default()),
-                Ended::Stopped => {
-                    eprintln!("qvec train: stopped; continue with the same options and --resume (runs/{}, checkpoints every {} episodes)", plan.manifest.name, a.checkpoint_every);
-                    std::process::exit(130);
-                }
-                Ended::Failed(why) => {
-                    eprintln!("qvec train: run {} failed: {why}\nqvec train: see {}/logs/", plan.manifest.name, dir);
-                    std::process::exit(1);
-                }
-            }
+        Cmd::Train(a) => train(a, &root, &stop),
+        Cmd::Reproduce(a) => reproduce(a, &root, &stop),
+        Cmd::Eval(a) => eval(a, &root, &stop),
+        Cmd::Classify(a) => classify(a),
+        Cmd::Audit(a) => audit(a),
+        Cmd::Expect(a) => expect(a),
+        Cmd::SceneConfig(a) => scene_config(a),
+        Cmd::Render(a) => render(a),
+        Cmd::Agreement(a) => agreement(a),
+        Cmd::Resim(a) => resim(a),
+        Cmd::Probe(a) => probe(a),
+        Cmd::Bench(a) => bench(a),
+    }
+}
+
+fn train(a: qvec_tools::run::TrainArgs, root: &std::path::Path, stop: &std::sync::atomic::AtomicBool) -> Result<()> {
+    use qvec_tools::run::Ended;
+    let (plan, ended) = qvec_tools::run::train(&a, root, stop)?;
+    let dir = plan.paths.dir.display();
+    match ended {
+        Ended::Finished => eprintln!("qvec train: done: {dir} (returns.csv, agent*.csv, checkpoints/{})", plan.paths.bag.as_ref().map(|b| format!(", {}", b.display())).unwrap_or_default()),
+        Ended::Stopped => {
+            eprintln!("qvec train: stopped; continue with the same options and --resume (runs/{}, checkpoints every {} episodes)", plan.manifest.name, a.checkpoint_every);
+            std::process::exit(130);
         }
-        Cmd::Reproduce(a) => {
-            let cmdline = format!(
-                "launch_scripts/reproduce.sh{}",
-                std::env::args().skip(2).map(|x| format!(" {}", if x.contains(' ') { format!("'{x}'") } else { x })).collect::<String>()
-            );
-            let failed = qvec_tools::reproduce::reproduce(&a, &root, &stop, &cmdline)?;
-            if stop.load(std::sync::atomic::Ordering::Relaxed) {
-                std::process::exit(130);
-            }
-            if failed > 0 {
-                std::process::exit(1);
-            }
-        }
-        Cmd::Eval(a) => {
-            use qvec_tools::run::Ended;
-            let (m, paths, ended) = qvec_tools::run::eval(&a, &root, &stop)?;
-            match ended {
-                Ended::Finished => {}
-                Ended::Stopped => std::process::exit(130),
-                Ended::Failed(why) => {
-                    eprintln!("qvec eval: evaluation of {} failed: {why}\nqvec eval: see {}/logs/", a.name, paths.dir.display());
-                    std::process::exit(1);
-                }
-            }
-            println!("{}", qvec_tools::run::eval_summary(&m, &paths)?);
-        }
-        Cmd::Classify { bag, joint_log, costs, seed, expect, thresholds } => {
-            use qvec_scene::behaviour;
-            let th = behaviour::Thresholds::default().with_overrides(&thresholds)?;
-            if let Some(cell) = &expect {
-                behaviour::expected(cell)?;
-            }
-            let (source, episodes) = match (bag, joint_log) {
-                (Some(b), _) => {
-                    let bag = qvec_bag::Bag::open(&b)?;
-                    (b, qvec_tools::episodes_from_bag(&bag)?)
-                }
-                (None, Some(log)) => {
-                    let (run_costs, run_seed) = run_settings(&log);
-                    let costs = costs.or(run_costs).unwrap_or_else(|| "case1".into());
-                    let seed = seed.or(run_seed).unwrap_or(0);
-                    (log.clone(), behaviour::episodes_from_joint_log(&log, scene_for(&costs)?, seed)?)
-                }
-                (None, None) => anyhow::bail!("classify: give a BAG or --joint-log CSV"),
-            };
-            let mut v = serde_json::to_value(behaviour::report(&episodes, &th, expect.as_deref())?)?;
-            v["source"] = source.display().to_string().into();
-            println!("{v}");
-        }
-        Cmd::Audit { presets, seeds, threads, scene, out, json } => {
-            let presets = if presets.is_empty() { qvec_scene::PRESETS.iter().map(|s| s.to_string()).collect() } else { presets };
-            let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-            let policies = qvec_scene::audit::Policy::all();
-            let mut md = String::new();
-            let mut all_json = Vec::new();
-            let mut failed = Vec::new();
-            for preset in &presets {
-                let cfg = SceneConfig::preset(preset)?.patched(&scene)?;
-                let step = (seeds * policies.len() as u64 / 20).max(1);
-                let progress = |done: u64, total: u64| {
-                    if done % step == 0 || done == total {
-                        eprintln!("audit {preset}: {done}/{total} episodes");
-                    }
-                };
-                let r = qvec_scene::audit::audit(&cfg, seeds, &policies, threads, &progress)?;
-                let table = r.markdown();
-                println!("## {preset}\n\n{table}");
-                let v = r.violations();
-                for line in &v {
-                    println!("FAIL {preset}: {line}");
-                }
-                if v.is_empty() {
-                    println!("all targets met ({preset})\n");
-                }
-                md.push_str(&format!("## {preset}\n\n{table}\n"));
-                md.push_str(&if v.is_empty() { "All targets met.\n\n".to_string() } else { v.iter().map(|l| format!("- FAIL: {l}\n")).collect::<String>() + "\n" });
-                let mut j = r.json();
-                j["preset"] = preset.clone().into();
-                all_json.push(j);
-                failed.extend(v);
-            }
-            if let Some(path) = out {
-                let commit = qvec_tools::manifest::Versions::current(&qvec_tools::launch::repo_root()).git_commit;
-                std::fs::write(&path, qvec_scene::audit::document(&md, seeds, &scene, &commit, &qvec_tools::manifest::load_average()))?;
-                eprintln!("wrote {}", path.display());
-            }
-            if let Some(path) = json {
-                std::fs::write(&path, serde_json::to_string_pretty(&all_json)? + "\n")?;
-                eprintln!("wrote {}", path.display());
-            }
-            if !failed.is_empty() {
-                std::process::exit(1);
-            }
-        }
-        Cmd::Expect { cell } => match cell {
-            Some(c) => println!("{}", qvec_scene::behaviour::expected(&c)?.0),
-            None => {
-                for (c, d, bs) in qvec_scene::behaviour::EXPECTED {
-                    println!("{c}\t{d}\t{}", bs.iter().map(|b| b.code()).collect::<Vec<_>>().join(","));
-                }
-            }
-        },
-        Cmd::SceneConfig { costs } => {
-            let cfg = scene_for(&costs)?;
-            print!("{}", toml::to_string(&cfg)?);
-        }
-        Cmd::Render { bag, episode, cameras, width, height, fps, every, frames, out, quiet } => {
-            let cameras = if cameras.is_empty() { vec!["front".to_string()] } else { cameras };
-            let stem = bag.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "bag".into());
-            let out = out.unwrap_or_else(|| bag.parent().unwrap_or(std::path::Path::new(".")).join("renders").join(&stem));
-            let o = qvec_tools::render::RenderOptions { episode, cameras, width, height, every, fps, out, png_frames: frames };
-            let progress = qvec_tools::progress::Progress::new("render", "frames", 0, quiet);
-            let done = qvec_tools::render::render_bag(&bag, &o, &progress)?;
-            progress.finish();
-            for r in done {
-                println!(
-                    "{} episode {} ({} frames): {}, {}, {}, {}{}",
-                    r.camera,
-                    r.episode,
-                    r.steps.len(),
-                    r.animation.display(),
-                    r.sheet.display(),
-                    r.first.display(),
-                    r.last.display(),
-                    r.frames_dir.map(|d| format!(", {}/", d.display())).unwrap_or_default()
-                );
-            }
-        }
-        Cmd::Agreement { bag, states } => {
-            let a = qvec_tools::agreement::agreement_with(&qvec_bag::Bag::open(&bag)?, &mut |c| {
-                if states {
-                    // A closed pipe (`| head`) ends the listing, not the program.
-                    use std::io::Write as _;
-                    let _ = writeln!(std::io::stdout(), "{}", serde_json::to_string(&c).expect("serialises"));
-                }
-            })?;
-            let rates: std::collections::BTreeMap<&str, f64> = a.matched.keys().map(|k| (k.as_str(), a.rate(k).unwrap_or(0.0))).collect();
-            println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "states": a.states, "tie_tolerance": a.tie_tolerance, "matched": a.matched, "rate": rates }));
-        }
-        Cmd::Resim { bag, preset, costs, seed, state_tol, reward_tol, episodes, lenient } => {
-            let b = if lenient { qvec_bag::Bag::open_lenient(&bag)? } else { qvec_bag::Bag::open(&bag)? };
-            let (cfg, seed) = qvec_tools::resim::scene_of(&b, preset.as_deref(), costs.as_deref(), seed)?;
-            let only = (!episodes.is_empty()).then_some(episodes.as_slice());
-            let r = qvec_tools::resim::resim(&b, cfg, seed, state_tol, reward_tol, only)?;
-            println!(
-                "{}: {} episodes, {} steps re-simulated (seed {seed}); max |state diff| {:.3e} (tol {state_tol:.0e}), max |reward diff| {:.3e} (tol {reward_tol:.0e})",
-                bag.display(),
-                r.episodes,
-                r.steps,
-                r.max_state_diff,
-                r.max_reward_diff
-            );
-            match r.divergence {
-                None => println!("reproduced: every recorded state and reward within tolerance"),
-                Some(d) => {
-                    println!("{d}");
-                    std::process::exit(1);
-                }
-            }
-        }
-        Cmd::Probe { costs, preset, seeds, after_left, at, scene, rollout } => {
-            let mut cfg = SceneConfig::preset(&preset)?;
-            if let Some(c) = costs {
-                cfg = cfg.with_costs(qvec_scene::config::parse_costs(&c)?);
-            }
-            if !scene.is_empty() {
-                cfg = cfg.patched(&scene)?;
-            }
-            let t = Instant::now();
-            if !rollout.is_empty() {
-                let mut env = TwoArmLift::new(cfg.clone(), 0)?;
-                for op in &rollout {
-                    let o: qvec_core::Operator = op.parse().map_err(|e: String| anyhow::anyhow!("--rollout {op}: {e}"))?;
-                    let (joints, c) = probe::one_step_rollout(&mut env, o, 0)?;
-                    // Runs of equal joint actions, as (left, right) per-arm action indices x steps.
-                    let mut runs: Vec<(usize, usize)> = Vec::new();
-                    for &j in &joints {
-                        match runs.last_mut() {
-                            Some((k, n)) if *k == j => *n += 1,
-                            _ => runs.push((j, 1)),
-                        }
-                    }
-                    let space = qvec_core::JointSpace::new(&env.spec().action_sizes)?;
-                    let course: Vec<String> = runs
-                        .iter()
-                        .map(|(j, n)| {
-                            let a = space.decode(*j);
-                            format!("({},{})x{n}", a[0], a[1])
-                        })
-                        .collect();
-                    println!(
-                        "{o}: {} (joint-2 travel {:.3}, {:.3} rad); actions (left, right) x steps: {}",
-                        c.behaviour,
-                        c.max_travel[0],
-                        c.max_travel[1],
-                        course.join(" ")
-                    );
-                }
-                println!("({:.1} s)", t.elapsed().as_secs_f64());
-                return Ok(());
-            }
-            if !at.is_empty() {
-                let leads = at.iter().map(|l| probe::lead_in(l)).collect::<Result<Vec<_>, _>>()?;
-                let mut env = TwoArmLift::new(cfg.clone(), 0)?;
-                println!(
-                    "one-step games, c = ({}, {}): reward (left, right) of one more step of each joint-2 action",
-                    cfg.costs[0], cfg.costs[1]
-                );
-                for (name, lead) in at.iter().zip(&leads) {
-                    let (game, cells) = probe::step_game(&mut env, lead)?;
-                    print!("{}", probe::render_step(name, &game, &cells));
-                }
-                println!("({:.1} s)", t.elapsed().as_secs_f64());
-                return Ok(());
-            }
-            let game = probe::stage_game_after(&cfg, seeds, after_left)?;
-            if after_left > 0 {
-                println!("from the state after {after_left} steps of the left arm lifting alone (returns of the remaining steps)");
-            }
-            print!("{}", game.render());
-            println!("({} seeds, {:.1} s)", seeds, t.elapsed().as_secs_f64());
-        }
-        Cmd::Bench { episodes } => {
-            let cfg = SceneConfig::default();
-            let substeps = cfg.substeps as u64;
-            let horizon = cfg.horizon;
-            let mut env = TwoArmLift::new(cfg, 0)?;
-            // Both arms lifting: the scene's busiest contact set. Resets (settle phase) are
-            // timed apart. The raw baseline replays each episode's logged ctrl vectors through
-            // bare mj_step from the same reset state, so both see the same trajectory.
-            let (mut env_s, mut raw_s, mut reset_s) = (0.0, 0.0, 0.0);
-            let progress = qvec_tools::progress::Progress::new("bench", "episodes", episodes, false);
-            for ep in 0..episodes {
-                progress.inc(1);
-                let t = Instant::now();
-                env.reset(ep)?;
-                reset_s += t.elapsed().as_secs_f64();
-                let t = Instant::now();
-                for _ in 0..horizon {
-                    env.step(&[LIFT, LIFT])?;
-                }
-                env_s += t.elapsed().as_secs_f64();
-                env.reset(ep)?;
-                env.log_ctrl(true);
-                for _ in 0..horizon {
-                    env.step(&[LIFT, LIFT])?;
-                }
-                let log = env.log_ctrl(false).expect("log was on");
-                env.reset(ep)?;
-                let t = Instant::now();
-                env.replay_raw(&log);
-                raw_s += t.elapsed().as_secs_f64();
-            }
-            progress.finish();
-            let steps = episodes * horizon;
-            let env_rate = steps as f64 / env_s;
-            let raw_rate = (steps * substeps) as f64 / raw_s;
-            println!("environment: {env_rate:.1} control steps/s ({steps} steps, {substeps} substeps each)");
-            println!("raw mj_step: {raw_rate:.0} steps/s = {:.1} control steps/s", raw_rate / substeps as f64);
-            println!("environment / raw: {:.3}", env_rate / (raw_rate / substeps as f64));
-            println!("reset (settle phase): {:.1} ms each", 1e3 * reset_s / episodes as f64);
+        Ended::Failed(why) => {
+            eprintln!("qvec train: run {} failed: {why}\nqvec train: see {}/logs/", plan.manifest.name, dir);
+            std::process::exit(1);
         }
     }
+    Ok(())
+}
+
+fn reproduce(a: qvec_tools::reproduce::ReproduceArgs, root: &std::path::Path, stop: &std::sync::atomic::AtomicBool) -> Result<()> {
+    let cmdline = format!(
+        "launch_scripts/reproduce.sh{}",
+        std::env::args().skip(2).map(|x| format!(" {}", if x.contains(' ') { format!("'{x}'") } else { x })).collect::<String>()
+    );
+    let failed = qvec_tools::reproduce::reproduce(&a, root, stop, &cmdline)?;
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        std::process::exit(130);
+    }
+    if failed > 0 {
+        std::process::exit(1);
+    }
+    Ok(())
+}
+
+fn eval(a: qvec_tools::run::EvalArgs, root: &std::path::Path, stop: &std::sync::atomic::AtomicBool) -> Result<()> {
+    use qvec_tools::run::Ended;
+    let (m, paths, ended) = qvec_tools::run::eval(&a, root, stop)?;
+    match ended {
+        Ended::Finished => {}
+        Ended::Stopped => std::process::exit(130),
+        Ended::Failed(why) => {
+            eprintln!("qvec eval: evaluation of {} failed: {why}\nqvec eval: see {}/logs/", a.name, paths.dir.display());
+            std::process::exit(1);
+        }
+    }
+    println!("{}", qvec_tools::run::eval_summary(&m, &paths)?);
+    Ok(())
+}
+
+fn classify(ClassifyArgs { bag, joint_log, costs, seed, expect, thresholds }: ClassifyArgs) -> Result<()> {
+    use qvec_scene::behaviour;
+    let th = behaviour::Thresholds::default().with_overrides(&thresholds)?;
+    if let Some(cell) = &expect {
+        behaviour::expected(cell)?;
+    }
+    let (source, episodes) = match (bag, joint_log) {
+        (Some(b), _) => {
+            let bag = qvec_bag::Bag::open(&b)?;
+            (b, qvec_tools::episodes_from_bag(&bag)?)
+        }
+        (None, Some(log)) => {
+            let (run_costs, run_seed) = run_settings(&log);
+            let costs = costs.or(run_costs).unwrap_or_else(|| "case1".into());
+            let seed = seed.or(run_seed).unwrap_or(0);
+            (log.clone(), behaviour::episodes_from_joint_log(&log, scene_for(&costs)?, seed)?)
+        }
+        (None, None) => anyhow::bail!("classify: give a BAG or --joint-log CSV"),
+    };
+    let mut v = serde_json::to_value(behaviour::report(&episodes, &th, expect.as_deref())?)?;
+    v["source"] = source.display().to_string().into();
+    println!("{v}");
+    Ok(())
+}
+
+fn audit(AuditArgs { presets, seeds, threads, scene, out, json }: AuditArgs) -> Result<()> {
+    let presets = if presets.is_empty() { qvec_scene::PRESETS.iter().map(|s| s.to_string()).collect() } else { presets };
+    let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let policies = qvec_scene::audit::Policy::all();
+    let mut md = String::new();
+    let mut all_json = Vec::new();
+    let mut failed = Vec::new();
+    for preset in &presets {
+        let cfg = SceneConfig::preset(preset)?.patched(&scene)?;
+        let step = (seeds * policies.len() as u64 / 20).max(1);
+        let progress = |done: u64, total: u64| {
+            if done % step == 0 || done == total {
+                eprintln!("audit {preset}: {done}/{total} episodes");
+            }
+        };
+        let r = qvec_scene::audit::audit(&cfg, seeds, &policies, threads, &progress)?;
+        let table = r.markdown();
+        println!("## {preset}\n\n{table}");
+        let v = r.violations();
+        for line in &v {
+            println!("FAIL {preset}: {line}");
+        }
+        if v.is_empty() {
+            println!("all targets met ({preset})\n");
+        }
+        md.push_str(&format!("## {preset}\n\n{table}\n"));
+        md.push_str(&if v.is_empty() { "All targets met.\n\n".to_string() } else { v.iter().map(|l| format!("- FAIL: {l}\n")).collect::<String>() + "\n" });
+        let mut j = r.json();
+        j["preset"] = preset.clone().into();
+        all_json.push(j);
+        failed.extend(v);
+    }
+    if let Some(path) = out {
+        let commit = qvec_tools::manifest::Versions::current(&qvec_tools::launch::repo_root()?).git_commit;
+        std::fs::write(&path, qvec_scene::audit::document(&md, seeds, &scene, &commit, &qvec_tools::manifest::load_average()))?;
+        eprintln!("wrote {}", path.display());
+    }
+    if let Some(path) = json {
+        std::fs::write(&path, serde_json::to_string_pretty(&all_json)? + "\n")?;
+        eprintln!("wrote {}", path.display());
+    }
+    if !failed.is_empty() {
+        std::process::exit(1);
+    }
+    Ok(())
+}
+
+fn expect(ExpectArgs { cell }: ExpectArgs) -> Result<()> {
+    match cell {
+        Some(c) => println!("{}", qvec_scene::behaviour::expected(&c)?.0),
+        None => {
+            for (c, d, bs) in qvec_scene::behaviour::EXPECTED {
+                println!("{c}\t{d}\t{}", bs.iter().map(|b| b.code()).collect::<Vec<_>>().join(","));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn scene_config(SceneConfigArgs { costs }: SceneConfigArgs) -> Result<()> {
+    let cfg = scene_for(&costs)?;
+    print!("{}", toml::to_string(&cfg)?);
+    Ok(())
+}
+
+fn render(RenderArgs { bag, episode, cameras, width, height, fps, every, frames, out, quiet }: RenderArgs) -> Result<()> {
+    let cameras = if cameras.is_empty() { vec!["front".to_string()] } else { cameras };
+    let stem = bag.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "bag".into());
+    let out = out.unwrap_or_else(|| bag.parent().unwrap_or(std::path::Path::new(".")).join("renders").join(&stem));
+    let o = qvec_tools::render::RenderOptions { episode, cameras, width, height, every, fps, out, png_frames: frames };
+    let progress = qvec_tools::progress::Progress::new("render", "frames", 0, quiet);
+    let done = qvec_tools::render::render_bag(&bag, &o, &progress)?;
+    progress.finish();
+    for r in done {
+        println!(
+            "{} episode {} ({} frames): {}, {}, {}, {}{}",
+            r.camera,
+            r.episode,
+            r.steps.len(),
+            r.animation.display(),
+            r.sheet.display(),
+            r.first.display(),
+            r.last.display(),
+            r.frames_dir.map(|d| format!(", {}/", d.display())).unwrap_or_default()
+        );
+    }
+    Ok(())
+}
+
+fn agreement(AgreementArgs { bag, states }: AgreementArgs) -> Result<()> {
+    let a = qvec_tools::agreement::agreement_with(&qvec_bag::Bag::open(&bag)?, &mut |c| {
+        if states {
+            // A closed pipe (`| head`) ends the listing, not the program.
+            use std::io::Write as _;
+            let _ = writeln!(std::io::stdout(), "{}", serde_json::to_string(&c).expect("serialises"));
+        }
+    })?;
+    let rates: std::collections::BTreeMap<&str, f64> = a.matched.keys().map(|k| (k.as_str(), a.rate(k).unwrap_or(0.0))).collect();
+    println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "states": a.states, "tie_tolerance": a.tie_tolerance, "matched": a.matched, "rate": rates }));
+    Ok(())
+}
+
+fn resim(ResimArgs { bag, preset, costs, seed, state_tol, reward_tol, episodes, lenient }: ResimArgs) -> Result<()> {
+    let b = if lenient { qvec_bag::Bag::open_lenient(&bag)? } else { qvec_bag::Bag::open(&bag)? };
+    let (cfg, seed) = qvec_tools::resim::scene_of(&b, preset.as_deref(), costs.as_deref(), seed)?;
+    let only = (!episodes.is_empty()).then_some(episodes.as_slice());
+    let r = qvec_tools::resim::resim(&b, cfg, seed, state_tol, reward_tol, only)?;
+    println!(
+        "{}: {} episodes, {} steps re-simulated (seed {seed}); max |state diff| {:.3e} (tol {state_tol:.0e}), max |reward diff| {:.3e} (tol {reward_tol:.0e})",
+        bag.display(),
+        r.episodes,
+        r.steps,
+        r.max_state_diff,
+        r.max_reward_diff
+    );
+    match r.divergence {
+        None => println!("reproduced: every recorded state and reward within tolerance"),
+        Some(d) => {
+            println!("{d}");
+            std::process::exit(1);
+        }
+    }
+    Ok(())
+}
+
+fn probe(ProbeArgs { costs, preset, seeds, after_left, at, scene, rollout }: ProbeArgs) -> Result<()> {
+    let mut cfg = SceneConfig::resolve(None, Some(&preset), costs.as_deref())?;
+    if !scene.is_empty() {
+        cfg = cfg.patched(&scene)?;
+    }
+    let t = Instant::now();
+    if !rollout.is_empty() {
+        let mut env = TwoArmLift::new(cfg.clone(), 0)?;
+        for op in &rollout {
+            let o: qvec_core::Operator = op.parse().map_err(|e: String| anyhow::anyhow!("--rollout {op}: {e}"))?;
+            let (joints, c) = probe::one_step_rollout(&mut env, o, 0)?;
+            // Runs of equal joint actions, as (left, right) per-arm action indices x steps.
+            let mut runs: Vec<(usize, usize)> = Vec::new();
+            for &j in &joints {
+                match runs.last_mut() {
+                    Some((k, n)) if *k == j => *n += 1,
+                    _ => runs.push((j, 1)),
+                }
+            }
+            let space = qvec_core::JointSpace::new(&env.spec().action_sizes)?;
+            let course: Vec<String> = runs
+                .iter()
+                .map(|(j, n)| {
+                    let a = space.decode(*j);
+                    format!("({},{})x{n}", a[0], a[1])
+                })
+                .collect();
+            println!(
+                "{o}: {} (joint-2 travel {:.3}, {:.3} rad); actions (left, right) x steps: {}",
+                c.behaviour,
+                c.max_travel[0],
+                c.max_travel[1],
+                course.join(" ")
+            );
+        }
+        println!("({:.1} s)", t.elapsed().as_secs_f64());
+        return Ok(());
+    }
+    if !at.is_empty() {
+        let leads = at.iter().map(|l| probe::lead_in(l)).collect::<Result<Vec<_>, _>>()?;
+        let mut env = TwoArmLift::new(cfg.clone(), 0)?;
+        println!(
+            "one-step games, c = ({}, {}): reward (left, right) of one more step of each joint-2 action",
+            cfg.costs[0], cfg.costs[1]
+        );
+        for (name, lead) in at.iter().zip(&leads) {
+            let (game, cells) = probe::step_game(&mut env, lead)?;
+            print!("{}", probe::render_step(name, &game, &cells));
+        }
+        println!("({:.1} s)", t.elapsed().as_secs_f64());
+        return Ok(());
+    }
+    let game = probe::stage_game_after(&cfg, seeds, after_left)?;
+    if after_left > 0 {
+        println!("from the state after {after_left} steps of the left arm lifting alone (returns of the remaining steps)");
+    }
+    print!("{}", game.render());
+    println!("({} seeds, {:.1} s)", seeds, t.elapsed().as_secs_f64());
+    Ok(())
+}
+
+fn bench(BenchArgs { episodes }: BenchArgs) -> Result<()> {
+    let cfg = SceneConfig::default();
+    let substeps = cfg.substeps as u64;
+    let horizon = cfg.horizon;
+    let mut env = TwoArmLift::new(cfg, 0)?;
+    // Both arms lifting: the scene's busiest contact set. Resets (settle phase) are
+    // timed apart. The raw baseline replays each episode's logged ctrl vectors through
+    // bare mj_step from the same reset state, so both see the same trajectory.
+    let (mut env_s, mut raw_s, mut reset_s) = (0.0, 0.0, 0.0);
+    let progress = qvec_tools::progress::Progress::new("bench", "episodes", episodes, false);
+    for ep in 0..episodes {
+        progress.inc(1);
+        let t = Instant::now();
+        env.reset(ep)?;
+        reset_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        for _ in 0..horizon {
+            env.step(&[LIFT, LIFT])?;
+        }
+        env_s += t.elapsed().as_secs_f64();
+        env.reset(ep)?;
+        env.log_ctrl(true);
+        for _ in 0..horizon {
+            env.step(&[LIFT, LIFT])?;
+        }
+        let log = env.log_ctrl(false).expect("log was on");
+        env.reset(ep)?;
+        let t = Instant::now();
+        env.replay_raw(&log);
+        raw_s += t.elapsed().as_secs_f64();
+    }
+    progress.finish();
+    let steps = episodes * horizon;
+    let env_rate = steps as f64 / env_s;
+    let raw_rate = (steps * substeps) as f64 / raw_s;
+    println!("environment: {env_rate:.1} control steps/s ({steps} steps, {substeps} substeps each)");
+    println!("raw mj_step: {raw_rate:.0} steps/s = {:.1} control steps/s", raw_rate / substeps as f64);
+    println!("environment / raw: {:.3}", env_rate / (raw_rate / substeps as f64));
+    println!("reset (settle phase): {:.1} ms each", 1e3 * reset_s / episodes as f64);
     Ok(())
 }

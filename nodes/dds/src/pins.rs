@@ -16,7 +16,9 @@
 //! that is heard before the real node takes its place (and the real node's messages are then
 //! the foreign ones); the keystore's authentication closes that.
 
+use crate::session::PeerId;
 use crate::Incoming;
+use qvec_msgs::{NodeStatus, Role};
 use std::collections::BTreeMap;
 
 /// A DDS participant: the GUID prefix of its writers.
@@ -42,17 +44,26 @@ pub enum Claim {
     Sim,
     /// QValues, AgentAction and the status of agent i.
     Agent(u32),
-    /// The status of another node (role, id).
-    Node(String, i32),
+    /// The status of another node of ours.
+    Node(Role),
+    /// The status of a participant whose role is none of ours.
+    Other(String),
 }
 
 impl Claim {
-    /// Whom a node of `role` and id `agent_id` speaks for (its status, and an agent's data too).
-    pub fn status(role: &str, agent_id: i32) -> Claim {
-        if role == "agent" && agent_id >= 0 {
-            Claim::Agent(agent_id as u32)
-        } else {
-            Claim::Node(role.to_string(), agent_id)
+    /// Whom a node speaks for (its status, and an agent's data too).
+    pub fn of_peer(p: PeerId) -> Claim {
+        match p.agent {
+            Some(i) => Claim::Agent(i as u32),
+            None => Claim::Node(p.role),
+        }
+    }
+
+    /// Whom a status claims to come from.
+    pub fn status(s: &NodeStatus) -> Claim {
+        match PeerId::of_status(s) {
+            Some(p) => Claim::of_peer(p),
+            None => Claim::Other(s.role.clone()),
         }
     }
 
@@ -62,7 +73,7 @@ impl Claim {
             Incoming::Sim(_) | Incoming::Control(_) => Claim::Sim,
             Incoming::Q(q) => Claim::Agent(q.agent_id),
             Incoming::Action(a) => Claim::Agent(a.agent_id),
-            Incoming::Status(s) => Claim::status(&s.role, s.agent_id),
+            Incoming::Status(s) => Claim::status(s),
             Incoming::Undecodable { .. } => return None,
         })
     }
@@ -73,8 +84,8 @@ impl std::fmt::Display for Claim {
         match self {
             Claim::Sim => write!(f, "the sim"),
             Claim::Agent(i) => write!(f, "agent {i}"),
-            Claim::Node(role, id) if *id >= 0 => write!(f, "{role} {id}"),
-            Claim::Node(role, _) => write!(f, "{role}"),
+            Claim::Node(role) => write!(f, "{role}"),
+            Claim::Other(role) => write!(f, "a {role:?} node"),
         }
     }
 }

@@ -11,71 +11,14 @@
 
 use crate::wire::{RawReaders, TopicSpec};
 use qvec_bag::{cdr_decode, BagWriter, WriterOptions, ENV_METADATA, RUN_METADATA};
-use qvec_msgs::{EpisodeControl, NodeStatus, SimState};
+use qvec_msgs::{EpisodeControl, NodeStatus, Role, SimState, StopReason};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-#[derive(Clone, Debug, clap::Parser)]
-#[command(name = "recorder", about = "Record every topic of a qvec-arms run to an MCAP bag (rosbag2 conventions).")]
-pub struct RecordArgs {
-    #[command(flatten)]
-    pub dds: crate::discovery::DdsArgs,
-    /// ROS 2 namespace of the run's topics.
-    #[arg(long, default_value = crate::dds::DEFAULT_NAMESPACE)]
-    pub namespace: String,
-    /// Run id (metadata; every message of the namespace is recorded, whatever its run id).
-    #[arg(long, default_value = "run")]
-    pub run_id: String,
-    /// The bag to write (default bags/<run-id>.mcap). An existing file is replaced.
-    #[arg(long, short)]
-    pub output: Option<PathBuf>,
-    /// The run's hyper-parameters, as the agents take them: stored in the metadata (the seed is
-    /// the MuJoCo sim's seed too).
-    #[command(flatten)]
-    pub cfg: crate::config_args::ConfigArgs,
-    /// Costs or scene preset of the run (metadata), e.g. "-5,-5" or "case1".
-    #[arg(long, allow_hyphen_values = true)]
-    pub costs: Option<String>,
-    /// The run's manifest (runs/NAME/run.toml, written by `qvec train`/`qvec eval`): stored
-    /// whole in the metadata as `run_manifest`, so that every tool can re-create the run.
-    #[arg(long)]
-    pub manifest: Option<PathBuf>,
-    /// Any other metadata entry (repeatable), e.g. game=table1, scene_preset=case1.
-    #[arg(long = "meta", value_name = "KEY=VALUE")]
-    pub meta: Vec<String>,
-    /// Uncompressed chunk size in bytes.
-    #[arg(long, default_value_t = qvec_bag::DEFAULT_CHUNK_SIZE)]
-    pub chunk_size: u64,
-    /// Close the chunk in progress at least this often (ms): what a SIGKILL can lose.
-    #[arg(long, default_value_t = 2000)]
-    pub flush_ms: u64,
-    /// What to keep: all (every message), default (all but the training Q-values: what replay,
-    /// re-simulation, the plots and the timeline need), minimal (states, episode control, node
-    /// status).
-    #[arg(long, default_value = "default", value_parser = |s: &str| s.parse::<qvec_bag::RecordProfile>())]
-    pub profile: qvec_bag::RecordProfile,
-    /// Do not close a chunk at each episode end.
-    #[arg(long)]
-    pub no_episode_flush: bool,
-    /// After the sim's STOP, finish once no message arrived for this long (ms).
-    #[arg(long, default_value_t = 1500)]
-    pub linger_ms: u64,
-    /// Keep recording after STOP (until SIGINT/SIGTERM).
-    #[arg(long)]
-    pub ignore_stop: bool,
-    /// Stop after this many seconds in any case (0: never).
-    #[arg(long, default_value_t = 0.0)]
-    pub max_duration_s: f64,
-    /// Store chunks uncompressed.
-    #[arg(long)]
-    pub no_compression: bool,
-    // Accepted for the launch scripts' common arguments; the recorder waits for no one.
-    #[arg(long, hide = true)]
-    pub peer_timeout_ms: Option<u64>,
-}
+pub use qvec_args::RecorderArgs as RecordArgs;
 
 /// Counts of a finished recording.
 #[derive(Clone, Debug, Default)]
@@ -127,7 +70,7 @@ pub fn run_metadata(args: &RecordArgs, dds: &crate::discovery::DdsSettings) -> a
             m.insert(format!("config.{k}"), v);
         }
     }
-    m.insert("operator".into(), cfg.method());
+    m.insert("operator".into(), cfg.method.name().into());
     m.insert("seed".into(), cfg.seed.to_string());
     m.insert("config_toml".into(), toml_text.clone());
     m.insert("config_digest".into(), crate::digest_hex(toml_text.as_bytes()));
@@ -153,13 +96,15 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
     let meta = run_metadata(&args, &dds)?;
     let topics = TopicSpec::run_topics(&args.namespace);
     let opts = WriterOptions { chunk_size: args.chunk_size, compress: !args.no_compression };
-    let mut bag = BagWriter::create(&output, &opts)?;
-    bag.write_metadata(RUN_METADATA, meta)?;
+    // Every write names the bag when it fails (a full disk stops the recorder with an error).
+    let written = |e: qvec_bag::BagError| anyhow::anyhow!("cannot write the bag {}: {e}", output.display());
+    let mut bag = BagWriter::create(&output, &opts).map_err(written)?;
+    bag.write_metadata(RUN_METADATA, meta).map_err(written)?;
     let mut channels = Vec::new();
     for t in &topics {
-        channels.push(bag.channel(&t.name, &t.ros_type, t.depth)?);
+        channels.push(bag.channel(&t.name, &t.ros_type, t.depth).map_err(written)?);
     }
-    bag.flush()?;
+    bag.flush().map_err(written)?;
     let readers = RawReaders::new(&dds, topics.clone())?;
     // Announce this recorder on the run's status topic (a sim started with --wait-for-recorder
     // holds the run until it is there, instead of everyone sleeping for discovery).
@@ -169,7 +114,7 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
         run_id: args.run_id.clone(),
         // Unique, so that the recorder can leave its own announcements out of the bag.
         node_name: format!("recorder_{}", std::process::id()),
-        role: "recorder".into(),
+        role: Role::Recorder.wire().into(),
         agent_id: -1,
         state: NodeStatus::STATE_READY,
         ..Default::default()
@@ -214,7 +159,7 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
             }
             Ok(s) => {
                 last_msg = Instant::now();
-                bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data)?;
+                bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data).map_err(written)?;
                 report.messages += 1;
                 *report.per_topic.entry(topics[s.topic].name.clone()).or_default() += 1;
                 dirty = true;
@@ -231,7 +176,7 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
                                 m.insert("horizon".into(), c.horizon.to_string());
                                 m.insert("episodes".into(), c.episodes.to_string());
                                 m.insert("spec_json".into(), c.spec_json.clone());
-                                bag.write_metadata(ENV_METADATA, m)?;
+                                bag.write_metadata(ENV_METADATA, m).map_err(written)?;
                             }
                             if c.command == EpisodeControl::STOP && !args.ignore_stop && stop_seen.is_none() {
                                 tracing::info!("recorder: STOP ({}); finishing when the topics go quiet", c.reason);
@@ -242,7 +187,7 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
                     "sim_state" if !args.no_episode_flush => {
                         if let Ok(st) = cdr_decode::<SimState>(&s.data) {
                             if st.done {
-                                bag.flush()?;
+                                bag.flush().map_err(written)?;
                                 report.chunks_flushed += 1;
                                 last_flush = Instant::now();
                                 dirty = false;
@@ -256,7 +201,7 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
         }
         if dirty && last_flush.elapsed() >= flush_every {
-            bag.flush()?;
+            bag.flush().map_err(written)?;
             report.chunks_flushed += 1;
             last_flush = Instant::now();
             dirty = false;
@@ -271,17 +216,17 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
             *report.skipped.entry(topics[s.topic].name.clone()).or_default() += 1;
             continue;
         }
-        bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data)?;
+        bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data).map_err(written)?;
         report.messages += 1;
         *report.per_topic.entry(topics[s.topic].name.clone()).or_default() += 1;
     }
     status.header = qvec_msgs::Header::now();
     status.state = NodeStatus::STATE_STOPPED;
-    status.reason = if report.interrupted { "interrupted by signal".into() } else { "finished".into() };
+    status.reason = if report.interrupted { StopReason::Interrupted } else { StopReason::Finished }.wire();
     let _ = status_writer.write(qvec_msgs::cdr_encode(&status));
     drop(status_writer);
     drop(readers);
-    bag.finish()?;
+    bag.finish().map_err(written)?;
     tracing::info!("recorder: {} messages in {}", report.messages, output.display());
     Ok(report)
 }

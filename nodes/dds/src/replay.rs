@@ -4,45 +4,11 @@
 use crate::wire::{RawWriters, TopicSpec};
 use qvec_bag::{qos_depth, Bag};
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-#[derive(Clone, Debug, clap::Args)]
-pub struct RepublishArgs {
-    /// The bag.
-    pub bag: PathBuf,
-    /// DDS domain and discovery (use a domain no live run uses).
-    #[command(flatten)]
-    pub dds: crate::discovery::DdsArgs,
-    /// Publish under this namespace instead of the recorded one (e.g. /replay).
-    #[arg(long)]
-    pub namespace: Option<String>,
-    /// Time factor: 2 plays twice as fast as recorded.
-    #[arg(long, default_value_t = 1.0, conflicts_with = "fast")]
-    pub speed: f64,
-    /// As fast as possible (readers with a shallow history may miss samples).
-    #[arg(long)]
-    pub fast: bool,
-    /// Only these topics (base names or full names, repeatable).
-    #[arg(long = "topic")]
-    pub topics: Vec<String>,
-    /// Wait this long (ms) before the first message, for subscribers to discover the publishers
-    /// (RustDDS takes about 130-210 ms on one host).
-    #[arg(long, default_value_t = 1500)]
-    pub wait_ms: u64,
-    /// Keep the publishers alive this long (ms) after the last message, so reliable readers
-    /// receive everything.
-    #[arg(long, default_value_t = 1000)]
-    pub linger_ms: u64,
-    /// Stamp messages with the replay time instead of the recorded publish time.
-    #[arg(long)]
-    pub restamp: bool,
-    /// Read a damaged bag up to its damage instead of refusing it.
-    #[arg(long)]
-    pub lenient: bool,
-}
+pub use qvec_args::RepublishArgs;
 
 #[derive(Clone, Debug, Default)]
 pub struct RepublishReport {
@@ -54,7 +20,8 @@ pub struct RepublishReport {
 
 /// Republish; `stop` ends it early (signal).
 pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RepublishReport> {
-    anyhow::ensure!(args.fast || (args.speed.is_finite() && args.speed > 0.0), "--speed {} must be a positive number", args.speed);
+    let speed = args.speed.unwrap_or(1.0);
+    anyhow::ensure!(args.fast || (speed.is_finite() && speed > 0.0), "--speed {speed}: expected a positive number");
     let bag = if args.lenient { Bag::open_lenient(&args.bag)? } else { Bag::open(&args.bag)? };
     let dds = args.dds.resolve()?;
     // Channels to publish, and their topic names on the wire.
@@ -101,7 +68,7 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
             break;
         }
         if !args.fast {
-            let due = Duration::from_secs_f64((m.log_time - t0) as f64 * 1e-9 / args.speed);
+            let due = Duration::from_secs_f64((m.log_time - t0) as f64 * 1e-9 / speed);
             let now = start.elapsed();
             if due > now {
                 std::thread::sleep(due - now);

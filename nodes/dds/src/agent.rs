@@ -13,62 +13,19 @@
 //! an older one is ignored and counted.
 
 use crate::inbox::{validate_sim, QKey, QStore, Shape};
-use crate::session::{RunArgs, Session, WaitError};
+use crate::session::{PeerId, Session, WaitError};
 use crate::{digest_hex, Incoming, Topic};
 use qvec_core::dqn::{Agent, Config, Decision};
 use qvec_core::env::EnvSpec;
 use qvec_core::step::{AgentStep, EpisodeRecord, Need, Observation};
-use qvec_msgs::{AgentAction, EpisodeControl, Header, NodeStatus, QValues, SimState};
+use qvec_msgs::{AgentAction, EpisodeControl, Header, NodeStatus, QValues, Role, SimState, StopReason};
 use ros2_client::Publisher;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-#[derive(Clone, Debug, clap::Parser)]
-#[command(name = "agent", about = "One Q-vector DQN agent (one arm) of a qvec-arms run, over DDS.")]
-pub struct AgentArgs {
-    /// This agent's index (0 = left arm).
-    #[arg(long)]
-    pub agent_id: usize,
-    #[command(flatten)]
-    pub run: RunArgs,
-    #[command(flatten)]
-    pub cfg: crate::config_args::ConfigArgs,
-    /// Folder for checkpoints (agent<i>-ep<E>.ckpt after episode E, agent<i>-last.ckpt at exit).
-    #[arg(long)]
-    pub checkpoint_dir: Option<PathBuf>,
-    /// Checkpoint every this many episodes (0: only at exit).
-    #[arg(long, default_value_t = 10)]
-    pub checkpoint_every: u64,
-    /// Continue from this checkpoint (the sim must start at the episode after it).
-    #[arg(long)]
-    pub resume: Option<PathBuf>,
-    /// Greedy evaluation: no exploration, no learning (use with --resume).
-    #[arg(long)]
-    pub eval: bool,
-    /// Per-episode CSV of returns (all agents and total), epsilon, updates, loss.
-    #[arg(long)]
-    pub csv: Option<PathBuf>,
-    /// Write Agent::weights_bytes() here at exit (bitwise comparisons).
-    #[arg(long)]
-    pub weights_out: Option<PathBuf>,
-    /// Per-step negotiation latencies (microseconds) to this CSV (benchmarks).
-    #[arg(long)]
-    pub latency_csv: Option<PathBuf>,
-    /// At most this many values per training Q-value message (the batch goes in parts).
-    #[arg(long, default_value_t = TRAINING_MSG_FLOATS as u32, value_parser = clap::value_parser!(u32).range(1..))]
-    pub training_part_floats: u32,
-}
-
-impl AgentArgs {
-    pub fn load_config(&self) -> anyhow::Result<Config> {
-        self.cfg.load()
-    }
-}
-
-/// Values per training message by default (about 1 KB of f32: one datagram even across a
-/// 1500-byte MTU, so no DDS fragmentation; docs/performance.md).
-pub const TRAINING_MSG_FLOATS: usize = 256;
+pub use qvec_args::agent::TRAINING_MSG_FLOATS;
+pub use qvec_args::{AgentArgs, Fault};
 
 /// What this agent sent for the latest SimState, re-sent if the sim repeats it.
 struct Sent {
@@ -109,9 +66,8 @@ pub enum AgentExit {
 
 /// Run an agent node to the end of the run. Errors carry the reason (also published).
 pub fn run(args: AgentArgs) -> anyhow::Result<AgentExit> {
-    let cfg = args.load_config()?;
-    let name = format!("agent_{}", args.agent_id);
-    let mut s = Session::new(args.run.clone(), "agent", args.agent_id as i32, &name)?;
+    let cfg = args.cfg.load()?;
+    let mut s = Session::new(args.run.clone(), PeerId::agent(args.agent_id))?;
     s.status.config_digest = digest_hex(cfg.to_toml_string().as_bytes());
     let q_pub = s.dds.publisher::<QValues>(Topic::QValues)?;
     let action_pub = s.dds.publisher::<AgentAction>(Topic::AgentAction)?;
@@ -141,21 +97,21 @@ pub fn run(args: AgentArgs) -> anyhow::Result<AgentExit> {
     node.finish(&result)
 }
 
-fn open_csv(p: Option<&PathBuf>, header: &str) -> anyhow::Result<Option<std::fs::File>> {
+/// A CSV to append to (its header written when it is new); errors name the file.
+pub fn open_csv(p: Option<&PathBuf>, header: &str) -> anyhow::Result<Option<std::fs::File>> {
     let Some(p) = p else { return Ok(None) };
-    if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d)?;
-    }
-    let fresh = !p.exists() || std::fs::metadata(p)?.len() == 0;
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(p)
-        .map_err(|e| anyhow::anyhow!("cannot open {}: {e}", p.display()))?;
-    if fresh && !header.is_empty() {
-        writeln!(f, "{header}")?;
-    }
-    Ok(Some(f))
+    let open = || -> std::io::Result<std::fs::File> {
+        if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(d)?;
+        }
+        let fresh = !p.exists() || std::fs::metadata(p)?.len() == 0;
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(p)?;
+        if fresh && !header.is_empty() {
+            writeln!(f, "{header}")?;
+        }
+        Ok(f)
+    };
+    open().map(Some).map_err(|e| anyhow::anyhow!("cannot open {}: {e}", p.display()))
 }
 
 /// Column names of the agent's per-episode CSV for n agents.
@@ -210,7 +166,7 @@ impl AgentNode {
                 }
             }
             // Between steps, a peer that finished the run is no failure (the sim's STOP follows).
-            if let Some(e) = self.s.peer_error_where(&["agent", "sim"], "", |s| s.reason != "finished") {
+            if let Some(e) = self.s.peer_error_where(|p| p.role == Role::Agent || p.role.is_sim(), "", |_, r| r != Some(StopReason::Finished)) {
                 if !self.finished {
                     return Err(e);
                 }
@@ -271,14 +227,14 @@ impl AgentNode {
             spec.n_agents(),
             spec.action_sizes,
             spec.state_dim,
-            self.cfg.describe_method(),
+            self.cfg.method.describe(),
             self.cfg.seed,
             c.episode,
             if self.args.eval { " (greedy evaluation)" } else { "" }
         );
         self.csv = open_csv(self.args.csv.as_ref(), &csv_header(spec.n_agents()))
             .map_err(|e| WaitError::Fatal(format!("per-episode CSV: {e}")))?;
-        self.store = Some(QStore::new(Shape::new(&spec.action_sizes, spec.state_dim), self.cfg.batch_size, self.cfg.step_order));
+        self.store = Some(QStore::new(Shape::new(&spec.action_sizes, spec.state_dim), self.cfg.batch_size));
         self.episodes = c.episode;
         self.spec = Some(spec);
         self.step = Some(AgentStep::new(agent, !self.args.eval));
@@ -294,7 +250,7 @@ impl AgentNode {
         let mut last_announce = Instant::now();
         loop {
             let missing: Vec<usize> =
-                (0..n).filter(|&i| i != self.id() && !self.s.peers.contains_key(&("agent".to_string(), i as i32))).collect();
+                (0..n).filter(|&i| i != self.id() && !self.s.peers.contains_key(&PeerId::agent(i))).collect();
             if missing.is_empty() {
                 return Ok(());
             }
@@ -319,8 +275,8 @@ impl AgentNode {
 
     fn on_control(&mut self, c: EpisodeControl) -> Result<(), WaitError> {
         match c.command {
-            EpisodeControl::STOP => {
-                if c.reason == "finished" {
+            EpisodeControl::STOP => match StopReason::from_wire(&c.reason) {
+                Some(StopReason::Finished) => {
                     // STOP and the last state come from two writers: finish only once every
                     // episode of the run has been played here too.
                     if self.episodes < c.episodes {
@@ -330,13 +286,13 @@ impl AgentNode {
                         self.finished = true;
                     }
                     Ok(())
-                } else if c.reason.starts_with("interrupted") {
+                }
+                Some(StopReason::Interrupted) => {
                     tracing::info!("agent {}: the sim was interrupted; stopping", self.id());
                     Err(WaitError::Interrupted)
-                } else {
-                    Err(WaitError::PeerFailed(format!("the sim stopped the run: {}", c.reason)))
                 }
-            }
+                _ => Err(WaitError::PeerFailed(format!("the sim stopped the run: {}", c.reason))),
+            },
             _ => Ok(()),
         }
     }
@@ -444,7 +400,7 @@ impl AgentNode {
             })?;
         }
         let timeout = self.s.args.peer_timeout();
-        self.s.gather_q(self.store.as_mut().expect("started"), QKey::training(m.episode, m.step, update, self.cfg.step_order), timeout)
+        self.s.gather_q(self.store.as_mut().expect("started"), QKey::training(m.episode, m.step, update), timeout)
     }
 
     fn publish_q(&mut self, msg: QValues) -> Result<(), WaitError> {
@@ -468,6 +424,17 @@ impl AgentNode {
         let id = self.id();
         let msg = QValues::acting(&self.s.args.run_id, id as u32, m.episode, m.step, values);
         let t0 = Instant::now();
+        if let (Some(fault), 0) = (self.args.fault, m.episode) {
+            // A test's fault: a bad message from this agent's own (pinned) participant first.
+            let mut bad = msg.clone();
+            match fault {
+                Fault::ShortActingQ => {
+                    bad.values.pop();
+                }
+                Fault::NanActingQ => bad.values[0] = f32::NAN,
+            }
+            self.q_pub.publish(bad).map_err(|e| WaitError::Fatal(format!("cannot publish Q-values: {e:?}")))?;
+        }
         self.publish_q(msg)?;
         let timeout = self.s.args.peer_timeout();
         let all = self.s.gather_q(self.store.as_mut().expect("started"), QKey::acting(m.episode, m.step), timeout)?;
@@ -496,13 +463,14 @@ impl AgentNode {
             joint_actions: if exchanges { decision.actions.iter().map(|&a| a as u32).collect() } else { Vec::new() },
             explored: decision.explored,
             epsilon: decision.epsilon,
-            outcome: format!("{:?}", decision.outcome.kind),
+            outcome: wire_outcome(decision.outcome.kind).wire().to_string(),
         };
         self.action_pub
             .publish(action.clone())
             .map_err(|e| WaitError::Fatal(format!("cannot publish the action on {}: {e:?}", self.s.dds.topic_name(Topic::AgentAction))))?;
-        if let (Some(f), Some(negotiation)) = (self.latency.as_mut(), negotiation) {
-            let _ = writeln!(f, "{},{},{}", m.episode, m.step, negotiation.as_micros());
+        if let (Some(f), Some(p), Some(negotiation)) = (self.latency.as_mut(), &self.args.latency_csv, negotiation) {
+            writeln!(f, "{},{},{}", m.episode, m.step, negotiation.as_micros())
+                .map_err(|e| WaitError::Fatal(format!("cannot write {}: {e}", p.display())))?;
         }
         if let Some(sent) = self.sent.as_mut() {
             sent.action = Some(action);
@@ -520,9 +488,9 @@ impl AgentNode {
             tracing::info!("agent {}: the sim finished the run after episode {e}", self.id());
             self.finished = true;
         }
-        if let Some(f) = self.csv.as_mut() {
+        if let (Some(f), Some(p)) = (self.csv.as_mut(), &self.args.csv) {
             let returns: Vec<String> = rec.returns.iter().map(|r| format!("{r}")).collect();
-            let _ = writeln!(
+            writeln!(
                 f,
                 "{e},{},{},{},{},{},{},{},{},{:.3}",
                 rec.steps,
@@ -534,8 +502,9 @@ impl AgentNode {
                 rec.updates,
                 rec.mean_loss,
                 self.episode_started.elapsed().as_secs_f64()
-            );
-            let _ = f.flush();
+            )
+            .and_then(|()| f.flush())
+            .map_err(|e| WaitError::Fatal(format!("cannot write {}: {e}", p.display())))?;
         }
         tracing::debug!("agent {}: episode {e} returns {:?} total {}", self.id(), rec.returns, rec.total_return());
         if !self.args.eval && self.args.checkpoint_every > 0 && (e + 1) % self.args.checkpoint_every == 0 {
@@ -546,32 +515,36 @@ impl AgentNode {
                     .expect("started")
                     .agent()
                     .save_checkpoint(&p)
-                    .map_err(|err| WaitError::Fatal(format!("cannot write checkpoint: {err}")))?;
+                    .map_err(|err| WaitError::Fatal(format!("cannot write a checkpoint: {err}")))?;
             }
         }
         Ok(())
     }
 
-    /// Save what there is to save and say goodbye, whatever the outcome.
+    /// Save what there is to save and say goodbye, whatever the outcome. A file that cannot be
+    /// written (exit checkpoint, weights, the CSVs' last rows) fails the node, naming the file:
+    /// nothing it had to keep is lost silently.
     fn finish(mut self, result: &Result<(), WaitError>) -> anyhow::Result<AgentExit> {
+        let mut saved: Result<(), String> = self.flush_csvs();
         let agent = self.step.as_ref().map(|s| s.agent());
         if let (Some(agent), false) = (agent, self.args.eval) {
             if let Some(dir) = &self.args.checkpoint_dir {
                 let p = dir.join(format!("agent{}-last.ckpt", self.id()));
                 if let Err(e) = agent.save_checkpoint(&p) {
-                    tracing::error!("agent {}: cannot write exit checkpoint: {e}", self.id());
+                    saved = saved.and(Err(format!("cannot write the exit checkpoint: {e}")));
                 }
             }
         }
         if let (Some(agent), Some(p)) = (agent, &self.args.weights_out) {
-            if let Err(e) = std::fs::write(p, agent.weights_bytes()) {
-                tracing::error!("agent {}: cannot write weights to {}: {e}", self.id(), p.display());
+            if let Err(e) = write_file(p, &agent.weights_bytes()) {
+                saved = saved.and(Err(format!("cannot write the weights: {e}")));
             }
         }
-        let (state, reason, out) = match result {
-            Ok(()) => (NodeStatus::STATE_STOPPED, "finished".to_string(), Ok(AgentExit::Finished)),
-            Err(WaitError::Interrupted) => (NodeStatus::STATE_STOPPED, "interrupted by signal".to_string(), Ok(AgentExit::Interrupted)),
-            Err(e) => (NodeStatus::STATE_ERROR, e.to_string(), Err(anyhow::anyhow!("agent {}: {e}", self.id()))),
+        let (state, reason, out) = match (result, saved) {
+            (Ok(()), Ok(())) => (NodeStatus::STATE_STOPPED, StopReason::Finished, Ok(AgentExit::Finished)),
+            (Err(WaitError::Interrupted), Ok(())) => (NodeStatus::STATE_STOPPED, StopReason::Interrupted, Ok(AgentExit::Interrupted)),
+            (Ok(()) | Err(WaitError::Interrupted), Err(e)) => (NodeStatus::STATE_ERROR, StopReason::Failed(e.clone()), Err(anyhow::anyhow!("agent {}: {e}", self.id()))),
+            (Err(e), _) => (NodeStatus::STATE_ERROR, StopReason::Failed(e.to_string()), Err(anyhow::anyhow!("agent {}: {e}", self.id()))),
         };
         if let Some(a) = agent {
             tracing::info!(
@@ -589,9 +562,38 @@ impl AgentNode {
                 self.s.counters.malformed_rejected
             );
         }
-        self.s.set_state(state, &reason);
+        self.s.set_state(state, &reason.wire());
         self.s.linger();
         drop(self);
         out
     }
+
+    /// Flushes the per-episode and latency CSVs to the disk.
+    fn flush_csvs(&mut self) -> Result<(), String> {
+        for (f, p) in [(self.csv.as_mut(), &self.args.csv), (self.latency.as_mut(), &self.args.latency_csv)] {
+            if let (Some(f), Some(p)) = (f, p) {
+                f.flush().and_then(|()| f.sync_all()).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The wire name of the operator's outcome ([`qvec_msgs::OutcomeKind`]'s table).
+fn wire_outcome(k: qvec_core::OutcomeKind) -> qvec_msgs::OutcomeKind {
+    match k {
+        qvec_core::OutcomeKind::Unique => qvec_msgs::OutcomeKind::Unique,
+        qvec_core::OutcomeKind::Tie => qvec_msgs::OutcomeKind::Tie,
+        qvec_core::OutcomeKind::NoPureNash => qvec_msgs::OutcomeKind::NoPureNash,
+    }
+}
+
+/// Writes a whole file and flushes it to the disk; the error names the file.
+pub fn write_file(p: &std::path::Path, bytes: &[u8]) -> Result<(), String> {
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(p)?;
+        f.write_all(bytes)?;
+        f.sync_all()
+    };
+    write().map_err(|e| format!("{}: {e}", p.display()))
 }

@@ -1,47 +1,18 @@
 //! A node taking part in one run: its DDS node, status and heartbeats, what it knows of its
 //! peers, the counters of ignored messages, and clean shutdown on SIGINT/SIGTERM.
 
-use crate::dds::{DdsNode, Topic, DEFAULT_NAMESPACE};
+use crate::dds::{DdsNode, Topic};
 use crate::inbox::{IgnoredCounts, Filed, QKey, QStore};
 use crate::pins::{participant_of, Claim, Participant, Pins};
 use crate::Incoming;
-use qvec_msgs::{Header, NodeStatus, QValues};
+use qvec_msgs::{Header, NodeStatus, QValues, Role, StopReason};
 use ros2_client::Publisher;
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// Options every node of a run takes.
-#[derive(Clone, Debug, clap::Args)]
-pub struct RunArgs {
-    #[command(flatten)]
-    pub dds: crate::discovery::DdsArgs,
-    /// ROS 2 namespace of the run's topics.
-    #[arg(long, default_value = DEFAULT_NAMESPACE)]
-    pub namespace: String,
-    /// Run id: messages of other runs are ignored (and counted).
-    #[arg(long, default_value = "run")]
-    pub run_id: String,
-    /// How long to wait for a peer's message within a step before stopping with an error.
-    #[arg(long, default_value_t = 10_000)]
-    pub peer_timeout_ms: u64,
-    /// How long to wait for the run to start (all nodes present).
-    #[arg(long, default_value_t = 60_000)]
-    pub start_timeout_ms: u64,
-    /// Heartbeat period (NodeStatus).
-    #[arg(long, default_value_t = 500)]
-    pub heartbeat_ms: u64,
-}
-
-impl RunArgs {
-    pub fn peer_timeout(&self) -> Duration {
-        Duration::from_millis(self.peer_timeout_ms)
-    }
-    pub fn start_timeout(&self) -> Duration {
-        Duration::from_millis(self.start_timeout_ms)
-    }
-}
+pub use qvec_args::RunArgs;
 
 /// Why a wait ended without what it waited for.
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +25,36 @@ pub enum WaitError {
     PeerFailed(String),
     #[error("{0}")]
     Fatal(String),
+}
+
+/// A peer of this node in its run: its role and, for an agent, its index.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct PeerId {
+    pub role: Role,
+    pub agent: Option<usize>,
+}
+
+impl PeerId {
+    pub fn agent(i: usize) -> Self {
+        Self { role: Role::Agent, agent: Some(i) }
+    }
+    pub fn node(role: Role) -> Self {
+        Self { role, agent: None }
+    }
+    /// The peer a status describes; `None` for a role that is not one of ours.
+    pub fn of_status(s: &NodeStatus) -> Option<Self> {
+        let role = Role::from_wire(&s.role)?;
+        Some(Self { role, agent: (role == Role::Agent && s.agent_id >= 0).then_some(s.agent_id as usize) })
+    }
+}
+
+impl std::fmt::Display for PeerId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.agent {
+            Some(i) => write!(f, "agent {i}"),
+            None => write!(f, "{}", self.role),
+        }
+    }
 }
 
 /// The last status heard from a peer.
@@ -74,13 +75,13 @@ pub fn shutdown_flag() -> Arc<AtomicBool> {
 
 pub struct Session {
     pub args: RunArgs,
-    pub role: String,
-    pub agent_id: i32,
+    /// Who this node is.
+    pub me: PeerId,
     pub status_pub: Publisher<NodeStatus>,
     /// Template of the node's status: progress fields are kept up to date by the caller.
     pub status: NodeStatus,
     pub counters: IgnoredCounts,
-    pub peers: BTreeMap<(String, i32), PeerInfo>,
+    pub peers: BTreeMap<PeerId, PeerInfo>,
     pub shutdown: Arc<AtomicBool>,
     /// Messages received while waiting for something else, in arrival order.
     pub deferred: VecDeque<Incoming>,
@@ -92,7 +93,10 @@ pub struct Session {
 }
 
 impl Session {
-    pub fn new(args: RunArgs, role: &str, agent_id: i32, node_name: &str) -> anyhow::Result<Self> {
+    pub fn new(args: RunArgs, me: PeerId) -> anyhow::Result<Self> {
+        let node_name = me.role.node_name(me.agent);
+        let node_name = node_name.as_str();
+        let agent_id = me.agent.map_or(-1, |i| i as i32);
         let shutdown = shutdown_flag();
         let settings = args.dds.resolve()?;
         let domain = settings.domain_id;
@@ -102,7 +106,7 @@ impl Session {
         let status = NodeStatus {
             run_id: args.run_id.clone(),
             node_name: node_name.to_string(),
-            role: role.to_string(),
+            role: me.role.wire().to_string(),
             agent_id,
             state: NodeStatus::STATE_STARTING,
             ..Default::default()
@@ -114,11 +118,10 @@ impl Session {
         );
         // This node speaks for itself from its own participant (its echoes come from there).
         let mut pins = Pins::new();
-        pins.pin(Claim::status(role, agent_id), participant_of(status_pub.gid().as_bytes()));
+        pins.pin(Claim::of_peer(me), participant_of(status_pub.gid().as_bytes()));
         Ok(Self {
             args,
-            role: role.to_string(),
-            agent_id,
+            me,
             status_pub,
             status,
             counters: IgnoredCounts::default(),
@@ -153,6 +156,8 @@ impl Session {
         self.last_heartbeat = Instant::now();
     }
 
+    /// A new state, with what the node is doing (`reason`: empty while running, the
+    /// [`StopReason`] once stopped).
     pub fn set_state(&mut self, state: u8, reason: &str) {
         self.status.state = state;
         self.status.reason = reason.to_string();
@@ -229,53 +234,51 @@ impl Session {
             return None;
         }
         if let Incoming::Q(q) = &msg {
-            if self.role == "agent" && q.agent_id as i32 == self.agent_id {
+            if self.me.agent == Some(q.agent_id as usize) {
                 return None; // our own Q-values, filed when published
             }
         }
         if let Incoming::Status(s) = &msg {
-            if s.node_name == self.status.node_name && s.role == self.role && s.agent_id == self.agent_id {
+            let peer = PeerId::of_status(s);
+            if peer == Some(self.me) && s.node_name == self.status.node_name {
                 return None; // our own heartbeat
             }
-            self.peers
-                .insert((s.role.clone(), s.agent_id), PeerInfo { status: s.clone(), last_seen: Instant::now() });
+            if let Some(p) = peer {
+                self.peers.insert(p, PeerInfo { status: s.clone(), last_seen: Instant::now() });
+            }
         }
         Some(msg)
     }
 
-    /// The error to stop with when a needed peer has stopped or failed: a peer stopped by a
-    /// signal (the user stopping the run) is a clean stop here too.
-    pub fn peer_error(&self, roles: &[&str], context: &str) -> Option<WaitError> {
-        self.peer_error_where(roles, context, |_| true)
+    /// The error to stop with when a needed peer (one whose role `needed` selects) has stopped
+    /// or failed: a peer stopped by a signal (the user stopping the run) is a clean stop here too.
+    pub fn peer_error(&self, needed: impl Fn(PeerId) -> bool, context: &str) -> Option<WaitError> {
+        self.peer_error_where(needed, context, |_, _| true)
     }
 
-    /// [`Session::peer_error`] for the peers `needed` selects: a peer that stopped because the
-    /// run finished is only an error for whoever still waits for it.
-    pub fn peer_error_where(&self, roles: &[&str], context: &str, needed: impl Fn(&NodeStatus) -> bool) -> Option<WaitError> {
-        let f = self.failed_peer_where(roles, needed)?;
-        if f.contains(": interrupted by signal") {
-            return Some(WaitError::Interrupted);
-        }
-        Some(WaitError::PeerFailed(format!("{f}{context}")))
-    }
-
-    /// A peer that has stopped or failed while this node still needs it.
-    pub fn failed_peer(&self, roles: &[&str]) -> Option<String> {
-        self.failed_peer_where(roles, |_| true)
-    }
-
-    fn failed_peer_where(&self, roles: &[&str], needed: impl Fn(&NodeStatus) -> bool) -> Option<String> {
-        self.peers.values().find_map(|p| {
+    /// [`Session::peer_error`] for the stopped peers `still_needed` selects by their reason: a
+    /// peer that stopped because the run finished is only an error for whoever still waits for it.
+    pub fn peer_error_where(
+        &self,
+        needed: impl Fn(PeerId) -> bool,
+        context: &str,
+        still_needed: impl Fn(PeerId, Option<StopReason>) -> bool,
+    ) -> Option<WaitError> {
+        self.peers.iter().find_map(|(&id, p)| {
             let s = &p.status;
-            let dead = (s.state == NodeStatus::STATE_ERROR || s.state == NodeStatus::STATE_STOPPED) && needed(s);
-            (dead && roles.contains(&s.role.as_str())).then(|| {
-                let who = if s.agent_id >= 0 { format!("agent {}", s.agent_id) } else { s.role.clone() };
-                format!(
-                    "{who} ({}) {}: {}",
+            let dead = s.state == NodeStatus::STATE_ERROR || s.state == NodeStatus::STATE_STOPPED;
+            let reason = StopReason::from_wire(&s.reason);
+            if !(dead && needed(id) && still_needed(id, reason.clone())) {
+                return None;
+            }
+            Some(match reason {
+                Some(StopReason::Interrupted) => WaitError::Interrupted,
+                r => WaitError::PeerFailed(format!(
+                    "{id} ({}) {}: {}{context}",
                     s.node_name,
                     NodeStatus::state_name(s.state),
-                    if s.reason.is_empty() { "no reason given" } else { &s.reason }
-                )
+                    r.map(|r| r.wire()).unwrap_or_else(|| "no reason given".into())
+                )),
             })
         })
     }
@@ -283,14 +286,14 @@ impl Session {
     /// File a Q-value message, counting and logging what is not stored.
     pub fn file_q(&mut self, store: &mut QStore, msg: QValues) {
         let from = msg.agent_id;
-        let key = store.key_of(&msg);
+        let key = crate::inbox::QKey::of(&msg);
         match store.file(msg) {
             Filed::Stored => {}
             Filed::Stale => self.counters.stale_ignored += 1,
             Filed::Duplicate => self.counters.duplicates_ignored += 1,
             Filed::Overflow => {
                 self.counters.malformed_rejected += 1;
-                tracing::warn!("{}: rejected Q-values from agent {from} for {key}: too far ahead of {}", self.name(), store.floor);
+                tracing::warn!("{}: rejected Q-values from agent {from} for {key}: too far ahead of {}", self.name(), store.floor_of(&key));
             }
             Filed::Malformed(reason) => {
                 self.counters.malformed_rejected += 1;
@@ -311,9 +314,9 @@ impl Session {
             }
             let missing = store.missing(&key);
             let context = format!(" (while waiting for its {} Q-values for {key})", key.kind_name());
-            if let Some(e) = self.peer_error_where(&["agent"], &context, |s| {
+            if let Some(e) = self.peer_error_where(|p| p.role == Role::Agent, &context, |p, reason| {
                 // A peer that finished may still have messages on the way (another writer): wait.
-                s.reason != "finished" && s.agent_id >= 0 && missing.contains(&(s.agent_id as usize))
+                reason != Some(StopReason::Finished) && p.agent.is_some_and(|i| missing.contains(&i))
             }) {
                 return Err(e);
             }
@@ -345,7 +348,7 @@ impl Session {
         let recent = Duration::from_millis(3 * self.args.heartbeat_ms);
         let alive: Vec<String> = missing
             .iter()
-            .filter_map(|&i| self.peers.get(&("agent".to_string(), i as i32)).filter(|p| p.last_seen.elapsed() < recent).map(|p| (i, p)))
+            .filter_map(|&i| self.peers.get(&PeerId::agent(i)).filter(|p| p.last_seen.elapsed() < recent).map(|p| (i, p)))
             .map(|(i, p)| format!("agent {i} (status {:.1} s ago)", p.last_seen.elapsed().as_secs_f64()))
             .collect();
         if alive.is_empty() {
@@ -354,8 +357,8 @@ impl Session {
         let sim = self
             .peers
             .iter()
-            .filter(|((role, id), _)| *id < 0 && role != "recorder")
-            .map(|((role, _), p)| (role.clone(), p.last_seen))
+            .filter(|(id, _)| id.role.is_sim())
+            .map(|(id, p)| (id.role, p.last_seen))
             .max_by_key(|(_, t)| *t);
         let sim = match sim {
             Some((role, t)) => format!("the sim ({role}) was last heard {:.1} s ago", t.elapsed().as_secs_f64()),

@@ -8,7 +8,7 @@
 //!
 //! **Our default is LOCALHOST** (ROS 2's is SUBNET): a training run on one machine has no
 //! business sending anything off the host. RustDDS by default joins and sends multicast on every
-//! interface, the Ethernet one included (seen with tcpdump, `../shared/notes/dds.md`).
+//! interface, the Ethernet one included (seen with tcpdump; docs/nodes.md, "Discovery").
 //!
 //! How each range maps onto RustDDS 0.15 (`DomainParticipantBuilder`):
 //! - LOCALHOST: `with_only_networks([127.0.0.1])`, so multicast is joined and sent only on
@@ -30,6 +30,8 @@
 
 use std::net::{IpAddr, Ipv4Addr};
 
+pub use qvec_args::{DdsArgs, DdsSettings};
+
 pub use qvec_msgs::discovery::{
     Discovery, DiscoveryRange, ROS_AUTOMATIC_DISCOVERY_RANGE_ENV, ROS_LOCALHOST_ONLY_ENV, ROS_STATIC_PEERS_ENV,
 };
@@ -38,16 +40,6 @@ pub use qvec_msgs::discovery::{
 /// RustDDS hands out (RTPS 9.6.2.3's port mapping; a 121st participant of a domain on one host
 /// cannot start). Under LOCALHOST this is the limit of participants per domain and host.
 pub const SAME_HOST_PARTICIPANT_SLOTS: u16 = 120;
-
-/// `--discovery` if given, else the ROS 2 environment variables, else LOCALHOST (warnings
-/// logged).
-pub fn resolve(cli: Option<DiscoveryRange>) -> anyhow::Result<Discovery> {
-    let (d, warnings) = Discovery::resolve_env(cli).map_err(|e| anyhow::anyhow!(e))?;
-    for w in warnings {
-        tracing::warn!("{w}");
-    }
-    Ok(d)
-}
 
 /// The DDS participant of a node on `domain_id` with the discovery range `d`. Every node, the
 /// recorder and the replay tool build theirs here.
@@ -84,64 +76,20 @@ pub fn participant(
         .map_err(|e| anyhow::anyhow!("cannot create DDS participant on domain {domain_id} ({}{secured}): {e:?}", d.describe()))
 }
 
-/// The DDS options every node, the recorder and the replay tool take.
-#[derive(Clone, Debug, Default, clap::Args)]
-pub struct DdsArgs {
-    /// DDS domain id (default: $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    pub domain_id: Option<u16>,
-    /// Discovery range: localhost (default: DDS stays on loopback), subnet (every interface, for
-    /// runs across machines), off, system_default. Default: $ROS_AUTOMATIC_DISCOVERY_RANGE, or
-    /// localhost with $ROS_LOCALHOST_ONLY=1, else localhost.
-    #[arg(long, value_parser = clap::builder::ValueParser::new(|s: &str| s.parse::<DiscoveryRange>()))]
-    pub discovery: Option<DiscoveryRange>,
-    /// DDS Security keystore (SROS2 layout, launch_scripts/keystore.sh): the node joins
-    /// authenticated, encrypted and with its role's permissions only. Default:
-    /// $ROS_SECURITY_KEYSTORE (unless $ROS_SECURITY_ENABLE is not "true"), else unsecured.
-    #[arg(long)]
-    pub keystore: Option<std::path::PathBuf>,
-    /// Enclave within the keystore (default: $ROS_SECURITY_ENCLAVE_OVERRIDE, else the node's
-    /// role: /qvec/agent_<i>, /qvec/sim, /qvec/recorder, /qvec/replay).
-    #[arg(long)]
-    pub enclave: Option<String>,
-}
-
-/// Resolved [`DdsArgs`].
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct DdsSettings {
-    pub domain_id: u16,
-    pub discovery: Discovery,
-    /// `Some`: every participant is secured from its enclave in this keystore.
-    pub keystore: Option<crate::security::Keystore>,
-}
-
-impl DdsArgs {
-    pub fn resolve(&self) -> anyhow::Result<DdsSettings> {
-        let (keystore, warnings) = crate::security::Keystore::resolve_env(self.keystore.as_deref(), self.enclave.as_deref())
-            .map_err(|e| anyhow::anyhow!(e))?;
-        for w in warnings {
-            tracing::warn!("{w}");
-        }
-        Ok(DdsSettings { domain_id: crate::dds::resolve_domain_id(self.domain_id)?, discovery: resolve(self.discovery)?, keystore })
-    }
-}
-
-impl DdsSettings {
-    /// A ros2-client context over a participant built by [`Discovery::participant`]; logs the
-    /// discovery range (every node says at start how far it looks for peers).
-    /// Secured from the node's enclave when there is a keystore (`who`: the node name, which
-    /// picks the enclave by role).
-    pub fn context(&self, who: &str) -> anyhow::Result<ros2_client::Context> {
-        let enclave = self.keystore.as_ref().map(|k| k.enclave(who));
-        let dp = participant(&self.discovery, self.domain_id, enclave.as_ref())?;
-        let secured = match &enclave {
-            Some(e) => format!(", DDS Security from enclave {} ({})", e.name, e.dir.display()),
-            None => ", no DDS Security".into(),
-        };
-        tracing::info!("{who}: DDS domain {}, {}{secured}", self.domain_id, self.discovery.describe());
-        ros2_client::Context::from_domain_participant(dp)
-            .map_err(|e| anyhow::anyhow!("cannot create DDS context on domain {}: {e:?}", self.domain_id))
-    }
+/// A ros2-client context over a participant built by [`participant`] from resolved DDS settings;
+/// logs the discovery range (every node says at start how far it looks for peers). Secured
+/// from the node's enclave when there is a keystore (`who`: the node name, which picks the
+/// enclave by role).
+pub fn context(settings: &DdsSettings, who: &str) -> anyhow::Result<ros2_client::Context> {
+    let enclave = settings.keystore.as_ref().map(|k| k.enclave(who));
+    let dp = participant(&settings.discovery, settings.domain_id, enclave.as_ref())?;
+    let secured = match &enclave {
+        Some(e) => format!(", DDS Security from enclave {} ({})", e.name, e.dir.display()),
+        None => ", no DDS Security".into(),
+    };
+    tracing::info!("{who}: DDS domain {}, {}{secured}", settings.domain_id, settings.discovery.describe());
+    ros2_client::Context::from_domain_participant(dp)
+        .map_err(|e| anyhow::anyhow!("cannot create DDS context on domain {}: {e:?}", settings.domain_id))
 }
 
 #[cfg(test)]

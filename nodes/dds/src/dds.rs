@@ -1,13 +1,13 @@
 //! DDS wiring in one place: domain, namespace, topic names, QoS, and a node whose subscriptions
 //! all feed one inbox the node's (synchronous) main loop reads with timeouts.
 //!
-//! Facts this follows (see `../shared/notes/dds.md`): ros2-client reads no environment, so the
+//! Facts this follows (docs/nodes.md, "DDS"): ros2-client reads no environment, so the
 //! domain comes from `--domain-id` or `ROS_DOMAIN_ID` here, and the discovery range from
 //! [`crate::discovery`] (loopback only unless asked); topics are Reliable + KeepLast (a
 //! KeepAll writer stalls on a SIGKILLed reader); the node's spinner must run (it runs on the
 //! node's executor thread); dropping the node and context on exit tells peers at once.
 
-use crate::discovery::DdsSettings;
+use qvec_args::DdsSettings;
 use crate::pins::{participant_of, Participant};
 use crate::Incoming;
 use futures::Future;
@@ -27,8 +27,6 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// Environment variable ROS 2 uses for the domain id.
-pub const ROS_DOMAIN_ID_ENV: &str = "ROS_DOMAIN_ID";
 pub use qvec_msgs::topics::{Topic, DEFAULT_NAMESPACE};
 
 /// The QoS of a run topic ([`qvec_msgs::topics`]), for writers and readers alike: Reliable,
@@ -43,28 +41,6 @@ pub fn qos(topic: Topic) -> QosProfile {
 /// Every topic of a run as (full topic name, ROS 2 type name): what a recorder subscribes to.
 pub fn run_topics(namespace: &str) -> Vec<(String, String)> {
     Topic::ALL.iter().map(|t| (t.full_name(namespace), t.ros_type())).collect()
-}
-
-/// `--domain-id` if given, else `ROS_DOMAIN_ID`, else 0.
-pub fn resolve_domain_id(cli: Option<u16>) -> anyhow::Result<u16> {
-    if let Some(d) = cli {
-        return check_domain(d);
-    }
-    match std::env::var(ROS_DOMAIN_ID_ENV) {
-        Ok(v) if !v.trim().is_empty() => {
-            let d: u16 = v.trim().parse().map_err(|_| {
-                anyhow::anyhow!("{ROS_DOMAIN_ID_ENV}={v:?} is not a domain id; expected an integer 0..=232")
-            })?;
-            check_domain(d)
-        }
-        _ => Ok(0),
-    }
-}
-
-fn check_domain(d: u16) -> anyhow::Result<u16> {
-    // RTPS port mapping: 7400 + 250 * domain must fit a u16 port with room for participants.
-    anyhow::ensure!(d <= 232, "domain id {d} out of range; expected 0..=232");
-    Ok(d)
 }
 
 /// A ROS 2 node with an executor thread for its spinner (discovery); its subscriptions are read
@@ -121,7 +97,7 @@ impl DdsNode {
     pub fn new(dds: &DdsSettings, namespace: &str, name: &str) -> anyhow::Result<Self> {
         anyhow::ensure!(namespace.starts_with('/'), "namespace {namespace:?} must start with '/'");
         let domain_id = dds.domain_id;
-        let context = dds.context(name)?;
+        let context = crate::discovery::context(dds, name)?;
         let node_name = NodeName::new(namespace, name)
             .map_err(|e| anyhow::anyhow!("bad node name {namespace:?}/{name:?}: {e:?}"))?;
         let mut node = context

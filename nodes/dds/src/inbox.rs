@@ -1,13 +1,13 @@
 //! What a well-formed message of a run is, and the bookkeeping of messages that are not.
 //!
-//! Ordering. A run is a sequence of positions (episode, step, phase, round). At each step the
-//! training exchange of the update drawn there (round = update number) comes before the acting
-//! exchange in the paper's step order (phase 0, then 1) and after it with `learn_during_physics`
-//! (phase 1, then 2); at an episode's last state there is no acting exchange, so either phase is
-//! in order. A Q-value message for a position before the one an agent is gathering is *stale*;
-//! one for a later position is kept until it is wanted.
+//! Ordering. A run's Q-value exchanges form two sequences: the acting exchanges, one per
+//! decision, in (episode, step) order; and the training exchanges, one per update, in update
+//! order (`round`, numbered 1, 2, ... through the run). Where a training exchange falls beside
+//! the acting one of its step (before it in the paper's step order, after it with
+//! `learn_during_physics`, and at an episode's last state there is none) does not matter to the
+//! store, which keeps each sequence's own floor: a message before the floor of its sequence is
+//! *stale*; a later one is kept until it is wanted. So the inbox needs no step order.
 
-use qvec_core::StepOrder;
 use qvec_msgs::{AgentAction, QValues, SimState};
 use std::collections::BTreeMap;
 
@@ -42,55 +42,51 @@ impl Shape {
     }
 }
 
-/// The training exchange before the acting one (`learn_before_acting`).
-pub const PHASE_TRAINING_BEFORE: u8 = 0;
-pub const PHASE_ACTING: u8 = 1;
-/// The training exchange after the acting one (`learn_during_physics`).
-pub const PHASE_TRAINING_AFTER: u8 = 2;
-
-/// Position of a Q-value exchange in the run.
+/// Position of a Q-value exchange in its sequence (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub struct QKey {
-    pub episode: u64,
-    pub step: u64,
-    pub phase: u8,
-    pub round: u64,
+pub enum QKey {
+    Acting { episode: u64, step: u64 },
+    /// Update `update`, drawn at (episode, step).
+    Training { update: u64, episode: u64, step: u64 },
 }
 
 impl QKey {
     pub fn acting(episode: u64, step: u64) -> Self {
-        Self { episode, step, phase: PHASE_ACTING, round: 0 }
+        Self::Acting { episode, step }
     }
-    pub fn training(episode: u64, step: u64, update: u64, order: StepOrder) -> Self {
-        let phase = match order {
-            StepOrder::LearnBeforeActing => PHASE_TRAINING_BEFORE,
-            StepOrder::LearnDuringPhysics => PHASE_TRAINING_AFTER,
-        };
-        Self { episode, step, phase, round: update }
+    pub fn training(episode: u64, step: u64, update: u64) -> Self {
+        Self::Training { update, episode, step }
     }
-    /// The position of a message in a run with step order `order`.
-    pub fn of(msg: &QValues, order: StepOrder) -> Self {
+    /// The position a message is for.
+    pub fn of(msg: &QValues) -> Self {
         if msg.kind == QValues::KIND_TRAINING {
-            Self::training(msg.episode, msg.step, msg.round, order)
+            Self::training(msg.episode, msg.step, msg.round)
         } else {
             Self::acting(msg.episode, msg.step)
         }
     }
     pub fn kind_name(&self) -> &'static str {
-        if self.phase == PHASE_ACTING {
-            "acting"
-        } else {
-            "training"
+        match self {
+            Self::Acting { .. } => "acting",
+            Self::Training { .. } => "training",
+        }
+    }
+    /// Whether this position comes before `floor` in the sequence of `floor`'s kind (positions
+    /// of the other kind are never before it).
+    fn before(&self, floor: &QKey) -> bool {
+        match (self, floor) {
+            (Self::Acting { episode, step }, Self::Acting { episode: e, step: s }) => (episode, step) < (e, s),
+            (Self::Training { update, .. }, Self::Training { update: u, .. }) => update < u,
+            _ => false,
         }
     }
 }
 
 impl std::fmt::Display for QKey {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.phase != PHASE_ACTING {
-            write!(f, "episode {} step {} update {}", self.episode, self.step, self.round)
-        } else {
-            write!(f, "episode {} step {}", self.episode, self.step)
+        match self {
+            Self::Training { update, episode, step } => write!(f, "episode {episode} step {step} update {update}"),
+            Self::Acting { episode, step } => write!(f, "episode {episode} step {step}"),
         }
     }
 }
@@ -104,8 +100,7 @@ fn finite(values: &[f32]) -> Result<(), String> {
 
 /// Checks a Q-value message against the run's shape; the error says what is wrong.
 pub fn validate_q(msg: &QValues, shape: &Shape, batch_size: usize) -> Result<(), String> {
-    // (The step order only ranks positions; either names this one.)
-    let who = format!("Q-values from agent {} ({} {})", msg.agent_id, kind_str(msg.kind), QKey::of(msg, StepOrder::LearnBeforeActing));
+    let who = format!("Q-values from agent {} ({} {})", msg.agent_id, kind_str(msg.kind), QKey::of(msg));
     if msg.agent_id as usize >= shape.n_agents {
         return Err(format!("{who}: unknown agent id {}; this run has agents 0..{}", msg.agent_id, shape.n_agents));
     }
@@ -200,28 +195,38 @@ pub enum Filed {
     Overflow,
 }
 
-/// Q-value messages of a run by position and agent, with the stale floor.
+/// Q-value messages of a run by position and agent, with the stale floor of each sequence.
 #[derive(Debug)]
 pub struct QStore {
     pub shape: Shape,
     pub batch_size: usize,
-    /// The run's step order: where a training exchange stands beside the acting one.
-    pub order: StepOrder,
-    /// Positions before this are stale.
-    pub floor: QKey,
+    /// Acting positions before this are stale.
+    pub acting_floor: QKey,
+    /// Training positions (updates) before this are stale.
+    pub training_floor: QKey,
     /// Per position and agent, the messages received, by first row.
     slots: BTreeMap<QKey, Vec<BTreeMap<usize, QValues>>>,
     pub max_positions: usize,
 }
 
 impl QStore {
-    pub fn new(shape: Shape, batch_size: usize, order: StepOrder) -> Self {
-        Self { shape, batch_size, order, floor: QKey::acting(0, 0), slots: BTreeMap::new(), max_positions: 4096 }
+    pub fn new(shape: Shape, batch_size: usize) -> Self {
+        Self {
+            shape,
+            batch_size,
+            acting_floor: QKey::acting(0, 0),
+            training_floor: QKey::training(0, 0, 0),
+            slots: BTreeMap::new(),
+            max_positions: 4096,
+        }
     }
 
-    /// The position of `msg` in this run.
-    pub fn key_of(&self, msg: &QValues) -> QKey {
-        QKey::of(msg, self.order)
+    /// The floor of `key`'s sequence.
+    pub fn floor_of(&self, key: &QKey) -> QKey {
+        match key {
+            QKey::Acting { .. } => self.acting_floor,
+            QKey::Training { .. } => self.training_floor,
+        }
     }
 
     /// Offer a message of this run (the run id is checked by the caller).
@@ -229,8 +234,8 @@ impl QStore {
         if let Err(e) = validate_q(&msg, &self.shape, self.batch_size) {
             return Filed::Malformed(e);
         }
-        let key = self.key_of(&msg);
-        if key < self.floor {
+        let key = QKey::of(&msg);
+        if key.before(&self.floor_of(&key)) {
             return Filed::Stale;
         }
         if !self.slots.contains_key(&key) && self.slots.len() >= self.max_positions {
@@ -262,13 +267,17 @@ impl QStore {
         }
     }
 
-    /// Raise the stale floor to `key`, dropping everything before it.
+    /// Raise the stale floor of `key`'s sequence to `key`, dropping what lies before it.
     pub fn advance(&mut self, key: QKey) {
-        if key > self.floor {
-            self.floor = key;
+        let floor = match key {
+            QKey::Acting { .. } => &mut self.acting_floor,
+            QKey::Training { .. } => &mut self.training_floor,
+        };
+        if floor.before(&key) {
+            *floor = key;
         }
-        let keep = self.slots.split_off(&self.floor);
-        self.slots = keep;
+        let floor = *floor;
+        self.slots.retain(|k, _| !k.before(&floor));
     }
 
     /// Agents whose message for `key` is still missing.
@@ -338,7 +347,7 @@ mod tests {
 
     #[test]
     fn store_orders_and_rejects() {
-        let mut s = QStore::new(Shape::new(&[2, 2], 2), 4, StepOrder::LearnBeforeActing);
+        let mut s = QStore::new(Shape::new(&[2, 2], 2), 4);
         assert_eq!(s.file(q(0, 0, 1, vec![0.0; 4])), Filed::Stored);
         assert_eq!(s.file(q(0, 0, 1, vec![0.0; 4])), Filed::Duplicate);
         assert!(matches!(s.file(q(2, 0, 1, vec![0.0; 4])), Filed::Malformed(e) if e.contains("unknown agent id 2")));
@@ -352,38 +361,32 @@ mod tests {
         assert_eq!(s.take_complete(&k).unwrap().len(), 2);
         s.advance(QKey::acting(0, 2));
         assert_eq!(s.file(q(1, 0, 1, vec![1.0; 4])), Filed::Stale);
-        // Training of step 2 comes before acting of step 2 in the paper's order, after it when
-        // learning during the physics; both before step 3.
-        use StepOrder::*;
-        assert!(QKey::training(0, 2, 9, LearnBeforeActing) < QKey::acting(0, 2));
-        assert!(QKey::acting(0, 2) < QKey::training(0, 2, 9, LearnDuringPhysics));
-        assert!(QKey::training(0, 2, 9, LearnDuringPhysics) < QKey::acting(0, 3));
-        assert!(QKey::training(0, 2, 9, LearnDuringPhysics) < QKey::training(0, 3, 10, LearnDuringPhysics));
-        for order in [LearnBeforeActing, LearnDuringPhysics] {
-            assert!(QKey::acting(0, 9) < QKey::training(1, 0, 1, order));
-        }
     }
 
     #[test]
-    fn overlapped_training_values_wait_behind_the_acting_exchange() {
+    fn the_two_sequences_keep_their_own_floors() {
         // Learning during the physics: a fast peer's training values of step 1 arrive while
-        // this agent still gathers the acting values of step 1; they must be kept, not stale.
-        let mut s = QStore::new(Shape::new(&[2, 2], 2), 1, StepOrder::LearnDuringPhysics);
+        // this agent still gathers the acting values of step 1; in the paper's order they arrive
+        // before it. Either way they are kept until wanted, and stale only once a later update
+        // was gathered.
+        let mut s = QStore::new(Shape::new(&[2, 2], 2), 1);
         s.advance(QKey::acting(0, 1));
         let early = QValues { kind: QValues::KIND_TRAINING, round: 3, ..q(1, 0, 1, vec![0.5; 4]) };
         assert_eq!(s.file(early.clone()), Filed::Stored);
-        let k = QKey::training(0, 1, 3, StepOrder::LearnDuringPhysics);
-        s.advance(k);
-        assert_eq!(s.missing(&k), vec![0]);
-        // In the paper's order the same message is stale once acting of step 1 is gathered.
-        let mut p = QStore::new(Shape::new(&[2, 2], 2), 1, StepOrder::LearnBeforeActing);
-        p.advance(QKey::acting(0, 1));
-        assert_eq!(p.file(early), Filed::Stale);
+        s.advance(QKey::acting(0, 2));
+        let k = QKey::training(0, 1, 3);
+        assert_eq!(s.missing(&k), vec![0], "an acting floor does not drop training values");
+        s.advance(QKey::training(0, 2, 4));
+        assert_eq!(s.missing(&k), vec![0, 1]);
+        assert_eq!(s.file(early), Filed::Stale);
+        // And the other way: a training floor does not make acting values stale.
+        assert_eq!(s.file(q(1, 0, 2, vec![0.0; 4])), Filed::Stored);
+        assert_eq!(s.file(q(1, 0, 1, vec![0.0; 4])), Filed::Stale);
     }
 
     #[test]
     fn split_training_messages_are_joined_in_row_order() {
-        let mut s = QStore::new(Shape::new(&[2, 2], 2), 4, StepOrder::LearnBeforeActing);
+        let mut s = QStore::new(Shape::new(&[2, 2], 2), 4);
         let part = |agent: u32, first: u32, rows: u32, v: f32| QValues {
             run_id: "r".into(),
             agent_id: agent,
@@ -397,7 +400,7 @@ mod tests {
             values: vec![v; rows as usize * 4],
             ..Default::default()
         };
-        let k = QKey::training(0, 1, 1, StepOrder::LearnBeforeActing);
+        let k = QKey::training(0, 1, 1);
         assert_eq!(s.file(part(0, 2, 2, 2.0)), Filed::Stored);
         assert_eq!(s.file(part(0, 0, 2, 0.0)), Filed::Stored);
         assert_eq!(s.file(part(0, 1, 2, 9.0)), Filed::Duplicate);

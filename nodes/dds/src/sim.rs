@@ -6,52 +6,22 @@
 //! 3. Per step: wait for every agent's AgentAction for (e, t) (resending SimState(e, t) if the
 //!    step stalls), check they computed the same joint action, apply it, publish SimState(e,
 //!    t+1) with the rewards, the flags and the applied joint action.
-//! 4. After the last episode: STOP "finished" until every agent reports STOPPED.
+//! 4. After the last episode: STOP ([`StopReason::Finished`]) until every agent reports STOPPED.
 //! Any failure: STOP with the reason, so that the agents stop too.
 
 use crate::inbox::{validate_action, Shape};
-use crate::session::{RunArgs, Session, WaitError};
+use crate::session::{PeerId, Session, WaitError};
 use crate::{Incoming, Topic};
 use qvec_core::env::{EnvSpec, Environment};
 use qvec_core::space::JointSpace;
-use qvec_msgs::{AgentAction, EpisodeControl, Header, JointState, NodeStatus, SimState};
+use qvec_msgs::{AgentAction, EpisodeControl, Header, JointState, NodeStatus, Role, SimState, StopReason};
 use ros2_client::Publisher;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-/// Options of a sim node (mock or MuJoCo).
-#[derive(Clone, Debug, clap::Args)]
-pub struct SimArgs {
-    #[command(flatten)]
-    pub run: RunArgs,
-    /// Episodes to play.
-    #[arg(long, default_value_t = 100)]
-    pub episodes: u64,
-    /// First episode (continue a run whose agents resume from checkpoints of this many episodes).
-    #[arg(long, default_value_t = 0)]
-    pub start_episode: u64,
-    /// Re-publish the current state if not every action arrived within this time.
-    #[arg(long, default_value_t = 1000)]
-    pub resend_ms: u64,
-    /// Log every applied joint action here (CSV: episode,step,joint,a_0,...,r_0,...).
-    #[arg(long)]
-    pub joint_log: Option<PathBuf>,
-    /// Per-episode CSV of returns (per agent and total).
-    #[arg(long)]
-    pub csv: Option<PathBuf>,
-    /// Per-step latency at the sim (state published -> every action held), microseconds, CSV.
-    #[arg(long)]
-    pub step_latency_csv: Option<PathBuf>,
-    /// Print one progress line per this many episodes (0: none).
-    #[arg(long, default_value_t = 1)]
-    pub progress_every: u64,
-    /// Hold the run until a recorder of this run is ready and subscribed to the states (a run
-    /// that is recorded from its first message, with no fixed discovery sleep).
-    #[arg(long)]
-    pub wait_for_recorder: bool,
-}
+pub use qvec_args::{SimArgs, SimReport};
 
 pub struct SimNode<'a> {
     args: SimArgs,
@@ -76,34 +46,15 @@ pub struct SimNode<'a> {
 }
 
 fn open(p: &Option<PathBuf>, header: &str) -> anyhow::Result<Option<std::fs::File>> {
-    let Some(p) = p else { return Ok(None) };
-    if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d)?;
-    }
-    let fresh = !p.exists() || std::fs::metadata(p)?.len() == 0;
-    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(p)?;
-    if fresh {
-        writeln!(f, "{header}")?;
-    }
-    Ok(Some(f))
-}
-
-/// Summary of a finished sim run.
-#[derive(Clone, Debug, Default)]
-pub struct SimReport {
-    pub episodes: u64,
-    pub steps: u64,
-    pub wall_s: f64,
-    pub resends: u64,
-    pub step_latencies_us: Vec<u64>,
+    crate::agent::open_csv(p.as_ref(), header)
 }
 
 /// Run a sim node over `env` until the run ends. `Ok(None)` means interrupted by a signal.
-pub fn run(args: SimArgs, env: &mut dyn Environment, role: &str) -> anyhow::Result<Option<SimReport>> {
+pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Result<Option<SimReport>> {
     let spec = env.spec().clone();
     let space = JointSpace::new(&spec.action_sizes).map_err(|e| anyhow::anyhow!("{e}"))?;
     let shape = Shape::new(&spec.action_sizes, spec.state_dim);
-    let mut s = Session::new(args.run.clone(), role, -1, role)?;
+    let mut s = Session::new(args.run.clone(), PeerId::node(role))?;
     // EpisodeControl claims the sim: this sim hears its own, and a supervisor's STOP from any
     // participant stops the run (only DDS Security's permissions restrict who may send it).
     s.pins.leave_open(crate::pins::Claim::Sim);
@@ -177,7 +128,7 @@ impl<'a> SimNode<'a> {
     fn ready_agents(&self) -> Vec<bool> {
         (0..self.shape.n_agents)
             .map(|i| {
-                self.s.peers.get(&("agent".to_string(), i as i32)).is_some_and(|p| p.status.state == NodeStatus::STATE_READY)
+                self.s.peers.get(&PeerId::agent(i)).is_some_and(|p| p.status.state == NodeStatus::STATE_READY)
             })
             .collect()
     }
@@ -194,7 +145,7 @@ impl<'a> SimNode<'a> {
             let ready = self.ready_agents();
             if ready.iter().all(|&r| r) && self.recorder_ready() {
                 let digests: Vec<&str> = (0..self.shape.n_agents)
-                    .map(|i| self.s.peers[&("agent".to_string(), i as i32)].status.config_digest.as_str())
+                    .map(|i| self.s.peers[&PeerId::agent(i)].status.config_digest.as_str())
                     .collect();
                 if digests.iter().any(|d| *d != digests[0]) {
                     return Err(WaitError::Fatal(format!(
@@ -204,11 +155,11 @@ impl<'a> SimNode<'a> {
                 tracing::info!("{}: all {} agents ready", self.s.name(), self.shape.n_agents);
                 return Ok(());
             }
-            if let Some(e) = self.s.peer_error(&["agent"], "") {
+            if let Some(e) = self.s.peer_error(|p| p.role == Role::Agent, "") {
                 return Err(e);
             }
             match self.s.recv_raw((Instant::now() + Duration::from_millis(50)).min(deadline))? {
-                Some(Incoming::Control(c)) if c.command == EpisodeControl::STOP && c.header.frame_id != "sim" => {
+                Some(Incoming::Control(c)) if c.command == EpisodeControl::STOP && c.header.frame_id != SIM_FRAME => {
                     return Err(WaitError::Fatal(format!("stopped by a supervisor before the start: {}", c.reason)))
                 }
                 _ => {}
@@ -240,7 +191,7 @@ impl<'a> SimNode<'a> {
         let announced = self
             .s
             .peers
-            .get(&("recorder".to_string(), -1))
+            .get(&PeerId::node(Role::Recorder))
             .is_some_and(|p| p.status.state == NodeStatus::STATE_READY || p.status.state == NodeStatus::STATE_RUNNING);
         announced && self.s.dds.subscription_count(Topic::SimState) > self.shape.n_agents
     }
@@ -300,9 +251,10 @@ impl<'a> SimNode<'a> {
             for i in 0..n {
                 returns[i] += result.rewards[i] as f64;
             }
-            if let Some(f) = self.joint_log.as_mut() {
+            if let (Some(f), Some(p)) = (self.joint_log.as_mut(), &self.args.joint_log) {
                 let a: Vec<String> = joint.iter().map(|x| x.to_string()).chain(result.rewards.iter().map(|r| r.to_string())).collect();
-                let _ = writeln!(f, "{e},{},{index},{}", step - 1, a.join(","));
+                writeln!(f, "{e},{},{index},{}", step - 1, a.join(","))
+                    .map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
             }
             let done = result.done() || step >= self.spec.horizon;
             msg = SimState {
@@ -334,10 +286,11 @@ impl<'a> SimNode<'a> {
             }
         }
         let total: f64 = returns.iter().sum();
-        if let Some(f) = self.csv.as_mut() {
+        if let (Some(f), Some(p)) = (self.csv.as_mut(), &self.args.csv) {
             let r: Vec<String> = returns.iter().map(|x| x.to_string()).collect();
-            let _ = writeln!(f, "{e},{step},{},{total},{:.3}", r.join(","), t_start.elapsed().as_secs_f64());
-            let _ = f.flush();
+            writeln!(f, "{e},{step},{},{total},{:.3}", r.join(","), t_start.elapsed().as_secs_f64())
+                .and_then(|()| f.flush())
+                .map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
         }
         if self.args.progress_every > 0 && (e + 1) % self.args.progress_every == 0 {
             let el = self.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0).max(1e-9);
@@ -373,7 +326,7 @@ impl<'a> SimNode<'a> {
                     return Ok(slot.into_iter().map(|a| a.expect("complete")).collect());
                 }
             }
-            if let Some(e) = self.s.peer_error(&["agent"], "") {
+            if let Some(e) = self.s.peer_error(|p| p.role == Role::Agent, "") {
                 return Err(e);
             }
             if Instant::now() >= next_resend {
@@ -384,7 +337,7 @@ impl<'a> SimNode<'a> {
             }
             match self.s.next(deadline.min(next_resend))? {
                 Some(Incoming::Action(a)) => self.file_action(a),
-                Some(Incoming::Control(c)) if c.command == EpisodeControl::STOP && c.header.frame_id != "sim" => {
+                Some(Incoming::Control(c)) if c.command == EpisodeControl::STOP && c.header.frame_id != SIM_FRAME => {
                     return Err(WaitError::Fatal(format!("stopped by a supervisor: {}", c.reason)))
                 }
                 Some(_) => {}
@@ -438,15 +391,28 @@ impl<'a> SimNode<'a> {
 
     fn finish(mut self, result: Result<(), WaitError>) -> anyhow::Result<Option<SimReport>> {
         let last = self.s.status.episode;
-        let (reason, out) = match &result {
-            Ok(()) => ("finished".to_string(), Ok(())),
-            Err(WaitError::Interrupted) => ("interrupted by signal".to_string(), Ok(())),
-            Err(e) => (e.to_string(), Err(anyhow::anyhow!("{}: {e}", self.s.name()))),
+        // What the sim must keep (its CSVs, the latency log, the report) is written first: a
+        // file that cannot be written fails the run, naming the file.
+        let wall_s = self.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0);
+        let report = SimReport {
+            episodes: self.args.episodes - self.args.start_episode,
+            steps: self.steps_total,
+            wall_s,
+            steps_per_s: self.steps_total as f64 / wall_s.max(1e-9),
+            resends: self.resends,
+            step_latencies_us: std::mem::take(&mut self.step_latencies_us),
         };
-        let mut stop = self.control(EpisodeControl::STOP, last, &reason);
-        stop.header.frame_id = "sim".into();
+        let saved = self.save(&report);
+        let (reason, out) = match (&result, saved) {
+            (Ok(()), Ok(())) => (StopReason::Finished, Ok(())),
+            (Err(WaitError::Interrupted), Ok(())) => (StopReason::Interrupted, Ok(())),
+            (Ok(()) | Err(WaitError::Interrupted), Err(e)) => (StopReason::Failed(e.clone()), Err(anyhow::anyhow!("{}: {e}", self.s.name()))),
+            (Err(e), _) => (StopReason::Failed(e.to_string()), Err(anyhow::anyhow!("{}: {e}", self.s.name()))),
+        };
+        let mut stop = self.control(EpisodeControl::STOP, last, &reason.wire());
+        stop.header.frame_id = SIM_FRAME.into();
         // Repeat STOP until every agent has said it stopped (or a short grace period ends).
-        let deadline = Instant::now() + Duration::from_millis(if result.is_ok() { 5000 } else { 1000 });
+        let deadline = Instant::now() + Duration::from_millis(if out.is_ok() { 5000 } else { 1000 });
         let mut last_sent = Instant::now() - Duration::from_secs(1);
         self.s.shutdown.store(false, std::sync::atomic::Ordering::Relaxed);
         while Instant::now() < deadline {
@@ -455,7 +421,7 @@ impl<'a> SimNode<'a> {
                 last_sent = Instant::now();
             }
             let all_stopped = (0..self.shape.n_agents).all(|i| {
-                self.s.peers.get(&("agent".to_string(), i as i32)).is_some_and(|p| {
+                self.s.peers.get(&PeerId::agent(i)).is_some_and(|p| {
                     p.status.state == NodeStatus::STATE_STOPPED || p.status.state == NodeStatus::STATE_ERROR
                 })
             });
@@ -465,7 +431,7 @@ impl<'a> SimNode<'a> {
             let _ = self.s.recv_raw(Instant::now() + Duration::from_millis(50));
         }
         let state = if out.is_ok() { NodeStatus::STATE_STOPPED } else { NodeStatus::STATE_ERROR };
-        self.s.set_state(state, &reason);
+        self.s.set_state(state, &reason.wire());
         tracing::info!(
             "{}: {reason}; {} steps, {} resends; ignored: {} other-run, {} stale, {} duplicate, {} foreign; rejected {} malformed",
             self.s.name(),
@@ -478,49 +444,41 @@ impl<'a> SimNode<'a> {
             self.s.counters.malformed_rejected
         );
         self.s.linger();
-        let report = SimReport {
-            episodes: self.args.episodes - self.args.start_episode,
-            steps: self.steps_total,
-            wall_s: self.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0),
-            resends: self.resends,
-            step_latencies_us: std::mem::take(&mut self.step_latencies_us),
-        };
+        let interrupted = matches!(result, Err(WaitError::Interrupted));
+        drop(self);
+        out.map(|()| if interrupted { None } else { Some(report) })
+    }
+
+    /// Flushes the CSVs and writes the latency log and the report; the error names the file.
+    fn save(&mut self, report: &SimReport) -> Result<(), String> {
+        for (f, p) in [(self.csv.as_mut(), &self.args.csv), (self.joint_log.as_mut(), &self.args.joint_log)] {
+            if let (Some(f), Some(p)) = (f, p) {
+                f.flush().and_then(|()| f.sync_all()).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+            }
+        }
         if let Some(p) = &self.args.step_latency_csv {
             let mut text = String::from("episode,step,step_us\n");
             let h = self.spec.horizon.max(1);
             for (k, us) in report.step_latencies_us.iter().enumerate() {
                 text.push_str(&format!("{},{},{us}\n", self.args.start_episode + k as u64 / h, k as u64 % h));
             }
-            if let Err(e) = std::fs::write(p, text) {
-                tracing::error!("cannot write {}: {e}", p.display());
-            }
+            crate::agent::write_file(p, text.as_bytes()).map_err(|e| format!("cannot write {e}"))?;
         }
-        if out.is_ok() {
-            // One machine-readable line for scripts and bench_nodes.
-            let mut v = report.step_latencies_us.clone();
-            v.sort_unstable();
-            let p = |q: f64| v.get((q * (v.len().max(1) - 1) as f64).round() as usize).copied().unwrap_or(0);
-            crate::say!(
-                "summary: episodes={} steps={} wall_s={:.3} steps_per_s={:.1} step_p50_us={} step_p99_us={} step_max_us={} resends={}",
-                report.episodes,
-                report.steps,
-                report.wall_s,
-                report.steps as f64 / report.wall_s.max(1e-9),
-                p(0.5),
-                p(0.99),
-                v.last().copied().unwrap_or(0),
-                report.resends
-            );
+        if let Some(p) = &self.args.report {
+            let text = serde_json::to_string(report).expect("the report serialises") + "\n";
+            crate::agent::write_file(p, text.as_bytes()).map_err(|e| format!("cannot write {e}"))?;
         }
-        let interrupted = matches!(result, Err(WaitError::Interrupted));
-        drop(self);
-        out.map(|()| if interrupted { None } else { Some(report) })
+        Ok(())
     }
 }
 
+/// `EpisodeControl.header.frame_id` of the STOP the sim itself sends (any other STOP comes from
+/// a supervisor).
+const SIM_FRAME: &str = "sim";
+
 /// The end of a sim binary's `main`: run the protocol on the environment it built. Exit code 2
 /// for an environment that could not be built (bad configuration), 1 for a failed run.
-pub fn exit_with<E: Environment>(role: &str, args: SimArgs, env: anyhow::Result<E>) -> std::process::ExitCode {
+pub fn exit_with<E: Environment>(role: Role, args: SimArgs, env: anyhow::Result<E>) -> std::process::ExitCode {
     let mut env = match env {
         Ok(e) => e,
         Err(e) => {

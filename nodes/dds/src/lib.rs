@@ -12,7 +12,6 @@
 //! The binaries in `src/bin/` are thin: argument parsing, then [`agent::run`] / [`sim::run`].
 
 pub mod agent;
-pub mod config_args;
 pub mod dds;
 pub mod discovery;
 pub mod inbox;
@@ -24,7 +23,7 @@ pub mod session;
 pub mod sim;
 pub mod wire;
 
-pub use dds::{resolve_domain_id, run_topics, DdsNode, Topic};
+pub use dds::{run_topics, DdsNode, Topic};
 pub use session::Session;
 
 use qvec_msgs::{AgentAction, EpisodeControl, NodeStatus, QValues, SimState};
