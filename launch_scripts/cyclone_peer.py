@@ -2,9 +2,14 @@
 """A Cyclone DDS peer (not RustDDS, not Rust) that joins a local qvec-arms run on loopback.
 
 It subscribes to the run's /qvec/sim_state and /qvec/node_status with the ROS 2 type names,
-and publishes one NodeStatus of its own (run id "cyclone-peer", so the run's nodes ignore it and
-count it as another run's message: proof that the other direction works too). After --seconds,
-or once it has decoded --want sim states of the run, it prints one JSON line with what it got.
+and publishes a NodeStatus of its own every 0.5 s (run id "cyclone-peer", so the run's nodes
+ignore it and count it as another run's message: proof that the other direction works too).
+It stops once it has what it was asked to wait for, or at --seconds, whichever comes first, and
+prints one JSON line with what it got:
+  --want N          N sim states of the run decoded;
+  --want-nodes A,B  a status heard from each of these nodes (the run's nodes publish theirs
+                    every heartbeat, 500 ms by default, so a late joiner hears each within one);
+  --want-ignored R  a status of node R counting at least one other-run message (ours).
 
 Cyclone needs to be told what our default (LOCALHOST) discovery means, since the RustDDS nodes
 send nothing by multicast and advertise only 127.0.0.1: the loopback interface, no multicast,
@@ -110,10 +115,13 @@ def main():
     ap.add_argument("--namespace", default="/qvec")
     ap.add_argument("--run-id", required=True)
     ap.add_argument("--seconds", type=float, default=60.0)
-    ap.add_argument("--want", type=int, default=20, help="stop after this many sim states of the run")
+    ap.add_argument("--want", type=int, default=20, help="wait for this many sim states of the run")
+    ap.add_argument("--want-nodes", default="", help="wait for a status from each of these nodes (comma-separated names)")
+    ap.add_argument("--want-ignored", default="", help="wait for a status of this node counting an other-run message")
     a = ap.parse_args()
+    want_nodes = {n for n in a.want_nodes.split(",") if n}
 
-    # The run's QoS (nodes/src/dds.rs Topic::qos): Reliable, KeepLast, Volatile.
+    # The run's QoS (nodes/dds/src/dds.rs Topic::qos): Reliable, KeepLast, Volatile.
     qos = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)), Policy.History.KeepLast(16), Policy.Durability.Volatile)
     dp = DomainParticipant(a.domain_id)
     ns = a.namespace.rstrip("/")
@@ -122,10 +130,15 @@ def main():
     statuses = DataReader(dp, status_topic, qos=qos)
     writer = DataWriter(dp, status_topic, qos=qos)
 
-    got_states, episodes, nodes, sent = 0, set(), set(), 0
+    got_states, episodes, nodes, sent, ignored_by = 0, set(), set(), 0, {}
     t0 = time.time()
     last_sent = 0.0
-    while time.time() - t0 < a.seconds and got_states < a.want:
+
+    def done():
+        return (got_states >= a.want and want_nodes <= nodes
+                and (not a.want_ignored or ignored_by.get(a.want_ignored, 0) > 0))
+
+    while time.time() - t0 < a.seconds and not done():
         for s in states.take(N=64):
             if s.run_id == a.run_id:
                 got_states += 1
@@ -133,6 +146,7 @@ def main():
         for s in statuses.take(N=64):
             if s.run_id == a.run_id:
                 nodes.add(s.node_name)
+                ignored_by[s.node_name] = max(ignored_by.get(s.node_name, 0), s.other_run_ignored)
         # Our own heartbeat, of another run: the nodes must ignore it and count it.
         if time.time() - last_sent > 0.5:
             now = time.time()
@@ -142,7 +156,7 @@ def main():
             last_sent = now
         time.sleep(0.01)
     print(json.dumps({"sim_states": got_states, "episodes": sorted(episodes), "nodes": sorted(nodes), "status_sent": sent,
-                      "seconds": round(time.time() - t0, 2)}))
+                      "other_run_ignored": ignored_by, "complete": done(), "seconds": round(time.time() - t0, 2)}))
     sys.stdout.flush()
 
 

@@ -22,6 +22,7 @@ stamp="$deps/.installed-torch-$torch_version-mujoco-$mujoco_version"
 #   fonts-dejavu-core  the return plots' font (bag plot, the results page); the plot test draws
 #   iproute2           `ip netns`, for the tests that run nodes in network namespaces of their own
 #   nftables           `nft`, random packet loss inside such a namespace (launch_scripts/netns_loss.sh)
+#   tcpdump            a capture inside such a namespace (the fragmentation tests count DATA_FRAGs)
 #   libssl-dev pkg-config
 #                      OpenSSL, for DDS Security (RustDDS's security plugins, the enclave checks)
 #   libegl1 libegl-mesa0 libgl1-mesa-dri
@@ -43,6 +44,7 @@ apt_install() { # package: what it is for
   apt_install fonts-dejavu-core "the font of the return plots"
 command -v ip >/dev/null || apt_install iproute2 "the network-namespace tests"
 command -v nft >/dev/null || [[ -x /usr/sbin/nft ]] || apt_install nftables "packet loss in a network namespace"
+command -v tcpdump >/dev/null || [[ -x /usr/bin/tcpdump || -x /usr/sbin/tcpdump ]] || apt_install tcpdump "the capture that shows which samples crossed a link in fragments"
 command -v pkg-config >/dev/null || apt_install pkg-config "finding OpenSSL for the DDS Security build"
 pkg-config --exists openssl 2>/dev/null || apt_install libssl-dev "OpenSSL, for DDS Security"
 egl_lib() { ldconfig -p 2>/dev/null | grep -q "$1" || compgen -G "/usr/lib/*/$1" >/dev/null; }

@@ -144,6 +144,11 @@ fn table1_max_nash_maximin() {
 }
 
 #[test]
+fn table1_welfare_baseline() {
+    check_mock("t1-welfare", "table1", &test_config(&[("method", "welfare")]), 30, domain(47));
+}
+
+#[test]
 fn table2_maximin() {
     check_mock("t2-maximin", "table2", &test_config(&[("method", "maximin")]), 30, domain(1));
 }
@@ -212,11 +217,11 @@ fn learning_during_the_physics() {
 fn independent_learners_exchange_nothing() {
     // The independent-DQN baseline: each node learns over its own actions and sends no
     // Q-values; the sim takes components computed apart. In one process and as nodes, the same.
-    let ind = test_config(&[("learner", "independent")]);
+    let ind = test_config(&[("method", "independent")]);
     check_mock("t1-independent", "table1", &ind, 30, domain(45));
     let mut arms = arms_config();
     arms.set("seed", "5").unwrap();
-    arms.set("learner", "independent").unwrap();
+    arms.set("method", "independent").unwrap();
     check_mock("arms-table1-independent", "table1", &arms, 70, domain(46));
 }
 
@@ -235,15 +240,33 @@ fn mujoco_bridge_equals_the_in_process_scene_learning_during_the_physics() {
     mujoco_case("learn_during_physics", domain(19));
 }
 
+/// Max on the real scene, in the arms' configuration (learning during the physics).
+#[test]
+fn mujoco_bridge_equals_the_in_process_scene_with_max() {
+    mujoco_method_case("max", "learn_during_physics", domain(48));
+}
+
+/// Nash with the leader tie-break (arms.toml's), where several equilibria compete state after
+/// state: the leader drawn from the seed must choose alike in every process.
+#[test]
+fn mujoco_bridge_equals_the_in_process_scene_with_nash_and_the_leader() {
+    assert_eq!(arms_config().tie_break, qvec_core::TieBreak::Leader, "arms.toml no longer breaks ties by a leader; this test needs it");
+    mujoco_method_case("nash", "learn_during_physics", domain(49));
+}
+
 fn mujoco_case(order: &str, dom: u16) {
+    mujoco_method_case("maximin", order, dom);
+}
+
+fn mujoco_method_case(method: &str, order: &str, dom: u16) {
     // Two episodes of the real scene, learning from step 100 on, as the reproduction's runs do.
     let mut cfg = arms_config();
-    for (k, v) in [("seed", "1"), ("method", "maximin"), ("learning_starts", "100"), ("batch_size", "16"), ("step_order", order)] {
+    for (k, v) in [("seed", "1"), ("method", method), ("learning_starts", "100"), ("batch_size", "16"), ("step_order", order)] {
         cfg.set(k, v).unwrap();
     }
     let env = qvec_scene::TwoArmLift::new(qvec_scene::SceneConfig::preset("case2").unwrap(), 1).unwrap();
     let reference = in_process(env, &cfg, 2);
-    let mut run = Run::new(dom, &format!("bitwise-mujoco-{order}"));
+    let mut run = Run::new(dom, &format!("bitwise-mujoco-{method}-{order}"));
     let config = run.write_config(&cfg.to_toml_string());
     let sim = SimBridgeArgs { preset: Some("case2".into()), ..SimBridgeArgs::new(None, 1, run.sim_args(2, 20_000)) };
     run.start_node("sim_bridge_node", &NodeCommand::SimBridge(sim));

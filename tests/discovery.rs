@@ -15,7 +15,7 @@
 //!   default run, and the run's nodes receive (and count as another run's) its NodeStatus.
 
 use qvec_nodes::discovery::{Discovery, DiscoveryRange};
-use qvec_system_tests::{domain, read_joints, tail, AgentArgs, DdsArgs, NodeCommand, RecorderArgs, Run, TEST_CONFIG};
+use qvec_system_tests::{domain, read_joints, tail, AgentArgs, Capture, DdsArgs, NodeCommand, RecorderArgs, Run, TEST_CONFIG};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -230,26 +230,34 @@ fn cyclone_dds_peer_joins_a_default_run() {
     let dom = domain(32);
     let mut run = Run::new(dom, "cyclone32");
     // The peer first (Python and Cyclone take a moment), with the loopback configuration the
-    // script documents (it sets CYCLONEDDS_URI itself; ours must not leak in).
+    // script documents (it sets CYCLONEDDS_URI itself; ours must not leak in). It waits for what
+    // this test asserts: 100 states, every node's status, and the sim's status counting the
+    // peer's own status as another run's (the direction Cyclone -> RustDDS).
     let mut peer = Command::new("python3")
         .arg(root.join("launch_scripts/cyclone_peer.py"))
-        .args(["--domain-id", &dom.to_string(), "--run-id", "cyclone32", "--seconds", "90", "--want", "100"])
+        .args(["--domain-id", &dom.to_string(), "--run-id", "cyclone32", "--seconds", "120", "--want", "100"])
+        .args(["--want-nodes", "agent_0,agent_1,mock_sim", "--want-ignored", "mock_sim"])
         .env("PYTHONPATH", &pypath)
         .env_remove("CYCLONEDDS_URI")
         .stdout(Stdio::piped())
         .spawn()
         .expect("python3");
     let cfg = run.write_config(TEST_CONFIG);
-    // Long enough for the peer to join: 400 episodes of 10 steps.
-    run.start_sim("table1", 400, 10_000, |_| {});
+    // A run longer than the peer needs: it is stopped (SIGTERM, a clean stop) once the peer has
+    // everything, so its length never decides the outcome.
+    run.start_sim("table1", 1_000_000, 10_000, |_| {});
     run.start_agent(0, &cfg, 10_000, |_| {});
     run.start_agent(1, &cfg, 10_000, |_| {});
     let mut text = String::new();
     std::io::Read::read_to_string(peer.stdout.as_mut().unwrap(), &mut text).unwrap();
     let status = peer.wait().unwrap();
-    run.expect_success(Duration::from_secs(180));
+    for p in &run.procs {
+        p.signal(libc::SIGTERM);
+    }
+    run.expect_success(Duration::from_secs(60));
     assert!(status.success(), "cyclone_peer.py failed: {text}");
     let got: serde_json::Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("peer printed {text:?}: {e}"));
+    assert!(got["complete"].as_bool().unwrap(), "the Cyclone DDS peer did not get all it waited for in 120 s: {got}");
     assert!(got["sim_states"].as_u64().unwrap() >= 100, "Cyclone DDS decoded too few sim states: {got}");
     for n in ["agent_0", "agent_1", "mock_sim"] {
         assert!(got["nodes"].as_array().unwrap().iter().any(|x| x == n), "Cyclone DDS never heard {n}: {got}");
@@ -265,7 +273,8 @@ fn cyclone_dds_peer_joins_a_default_run() {
 /// updates with batch 256 (4 parts per agent and update) ends cleanly.
 #[test]
 fn training_exchange_across_a_1500_byte_link_does_not_stall() {
-    across_a_1500_byte_link("mtu", 256, domain(33));
+    let frags = across_a_1500_byte_link("mtu", 256, domain(33));
+    assert_eq!(frags, 0, "1 KB parts were fragmented on a 1500-byte link");
 }
 
 /// The same run with each agent's training Q-values in one ~4 KB message per update, which a
@@ -274,11 +283,14 @@ fn training_exchange_across_a_1500_byte_link_does_not_stall() {
 /// buffer behind and the 129th stalled the stream (3 of 3 runs, at update 129).
 #[test]
 fn fragmented_training_messages_across_a_1500_byte_link_do_not_stall() {
-    across_a_1500_byte_link("frag", 1024, domain(34));
+    let frags = across_a_1500_byte_link("frag", 1024, domain(34));
+    // 2700 updates x 2 agents x one ~4 KB message each: every one in several fragments.
+    assert!(frags >= 2 * 2700, "only {frags} DATA_FRAG submessages crossed the link: the test did not fragment");
 }
 
-/// `tag` names the test's namespaces (tests run in parallel).
-fn across_a_1500_byte_link(tag: &str, part_floats: usize, dom: u16) {
+/// `tag` names the test's namespaces (tests run in parallel). Returns the DATA_FRAG submessages
+/// of user writers that crossed the link (captured on the host's end of it).
+fn across_a_1500_byte_link(tag: &str, part_floats: usize, dom: u16) -> usize {
     let ns = Netns::new(tag);
     let mut run = Run::new(dom, &format!("mtu{dom}"));
     let config = TEST_CONFIG.replace("batch_size = 16", "batch_size = 256").replace("learning_starts = 50", "learning_starts = 300");
@@ -290,10 +302,14 @@ fn across_a_1500_byte_link(tag: &str, part_floats: usize, dom: u16) {
         a.training_part_floats = part_floats as u32;
     };
     run.wrapper = Netns::exec(&ns.host);
+    let capture = Capture::start(&run.wrapper, "lan0", &run.path("link.pcap"));
     run.start_sim("table1", 300, 10_000, |s| s.sim.run.dds.discovery = subnet);
     run.start_agent(0, &cfg, 10_000, agent);
     run.wrapper = Netns::exec(&ns.lan);
     run.start_agent(1, &cfg, 10_000, agent);
     run.expect_success(Duration::from_secs(240));
     assert_eq!(read_joints(&run.path("joints.csv")).len(), 3000, "the run did not play its 3000 steps");
+    let (messages, frags) = capture.stop_and_count_user_data_frags();
+    assert!(messages > 1000, "the capture saw only {messages} RTPS messages on the link: it missed the run");
+    frags
 }

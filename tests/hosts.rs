@@ -143,7 +143,7 @@ fn two_percent_loss_on_every_link_changes_nothing() {
 }
 
 #[test]
-fn a_three_second_link_cut_is_repaired_transparently() {
+fn a_link_cut_for_three_resends_is_repaired_transparently() {
     let lan = Lan::new("cut", 3);
     across_three_hosts(&lan, domain(38), "cut", |run| {
         // Once the run is under way (episode 5 of 30 in the sim's joint log), cut agent 1's link.
@@ -154,13 +154,20 @@ fn a_three_second_link_cut_is_repaired_transparently() {
             std::thread::sleep(Duration::from_millis(20));
         }
         let before = steps();
+        // Cut until the sim has resent its stalled state three times (it resends every second
+        // without every action): the cut has been seen, whatever the machine's speed.
+        let resends = || run.procs[0].output().matches("resending the state").count();
+        let resent = resends();
         run_cmd("ip", &["-n", &lan.switch, "link", "set", "p2", "down"]).unwrap();
-        std::thread::sleep(Duration::from_secs(3));
+        while resends() < resent + 3 {
+            assert!(t0.elapsed() < Duration::from_secs(240), "the sim never stalled while agent 1 was cut off");
+            std::thread::sleep(Duration::from_millis(20));
+        }
         let during = steps();
         run_cmd("ip", &["-n", &lan.switch, "link", "set", "p2", "up"]).unwrap();
-        // The sim cannot have gone on without agent 1: at most the steps played while the link
-        // was going down (a few), against the ~100 steps/s of the run (seen: 1 and 2).
+        // The sim cannot have gone on without agent 1: at most the steps already under way
+        // when the link went down (seen: 1 and 2).
         assert!(during <= before + 5, "the run went on while agent 1 was cut off: {before} -> {during} steps");
-        eprintln!("link of agent 1 down for 3 s at step {before}; the sim played {} steps meanwhile", during - before);
+        eprintln!("link of agent 1 cut at step {before} for three resends; the sim played {} steps meanwhile", during - before);
     });
 }

@@ -160,7 +160,9 @@ fn republish_puts_the_same_bytes_on_the_wire() {
         r.linger_ms = 800;
     });
     let dds = DdsArgs { domain_id: Some(run.domain), ..DdsArgs::default() };
-    run.start_node("replay", &NodeCommand::Republish(RepublishArgs { speed: Some(2.0), ..RepublishArgs::new(src.clone(), dds) }));
+    // The replay starts once the recorder's readers have matched its writers, and ends once
+    // they have acknowledged everything: no fixed waits.
+    run.start_node("replay", &NodeCommand::Republish(RepublishArgs { speed: Some(2.0), subscribers: 1, ..RepublishArgs::new(src.clone(), dds) }));
     run.expect_success(Duration::from_secs(120));
     let orig = Bag::open(&src).unwrap();
     let copy = Bag::open(&out).unwrap_or_else(|e| panic!("{e}"));
@@ -197,12 +199,13 @@ fn sigkill_recorder_then_recover_complete_chunks() {
     run.start_sim("table1", 40, 10_000, |s| s.sim.wait_for_recorder = true);
     run.start_agent(0, &cfg, 10_000, |_| {});
     run.start_agent(1, &cfg, 10_000, |_| {});
-    // Kill the recorder once it has flushed some chunks, mid-run.
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0) < 8_000 && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(50));
+    // Kill the recorder once two complete chunks are on disk, mid-run.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while Bag::open_lenient(&out).map(|b| b.chunks).unwrap_or(0) < 2 {
+        assert!(Instant::now() < deadline, "the recorder flushed no two chunks in 120 s:\n{}", tail(&run.procs[rec].output(), 20));
+        assert!(run.procs[rec].try_status().is_none(), "the recorder ended before it was killed:\n{}", tail(&run.procs[rec].output(), 20));
+        std::thread::sleep(Duration::from_millis(20));
     }
-    std::thread::sleep(Duration::from_millis(150));
     run.procs[rec].signal(libc::SIGKILL);
     run.procs[rec].wait_timeout(Duration::from_secs(60)).expect("recorder gone");
     let len_at_kill = std::fs::metadata(&out).unwrap().len();

@@ -1,12 +1,14 @@
 //! Failure behaviour of the node system: a killed agent stops the others with a message that
 //! names it, and the run resumed from its newest checkpoints ends bitwise equal to an
-//! uninterrupted run; the same after SIGTERM; runs on different domains do not interfere; a peer
-//! publishing malformed Q-values is rejected and counted while the run goes on unchanged.
+//! uninterrupted run; the same after SIGTERM; runs on different domains do not interfere, runs of
+//! different ids on one domain ignore each other (and say so); a peer publishing malformed
+//! Q-values, or a pinned agent sending bad contents, is rejected and counted while the run goes
+//! on unchanged; without the pins, a forger stops the run (the negative control).
 //!
 //! No wall-clock assertions: every wait is on an event, with a generous timeout that only bounds
 //! a hang (the machine may be loaded).
 
-use qvec_system_tests::{bin, counter as count, domain, error_line, read_joints, spawn, table1_reference as reference, tail, Run, TEST_CONFIG};
+use qvec_system_tests::{bin, counter as count, domain, error_line, read_joints, reference_of, spawn, table1_reference as reference, tail, Fault, Run, TEST_CONFIG};
 use std::time::{Duration, Instant};
 
 /// Bounds a hang, not a speed.
@@ -17,6 +19,15 @@ fn wait_checkpoint(run: &Run, episode: u64, sim: usize) {
     let t0 = Instant::now();
     while !(0..2).all(|i| run.path(&format!("ckpt/agent{i}-ep{episode:06}.ckpt")).exists()) {
         assert!(t0.elapsed() < HANG, "no checkpoint of episode {episode}:\n{}", tail(&run.procs[sim].output(), 20));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Wait until the sim's joint log holds `steps` steps.
+fn wait_steps(run: &Run, steps: usize, sim: usize) {
+    let t0 = Instant::now();
+    while std::fs::read_to_string(run.path("joints.csv")).map(|t| t.lines().count().saturating_sub(1)).unwrap_or(0) < steps {
+        assert!(t0.elapsed() < HANG, "the run did not reach step {steps}:\n{}", tail(&run.procs[sim].output(), 20));
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -79,9 +90,11 @@ fn crash_case(victim: usize, seed: u64, dom: u16) {
     run.start_agent(1, &config, timeout_ms, |a| a.checkpoint_every = 5);
     let at = 10 + 5 * (seed % 3);
     wait_checkpoint(&run, at, sim);
-    std::thread::sleep(Duration::from_millis(seed.wrapping_mul(37) % 191));
+    // Then a few more steps, a number drawn from the seed (0-46), so that the kill falls at
+    // another point of an episode each time; an event in the sim's joint log, not a sleep.
+    let steps = at as usize * 10 + (seed.wrapping_mul(37) % 47) as usize;
+    wait_steps(&run, steps, sim);
     run.procs[victim].signal(libc::SIGKILL);
-    let t0 = Instant::now();
     for i in (0..3).filter(|&i| i != victim) {
         let st = run.procs[i].wait_timeout(HANG);
         let out = run.procs[i].output();
@@ -91,8 +104,6 @@ fn crash_case(victim: usize, seed: u64, dom: u16) {
         let named = if victim == 0 { line.contains("sim") } else { line.contains(names[victim]) };
         assert!(named, "{}'s error does not name {}: {line}", run.procs[i].name, names[victim]);
     }
-    // Within the timeouts: a peer's failure is seen at once, a silent sim after 2 x the peer timeout.
-    assert!(t0.elapsed() < Duration::from_millis(3 * timeout_ms + 2000), "the survivors took {:?} to stop", t0.elapsed());
     let done_before = std::fs::read_to_string(run.path("returns.csv")).unwrap().lines().count() - 1;
     assert!(done_before < EPISODES as usize, "the run finished before the kill");
     resume_and_compare(&run, &config, EPISODES, timeout_ms);
@@ -144,51 +155,128 @@ fn sigterm_stops_every_node_cleanly_and_resume_equals_uninterrupted() {
     resume_and_compare(&run, &config, EPISODES, 10_000);
 }
 
-#[test]
-fn runs_on_different_domains_do_not_interfere() {
-    // Same namespace, same run id, same seed: only the domain separates them.
-    let mut a = Run::new(domain(5), "twin");
-    let mut b = Run::new(domain(6), "twin");
-    for r in [&mut a, &mut b] {
+/// Two runs of table2 with different run ids started side by side, each checked against its
+/// in-process reference (bitwise) and by the agents' closing counters of other runs' messages.
+fn twin_runs(doms: [u16; 2]) -> [Run; 2] {
+    let (weights, joints) = reference_of("table2", 20);
+    let mut runs = [Run::new(doms[0], "twin-a"), Run::new(doms[1], "twin-b")];
+    for r in runs.iter_mut() {
         let config = r.write_config(TEST_CONFIG);
         r.start_sim("table2", 20, 10_000, |_| {});
         for i in 0..2 {
             r.start_agent(i, &config, 10_000, |_| {});
         }
     }
-    a.expect_success(HANG);
-    b.expect_success(HANG);
-    assert_eq!(a.joints(), b.joints(), "twin runs on two domains diverged");
-    assert_eq!(a.joints().len(), 200);
-    for r in [&a, &b] {
-        // The agents print the summary with these counters; each must be there and zero.
+    for r in runs.iter_mut() {
+        r.expect_success(HANG);
+        assert!(r.joints() == joints, "run {} on domain {} took other joint actions than the in-process runner", r.run_id, r.domain);
+        for (i, w) in weights.iter().enumerate() {
+            assert!(std::fs::read(r.path(&format!("weights{i}.bin"))).unwrap() == *w, "run {}: agent {i}'s weights differ from the in-process runner's", r.run_id);
+        }
+    }
+    runs
+}
+
+#[test]
+fn runs_on_different_domains_do_not_interfere() {
+    // Different run ids, so that a message of the other run reaching a node would be counted.
+    for r in twin_runs([domain(5), domain(6)]) {
         for p in r.procs.iter().filter(|p| p.name.starts_with("agent")) {
             let out = p.output();
-            for what in ["duplicate", "stale", "other-run"] {
-                assert_eq!(count(&out, what), 0, "{} of domain {} saw {what} messages:\n{}", p.name, r.domain, tail(&out, 5));
+            for what in ["duplicate", "stale", "other-run", "foreign", "malformed"] {
+                assert_eq!(count(&out, what), 0, "{} of run {} on domain {} saw {what} messages:\n{}", p.name, r.run_id, r.domain, tail(&out, 5));
             }
         }
     }
+}
+
+#[test]
+fn runs_of_different_ids_on_one_domain_hear_and_ignore_each_other() {
+    // The same domain: each run's nodes receive the other's messages, count them as another
+    // run's and ignore them; both runs are still bitwise their references.
+    for r in twin_runs([domain(56), domain(56)]) {
+        for p in &r.procs {
+            let out = p.output();
+            assert!(count(&out, "other-run") > 0, "{} of run {} heard nothing of the other run:\n{}", p.name, r.run_id, tail(&out, 5));
+            assert_eq!(count(&out, "foreign"), 0, "{} of run {}:\n{}", p.name, r.run_id, tail(&out, 5));
+        }
+    }
+}
+
+/// Agent 0 of a table1 run sends, before each of its acting Q-value messages of episode 0, a
+/// bad one for the same position from its own (pinned) participant: agent 1 rejects each by its
+/// contents and counts it, and the run is bitwise unchanged.
+fn malformed_from_a_pinned_agent(fault: Fault, dom: u16) {
+    const EPISODES: u64 = 20;
+    let (weights, joints) = reference(EPISODES);
+    let mut run = Run::new(dom, &format!("fault{dom}"));
+    let config = run.write_config(TEST_CONFIG);
+    run.start_sim("table1", EPISODES, 10_000, |_| {});
+    run.start_agent(0, &config, 10_000, |a| a.fault = Some(fault));
+    run.start_agent(1, &config, 10_000, |_| {});
+    run.expect_success(HANG);
+    assert!(read_joints(&run.path("joints.csv")) == joints, "the bad messages changed the run");
+    for (i, w) in weights.iter().enumerate() {
+        assert!(std::fs::read(run.path(&format!("weights{i}.bin"))).unwrap() == *w, "agent {i}'s weights differ from the in-process runner's");
+    }
+    let out = run.procs[2].output();
+    // Episode 0 has 10 decisions; each bad message is rejected by content (not as foreign).
+    assert_eq!(count(&out, "malformed"), 10, "agent 1 did not reject agent 0's 10 bad messages:\n{}", tail(&out, 5));
+    assert_eq!(count(&out, "foreign"), 0, "agent 0's own participant counted as foreign:\n{}", tail(&out, 5));
+    assert!(out.contains("rejected Q-values from agent 0"), "agent 1 did not say what it rejected:\n{}", tail(&out, 20));
+}
+
+#[test]
+fn short_q_values_from_a_pinned_agent_are_rejected_by_content() {
+    malformed_from_a_pinned_agent(Fault::ShortActingQ, domain(57));
+}
+
+#[test]
+fn non_finite_q_values_from_a_pinned_agent_are_rejected_by_content() {
+    malformed_from_a_pinned_agent(Fault::NanActingQ, domain(58));
 }
 
 /// A 20-episode table1 run on `dom` with `rogue_peer ROGUE_ARGS` on the same domain, started
 /// first (it speaks only once it sees the first state, after the START handshake pinned the
 /// real nodes); the run must succeed. Returns the run and the in-process reference.
 fn run_beside_rogue(dom: u16, run_id: &str, rogue_args: &[&str]) -> (Run, Vec<Vec<u8>>, Vec<usize>) {
-    const EPISODES: u64 = 20;
-    let (weights, joints) = reference(EPISODES);
+    let (weights, joints) = reference(20);
+    let mut run = start_beside_rogue(dom, run_id, rogue_args, false);
+    run.expect_success(HANG);
+    (run, weights, joints)
+}
+
+/// The run of [`run_beside_rogue`], started (its nodes with pinning off if `unpinned`).
+fn start_beside_rogue(dom: u16, run_id: &str, rogue_args: &[&str], unpinned: bool) -> Run {
     let mut run = Run::new(dom, run_id);
     let config = run.write_config(TEST_CONFIG);
     let mut args: Vec<String> = vec!["--domain-id".into(), dom.to_string(), "--run-id".into(), run_id.into()];
     args.extend(rogue_args.iter().map(|s| s.to_string()));
-    let _rogue = spawn("rogue", std::path::Path::new(env!("CARGO_BIN_EXE_rogue_peer")), &args, &run.path("rogue.log"), &[]);
+    // The rogue runs until killed (dropped with the run).
+    run.extra.push(spawn("rogue", std::path::Path::new(env!("CARGO_BIN_EXE_rogue_peer")), &args, &run.path("rogue.log"), &[]));
     let _ = bin("agent");
-    run.start_sim("table1", EPISODES, 10_000, |_| {});
+    run.start_sim("table1", 20, 10_000, |s| s.sim.run.unpinned = unpinned);
     for i in 0..2 {
-        run.start_agent(i, &config, 10_000, |_| {});
+        run.start_agent(i, &config, 10_000, |a| a.run.unpinned = unpinned);
     }
-    run.expect_success(HANG);
-    (run, weights, joints)
+    run
+}
+
+/// The negative control of the pins: the same forger with pinning off in every node of the run
+/// (`RunArgs::unpinned`) is believed: its status saying agent 0 failed stops the run, naming
+/// agent 0.
+#[test]
+fn without_pins_a_second_process_speaking_for_an_agent_stops_the_run() {
+    let mut run = start_beside_rogue(domain(59), "unpinned", &["--forge-agent", "0"], true);
+    let mut failed = Vec::new();
+    for p in run.procs.iter_mut() {
+        let st = p.wait_timeout(HANG).unwrap_or_else(|| panic!("{} still runs beside an unpinned forger:\n{}", p.name, tail(&p.output(), 20)));
+        if !st.success() {
+            failed.push((p.name.clone(), error_line(&p.output())));
+        }
+    }
+    assert!(!failed.is_empty(), "with pinning off the forged agent 0 stopped nothing: the pins are what protects the run");
+    assert!(failed.iter().any(|(_, l)| l.contains("agent 0")), "no node's error names the forged agent 0: {failed:?}");
 }
 
 /// Without a keystore: a second process speaking for agent 0 with well-formed messages (its

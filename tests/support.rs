@@ -89,6 +89,8 @@ pub struct Run {
     pub domain: u16,
     pub run_id: String,
     pub procs: Vec<Proc>,
+    /// Processes beside the run's nodes (test peers), killed with the run.
+    pub extra: Vec<Proc>,
     /// Prefix of log file names (to keep the logs of a restarted run apart).
     pub log_prefix: String,
     /// A command every node is started under, e.g. `ip netns exec NS` (empty: none).
@@ -116,8 +118,13 @@ hidden = [32]
 /// The in-process runner's weights (every agent) and joint actions after `episodes` training
 /// episodes of table1 with [`TEST_CONFIG`]: what a node run of the same must equal bitwise.
 pub fn table1_reference(episodes: u64) -> (Vec<Vec<u8>>, Vec<usize>) {
+    reference_of("table1", episodes)
+}
+
+/// [`table1_reference`] for another preset game.
+pub fn reference_of(game: &str, episodes: u64) -> (Vec<Vec<u8>>, Vec<usize>) {
     let cfg = qvec_core::dqn::Config::from_toml_str(TEST_CONFIG).unwrap();
-    let game = qvec_core::games::MatrixGame::preset("table1").unwrap();
+    let game = qvec_core::games::MatrixGame::preset(game).unwrap();
     let mut runner = qvec_core::runner::Runner::new(game, &cfg).unwrap();
     let mut joints = Vec::new();
     for _ in 0..episodes {
@@ -131,7 +138,7 @@ impl Run {
         let tmp = tempfile::Builder::new().prefix(&format!("qvec-{run_id}-")).tempdir().expect("tempdir");
         let dir = tmp.path().to_path_buf();
         let keep = std::env::var("QVEC_TEST_KEEP").is_ok();
-        Run { dir, domain, run_id: run_id.into(), procs: Vec::new(), log_prefix: String::new(), wrapper: Vec::new(), _tmp: if keep { std::mem::forget(tmp); None } else { Some(tmp) } }
+        Run { dir, domain, run_id: run_id.into(), procs: Vec::new(), extra: Vec::new(), log_prefix: String::new(), wrapper: Vec::new(), _tmp: if keep { std::mem::forget(tmp); None } else { Some(tmp) } }
     }
 
     pub fn path(&self, name: &str) -> PathBuf {
@@ -255,4 +262,110 @@ pub fn counter(log: &str, what: &str) -> u64 {
 /// The node's final error line ("error: ...").
 pub fn error_line(log: &str) -> String {
     log.lines().rev().find(|l| l.starts_with("error:")).unwrap_or_else(|| panic!("no error line in the log:\n{}", tail(log, 10))).to_string()
+}
+
+/// A packet capture (tcpdump) on one interface, run under `wrapper` (e.g. `ip netns exec NS`):
+/// started before the traffic it is meant to see (it waits until tcpdump says it listens), and
+/// read back as RTPS submessages once stopped.
+pub struct Capture {
+    child: std::process::Child,
+    pub file: PathBuf,
+}
+
+impl Capture {
+    pub fn start(wrapper: &[String], iface: &str, file: &Path) -> Capture {
+        use std::io::BufRead;
+        let mut cmd = Command::new(&wrapper[0]);
+        cmd.args(&wrapper[1..]).args(["tcpdump", "-i", iface, "-U", "-s", "0", "-w"]).arg(file).arg("udp");
+        let mut child = cmd.stderr(std::process::Stdio::piped()).stdout(std::process::Stdio::null()).spawn().expect("run tcpdump (Debian package tcpdump; setup.sh installs it)");
+        // tcpdump says "listening on IFACE" once its capture is open: from then on it sees all.
+        let stderr = child.stderr.take().unwrap();
+        let mut lines = std::io::BufReader::new(stderr).lines();
+        let mut said = Vec::new();
+        loop {
+            match lines.next() {
+                Some(Ok(l)) if l.contains("listening on") => break,
+                Some(Ok(l)) => said.push(l),
+                _ => panic!("tcpdump ended before it listened on {iface}: {}", said.join("\n")),
+            }
+        }
+        // Keep reading its stderr so that it never blocks on a full pipe.
+        std::thread::spawn(move || for _ in lines {});
+        Capture { child, file: file.to_path_buf() }
+    }
+
+    /// Stop the capture (SIGTERM: tcpdump writes what it has) and count, among the UDP
+    /// payloads that are RTPS messages, the DATA_FRAG submessages of user (not built-in)
+    /// writers.
+    pub fn stop_and_count_user_data_frags(mut self) -> (usize, usize) {
+        // SAFETY: kill(2) on our own child (the wrapper execs tcpdump).
+        unsafe {
+            libc::kill(self.child.id() as i32, libc::SIGTERM);
+        }
+        let _ = self.child.wait();
+        let bytes = std::fs::read(&self.file).unwrap_or_else(|e| panic!("{}: {e}", self.file.display()));
+        rtps_user_data_frags(&bytes)
+    }
+}
+
+impl Drop for Capture {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// In a pcap file (Ethernet link type): (RTPS messages, DATA_FRAG submessages of user
+/// writers). RTPS 2.x, 9.4: a 20-byte header ("RTPS", version, vendor, GUID prefix), then
+/// submessages of a 4-byte header (id, flags with the endianness in bit 0, length); DATA_FRAG
+/// is id 0x16 and its writer's entity id ends with the entity kind, 0x02/0x03 for user writers
+/// (0xc2/0xc3 built-in).
+pub fn rtps_user_data_frags(pcap: &[u8]) -> (usize, usize) {
+    assert!(pcap.len() >= 24, "not a pcap file ({} bytes)", pcap.len());
+    let le = match &pcap[..4] {
+        [0xd4, 0xc3, 0xb2, 0xa1] | [0x4d, 0x3c, 0xb2, 0xa1] => true,
+        [0xa1, 0xb2, 0xc3, 0xd4] | [0xa1, 0xb2, 0x3c, 0x4d] => false,
+        m => panic!("not a pcap file (magic {m:02x?})"),
+    };
+    let u32_at = |b: &[u8], i: usize, le: bool| {
+        let w = [b[i], b[i + 1], b[i + 2], b[i + 3]];
+        if le { u32::from_le_bytes(w) } else { u32::from_be_bytes(w) }
+    };
+    let link = u32_at(pcap, 20, le);
+    assert_eq!(link, 1, "pcap link type {link}; expected Ethernet");
+    let (mut messages, mut frags) = (0, 0);
+    let mut pos = 24;
+    while pos + 16 <= pcap.len() {
+        let incl = u32_at(pcap, pos + 8, le) as usize;
+        let pkt = &pcap[pos + 16..(pos + 16 + incl).min(pcap.len())];
+        pos += 16 + incl;
+        // Ethernet (14), IPv4 (IHL words), UDP (8).
+        if pkt.len() < 14 + 20 || pkt[12..14] != [0x08, 0x00] {
+            continue;
+        }
+        let ihl = (pkt[14] & 0x0f) as usize * 4;
+        if pkt[14 + 9] != 17 || pkt.len() < 14 + ihl + 8 {
+            continue;
+        }
+        let rtps = &pkt[14 + ihl + 8..];
+        if rtps.len() < 20 || &rtps[..4] != b"RTPS" {
+            continue;
+        }
+        messages += 1;
+        let mut s = 20;
+        while s + 4 <= rtps.len() {
+            let (id, flags) = (rtps[s], rtps[s + 1]);
+            let w = [rtps[s + 2], rtps[s + 3]];
+            let len = if flags & 1 == 1 { u16::from_le_bytes(w) } else { u16::from_be_bytes(w) } as usize;
+            // DATA_FRAG: extraFlags(2) octetsToInlineQos(2) readerId(4) writerId(4): the kind at +15.
+            if id == 0x16 && s + 4 + 12 <= rtps.len() && matches!(rtps[s + 4 + 11], 0x02 | 0x03) {
+                frags += 1;
+            }
+            if len == 0 {
+                break; // the last submessage runs to the end of the message
+            }
+            s += 4 + len;
+        }
+    }
+    (messages, frags)
 }

@@ -87,7 +87,7 @@ mod tests {
         run.dds.keystore = Some("/tmp/ks dir".into());
         run.dds.enclave = Some("/qvec/agent_1".into());
         run.namespace = "/other".into();
-        (run.peer_timeout_ms, run.start_timeout_ms, run.heartbeat_ms) = (1, 2, 3);
+        (run.peer_timeout_ms, run.start_timeout_ms, run.heartbeat_ms, run.unpinned) = (1, 2, 3, true);
         let cfg = ConfigArgs {
             config: Some("c.toml".into()),
             sets: vec!["gamma=0.5".into(), "hidden=[8, 8]".into()],

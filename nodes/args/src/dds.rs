@@ -74,6 +74,10 @@ pub struct RunArgs {
     /// Heartbeat period (NodeStatus): a peer that joins late hears every node within it.
     #[arg(long, default_value_t = 500)]
     pub heartbeat_ms: u64,
+    /// Testing only (the pins' negative control): take every sample from any participant,
+    /// pinning no one. A run with it is open to any process on the domain speaking for a node.
+    #[arg(long, hide = true)]
+    pub unpinned: bool,
 }
 
 impl Default for RunArgs {

@@ -25,7 +25,7 @@ pub use config::ConfigArgs;
 pub use dds::{DdsArgs, DdsSettings, RunArgs};
 pub use recorder::RecorderArgs;
 pub use replay::RepublishArgs;
-pub use sim::{GameSource, MockSimArgs, SimArgs, SimBridgeArgs, SimReport};
+pub use sim::{Durations, GameSource, MockSimArgs, SimArgs, SimBridgeArgs, SimReport};
 
 use clap::{ArgAction, CommandFactory};
 use serde::Serialize;

@@ -25,12 +25,17 @@ pub struct RepublishArgs {
     /// Only these topics (base names or full names, repeatable).
     #[arg(long = "topic")]
     pub topics: Vec<String>,
-    /// Wait this long (ms) before the first message, for subscribers to discover the publishers
-    /// (RustDDS takes about 130-210 ms on one host).
+    /// Start once every topic's writer has matched this many readers (0: none awaited; then
+    /// --wait-ms is a plain wait for unknown listeners to discover the writers).
+    #[arg(long, default_value_t = 0)]
+    pub subscribers: usize,
+    /// The longest wait for the readers before the first message, ms (with --subscribers: an
+    /// error naming the topics still without them; without: the whole wait; RustDDS discovery
+    /// takes about 130-210 ms on one host).
     #[arg(long, default_value_t = 1500)]
     pub wait_ms: u64,
-    /// Keep the publishers alive this long (ms) after the last message, so reliable readers
-    /// receive everything.
+    /// After the last message, the longest wait for every reliable reader to acknowledge it all,
+    /// ms.
     #[arg(long, default_value_t = 1000)]
     pub linger_ms: u64,
     /// Stamp messages with the replay time instead of the recorded publish time.
@@ -60,6 +65,7 @@ mod tests {
         let r = RepublishArgs {
             namespace: Some("/replay".into()),
             topics: vec!["sim_state".into(), "/qvec/q_values".into()],
+            subscribers: 2,
             wait_ms: 1,
             linger_ms: 2,
             restamp: true,

@@ -66,8 +66,48 @@ pub struct SimReport {
     pub steps_per_s: f64,
     /// States published again because an action was late.
     pub resends: u64,
-    /// Per step, from publishing the state to holding every agent's action, microseconds.
-    pub step_latencies_us: Vec<u64>,
+    /// Per step, from publishing the state to holding every agent's action.
+    pub step: Durations,
+    /// Per step, the environment's own `step` (physics, reward).
+    pub env_step: Durations,
+}
+
+/// Durations in bins of [`Durations::BIN_US`], the longest kept exactly: a fixed, small record
+/// of millions of steps (a run's memory does not grow with its length).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Durations {
+    pub count: u64,
+    pub max_us: u64,
+    /// Bin (duration / BIN_US) -> count.
+    pub bins: std::collections::BTreeMap<u64, u64>,
+}
+
+impl Durations {
+    pub const BIN_US: u64 = 10;
+
+    pub fn add(&mut self, us: u64) {
+        self.count += 1;
+        self.max_us = self.max_us.max(us);
+        *self.bins.entry(us / Self::BIN_US).or_default() += 1;
+    }
+
+    /// The p-th percentile (0-100), to the bin's upper edge (never above the longest).
+    pub fn percentile_us(&self, p: f64) -> u64 {
+        let rank = ((p / 100.0) * self.count as f64).ceil().max(1.0) as u64;
+        let mut seen = 0;
+        for (&bin, &n) in &self.bins {
+            seen += n;
+            if seen >= rank {
+                return ((bin + 1) * Self::BIN_US).min(self.max_us);
+            }
+        }
+        self.max_us
+    }
+
+    /// How many took longer than `us` (to the bin).
+    pub fn over(&self, us: u64) -> u64 {
+        self.bins.range(us / Self::BIN_US + 1..).map(|(_, n)| n).sum()
+    }
 }
 
 /// `mock_sim`: a matrix game instead of MuJoCo.
@@ -205,6 +245,20 @@ mod tests {
         let b = SimBridgeArgs { preset: Some("table3".into()), costs: Some("0,-5".into()), viewer: true, ..SimBridgeArgs::new(Some("s.toml".into()), 5, sim()) };
         crate::assert_round_trip("sim_bridge_node", &b);
         crate::assert_round_trip("sim_bridge_node", &SimBridgeArgs::new(None, 0, SimArgs::default()));
+    }
+
+    #[test]
+    fn durations_in_bins() {
+        let mut d = Durations::default();
+        for us in [5, 15, 25, 35, 10_000] {
+            d.add(us);
+        }
+        assert_eq!((d.count, d.max_us), (5, 10_000));
+        assert_eq!(d.percentile_us(50.0), 30);
+        assert_eq!(d.percentile_us(100.0), 10_000);
+        assert_eq!(d.over(20_000), 0);
+        assert_eq!(d.over(9_000), 1);
+        assert_eq!(d.over(20), 3);
     }
 
     #[test]

@@ -6,6 +6,49 @@
 use proptest::prelude::*;
 use qvec_bag::{recover, Bag, BagWriter, WriterOptions};
 use qvec_msgs::{QValues, SimState};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+/// The system allocator, noting the largest single allocation each thread asked for: what a
+/// length word set huge must never turn into.
+struct Noting;
+
+thread_local! {
+    static LARGEST: Cell<usize> = const { Cell::new(0) };
+}
+
+fn note(size: usize) {
+    let _ = LARGEST.try_with(|l| l.set(l.get().max(size)));
+}
+
+// SAFETY: every call is forwarded to the system allocator unchanged.
+unsafe impl GlobalAlloc for Noting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        System.alloc(layout)
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        System.dealloc(ptr, layout)
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        System.alloc_zeroed(layout)
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note(new_size);
+        System.realloc(ptr, layout, new_size)
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Noting = Noting;
+
+/// The largest single allocation `f` made on this thread, bytes.
+fn largest_allocation(f: impl FnOnce()) -> usize {
+    LARGEST.with(|l| l.set(0));
+    f();
+    LARGEST.with(|l| l.get())
+}
 
 /// A small valid bag (two chunks with zstd, or uncompressed), as bytes.
 fn sample(compress: bool) -> Vec<u8> {
@@ -81,8 +124,8 @@ fn every_huge_length_is_an_error_not_an_allocation() {
     for i in (8..bytes.len() - 8).step_by(3) {
         let mut b = bytes.clone();
         b[i..i + 8].copy_from_slice(&(u64::MAX / 2).to_le_bytes());
-        let t = std::time::Instant::now();
-        check(&b);
-        assert!(t.elapsed() < std::time::Duration::from_secs(2), "byte {i} set huge took {:?}", t.elapsed());
+        // The bag is a few KB: no allocation a thousand times that.
+        let largest = largest_allocation(|| check(&b));
+        assert!(largest < 16 << 20, "byte {i} set huge: an allocation of {largest} bytes");
     }
 }

@@ -257,6 +257,7 @@ impl Config {
     /// (`0.01`, `[64, 64]`, `"nash"`) or a bare word (`nash`).
     pub fn set(&mut self, key: &str, value: &str) -> Result<(), CoreError> {
         // The keys of the form before `method` name a part of it.
+        let given = key;
         let key = match key {
             LEGACY_OPERATOR | LEGACY_LEARNER => "method",
             k => k,
@@ -274,7 +275,7 @@ impl Config {
         table.insert(key.to_string(), parsed);
         let cfg: Config = table
             .try_into()
-            .map_err(|e: toml::de::Error| CoreError::Config(format!("{key} = {value}: {}", e.message())))?;
+            .map_err(|e: toml::de::Error| CoreError::Config(format!("{given} = {value}: {}", e.message())))?;
         cfg.validate()?;
         *self = cfg;
         Ok(())

@@ -82,8 +82,9 @@ pub struct Agent {
 }
 
 impl Agent {
-    /// Agent `id` of the environment `spec`. Sets torch to one intra-op thread: results must
-    /// not depend on the machine's core count, and each node is its own process anyway.
+    /// Agent `id` of the environment `spec`. Torch runs on one intra-op thread in every thread
+    /// an agent computes in ([`crate::net::one_intra_op_thread`]): results must not depend on the
+    /// machine's core count or on what a thread did before.
     pub fn new(id: usize, spec: &EnvSpec, cfg: &Config) -> Result<Self, CoreError> {
         cfg.validate()?;
         let space = JointSpace::new(&spec.action_sizes).map_err(|e| CoreError::Input(e.to_string()))?;
@@ -94,7 +95,7 @@ impl Agent {
                 space.n_agents()
             )));
         }
-        tch::set_num_threads(1);
+        crate::net::one_intra_op_thread();
         let q_space = match cfg.method {
             Method::QVector(_) => space.clone(),
             Method::Independent => JointSpace::own(space.sizes()[id]).map_err(|e| CoreError::Input(e.to_string()))?,
@@ -256,6 +257,7 @@ impl Agent {
     /// the target from this agent's Q_theta,
     /// one Adam step on this agent's Q_phi, and the target copy every C updates.
     pub fn learn(&mut self, batch: &Batch, all_q_next: &[Vec<f32>]) -> LearnStats {
+        crate::net::one_intra_op_thread();
         let b = batch.indices.len();
         let d = self.spec.state_dim;
         let tables: Vec<&[f32]> = all_q_next.iter().map(|q| q.as_slice()).collect();

@@ -38,6 +38,7 @@ impl QNet {
     /// PyTorch's default Linear initialisation, U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weights
     /// and biases, drawn from a splitmix64 stream seeded with `seed`.
     pub fn new(shape: NetShape, seed: u64) -> Self {
+        one_intra_op_thread();
         let mut state = seed;
         let mut uniform = |n: usize, bound: f32| -> Vec<f32> {
             (0..n)
@@ -77,6 +78,7 @@ impl QNet {
 
     /// [batch, inputs] -> [batch, outputs].
     pub fn forward(&self, xs: &Tensor) -> Tensor {
+        one_intra_op_thread();
         let affine = |x: &Tensor, k: usize| x.matmul(&self.params[k].1.tr()) + &self.params[k + 1].1;
         let mut h = xs.shallow_clone();
         let mut k = 0;
@@ -136,6 +138,25 @@ impl QNet {
         }
         out
     }
+}
+
+thread_local! {
+    static ONE_THREAD: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Pins libtorch to one intra-op thread in the calling thread. libtorch keeps that count per
+/// thread (OpenMP's and MKL's thread-local settings): `set_num_threads` in one thread leaves a
+/// thread that already used torch at the machine's core count, and there a reduction of the same
+/// tensor gives other bits (seen: a 4M-element sum, 1 vs 2 threads). Every entry point that
+/// computes with an agent's tensors calls this, so an agent computes alike in every thread and
+/// on every machine, whatever ran in that thread before.
+pub fn one_intra_op_thread() {
+    ONE_THREAD.with(|pinned| {
+        if !pinned.get() {
+            tch::set_num_threads(1);
+            pinned.set(true);
+        }
+    });
 }
 
 pub fn tensor_to_vec(t: &Tensor) -> Vec<f32> {

@@ -168,10 +168,39 @@ fn greedy_evaluation_learns_nothing() {
 
 /// Learning during the physics: the decision at the step an update is drawn uses the networks
 /// before it, the update comes after the decision with the same batch as in the paper's order
-/// (so both orders hold the same networks after it), and at an episode's last state the update
-/// comes before the episode's end.
+/// (so both orders hold the same networks after it, bit for bit), and at an episode's last state
+/// the update comes before the episode's end.
 #[test]
 fn learning_during_the_physics_moves_the_update_after_the_decision_only() {
+    both_orders_learn_the_same();
+}
+
+/// The four agents of [`both_orders_learn_the_same`] again and again, in threads beside each
+/// other and beside larger tensor work (what other tests do in the same process): every time
+/// the same bits.
+#[test]
+fn four_agents_in_one_process_are_bitwise_equal_under_load() {
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|s| {
+        // Unrelated torch work of other shapes and sizes in the same process.
+        s.spawn(|| {
+            let x = tch::Tensor::randn([256, 256], (tch::Kind::Float, tch::Device::Cpu));
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let _ = x.matmul(&x).sum(tch::Kind::Float);
+            }
+        });
+        let workers: Vec<_> = (0..3).map(|_| s.spawn(|| (0..40).for_each(|_| both_orders_learn_the_same()))).collect();
+        let results: Vec<_> = workers.into_iter().map(|w| w.join()).collect();
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for r in results {
+            if let Err(e) = r {
+                std::panic::resume_unwind(e);
+            }
+        }
+    });
+}
+
+fn both_orders_learn_the_same() {
     let (mut paper, s) = pair_in(true, StepOrder::LearnBeforeActing);
     let (mut overlap, _) = pair_in(true, StepOrder::LearnDuringPhysics);
     let mut applied = act(&mut paper, &s, 0, &[], &[]).remove(0);
@@ -209,14 +238,8 @@ fn learning_during_the_physics_moves_the_update_after_the_decision_only() {
         for (o, p) in overlap.iter_mut().zip(&paper) {
             assert_eq!(o.learn(&o_all, None).unwrap(), Need::NextState);
             assert_eq!(o.agent().counters(), p.agent().counters());
-            // The same update of the same networks, compared to a tolerance, not bit for bit:
-            // in one of five runs of the suite the weights differed in their last bits. Four
-            // agents in one test process (with other tests beside it) hold equal tensors at
-            // different addresses, and vectorised kernels may round a last bit differently by
-            // alignment (our likeliest explanation, not proven). Bitwise equality is what the
-            // node tests check, one agent per process.
-            let (qo, qp) = (o.agent().q_values(&s), p.agent().q_values(&s));
-            assert!(qo.iter().zip(&qp).all(|(a, b)| (a - b).abs() <= 1e-5 * (1.0 + b.abs())), "{qo:?} vs {qp:?}");
+            // The same update of the same networks: the same bits.
+            assert!(o.agent().weights_bytes() == p.agent().weights_bytes(), "agent {}: the two orders' networks differ after the same update", o.agent().id());
         }
         // The next state ends the episode: the overlapped order learns before the end too.
         let last = Observation { done: true, ..obs(t + 1, &s, &decided, &[0.0, 0.0]) };
@@ -285,4 +308,46 @@ fn independent_learners_need_nothing_from_the_others() {
 
 fn obs3<'a>(step: u64, state: &'a [f32], applied: &'a [usize], rewards: &'a [f32]) -> Observation<'a> {
     Observation { episode: 3, step, state, applied, rewards, terminal: false, done: false }
+}
+
+/// A thread whose first torch work came before any agent existed runs libtorch's intra-op
+/// pool at the machine's core count (libtorch keeps it per thread); an agent moved into it must
+/// still compute the bits it computes anywhere else: the same updates, the same networks.
+#[test]
+fn an_agent_computes_the_same_bits_in_a_thread_that_used_torch_before() {
+    let train = |steps: &mut Vec<AgentStep>, s: &[f32]| {
+        let mut applied = act(steps, s, 0, &[], &[]).remove(0);
+        for t in 1..30 {
+            let needs: Vec<Need> = steps.iter_mut().map(|a| a.observe(&obs(t, s, &applied, &[1.0, 2.0])).unwrap()).collect();
+            let needs = match &needs[0] {
+                Need::TrainingQ { .. } => {
+                    let (all, _) = training(&needs);
+                    steps.iter_mut().map(|a| a.learn(&all, None).unwrap()).collect()
+                }
+                _ => needs,
+            };
+            let all = acting(&needs);
+            applied = steps[0].decide(&all).unwrap().actions;
+            steps[1].decide(&all).unwrap();
+            steps.iter_mut().for_each(|a| assert_eq!(a.acted().unwrap(), Need::NextState));
+        }
+        steps.iter().map(|a| a.agent().weights_bytes()).collect::<Vec<_>>()
+    };
+    let here = {
+        let (mut steps, s) = pair(true);
+        train(&mut steps, &s)
+    };
+    let (steps, s) = pair(true);
+    let there = std::thread::spawn(move || {
+        // Torch work in this thread first, at libtorch's default thread count.
+        let x = tch::Tensor::ones([1000, 1000], (tch::Kind::Float, tch::Device::Cpu));
+        let _ = x.sum(tch::Kind::Float).double_value(&[]);
+        let mut steps = steps;
+        let bytes = train(&mut steps, &s);
+        (bytes, tch::get_num_threads())
+    })
+    .join()
+    .unwrap();
+    assert_eq!(there.1, 1, "an agent computed in a thread at {} intra-op threads", there.1);
+    assert!(there.0 == here, "the same agents trained in another thread hold other weights");
 }

@@ -53,8 +53,30 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
     msgs.sort_by_key(|m| m.log_time); // stable: file order within one time
     let writers = RawWriters::new(&dds, specs.clone())?;
     let t_wait = Instant::now();
-    while t_wait.elapsed() < Duration::from_millis(args.wait_ms) && !stop.load(Ordering::Relaxed) {
-        std::thread::sleep(Duration::from_millis(20));
+    let wait = Duration::from_millis(args.wait_ms);
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(RepublishReport::default());
+        }
+        let short: Vec<String> = (0..specs.len())
+            .filter(|&i| writers.matched(i) < args.subscribers)
+            .map(|i| format!("{} ({} of {})", specs[i].name, writers.matched(i), args.subscribers))
+            .collect();
+        if args.subscribers > 0 && short.is_empty() {
+            break;
+        }
+        if t_wait.elapsed() >= wait {
+            anyhow::ensure!(
+                args.subscribers == 0,
+                "timed out after {:.1} s waiting for {} reader(s) of every topic on domain {}: {}",
+                wait.as_secs_f64(),
+                args.subscribers,
+                dds.domain_id,
+                short.join(", ")
+            );
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
     }
     let mut report = RepublishReport::default();
     let (Some(first), Some(last)) = (msgs.first(), msgs.last()) else {
@@ -80,9 +102,13 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
         *report.per_topic.entry(specs[i].name.clone()).or_default() += 1;
     }
     report.wall_s = start.elapsed().as_secs_f64();
-    let linger = Instant::now();
-    while linger.elapsed() < Duration::from_millis(args.linger_ms) && !stop.load(Ordering::Relaxed) {
-        std::thread::sleep(Duration::from_millis(20));
+    // Until every reliable reader has acknowledged every message (or --linger-ms).
+    let linger = Instant::now() + Duration::from_millis(args.linger_ms);
+    for i in 0..specs.len() {
+        let left = linger.saturating_duration_since(Instant::now());
+        if !writers.acknowledged(i, left) {
+            tracing::warn!("replay: not every reader of {} acknowledged within --linger-ms {}", specs[i].name, args.linger_ms);
+        }
     }
     Ok(report)
 }

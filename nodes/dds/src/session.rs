@@ -226,7 +226,9 @@ impl Session {
             return None;
         }
         // First the writer: a sample claiming this node itself but written elsewhere is foreign.
-        if let Err(f) = self.pins.admit(&msg, writer) {
+        if self.args.unpinned {
+            // The negative control: no pins at all.
+        } else if let Err(f) = self.pins.admit(&msg, writer) {
             self.counters.foreign_ignored += 1;
             if self.counters.foreign_ignored == 1 || self.counters.foreign_ignored % 1000 == 0 {
                 tracing::warn!("{}: ignoring {f} ({} foreign so far)", self.name(), self.counters.foreign_ignored);

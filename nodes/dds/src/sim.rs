@@ -21,7 +21,7 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-pub use qvec_args::{SimArgs, SimReport};
+pub use qvec_args::{Durations, SimArgs, SimReport};
 
 pub struct SimNode<'a> {
     args: SimArgs,
@@ -39,8 +39,12 @@ pub struct SimNode<'a> {
     pub resends: u64,
     pub steps_total: u64,
     started: Option<Instant>,
-    /// Per-step times from publishing a state to holding every action (benchmarks).
-    pub step_latencies_us: Vec<u64>,
+    /// Per step, from publishing a state to holding every action, and the environment's own
+    /// `step` (the report's figures).
+    step_times: Durations,
+    env_step_times: Durations,
+    /// The per-step latency log (`--step-latency-csv`), written as the run goes.
+    latency_log: Option<std::fs::File>,
     // Last: dropped after the publishers above.
     s: Session,
 }
@@ -67,6 +71,7 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
     let csv = open(&args.csv, &format!("episode,steps,{returns_header},total,wall_s"))?;
     let joint_header = (0..n).map(|i| format!("a_{i}")).chain((0..n).map(|i| format!("r_{i}"))).collect::<Vec<_>>().join(",");
     let joint_log = open(&args.joint_log, &format!("episode,step,joint,{joint_header}"))?;
+    let latency_log = open(&args.step_latency_csv, "episode,step,step_us")?;
     let mut node = SimNode {
         floor: (args.start_episode, 0),
         args,
@@ -83,7 +88,9 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
         resends: 0,
         steps_total: 0,
         started: None,
-        step_latencies_us: Vec::new(),
+        step_times: Durations::default(),
+        env_step_times: Durations::default(),
+        latency_log,
     };
     let result = node.main();
     node.finish(result)
@@ -235,7 +242,11 @@ impl<'a> SimNode<'a> {
                 break;
             }
             let actions = self.wait_actions(e, step, &msg)?;
-            self.step_latencies_us.push(published.elapsed().as_micros() as u64);
+            let step_us = published.elapsed().as_micros() as u64;
+            self.step_times.add(step_us);
+            if let (Some(f), Some(p)) = (self.latency_log.as_mut(), &self.args.step_latency_csv) {
+                writeln!(f, "{e},{step},{step_us}").map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
+            }
             let joint: Vec<usize> = actions.iter().map(|a| a.action as usize).collect();
             let index = self.space.encode(&joint).ok_or_else(|| WaitError::Fatal(format!("joint action {joint:?} outside the joint space")))?;
             let disagreeing: Vec<String> = actions
@@ -244,7 +255,9 @@ impl<'a> SimNode<'a> {
                 .filter(|a| !a.joint_actions.is_empty() && a.joint_index as usize != index)
                 .map(|a| format!("agent {} computed {:?}", a.agent_id, a.joint_actions))
                 .collect();
+            let t_env = Instant::now();
             let result = self.env.step(&joint).map_err(|err| WaitError::Fatal(format!("episode {e} step {step}: {err}")))?;
+            self.env_step_times.add(t_env.elapsed().as_micros() as u64);
             step += 1;
             self.steps_total += 1;
             self.s.status.steps_total = self.steps_total;
@@ -400,7 +413,8 @@ impl<'a> SimNode<'a> {
             wall_s,
             steps_per_s: self.steps_total as f64 / wall_s.max(1e-9),
             resends: self.resends,
-            step_latencies_us: std::mem::take(&mut self.step_latencies_us),
+            step: std::mem::take(&mut self.step_times),
+            env_step: std::mem::take(&mut self.env_step_times),
         };
         let saved = self.save(&report);
         let (reason, out) = match (&result, saved) {
@@ -451,18 +465,11 @@ impl<'a> SimNode<'a> {
 
     /// Flushes the CSVs and writes the latency log and the report; the error names the file.
     fn save(&mut self, report: &SimReport) -> Result<(), String> {
-        for (f, p) in [(self.csv.as_mut(), &self.args.csv), (self.joint_log.as_mut(), &self.args.joint_log)] {
+        let logs = [(self.csv.as_mut(), &self.args.csv), (self.joint_log.as_mut(), &self.args.joint_log), (self.latency_log.as_mut(), &self.args.step_latency_csv)];
+        for (f, p) in logs {
             if let (Some(f), Some(p)) = (f, p) {
                 f.flush().and_then(|()| f.sync_all()).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
             }
-        }
-        if let Some(p) = &self.args.step_latency_csv {
-            let mut text = String::from("episode,step,step_us\n");
-            let h = self.spec.horizon.max(1);
-            for (k, us) in report.step_latencies_us.iter().enumerate() {
-                text.push_str(&format!("{},{},{us}\n", self.args.start_episode + k as u64 / h, k as u64 % h));
-            }
-            crate::agent::write_file(p, text.as_bytes()).map_err(|e| format!("cannot write {e}"))?;
         }
         if let Some(p) = &self.args.report {
             let text = serde_json::to_string(report).expect("the report serialises") + "\n";

@@ -268,6 +268,23 @@ impl RawWriters {
         Ok(Self { topics, writers, _publisher: publisher, context: Some(context) })
     }
 
+    /// Readers of topic `i` this participant has discovered (other participants' readers of its
+    /// DDS name: those its writer serves).
+    pub fn matched(&self, i: usize) -> usize {
+        let Some(ctx) = &self.context else { return 0 };
+        let dp = ctx.domain_participant();
+        let (own, name) = (rustdds::RTPSEntity::guid(&dp).prefix, format!("rt{}", self.topics[i].name));
+        dp.discovered_readers()
+            .iter()
+            .filter(|r| r.subscription_topic_data.topic_name == name && r.reader_proxy.remote_reader_guid.prefix != own)
+            .count()
+    }
+
+    /// Whether every reliable reader of topic `i` acknowledged all it was sent within `max_wait`.
+    pub fn acknowledged(&self, i: usize, max_wait: std::time::Duration) -> bool {
+        self.writers[i].wait_for_acknowledgments(max_wait).unwrap_or(false)
+    }
+
     /// Publish recorded bytes on topic `i`, stamped with `publish_time_ns` (0: now).
     pub fn write(&self, i: usize, data: &[u8], publish_time_ns: u64) -> anyhow::Result<()> {
         let ts = if publish_time_ns == 0 { ns_timestamp(now_ns()) } else { ns_timestamp(publish_time_ns) };

@@ -11,8 +11,9 @@ pub mod progress;
 pub mod render;
 pub mod reproduce;
 pub mod resim;
-pub mod timeline;
 pub mod run;
+pub mod soak;
+pub mod timeline;
 
 use anyhow::{Context, Result};
 use qvec_scene::behaviour::{Episode, Series};

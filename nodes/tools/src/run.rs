@@ -9,7 +9,7 @@
 use crate::launch::{node_args, NodeOptions, NodeProc, NodeSpec, RunPaths, SpawnOptions};
 use crate::manifest::{utc_now, RunManifest, Sim, Versions};
 use anyhow::{anyhow, bail, Context, Result};
-use qvec_core::Environment;
+use qvec_core::{Config, Environment};
 use qvec_args::{ConfigArgs, DdsArgs, DdsSettings};
 use qvec_msgs::discovery::DiscoveryRange;
 use qvec_scene::SceneConfig;
@@ -191,6 +191,22 @@ fn newest_common_checkpoint(dir: &Path, agents: usize) -> Option<(u64, Vec<PathB
     })
 }
 
+/// The checkpoints a resumed run starts from, loaded as each agent will load its own: a file
+/// that is damaged, of another configuration or agent, or of another episode than its name says
+/// is refused here, naming it, before any node starts.
+fn check_checkpoints(sim: &Sim, config: &Config, episode: u64, files: &[PathBuf]) -> Result<()> {
+    let spec = match sim {
+        Sim::Mock { game, game_file, costs, horizon } => qvec_core::games::build_game(game, game_file.as_deref(), *costs, *horizon)?.spec().clone(),
+        Sim::Mujoco { scene } => qvec_scene::TwoArmLift::new(scene.clone(), config.seed)?.spec().clone(),
+    };
+    for (i, f) in files.iter().enumerate() {
+        let agent = qvec_core::Agent::load_checkpoint(f, i, &spec, config).map_err(|e| anyhow!("{e}"))?;
+        let held = agent.counters().episodes;
+        anyhow::ensure!(held == episode, "checkpoint {} holds agent {i} after {held} episodes, not {episode} as its name says", f.display());
+    }
+    Ok(())
+}
+
 /// Check a run name: it becomes a folder and part of file names.
 fn check_name(name: &str) -> Result<()> {
     anyhow::ensure!(
@@ -246,6 +262,7 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
             dir.join(crate::manifest::FILE).display()
         );
         if let Some((e, files)) = newest_common_checkpoint(&dir.join("checkpoints"), game_agents) {
+            check_checkpoints(&sim, &config, e, &files).with_context(|| format!("--resume {name}"))?;
             start_episode = e;
             resume = files;
         }
@@ -282,8 +299,9 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
 }
 
 /// Start a run's nodes and supervise them to the end: a node that fails stops the others, a
-/// signal (`stop`) stops them all cleanly. `progress` is called about once a second.
-pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progress: &mut dyn FnMut()) -> Result<Ended> {
+/// signal (`stop`) stops them all cleanly. `progress` is called about once a second with the
+/// node processes.
+pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progress: &mut dyn FnMut(&[NodeProc])) -> Result<Ended> {
     let mut procs = Vec::new();
     for s in specs {
         procs.push(NodeProc::spawn(s, &paths.log(&s.name), &SpawnOptions::default())?);
@@ -312,12 +330,12 @@ pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progre
             }
         }
         if last_progress.elapsed() >= Duration::from_secs(1) {
-            progress();
+            progress(&procs);
             last_progress = Instant::now();
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    progress();
+    progress(&procs);
     if let Some(f) = failed {
         return Ok(Ended::Failed(f));
     }
@@ -400,7 +418,7 @@ pub fn train(a: &TrainArgs, root: &Path, stop: &AtomicBool) -> Result<(TrainPlan
         dir.join("logs").display()
     );
     let mut progress = EpisodeProgress::new("train", dir.join("returns.csv"), m.start_episode, m.episodes, a.quiet);
-    let ended = supervise(&specs, &plan.paths, stop, &mut || progress.show())?;
+    let ended = supervise(&specs, &plan.paths, stop, &mut |_| progress.show())?;
     progress.finish();
     let played = csv_rows(&dir.join("returns.csv"));
     let want = m.episodes as usize;
@@ -489,7 +507,7 @@ pub fn eval(a: &EvalArgs, root: &Path, stop: &AtomicBool) -> Result<(RunManifest
     let opts = NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true, dds: node_dds, viewer: false };
     let specs = node_args(&manifest, &paths, &opts)?;
     let mut progress = EpisodeProgress::new("eval", paths.dir.join("returns.csv"), 0, a.episodes, a.quiet);
-    let ended = supervise(&specs, &paths, stop, &mut || progress.show())?;
+    let ended = supervise(&specs, &paths, stop, &mut |_| progress.show())?;
     progress.finish();
     Ok((manifest, paths, ended))
 }

@@ -41,7 +41,7 @@ struct Args {
     /// the mock's --game.
     #[arg(long)]
     mujoco: Option<String>,
-    /// Skip the in-process reference (it only knows the matrix games).
+    /// Skip the in-process reference (the node system alone).
     #[arg(long)]
     skip_inproc: bool,
     /// Keep the run folder (latency CSVs, logs) here instead of a temporary one.
@@ -288,7 +288,7 @@ fn main() -> anyhow::Result<()> {
                 None => None,
             },
             episodes: args.episodes,
-            inproc: mock && !args.skip_inproc,
+            inproc: !args.skip_inproc,
             agents: 2,
             keystore: args.keystore.clone(),
         }]

@@ -27,6 +27,10 @@ enum Cmd {
     /// Reproduce the paper's section IV: every cell x seed trained, evaluated and classified,
     /// runs in parallel, resumable; writes OUT/results.md with plots and OUT/results/runs/*.json.
     Reproduce(qvec_tools::reproduce::ReproduceArgs),
+    /// A long recorded training run, watched: every node's resident memory each minute, the
+    /// sim's step times, every message accounted for in the bag; writes OUT/soak-LABEL.json and
+    /// OUT/soak.md (launch_scripts/soak.sh). Exit status 1 if a target fails.
+    Soak(qvec_tools::soak::SoakArgs),
     /// Empirical 2x2 stage game of the four constant policies and the operators' picks.
     Probe(ProbeArgs),
     /// Control steps/s of the environment vs raw mj_step/s x substeps, single thread.
@@ -283,6 +287,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Train(a) => train(a, &root, &stop),
         Cmd::Reproduce(a) => reproduce(a, &root, &stop),
         Cmd::Eval(a) => eval(a, &root, &stop),
+        Cmd::Soak(a) => soak(a, &root, &stop),
         Cmd::Classify(a) => classify(a),
         Cmd::Audit(a) => audit(a),
         Cmd::Expect(a) => expect(a),
@@ -323,6 +328,21 @@ fn reproduce(a: qvec_tools::reproduce::ReproduceArgs, root: &std::path::Path, st
         std::process::exit(130);
     }
     if failed > 0 {
+        std::process::exit(1);
+    }
+    Ok(())
+}
+
+fn soak(a: qvec_tools::soak::SoakArgs, root: &std::path::Path, stop: &std::sync::atomic::AtomicBool) -> Result<()> {
+    let cmdline = format!("qvec{}", std::env::args().skip(1).map(|x| format!(" {x}")).collect::<String>());
+    let r = qvec_tools::soak::soak(&a, root, stop, &cmdline)?;
+    let v = r.violations();
+    for line in &v {
+        eprintln!("qvec soak {}: FAIL: {line}", r.label);
+    }
+    if v.is_empty() {
+        eprintln!("qvec soak {}: all targets met", r.label);
+    } else {
         std::process::exit(1);
     }
     Ok(())
