@@ -104,7 +104,8 @@ impl Durations {
         self.max_us
     }
 
-    /// How many took longer than `us` (to the bin).
+    /// How many took longer than the bin that holds `us` (`us` rounded up to a multiple of
+    /// [`Durations::BIN_US`], less one).
     pub fn over(&self, us: u64) -> u64 {
         self.bins.range(us / Self::BIN_US + 1..).map(|(_, n)| n).sum()
     }
@@ -258,7 +259,8 @@ mod tests {
         assert_eq!(d.percentile_us(100.0), 10_000);
         assert_eq!(d.over(20_000), 0);
         assert_eq!(d.over(9_000), 1);
-        assert_eq!(d.over(20), 3);
+        assert_eq!(d.over(20), 2, "25 shares 20's bin");
+        assert_eq!(d.over(19), 3);
     }
 
     #[test]

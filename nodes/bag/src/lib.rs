@@ -343,6 +343,10 @@ impl Bag {
                 break;
             }
             let body = &buf[body_start..body_start + len as usize];
+            if let Err(e) = lengths_fit(op, body) {
+                bag.damage = damage(pos, format!("bad record 0x{op:02x}: {e}"));
+                break;
+            }
             let record = match mcap::read::parse_record(op, body) {
                 Ok(r) => r,
                 Err(e) => {
@@ -455,7 +459,15 @@ fn chunk_records(header: &mcap::records::ChunkHeader, data: &[u8]) -> std::resul
     }
     let bytes: Vec<u8> = match header.compression.as_str() {
         "" => data.to_vec(),
-        "zstd" => zstd::bulk::decompress(data, n as usize).map_err(|e| format!("zstd chunk does not decompress into its declared {n} bytes: {e}"))?,
+        "zstd" => {
+            // Streamed, so that memory follows the bytes that come out, not the declared size.
+            use std::io::Read;
+            let mut out = Vec::new();
+            zstd::stream::read::Decoder::new(data)
+                .and_then(|d| d.take(n + 1).read_to_end(&mut out))
+                .map_err(|e| format!("zstd chunk does not decompress: {e}"))?;
+            out
+        }
         "lz4" => {
             use std::io::Read;
             let mut out = Vec::new();
@@ -487,10 +499,116 @@ fn chunk_records(header: &mcap::records::ChunkHeader, data: &[u8]) -> std::resul
             return Err(format!("record 0x{op:02x} at chunk byte {pos} claims {len} bytes; {} are left", bytes.len() - pos - 9));
         }
         let body = &bytes[pos + 9..pos + 9 + len as usize];
+        lengths_fit(op, body).map_err(|e| format!("bad record 0x{op:02x} in chunk: {e}"))?;
         records.push(mcap::read::parse_record(op, body).map_err(|e| format!("bad record 0x{op:02x} in chunk: {e}"))?.into_owned());
         pos += 9 + len as usize;
     }
     Ok(records)
+}
+
+/// Checks that every length-prefixed field of an MCAP record (strings, byte arrays, maps and
+/// arrays, MCAP spec "Records") fits in the record's body, before the mcap crate parses it: its
+/// parser reserves a string's declared length up front, so a garbled length word would be a
+/// gigabyte allocation instead of an error.
+fn lengths_fit(op: u8, body: &[u8]) -> std::result::Result<(), String> {
+    struct Cursor<'a> {
+        body: &'a [u8],
+        pos: usize,
+    }
+    impl Cursor<'_> {
+        fn skip(&mut self, n: u64, what: &str) -> std::result::Result<(), String> {
+            let left = (self.body.len() - self.pos) as u64;
+            if n > left {
+                return Err(format!("{what} of {n} bytes at record byte {} runs past the record's {} bytes", self.pos, self.body.len()));
+            }
+            self.pos += n as usize;
+            Ok(())
+        }
+        fn word(&mut self, size: usize, what: &str) -> std::result::Result<u64, String> {
+            let at = self.pos;
+            self.skip(size as u64, what)?;
+            let mut w = [0u8; 8];
+            w[..size].copy_from_slice(&self.body[at..at + size]);
+            Ok(u64::from_le_bytes(w))
+        }
+        /// A u32 (strings, maps, arrays) or u64 (chunk records, attachment data) length, then that many bytes.
+        fn prefixed(&mut self, size: usize, what: &str) -> std::result::Result<(), String> {
+            let n = self.word(size, what)?;
+            self.skip(n, what)
+        }
+        /// A map of strings to strings: its byte length, then key and value strings within it.
+        fn string_map(&mut self, what: &str) -> std::result::Result<(), String> {
+            let n = self.word(4, what)?;
+            let end = self.pos as u64 + n;
+            self.skip(n, what)?;
+            let mut inner = Cursor { body: &self.body[..end as usize], pos: end as usize - n as usize };
+            while inner.pos < end as usize {
+                inner.prefixed(4, what)?;
+                inner.prefixed(4, what)?;
+            }
+            Ok(())
+        }
+    }
+    let mut c = Cursor { body, pos: 0 };
+    let s = |c: &mut Cursor, what| c.prefixed(4, what);
+    match op {
+        0x01 => {
+            s(&mut c, "profile")?;
+            s(&mut c, "library")
+        }
+        0x03 => {
+            c.skip(2, "schema id")?;
+            s(&mut c, "schema name")?;
+            s(&mut c, "schema encoding")?;
+            s(&mut c, "schema data")
+        }
+        0x04 => {
+            c.skip(4, "channel ids")?;
+            s(&mut c, "topic")?;
+            s(&mut c, "message encoding")?;
+            c.string_map("channel metadata")
+        }
+        0x06 => {
+            c.skip(8 + 8 + 8 + 4, "chunk header")?;
+            s(&mut c, "chunk compression")?;
+            c.prefixed(8, "chunk records")
+        }
+        0x07 => {
+            c.skip(2, "channel id")?;
+            s(&mut c, "message index")
+        }
+        0x08 => {
+            c.skip(8 + 8 + 8 + 8, "chunk index")?;
+            s(&mut c, "message index offsets")?;
+            c.skip(8, "message index length")?;
+            s(&mut c, "chunk compression")
+        }
+        0x09 => {
+            c.skip(8 + 8, "attachment times")?;
+            s(&mut c, "attachment name")?;
+            s(&mut c, "media type")?;
+            c.prefixed(8, "attachment data")
+        }
+        0x0A => {
+            c.skip(8 * 5, "attachment index")?;
+            s(&mut c, "attachment name")?;
+            s(&mut c, "media type")
+        }
+        0x0B => {
+            c.skip(8 + 2 + 4 * 4 + 8 + 8, "statistics")?;
+            s(&mut c, "channel message counts")
+        }
+        0x0C => {
+            s(&mut c, "metadata name")?;
+            c.string_map("metadata")
+        }
+        0x0D => {
+            c.skip(8 + 8, "metadata index")?;
+            s(&mut c, "metadata name")
+        }
+        // Message, footer, summary offset, data end and unknown records have no length field.
+        _ => Ok(()),
+    }
 }
 
 fn take(

@@ -105,7 +105,8 @@ proptest! {
         if cut % 4 == 0 {
             bytes.truncate(cut % (bytes.len() + 1));
         }
-        check(&bytes);
+        let largest = largest_allocation(|| check(&bytes));
+        prop_assert!(largest < 16 << 20, "a mutated bag of {} bytes made an allocation of {largest} bytes", bytes.len());
     }
 
     #[test]
