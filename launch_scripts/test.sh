@@ -8,8 +8,6 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 launch_scripts/setup.sh
-# A fresh build gains nothing from incremental data (1.6 GB of it); set CARGO_INCREMENTAL=1 to keep it.
-export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
 log="$(mktemp -t qvec-test-XXXXXX.log)"
 trap 'rm -f "$log"' EXIT
 set +e

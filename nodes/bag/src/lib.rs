@@ -62,13 +62,29 @@ pub enum BagError {
          the {messages} messages of its complete chunks are readable: `bag recover {path} OUT.mcap` writes them to a complete file"
     )]
     Truncated { path: PathBuf, len: u64, detail: String, messages: usize },
-    #[error("MCAP: {0}")]
+    /// With the error's causes (an I/O error's "No space left on device" among them).
+    #[error("MCAP: {}", chain(.0))]
     Mcap(#[from] mcap::McapError),
     #[error("{0}")]
     Other(String),
 }
 
 pub type Result<T, E = BagError> = std::result::Result<T, E>;
+
+/// An error and its causes, joined by ": ".
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let c_s = c.to_string();
+        if !s.contains(&c_s) {
+            s.push_str(": ");
+            s.push_str(&c_s);
+        }
+        cause = c.source();
+    }
+    s
+}
 
 // ---------------------------------------------------------------------------------------------
 // CDR and QoS: the messages crate's, re-exported for the bag's readers and writers.
