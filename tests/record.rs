@@ -199,10 +199,13 @@ fn sigkill_recorder_then_recover_complete_chunks() {
     run.start_sim("table1", 40, 10_000, |s| s.sim.wait_for_recorder = true);
     run.start_agent(0, &cfg, 10_000, |_| {});
     run.start_agent(1, &cfg, 10_000, |_| {});
-    // Kill the recorder once two complete chunks are on disk, mid-run.
+    // Kill the recorder mid-run, once its complete chunks on disk (two or more) hold the sim's
+    // first 20 states: the agents' announcements alone fill chunks before the run starts, and a
+    // recorder killed then is one the sim never heard (it would wait for it in vain).
+    let enough = |b: Bag| b.chunks >= 2 && b.on_topic("sim_state").count() >= 20;
     let deadline = Instant::now() + Duration::from_secs(120);
-    while Bag::open_lenient(&out).map(|b| b.chunks).unwrap_or(0) < 2 {
-        assert!(Instant::now() < deadline, "the recorder flushed no two chunks in 120 s:\n{}", tail(&run.procs[rec].output(), 20));
+    while !Bag::open_lenient(&out).is_ok_and(enough) {
+        assert!(Instant::now() < deadline, "the recorder flushed no two chunks with 20 states in 120 s:\n{}", tail(&run.procs[rec].output(), 20));
         assert!(run.procs[rec].try_status().is_none(), "the recorder ended before it was killed:\n{}", tail(&run.procs[rec].output(), 20));
         std::thread::sleep(Duration::from_millis(20));
     }

@@ -20,11 +20,15 @@ fn root() -> PathBuf {
 
 fn reproduce(out: &Path, tag: &str) -> (bool, String) {
     let domain = qvec_system_tests::domain(150);
-    let o = Command::new(root().join("launch_scripts/reproduce.sh"))
+    let mut cmd = Command::new(root().join("launch_scripts/reproduce.sh"));
+    qvec_system_tests::outside_cargo_test(&mut cmd);
+    let o = cmd
         .args(["--cells", "case1-maximin", "--seeds", "1", "--episodes", "2", "--jobs", "1"])
         .args(["--tag", tag, "--domain-base", &domain.to_string(), "--out"])
         .arg(out)
         .env_remove("ROS_DOMAIN_ID")
+        // The binaries this suite built, not a second (release) build of everything.
+        .env("QVEC_PROFILE", qvec_system_tests::cargo_profile())
         .current_dir(root())
         .output()
         .expect("run reproduce.sh");

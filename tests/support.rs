@@ -20,6 +20,29 @@ fn profile_dir() -> PathBuf {
     deps.parent().expect("profile dir").to_path_buf()
 }
 
+/// The cargo profile these tests were built with (`dev` builds into target/debug): the node
+/// binaries and the launch scripts' builds use the same one.
+pub fn cargo_profile() -> String {
+    match profile_dir().file_name().unwrap().to_string_lossy().as_ref() {
+        "debug" => "dev".into(),
+        other => other.into(),
+    }
+}
+
+/// Leaves out of `cmd` the variables `cargo test` sets for a test binary (CARGO_MANIFEST_DIR,
+/// CARGO_PKG_*, ...): a cargo build started with them differs from the suite's own build for
+/// build scripts that watch them (ring's watches CARGO_MANIFEST_DIR) and rebuilds half the graph.
+pub fn outside_cargo_test(cmd: &mut Command) {
+    for (k, _) in std::env::vars_os() {
+        let k = k.to_string_lossy().to_string();
+        let set_by_cargo_test = k == "OUT_DIR"
+            || ["CARGO_MANIFEST_", "CARGO_PKG_", "CARGO_CRATE_", "CARGO_BIN_", "CARGO_PRIMARY_PACKAGE", "CARGO_TARGET_TMPDIR"].iter().any(|p| k.starts_with(p));
+        if set_by_cargo_test {
+            cmd.env_remove(&k);
+        }
+    }
+}
+
 /// The repository root (the tests' own crate lives in its `tests/` folder).
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
@@ -32,20 +55,11 @@ pub fn bin(name: &str) -> PathBuf {
     let dir = profile_dir();
     let built = BUILT.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let profile = dir.file_name().unwrap().to_string_lossy().to_string();
         let mut cmd = Command::new(cargo);
         cmd.args(["build", "--quiet", "-p", "qvec-nodes", "-p", "qvec-sim-bridge", "-p", "qvec-tools", "--bins"]);
-        match profile.as_str() {
-            "debug" => {}
-            "release" => {
-                cmd.arg("--release");
-            }
-            other => {
-                cmd.args(["--profile", other]);
-            }
-        }
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
-        let status = cmd.current_dir(&root).status().map_err(|e| format!("cannot run cargo: {e}"))?;
+        cmd.args(["--profile", &cargo_profile()]);
+        outside_cargo_test(&mut cmd);
+        let status = cmd.current_dir(root()).status().map_err(|e| format!("cannot run cargo: {e}"))?;
         if status.success() {
             Ok(())
         } else {
