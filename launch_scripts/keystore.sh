@@ -42,7 +42,10 @@ set -euo pipefail
 
 agents=2
 namespace=/qvec
-domains=0-232
+# The DDS Security schema for governance and permissions (DomainId: 0 to 230) is stricter than
+# the RTPS port mapping (0-232); Cyclone DDS (ROS 2's rmw_cyclonedds) enforces it and refuses
+# the whole file ("Can not parse governance file") if a range goes past 230.
+domains=0-230
 days=3650
 force=0
 dir=""
@@ -63,8 +66,8 @@ done
 [[ "$agents" =~ ^[1-9][0-9]*$ ]] || { echo "keystore.sh: --agents $agents: expected a whole number of agents >= 1" >&2; exit 2; }
 [[ "$days" =~ ^[1-9][0-9]*$ ]] || { echo "keystore.sh: --days $days: expected a whole number of days >= 1" >&2; exit 2; }
 [[ "$namespace" =~ ^/[A-Za-z0-9_/]*$ ]] || { echo "keystore.sh: --namespace $namespace: expected a ROS 2 namespace like /qvec" >&2; exit 2; }
-[[ "$domains" =~ ^([0-9]+)-([0-9]+)$ ]] && (( BASH_REMATCH[1] <= BASH_REMATCH[2] && BASH_REMATCH[2] <= 232 )) ||
-  { echo "keystore.sh: --domains $domains: expected MIN-MAX within 0-232" >&2; exit 2; }
+[[ "$domains" =~ ^([0-9]+)-([0-9]+)$ ]] && (( BASH_REMATCH[1] <= BASH_REMATCH[2] && BASH_REMATCH[2] <= 230 )) ||
+  { echo "keystore.sh: --domains $domains: expected MIN-MAX within 0-230 (the DDS Security schema's domain ids; Cyclone DDS refuses a governance or permissions file with ids above 230)" >&2; exit 2; }
 dmin="${BASH_REMATCH[1]}"; dmax="${BASH_REMATCH[2]}"
 command -v openssl >/dev/null || { echo "keystore.sh: needs openssl" >&2; exit 1; }
 if [[ -e "$dir/enclaves" && $force -eq 0 ]]; then
