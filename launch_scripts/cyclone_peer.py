@@ -10,6 +10,9 @@ prints one JSON line with what it got:
   --want-nodes A,B  a status heard from each of these nodes (the run's nodes publish theirs
                     every heartbeat, 500 ms by default, so a late joiner hears each within one);
   --want-ignored R  a status of node R counting at least one other-run message (ours).
+SIGTERM ends it too (a test stops it once the run is over). The JSON line also counts the other
+participants whose announcements (SPDP) it saw: evidence that it was there and discovering,
+which a peer that gets nothing of a secured run needs to show.
 
 Cyclone needs to be told what our default (LOCALHOST) discovery means, since the RustDDS nodes
 send nothing by multicast and advertise only 127.0.0.1: the loopback interface, no multicast,
@@ -22,6 +25,7 @@ this script puts it in CYCLONEDDS_URI unless the caller set one (docs/nodes.md, 
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -36,6 +40,7 @@ CYCLONE_LOCALHOST_XML = """<CycloneDDS><Domain Id="any">
 
 os.environ.setdefault("CYCLONEDDS_URI", CYCLONE_LOCALHOST_XML)
 
+from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsParticipant  # noqa: E402
 from cyclonedds.core import Qos, Policy  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
@@ -129,6 +134,10 @@ def main():
     status_topic = Topic(dp, f"rt{ns}/node_status", NodeStatus)
     statuses = DataReader(dp, status_topic, qos=qos)
     writer = DataWriter(dp, status_topic, qos=qos)
+    participants = BuiltinDataReader(dp, BuiltinTopicDcpsParticipant)
+    seen = set()
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
 
     got_states, episodes, nodes, sent, ignored_by = 0, set(), set(), 0, {}
     t0 = time.time()
@@ -138,7 +147,10 @@ def main():
         return (got_states >= a.want and want_nodes <= nodes
                 and (not a.want_ignored or ignored_by.get(a.want_ignored, 0) > 0))
 
-    while time.time() - t0 < a.seconds and not done():
+    while time.time() - t0 < a.seconds and not done() and not stop:
+        for p in participants.take(N=64):
+            if p.key != dp.guid:
+                seen.add(str(p.key))
         for s in states.take(N=64):
             if s.run_id == a.run_id:
                 got_states += 1
@@ -156,7 +168,7 @@ def main():
             last_sent = now
         time.sleep(0.01)
     print(json.dumps({"sim_states": got_states, "episodes": sorted(episodes), "nodes": sorted(nodes), "status_sent": sent,
-                      "other_run_ignored": ignored_by, "complete": done(), "seconds": round(time.time() - t0, 2)}))
+                      "other_run_ignored": ignored_by, "complete": done(), "participants_seen": len(seen), "seconds": round(time.time() - t0, 2)}))
     sys.stdout.flush()
 
 

@@ -3,7 +3,7 @@
 //! `--seed` reaching the manifest and the agents; Ctrl-C during `qvec eval`.
 
 use qvec_system_tests::{bin, domain, tail, DDS_ENV};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
 use std::time::Duration;
 
@@ -181,5 +181,4 @@ fn ctrl_c_during_eval_stops_every_node_and_presents_no_result() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(!stdout.contains("Greedy evaluation"), "an interrupted evaluation printed a result:\n{stdout}");
     assert!(!home.run_dir("c").join("eval/behaviour.json").exists());
-    let _ = Path::new("");
 }

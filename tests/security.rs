@@ -52,11 +52,14 @@ fn sign(ks: &Path, xml: &Path, out: &Path) {
     assert!(st.success());
 }
 
+/// The in-process runner's weights and joint actions of the secure run (computed before any
+/// peer starts, so that a peer's window is the run's).
+type Reference = (Vec<Vec<u8>>, Vec<usize>);
+
 /// The run's nodes (mock sim, two agents) with `--keystore ks`, checked against the in-process
 /// runner once they end: bitwise equal weights and joint actions, no foreign sample counted,
 /// every node secured from its role's enclave.
-fn secure_run(run: &mut Run, ks: &Path) {
-    let (weights, joints) = table1_reference(EPISODES);
+fn secure_run(run: &mut Run, ks: &Path, (weights, joints): &Reference) {
     let config = run.write_config(TEST_CONFIG);
     let k = Some(ks.to_path_buf());
     run.start_sim("table1", EPISODES, 10_000, |s| s.sim.run.dds.keystore = k.clone());
@@ -64,7 +67,7 @@ fn secure_run(run: &mut Run, ks: &Path) {
         run.start_agent(i, &config, 10_000, |a| a.run.dds.keystore = k.clone());
     }
     run.expect_success(HANG);
-    assert_eq!(read_joints(&run.path("joints.csv")), joints, "the secure run's joint actions differ from the in-process runner's");
+    assert_eq!(&read_joints(&run.path("joints.csv")), joints, "the secure run's joint actions differ from the in-process runner's");
     for (p, enclave) in run.procs.iter().zip(["/qvec/sim", "/qvec/agent_0", "/qvec/agent_1"]) {
         let out = p.output();
         assert!(out.contains(&format!("DDS Security from enclave {enclave}")), "{} did not run secured from {enclave}:\n{}", p.name, tail(&out, 10));
@@ -76,55 +79,76 @@ fn secure_run(run: &mut Run, ks: &Path) {
     }
 }
 
+/// A rogue peer (tests/bin/rogue_peer.rs) on the run's domain, until it is stopped
+/// ([`states_received`]) or at most 10 minutes.
 fn rogue(run: &Run, name: &str, extra: &[&str]) -> Proc {
-    let mut args: Vec<String> = vec!["--domain-id".into(), run.domain.to_string(), "--run-id".into(), run.run_id.clone(), "--seconds".into(), "25".into()];
+    let mut args: Vec<String> = vec!["--domain-id".into(), run.domain.to_string(), "--run-id".into(), run.run_id.clone(), "--seconds".into(), "600".into()];
     args.extend(extra.iter().map(|s| s.to_string()));
     spawn(name, Path::new(env!("CARGO_BIN_EXE_rogue_peer")), &args, &run.path(&format!("{name}.log")), &[])
 }
 
-/// The rogue's closing count of the sim states it received.
+/// Stops a rogue peer (SIGTERM, once the run it watched is over) and returns its closing count
+/// of the sim states it received.
 fn states_received(p: &mut Proc) -> u64 {
-    let st = p.wait_timeout(Duration::from_secs(60)).unwrap_or_else(|| panic!("{} did not end", p.name));
+    p.signal(libc::SIGTERM);
+    let st = p.wait_timeout(Duration::from_secs(60)).unwrap_or_else(|| panic!("{} did not end after SIGTERM", p.name));
     let out = p.output();
     assert!(st.success(), "{} failed:\n{}", p.name, tail(&out, 10));
     let line = out.lines().rev().find(|l| l.starts_with("rogue_peer: received ")).unwrap_or_else(|| panic!("{}: no closing line:\n{}", p.name, tail(&out, 10)));
     line["rogue_peer: received ".len()..].split_whitespace().next().unwrap().parse().unwrap()
 }
 
+/// The negative result proves something only if the peers were there: every peer starts after
+/// the set-up and the reference run and is stopped after the run, a control peer with the
+/// observer's certificate in the same window decodes states, and the Cyclone DDS peer (which
+/// cannot have a certificate: PyPI's Cyclone has no security plugins) shows it was discovering
+/// throughout by the run's participants it saw announce themselves (SPDP is never protected).
 #[test]
 fn a_secure_run_is_bitwise_equal_and_peers_without_a_certificate_get_nothing() {
     let mut run = Run::new(domain(42), "secure");
     let ks = keystore(&run.path("ks"));
-    // A RustDDS participant without a certificate, forging agent 0 (as in the pinned-writer
-    // test without a keystore), and a Cyclone DDS one reading the run's topics.
-    let mut forger = rogue(&run, "rogue", &["--forge-agent", "0"]);
+    let reference = table1_reference(EPISODES);
     let out = Command::new(root().join("launch_scripts/setup_pytools.sh")).arg("--cyclone").output().expect("run setup_pytools.sh");
     assert!(out.status.success(), "setup_pytools.sh --cyclone failed:\n{}", String::from_utf8_lossy(&out.stderr));
     let pypath = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    // A RustDDS participant without a certificate, forging agent 0 (as in the pinned-writer
+    // test without a keystore), one with the observer's certificate (the control), and a
+    // Cyclone DDS one reading the run's topics.
+    let mut forger = rogue(&run, "rogue", &["--forge-agent", "0"]);
+    let k = ks.display().to_string();
+    let mut control = rogue(&run, "control", &["--keystore", &k, "--enclave", "/qvec/observer", "--node-name", "observer"]);
     let mut cyclone = Command::new("python3")
         .arg(root().join("launch_scripts/cyclone_peer.py"))
-        .args(["--domain-id", &run.domain.to_string(), "--run-id", "secure", "--seconds", "25", "--want", "1"])
+        .args(["--domain-id", &run.domain.to_string(), "--run-id", "secure", "--seconds", "600", "--want", "1000000"])
         .env("PYTHONPATH", &pypath)
         .env_remove("CYCLONEDDS_URI")
         .stdout(Stdio::piped())
         .spawn()
         .expect("python3");
-    secure_run(&mut run, &ks);
+    secure_run(&mut run, &ks, &reference);
     let log = run.procs[0].output();
     assert!(!log.contains("cyclone-peer"), "the Cyclone peer's status reached the secure sim:\n{}", tail(&log, 20));
+    assert!(states_received(&mut control) > 0, "the control peer with a certificate decoded no state in the same window:\n{}", tail(&control.output(), 10));
     assert_eq!(states_received(&mut forger), 0, "the peer without a certificate received sim states");
+    // SAFETY: kill(2) on our own child.
+    unsafe {
+        libc::kill(cyclone.id() as i32, libc::SIGTERM);
+    }
     let mut text = String::new();
     std::io::Read::read_to_string(cyclone.stdout.as_mut().unwrap(), &mut text).unwrap();
     assert!(cyclone.wait().unwrap().success(), "cyclone_peer.py failed: {text}");
     let got: serde_json::Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("peer printed {text:?}: {e}"));
     assert_eq!(got["sim_states"].as_u64(), Some(0), "Cyclone DDS without a certificate decoded sim states: {got}");
     assert_eq!(got["nodes"].as_array().map(|a| a.len()), Some(0), "Cyclone DDS without a certificate heard node statuses: {got}");
+    // The sim, both agents and the two rogue peers announced themselves to it.
+    assert!(got["participants_seen"].as_u64().unwrap_or(0) >= 5, "the Cyclone peer saw too few participants to have been there: {got}");
 }
 
 #[test]
 fn read_only_permissions_cannot_publish_and_forged_permissions_are_refused() {
     let mut run = Run::new(domain(43), "readonly");
     let ks = keystore(&run.path("ks"));
+    let reference = table1_reference(EPISODES);
     // A valid identity with read-only permissions (the observer's), forging agent 0.
     let k = ks.display().to_string();
     let mut reader = rogue(&run, "reader", &["--keystore", &k, "--enclave", "/qvec/observer", "--node-name", "observer", "--forge-agent", "0"]);
@@ -142,7 +166,7 @@ fn read_only_permissions_cannot_publish_and_forged_permissions_are_refused() {
     std::fs::copy(other.join("enclaves/governance.p7s"), e.join("governance.p7s")).unwrap();
     let f = forged.display().to_string();
     let mut forger = rogue(&run, "forger", &["--keystore", &f, "--enclave", "/qvec/observer", "--node-name", "observer", "--forge-agent", "1"]);
-    secure_run(&mut run, &ks);
+    secure_run(&mut run, &ks, &reference);
 
     // The read-only identity may read, and may publish nothing of the run.
     assert!(states_received(&mut reader) > 0, "the observer's identity received no sim state:\n{}", tail(&reader.output(), 10));

@@ -6,13 +6,21 @@
 //!
 //! Under DDS Security (`--keystore`, `--enclave`) a publisher its permissions deny is reported
 //! ("rogue_peer: denied publisher on TOPIC: ...") and the peer goes on with what it may do. It
-//! ends with one line counting what it received and sent: "rogue_peer: received N sim states,
-//! sent M messages".
+//! ends (at `--seconds`, or at SIGTERM: a test stops it once the run it watched is over) with
+//! one line counting what it received and sent: "rogue_peer: received N sim states, sent M
+//! messages".
 
 use clap::Parser;
 use qvec_msgs::{AgentAction, Header, NodeStatus, QValues};
 use qvec_nodes::{DdsNode, Incoming, Topic};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+
+static TERM: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_term(_: libc::c_int) {
+    TERM.store(true, Ordering::Relaxed);
+}
 
 #[derive(Parser)]
 struct Args {
@@ -42,6 +50,10 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
+    // SAFETY: the handler only stores to an atomic.
+    unsafe {
+        libc::signal(libc::SIGTERM, on_term as extern "C" fn(libc::c_int) as libc::sighandler_t);
+    }
     let mut node = DdsNode::new(&a.dds.resolve()?, &a.namespace, &a.node_name)?;
     fn allowed<T>(topic: Topic, p: anyhow::Result<T>) -> Option<T> {
         p.map_err(|e| eprintln!("rogue_peer: denied publisher on {}: {e:#}", topic.full_name("/qvec"))).ok()
@@ -52,7 +64,7 @@ fn main() -> anyhow::Result<()> {
     node.subscribe::<qvec_msgs::SimState>(Topic::SimState, Incoming::Sim)?;
     let end = Instant::now() + Duration::from_secs(a.seconds);
     let (mut sent, mut states) = (0u64, 0u64);
-    while Instant::now() < end {
+    while Instant::now() < end && !TERM.load(Ordering::Relaxed) {
         let Some(Incoming::Sim(s)) = node.recv_until(Instant::now() + Duration::from_millis(200)) else { continue };
         states += 1;
         if s.done {
