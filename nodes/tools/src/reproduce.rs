@@ -716,7 +716,11 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let runs: Vec<PathBuf> = rs.iter().map(|r| l.run_dir(&r.name)).filter(|d| d.join("returns.csv").exists()).collect();
         let png = l.out.join("results").join(format!("{}-{cell}-e{}.png", l.tag, l.episodes));
         let smooth = if l.episodes < 10 { 1 } else { 10 };
-        let plotted = if runs.is_empty() {
+        let plotted = if runs.is_empty() && png.exists() {
+            // A page rebuilt where the runs' folders are not (a fresh clone): the plot that was
+            // drawn from them stays.
+            Ok(vec![png.clone()])
+        } else if runs.is_empty() {
             Err(anyhow!("no runs/ folders of these runs on this machine"))
         } else {
             let args = crate::plot::PlotArgs {
@@ -768,7 +772,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         let _ = writeln!(md, "## Hyper-parameters\n");
         let _ = writeln!(
             md,
-            "Agents (the effective `qvec_core::Config` of the runs, from the first run's manifest, or its config.toml for runs made before the manifest; `seed`, `operator` and `learner` are per run){}:\n",
+            "Agents (the effective `qvec_core::Config` of the runs, from the first run's manifest, or its config.toml for runs made before the manifest; `seed` and `method` (the operator, or the independent learner) are per run){}:\n",
             if a.sets.is_empty() { String::new() } else { format!("; overrides: `{}`", a.sets.join(" ")) }
         );
         let config = crate::manifest::RunManifest::read(&l.run_dir(&first.name).join(crate::manifest::FILE))
@@ -786,7 +790,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
         md.push_str("```toml\n");
         match &config {
             Some(c) => {
-                for line in c.to_toml_string().lines().filter(|l| !l.starts_with("seed =") && !l.starts_with("operator =") && !l.starts_with("learner =")) {
+                for line in c.to_toml_string().lines().filter(|l| !l.starts_with("seed =") && !l.starts_with("method =")) {
                     let _ = writeln!(md, "{line}");
                 }
             }
