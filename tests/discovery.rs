@@ -15,7 +15,7 @@
 //!   default run, and the run's nodes receive (and count as another run's) its NodeStatus.
 
 use qvec_nodes::discovery::{Discovery, DiscoveryRange};
-use qvec_system_tests::{domain, read_joints, tail, AgentArgs, Capture, DdsArgs, NodeCommand, RecorderArgs, Run, TEST_CONFIG};
+use qvec_system_tests::{domain, pytools, read_joints, root, tail, AgentArgs, Capture, DdsArgs, NodeCommand, RecorderArgs, Run, TEST_CONFIG};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -223,10 +223,8 @@ fn localhost_discovery_holds_more_than_twelve_participants() {
 
 #[test]
 fn cyclone_dds_peer_joins_a_default_run() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
-    let out = Command::new(root.join("launch_scripts/setup_pytools.sh")).arg("--cyclone").output().expect("run setup_pytools.sh");
-    assert!(out.status.success(), "setup_pytools.sh --cyclone failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    let pypath = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    let root = root();
+    let pypath = pytools(&["--cyclone"]);
     let dom = domain(32);
     let mut run = Run::new(dom, "cyclone32");
     // The peer first (Python and Cyclone take a moment), with the loopback configuration the

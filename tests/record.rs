@@ -45,12 +45,9 @@ fn check_against_sim_logs(b: &Bag, run: &Run, prefix_only: bool) -> usize {
 /// Decode every message with the PyPI `mcap` + `mcap-ros2-support` packages (installed into
 /// .deps/pytools by launch_scripts/setup_pytools.sh); returns the message count they saw.
 fn python_decode(path: &Path) -> serde_json::Value {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let out = Command::new(root.join("launch_scripts/setup_pytools.sh")).output().expect("run setup_pytools.sh");
-    assert!(out.status.success(), "setup_pytools.sh failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    let pypath = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    let pypath = pytools(&[]);
     let out = Command::new("python3")
-        .arg(root.join("launch_scripts/check_bag.py"))
+        .arg(root().join("launch_scripts/check_bag.py"))
         .arg("--json")
         .arg(path)
         .env("PYTHONPATH", &pypath)

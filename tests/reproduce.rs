@@ -10,13 +10,10 @@
 //! Uses DDS domain `QVEC_TEST_DOMAIN_BASE` (default 60) + 150 (the other system tests use
 //! offsets below 30) and a run tag unique to this process; removes its runs/ and bags/ files.
 
+use qvec_system_tests::root;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
-}
 
 fn reproduce(out: &Path, tag: &str) -> (bool, String) {
     let domain = qvec_system_tests::domain(150);

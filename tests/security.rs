@@ -11,7 +11,7 @@
 //!   permissions CA or altered, a missing file, an unknown enclave) stops at start with an error
 //!   naming the file.
 
-use qvec_system_tests::{bin, counter, domain, error_line, read_joints, root, spawn, table1_reference, tail, Proc, Run, TEST_CONFIG};
+use qvec_system_tests::{bin, counter, domain, error_line, pytools, read_joints, root, spawn, table1_reference, tail, Proc, Run, TEST_CONFIG};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -108,9 +108,7 @@ fn a_secure_run_is_bitwise_equal_and_peers_without_a_certificate_get_nothing() {
     let mut run = Run::new(domain(42), "secure");
     let ks = keystore(&run.path("ks"));
     let reference = table1_reference(EPISODES);
-    let out = Command::new(root().join("launch_scripts/setup_pytools.sh")).arg("--cyclone").output().expect("run setup_pytools.sh");
-    assert!(out.status.success(), "setup_pytools.sh --cyclone failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    let pypath = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    let pypath = pytools(&["--cyclone"]);
     // A RustDDS participant without a certificate, forging agent 0 (as in the pinned-writer
     // test without a keystore), one with the observer's certificate (the control), and a
     // Cyclone DDS one reading the run's topics.

@@ -48,6 +48,14 @@ pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
 }
 
+/// The PYTHONPATH of the project's Python test tools (`launch_scripts/setup_pytools.sh ARGS`:
+/// the PyPI MCAP readers, with `--cyclone` Cyclone DDS too), installed on first use.
+pub fn pytools(args: &[&str]) -> String {
+    let out = Command::new(root().join("launch_scripts/setup_pytools.sh")).args(args).output().expect("run setup_pytools.sh");
+    assert!(out.status.success(), "setup_pytools.sh {} failed:\n{}", args.join(" "), String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).expect("setup_pytools.sh printed a path").trim().to_string()
+}
+
 /// Path of a node binary (`agent`, `mock_sim`, `recorder`, `sim_bridge_node`, ...), built on
 /// first use.
 pub fn bin(name: &str) -> PathBuf {
