@@ -3,6 +3,8 @@
 //!   logged, and the standard Python MCAP reader decodes every message with the embedded schemas;
 //! - `replay republish` puts a bag's bytes back on the wire unchanged (a second recorder gets the
 //!   same bytes on every topic);
+//! - a sample whose writer leaves as soon as it is acknowledged is still taken by the reader
+//!   (domain base+9: the replay's STOP was lost that way under load);
 //! - a recorder killed with SIGKILL leaves a bag that reads as truncated (clear error) and that
 //!   `bag recover` turns into a complete bag of every message of its complete chunks.
 
@@ -182,6 +184,46 @@ fn republish_puts_the_same_bytes_on_the_wire() {
     for (a, b) in p0.iter().zip(&p1) {
         assert!(a.abs_diff(*b) < 1000, "publish time {a} came back as {b}");
     }
+}
+
+/// A writer that writes its last sample and leaves at once (the replay's STOP, a sim's last state):
+/// the reader has acknowledged it, so it is the reader's, and it is still there to take after the
+/// writer is gone (DDS 1.4 2.2.2.5.1; RustDDS dropped it with the writer: QVEC-PATCHES.md).
+#[test]
+fn a_sample_outlives_its_writer() {
+    use qvec_nodes::wire::{message_type_name, RawAdapter, RawWriters, TopicSpec};
+    use ros2_client::dds::rustdds::{DataReaderStatus, QosPolicies, StatusEvented};
+    let dds = DdsArgs { domain_id: Some(domain(9)), ..DdsArgs::default() }.resolve().unwrap();
+    let spec = TopicSpec::other("/outlive/episode_control", "qvec_msgs/msg/EpisodeControl", 8);
+    let qos = QosPolicies::from(&spec.qos);
+    let ctx = qvec_nodes::discovery::context(&dds, "recorder").unwrap();
+    let topic = ctx.create_topic(format!("rt{}", spec.name), message_type_name(&spec.ros_type).unwrap(), &spec.qos).unwrap();
+    let subscriber = ctx.domain_participant().create_subscriber(&qos).unwrap();
+    let reader = subscriber.create_simple_datareader_no_key::<qvec_nodes::wire::RawCdr, RawAdapter>(&topic, Some(qos)).unwrap();
+    let stop = EpisodeControl { run_id: "outlive".into(), command: EpisodeControl::STOP, reason: "finished".into(), ..Default::default() };
+    let bytes = qvec_msgs::cdr_encode(&stop);
+    let writers = RawWriters::new(&dds, vec![spec]).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while writers.answered(0) < 1 {
+        assert!(Instant::now() < deadline, "the reader on domain {} never answered the writer", dds.domain_id);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    writers.write(0, &bytes, 0).unwrap();
+    assert!(writers.acknowledged(0, Duration::from_secs(60)), "the reader never acknowledged the sample");
+    drop(writers);
+    // Nothing taken until the reader has seen the writer go.
+    loop {
+        match reader.try_recv_status() {
+            Some(DataReaderStatus::SubscriptionMatched { current, .. }) if current.count() == 0 => break,
+            Some(_) => {}
+            None => {
+                assert!(Instant::now() < deadline, "the reader never saw the writer's participant leave");
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+    }
+    let got = reader.try_take_one().unwrap().expect("the acknowledged sample was lost with its writer");
+    assert_eq!(got.sample.0, bytes);
 }
 
 #[test]

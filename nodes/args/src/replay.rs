@@ -25,8 +25,9 @@ pub struct RepublishArgs {
     /// Only these topics (base names or full names, repeatable).
     #[arg(long = "topic")]
     pub topics: Vec<String>,
-    /// Start once every topic's writer has matched this many readers (0: none awaited; then
-    /// --wait-ms is a plain wait for unknown listeners to discover the writers).
+    /// Start once every topic's writer has this many reliable readers matched both ways (each
+    /// has answered the writer's heartbeat; 0: none awaited; then --wait-ms is a plain wait for
+    /// unknown listeners to discover the writers).
     #[arg(long, default_value_t = 0)]
     pub subscribers: usize,
     /// The longest wait for the readers before the first message, ms (with --subscribers: an

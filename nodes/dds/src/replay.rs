@@ -58,9 +58,11 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
         if stop.load(Ordering::Relaxed) {
             return Ok(RepublishReport::default());
         }
+        // Matched both ways: a reader we discovered may not have discovered us yet, and would
+        // drop the first samples (the STOP that ends a recorder among them).
         let short: Vec<String> = (0..specs.len())
-            .filter(|&i| writers.matched(i) < args.subscribers)
-            .map(|i| format!("{} ({} of {})", specs[i].name, writers.matched(i), args.subscribers))
+            .filter(|&i| writers.answered(i) < args.subscribers)
+            .map(|i| format!("{} ({} discovered, {} answered, of {})", specs[i].name, writers.matched(i), writers.answered(i), args.subscribers))
             .collect();
         if args.subscribers > 0 && short.is_empty() {
             break;

@@ -280,6 +280,12 @@ impl RawWriters {
             .count()
     }
 
+    /// Reliable readers of topic `i` that have answered its writer (so have matched it too: a
+    /// reader this writer has matched but that has not matched the writer drops what it sends).
+    pub fn answered(&self, i: usize) -> usize {
+        self.writers[i].wait_for_answering_readers(usize::MAX, std::time::Duration::ZERO)
+    }
+
     /// Whether every reliable reader of topic `i` acknowledged all it was sent within `max_wait`.
     pub fn acknowledged(&self, i: usize, max_wait: std::time::Duration) -> bool {
         self.writers[i].wait_for_acknowledgments(max_wait).unwrap_or(false)
