@@ -37,7 +37,7 @@
 # mode (0600) and the machine.
 #
 # Usage: launch_scripts/keystore.sh [--agents N] [--namespace /qvec] [--domains MIN-MAX]
-#                                   [--days D] [--force] DIR
+#                                   [--payload ENCRYPT|SIGN|NONE] [--days D] [--force] DIR
 set -euo pipefail
 
 agents=2
@@ -46,6 +46,7 @@ namespace=/qvec
 # the RTPS port mapping (0-232); Cyclone DDS (ROS 2's rmw_cyclonedds) enforces it and refuses
 # the whole file ("Can not parse governance file") if a range goes past 230.
 domains=0-230
+payload=ENCRYPT
 days=3650
 force=0
 dir=""
@@ -55,6 +56,7 @@ while [[ $# -gt 0 ]]; do
     --agents) agents="$2"; shift 2 ;;
     --namespace) namespace="$2"; shift 2 ;;
     --domains) domains="$2"; shift 2 ;;
+    --payload) payload="$2"; shift 2 ;;
     --days) days="$2"; shift 2 ;;
     --force) force=1; shift ;;
     -h|--help) usage ;;
@@ -64,6 +66,7 @@ while [[ $# -gt 0 ]]; do
 done
 [[ -n "$dir" ]] || usage
 [[ "$agents" =~ ^[1-9][0-9]*$ ]] || { echo "keystore.sh: --agents $agents: expected a whole number of agents >= 1" >&2; exit 2; }
+[[ "$payload" =~ ^(ENCRYPT|SIGN|NONE)$ ]] || { echo "keystore.sh: --payload $payload: expected ENCRYPT, SIGN or NONE (the governance's data_protection_kind)" >&2; exit 2; }
 [[ "$days" =~ ^[1-9][0-9]*$ ]] || { echo "keystore.sh: --days $days: expected a whole number of days >= 1" >&2; exit 2; }
 [[ "$namespace" =~ ^/[A-Za-z0-9_/]*$ ]] || { echo "keystore.sh: --namespace $namespace: expected a ROS 2 namespace like /qvec" >&2; exit 2; }
 [[ "$domains" =~ ^([0-9]+)-([0-9]+)$ ]] && (( BASH_REMATCH[1] <= BASH_REMATCH[2] && BASH_REMATCH[2] <= 230 )) ||
@@ -119,7 +122,7 @@ cat >"$dir/enclaves/governance.xml" <<EOF
           <enable_read_access_control>true</enable_read_access_control>
           <enable_write_access_control>true</enable_write_access_control>
           <metadata_protection_kind>ENCRYPT_WITH_ORIGIN_AUTHENTICATION</metadata_protection_kind>
-          <data_protection_kind>NONE</data_protection_kind>
+          <data_protection_kind>$payload</data_protection_kind>
         </topic_rule>
       </topic_access_rules>
     </domain_rule>

@@ -25,6 +25,9 @@ stamp="$deps/.installed-torch-$torch_version-mujoco-$mujoco_version"
 #   tcpdump            a capture inside such a namespace (the fragmentation tests count DATA_FRAGs)
 #   libssl-dev pkg-config
 #                      OpenSSL, for DDS Security (RustDDS's security plugins, the enclave checks)
+#   libddsc0debian cyclonedds-dev cyclonedds-tools
+#                      Cyclone DDS 0.10 with its DDS Security plugins, headers and idlc: the secured
+#                      Cyclone DDS peer of the security tests (tests/cyclone/build.sh)
 #   libegl1 libegl-mesa0 libgl1-mesa-dri
 #                      offscreen rendering (`qvec render`, the results page's frames, the render
 #                      test): EGL and Mesa's software rasteriser, so no GPU or display is needed
@@ -48,6 +51,10 @@ command -v tcpdump >/dev/null || [[ -x /usr/bin/tcpdump || -x /usr/sbin/tcpdump 
 command -v pkg-config >/dev/null || apt_install pkg-config "finding OpenSSL for the DDS Security build"
 pkg-config --exists openssl 2>/dev/null || apt_install libssl-dev "OpenSSL, for DDS Security"
 egl_lib() { ldconfig -p 2>/dev/null | grep -q "$1" || compgen -G "/usr/lib/*/$1" >/dev/null; }
+[[ -f /usr/lib/x86_64-linux-gnu/libddsc0debian/libdds_security_auth.so ]] || apt_install libddsc0debian "Cyclone DDS with its DDS Security plugins (the secured Cyclone peer test)"
+[[ -f /usr/include/dds/dds.h ]] || apt_install cyclonedds-dev "Cyclone DDS headers (the secured Cyclone peer test)"
+command -v idlc >/dev/null || apt_install cyclonedds-tools "Cyclone DDS's idlc (the secured Cyclone peer test)"
+command -v cc >/dev/null || apt_install gcc "a C compiler (the secured Cyclone peer test)"
 egl_lib libEGL.so.1 || apt_install libegl1 "EGL, for offscreen rendering"
 egl_lib libEGL_mesa.so.0 || apt_install libegl-mesa0 "Mesa's EGL, for offscreen rendering without a GPU"
 compgen -G "/usr/lib/*/dri/swrast_dri.so" >/dev/null || apt_install libgl1-mesa-dri "Mesa's software rasteriser, for offscreen rendering"

@@ -4,6 +4,10 @@
 //! - a secure mock run is bitwise equal to the in-process runner, while a RustDDS peer without a
 //!   certificate (the rogue peer, forging agent 0) and a Cyclone DDS participant without one
 //!   receive no sample of it and reach no node;
+//! - a Cyclone DDS participant with DDS Security (Debian's libddsc, C: tests/cyclone) joins as the
+//!   keystore's observer and decodes every sim state from the moment it joined to the last, with
+//!   payload protection on; Cyclone participants without a certificate or with one of another
+//!   CA decode none, and the run's nodes log their refusal of exactly those participants;
 //! - a peer with a valid identity but read-only permissions (the keystore's observer) is refused
 //!   its publishers, and one that presents permissions signed by its own CA is refused by the
 //!   run's nodes: neither changes the run;
@@ -140,6 +144,89 @@ fn a_secure_run_is_bitwise_equal_and_peers_without_a_certificate_get_nothing() {
     assert_eq!(got["nodes"].as_array().map(|a| a.len()), Some(0), "Cyclone DDS without a certificate heard node statuses: {got}");
     // The sim, both agents and the two rogue peers announced themselves to it.
     assert!(got["participants_seen"].as_u64().unwrap_or(0) >= 5, "the Cyclone peer saw too few participants to have been there: {got}");
+}
+
+/// The Cyclone DDS C peer (tests/cyclone/build.sh), built once per test binary.
+fn cyclone_secure_peer() -> PathBuf {
+    static BUILT: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
+    let built = BUILT.get_or_init(|| {
+        let out = Command::new(root().join("tests/cyclone/build.sh")).arg(Path::new(env!("CARGO_TARGET_TMPDIR")).join("cyclone-peer")).output().map_err(|e| format!("cannot run tests/cyclone/build.sh: {e}"))?;
+        if !out.status.success() {
+            return Err(format!("tests/cyclone/build.sh failed:\n{}", String::from_utf8_lossy(&out.stderr)));
+        }
+        Ok(PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()))
+    });
+    built.clone().unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A Cyclone DDS participant on the run's domain (with `enclave`, secured from it), until it is
+/// stopped ([`cyclone_report`]); its trace (discovery, handshakes) in NAME.trace.
+fn cyclone(run: &Run, name: &str, enclave: Option<&Path>) -> Proc {
+    let mut args: Vec<String> = vec!["--domain-id".into(), run.domain.to_string(), "--run-id".into(), run.run_id.clone(), "--seconds".into(), "600".into(), "--want".into(), "100000000".into()];
+    args.extend(["--trace".into(), run.path(&format!("{name}.trace")).display().to_string()]);
+    if let Some(e) = enclave {
+        args.extend(["--enclave".into(), e.display().to_string()]);
+    }
+    spawn(name, &cyclone_secure_peer(), &args, &run.path(&format!("{name}.log")), &[])
+}
+
+/// Stops a Cyclone peer (SIGTERM) and returns its JSON report.
+fn cyclone_report(p: &mut Proc) -> serde_json::Value {
+    p.signal(libc::SIGTERM);
+    let st = p.wait_timeout(Duration::from_secs(60)).unwrap_or_else(|| panic!("{} did not end after SIGTERM", p.name));
+    let out = p.output();
+    assert!(st.success(), "{} failed:\n{}", p.name, tail(&out, 10));
+    let line = out.lines().rev().find(|l| l.starts_with("{\"sim_states\"")).unwrap_or_else(|| panic!("{}: no report:\n{}", p.name, tail(&out, 10)));
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("{}: report {line:?}: {e}", p.name))
+}
+
+/// What ROS 2 with SROS2 on rmw_cyclonedds would be: Cyclone DDS with its own DDS Security
+/// plugins, given the keystore's observer enclave, against the project's default keystore and
+/// governance (payload protection on). It may join after the first states (its handshakes take
+/// a moment and a run waits for no observer), so "every state" is: each one from the first it
+/// decoded to the run's last, none missing.
+#[test]
+fn a_secured_cyclone_dds_observer_decodes_every_state_and_cyclone_without_a_valid_certificate_gets_nothing() {
+    let mut run = Run::new(domain(29), "cyclone");
+    let ks = keystore(&run.path("ks"));
+    let governance = std::fs::read_to_string(ks.join("enclaves/governance.xml")).unwrap();
+    assert!(governance.contains("<data_protection_kind>ENCRYPT</data_protection_kind>"), "the default governance does not protect payloads");
+    let other = keystore(&run.path("other"));
+    let reference = table1_reference(EPISODES);
+    let mut observer = cyclone(&run, "cyclone_observer", Some(&enclave(&ks, "observer")));
+    let mut nocert = cyclone(&run, "cyclone_nocert", None);
+    let mut otherca = cyclone(&run, "cyclone_otherca", Some(&enclave(&other, "observer")));
+    secure_run(&mut run, &ks, &reference);
+    let (o, n, x) = (cyclone_report(&mut observer), cyclone_report(&mut nocert), cyclone_report(&mut otherca));
+
+    // Every state from the first it decoded to the last (table1: 10 steps, states 0-10).
+    let per_episode = 11u64;
+    let index = |v: &serde_json::Value| v[0].as_u64().unwrap() * per_episode + v[1].as_u64().unwrap();
+    let (first, last) = (index(&o["first"]), index(&o["last"]));
+    assert!(o["sim_states"].as_u64().unwrap() > 0, "the secured Cyclone observer decoded no state: {o}");
+    assert_eq!(last, EPISODES * per_episode - 1, "the secured Cyclone observer did not get the last state: {o}");
+    assert_eq!(o["sim_states"].as_u64(), Some(last - first + 1), "the secured Cyclone observer missed states between its first and last: {o}");
+    assert!(first < EPISODES * per_episode / 2, "the secured Cyclone observer joined after half the run: {o}");
+
+    // The others decoded nothing, though they were there and discovering all along (they saw
+    // the run's three participants announce themselves), and each refusal is in the logs. The
+    // one without a certificate: every node refused it for having no identity. The one of
+    // another CA: whichever side replies to the handshake request checks the other's
+    // certificate, so each node's refusal is in its own log (it replied) or in Cyclone's trace
+    // naming the node's certificate (Cyclone replied).
+    let trace = std::fs::read_to_string(run.path("cyclone_otherca.trace")).unwrap();
+    for (peer, why) in [(&n, "Remote participant has incompatible Security, not matching with it. Remote guid: GUID {"), (&x, "Certificate signature verification failure")] {
+        assert_eq!(peer["sim_states"].as_u64(), Some(0), "a Cyclone peer without a valid certificate decoded sim states: {peer}");
+        assert!(peer["participants_seen"].as_u64().unwrap_or(0) >= 3, "a Cyclone peer saw too few participants to have been there: {peer}");
+        let prefix = peer["guid_prefix"].as_str().unwrap();
+        for (p, enclave) in run.procs.iter().zip(["/qvec/sim", "/qvec/agent_0", "/qvec/agent_1"]) {
+            let out = p.output();
+            let refused = out.lines().any(|l| l.contains(why) && l.contains(prefix));
+            let cyclone_refused = peer == &x
+                && trace.lines().any(|l| l.contains("Begin handshake reply failed: Certificate not valid") && l.contains(&format!("CN={}(", enclave.replace('/', "\\/"))));
+            assert!(refused || cyclone_refused, "neither {} nor Cyclone logged the refusal between them (Cyclone participant {prefix}, {why:?}):\n{}", p.name, tail(&out, 20));
+        }
+    }
 }
 
 #[test]

@@ -95,12 +95,14 @@ pub fn domain(offset: u16) -> u16 {
 pub type Proc = NodeProc;
 
 /// Start `program` (a path, or a node binary's name) as `name` with its output in `log`.
+/// RustDDS logs warnings and errors only, but for its secure discovery, whose info lines say
+/// which remote participants it refused and why (the security tests assert them).
 pub fn spawn(name: &str, program: &Path, args: &[String], log: &Path, wrapper: &[String]) -> Proc {
     let spec = NodeSpec { name: name.into(), program: program.display().to_string(), args: args.to_vec() };
     let opts = SpawnOptions {
         wrapper: wrapper.to_vec(),
         env_remove: DDS_ENV.iter().map(|s| s.to_string()).collect(),
-        env: vec![("RUST_LOG".into(), std::env::var("QVEC_TEST_LOG").unwrap_or_else(|_| "info,rustdds=warn,ros2_client=warn".into()))],
+        env: vec![("RUST_LOG".into(), std::env::var("QVEC_TEST_LOG").unwrap_or_else(|_| "info,rustdds=warn,rustdds::discovery::secure_discovery=info,ros2_client=warn".into()))],
     };
     NodeProc::spawn(&spec, log, &opts).unwrap_or_else(|e| panic!("cannot start {name}: {e:#}"))
 }

@@ -2,9 +2,12 @@
  * local qvec-arms run as a ROS 2 node with SROS2 would: it subscribes to the run's sim_state
  * with the ROS 2 type name, decodes each sample with idlc's code for msgs/msg/SimState.msg, and
  * prints one JSON line with what it got:
- *   {"sim_states": N, "participants_seen": K, "seconds": T, "secure": true|false}
- * participants_seen counts the other participants Cyclone reported on its DCPSParticipant
- * builtin topic (discovered, and in a secure domain also authenticated).
+ *   {"sim_states": N, "first": [EPISODE, STEP], "last": [EPISODE, STEP], "other_run_states": M,
+ *    "participants_seen": K, "guid_prefix": "HEX", "seconds": T, "secure": true|false}
+ * first and last are the first and last state of run R it decoded (so that a caller can check
+ * it got every state in between); participants_seen counts the other participants Cyclone
+ * reported on its DCPSParticipant builtin topic; guid_prefix is its own participant's, as
+ * RustDDS's logs print a remote participant's.
  *
  *   secure_peer --domain-id D --run-id R [--namespace /qvec] [--enclave DIR] [--want N]
  *               [--seconds S] [--trace FILE]
@@ -131,14 +134,17 @@ int main(int argc, char **argv) {
   dds_sample_info_t infos[MAXS];
   dds_guid_t seen[MAXP];
   long n_states = 0, n_seen = 0, other_runs = 0;
+  unsigned long long first_e = 0, first_s = 0, last_e = 0, last_s = 0;
   double t0 = now_s();
   while (!stop && n_states < want && now_s() - t0 < seconds) {
     int got = dds_take(states, samples, infos, MAXS, MAXS);
     for (int k = 0; k < got; k++) {
       if (!infos[k].valid_data) continue;
       const qvec_msgs_msg_dds__SimState_ *s = samples[k];
-      if (s->run_id && !strcmp(s->run_id, run_id)) n_states++;
-      else other_runs++;
+      if (s->run_id && !strcmp(s->run_id, run_id)) {
+        if (n_states++ == 0) { first_e = s->episode; first_s = s->step; }
+        last_e = s->episode; last_s = s->step;
+      } else other_runs++;
     }
     if (got > 0) dds_return_loan(states, samples, got);
     void *ps[MAXS] = {0};
@@ -158,8 +164,11 @@ int main(int argc, char **argv) {
       nanosleep(&d, NULL);
     }
   }
-  printf("{\"sim_states\": %ld, \"other_run_states\": %ld, \"participants_seen\": %ld, \"seconds\": %.2f, \"secure\": %s}\n",
-         n_states, other_runs, n_seen, now_s() - t0, enclave ? "true" : "false");
+  char prefix[25];
+  for (int k = 0; k < 12; k++) snprintf(prefix + 2 * k, 3, "%02x", own.v[k]);
+  printf("{\"sim_states\": %ld, \"first\": [%llu, %llu], \"last\": [%llu, %llu], \"other_run_states\": %ld, "
+         "\"participants_seen\": %ld, \"guid_prefix\": \"%s\", \"seconds\": %.2f, \"secure\": %s}\n",
+         n_states, first_e, first_s, last_e, last_s, other_runs, n_seen, prefix, now_s() - t0, enclave ? "true" : "false");
   fflush(stdout);
   dds_delete(dp);
   dds_delete(dom);
