@@ -11,6 +11,8 @@
 //! - a peer with a valid identity but read-only permissions (the keystore's observer) is refused
 //!   its publishers, and one that presents permissions signed by its own CA is refused by the
 //!   run's nodes: neither changes the run;
+//! - a secured `replay republish --fast` into a secured recorder delivers every sample of a bag,
+//!   byte for byte;
 //! - a node whose enclave is wrong (a certificate of another CA, a document signed by another
 //!   permissions CA or altered, a missing file, an unknown enclave) stops at start with an error
 //!   naming the file.
@@ -226,6 +228,51 @@ fn a_secured_cyclone_dds_observer_decodes_every_state_and_cyclone_without_a_vali
                 && trace.lines().any(|l| l.contains("Begin handshake reply failed: Certificate not valid") && l.contains(&format!("CN={}(", enclave.replace('/', "\\/"))));
             assert!(refused || cyclone_refused, "neither {} nor Cyclone logged the refusal between them (Cyclone participant {prefix}, {why:?}):\n{}", p.name, tail(&out, 20));
         }
+    }
+}
+
+/// As fast as it can, secured: the replay starts once the recorder's readers answered it (so
+/// their keys are exchanged) and never has more samples unacknowledged on a topic than its
+/// history holds, so the slower secured reader loses none.
+#[test]
+fn a_secured_fast_republish_delivers_every_sample() {
+    use qvec_bag::{Bag, BagWriter, WriterOptions};
+    use qvec_msgs::{EpisodeControl, QValues, SimState};
+    let mut run = Run::new(domain(10), "fastrp");
+    let ks = keystore(&run.path("ks"));
+    let src = run.path("src.mcap");
+    let mut w = BagWriter::create(&src, &WriterOptions::default()).unwrap();
+    let t0 = qvec_bag::now_ns();
+    let mut k = 0u64;
+    for e in 0..100u64 {
+        for t in 0..=10u64 {
+            k += 2;
+            let s = SimState { run_id: "fastrp".into(), episode: e, step: t, observation: vec![t as f32; 12], rewards: vec![1.0, 2.0], done: t == 10, ..Default::default() };
+            w.write_message("/qvec/sim_state", &s, t0 + k, t0 + k).unwrap();
+            let q = QValues { run_id: "fastrp".into(), episode: e, step: t, n_joint: 4, values: vec![t as f32; 4], ..Default::default() };
+            w.write_message("/qvec/q_values", &q, t0 + k + 1, t0 + k + 1).unwrap();
+        }
+    }
+    let stop = EpisodeControl { run_id: "fastrp".into(), command: EpisodeControl::STOP, reason: "finished".into(), ..Default::default() };
+    w.write_message("/qvec/episode_control", &stop, t0 + k + 2, t0 + k + 2).unwrap();
+    w.finish().unwrap();
+
+    let out = run.path("copy.mcap");
+    let k = Some(ks.clone());
+    run.start_recorder("recorder", &out, |r| r.dds.keystore = k.clone());
+    let dds = qvec_system_tests::DdsArgs { domain_id: Some(run.domain), keystore: Some(ks.clone()), ..Default::default() };
+    let args = qvec_system_tests::RepublishArgs { fast: true, subscribers: 1, wait_ms: 120_000, ..qvec_system_tests::RepublishArgs::new(src.clone(), dds) };
+    run.start_node("replay", &qvec_system_tests::NodeCommand::Republish(args));
+    run.expect_success(HANG);
+    for p in &run.procs {
+        assert!(p.output().contains("DDS Security from enclave"), "{} ran unsecured", p.name);
+    }
+    let (orig, copy) = (Bag::open(&src).unwrap(), Bag::open(&out).unwrap_or_else(|e| panic!("{e}")));
+    for base in ["sim_state", "q_values", "episode_control"] {
+        let x: Vec<&Vec<u8>> = orig.on_topic(base).map(|m| &m.data).collect();
+        let y: Vec<&Vec<u8>> = copy.on_topic(base).map(|m| &m.data).collect();
+        assert_eq!(x.len(), y.len(), "{base}: {} of {} samples arrived", y.len(), x.len());
+        assert!(x == y, "{base}: republished bytes differ");
     }
 }
 

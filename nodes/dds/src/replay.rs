@@ -87,6 +87,11 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
     let t0 = first.log_time;
     report.recorded_s = (last.log_time - t0) as f64 * 1e-9;
     let start = Instant::now();
+    // Never more unacknowledged samples on a topic than its history holds: a reliable reader
+    // that falls behind (a secured one still exchanging keys, a recorder busy writing) would
+    // otherwise lose the oldest, above all with --fast.
+    let mut unacked = vec![0usize; specs.len()];
+    let ack_wait = Duration::from_millis(args.linger_ms.max(1000));
     for m in msgs {
         if stop.load(Ordering::Relaxed) {
             break;
@@ -99,7 +104,14 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
             }
         }
         let i = index[&m.channel];
+        if unacked[i] >= specs[i].depth.max(1) {
+            if !writers.acknowledged(i, ack_wait) {
+                tracing::warn!("replay: the readers of {} acknowledged nothing for {:.1} s; going on", specs[i].name, ack_wait.as_secs_f64());
+            }
+            unacked[i] = 0;
+        }
         writers.write(i, &m.data, if args.restamp { 0 } else { m.publish_time })?;
+        unacked[i] += 1;
         report.published += 1;
         *report.per_topic.entry(specs[i].name.clone()).or_default() += 1;
     }

@@ -69,8 +69,9 @@ struct Args {
     #[arg(long)]
     keystore: Option<PathBuf>,
     /// The cost of DDS Security: the mock (table1) and MuJoCo case 1, each in its config's step
-    /// order, unsecured and secured in turn, twice, with a fresh keystore; writes --json
-    /// (default docs/bench/security.json).
+    /// order, unsecured, secured without payload protection and secured with it (keystore.sh's
+    /// default, ENCRYPT) in turn, twice, with fresh keystores; writes --json (default
+    /// docs/bench/security.json).
     #[arg(long)]
     security: bool,
 }
@@ -169,6 +170,21 @@ struct CaseResult {
     joint_actions_identical: Option<bool>,
     /// Nodes secured with DDS Security (keystore.sh's governance).
     secured: bool,
+    /// The governance's data_protection_kind (NONE, SIGN, ENCRYPT) when secured.
+    payload_protection: Option<String>,
+}
+
+/// The data_protection_kind of a keystore's governance (keystore.sh writes one for all topics).
+fn payload_protection(ks: &Path) -> anyhow::Result<String> {
+    let path = ks.join("enclaves/governance.xml");
+    let xml = std::fs::read_to_string(&path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+    let kinds: std::collections::BTreeSet<&str> =
+        xml.split("<data_protection_kind>").skip(1).filter_map(|r| r.split("</data_protection_kind>").next()).map(str::trim).collect();
+    match kinds.len() {
+        1 => Ok(kinds.into_iter().next().unwrap_or_default().to_string()),
+        0 => anyhow::bail!("{}: no data_protection_kind", path.display()),
+        _ => anyhow::bail!("{}: topic rules with different data_protection_kind ({kinds:?}): expected one", path.display()),
+    }
 }
 
 /// Trains in-process: (steps, wall s, joint actions).
@@ -233,13 +249,20 @@ fn main() -> anyhow::Result<()> {
         v.extend(orders.iter().map(|&o| mujoco(format!("mujoco case1, {o}"), Some(o), true, None)));
         v
     } else if args.security {
-        let ks = out.join("keystore");
-        let st = std::process::Command::new(root.join("launch_scripts/keystore.sh")).arg("--force").arg(&ks).status()?;
-        anyhow::ensure!(st.success(), "launch_scripts/keystore.sh {} failed", ks.display());
+        let mut keystores = Vec::new();
+        for payload in ["NONE", "ENCRYPT"] {
+            let ks = out.join(format!("keystore-payload-{}", payload.to_lowercase()));
+            let st = std::process::Command::new(root.join("launch_scripts/keystore.sh")).args(["--force", "--payload", payload]).arg(&ks).status()?;
+            anyhow::ensure!(st.success(), "launch_scripts/keystore.sh --payload {payload} {} failed", ks.display());
+            keystores.push(ks);
+        }
         let mut v = Vec::new();
         for round in 1..=2 {
-            for keystore in [None, Some(ks.clone())] {
-                let secured = if keystore.is_some() { "secured" } else { "unsecured" };
+            for keystore in [None, Some(keystores[0].clone()), Some(keystores[1].clone())] {
+                let secured = match keystore.as_deref().map(payload_protection).transpose()? {
+                    None => "unsecured".to_string(),
+                    Some(p) => format!("secured, payload {}", p.to_lowercase()),
+                };
                 v.push(mock(format!("mock {}, {secured}, round {round}", args.game), None, false, keystore.clone()));
                 v.push(mujoco(format!("mujoco case1, {secured}, round {round}"), None, false, keystore));
             }
@@ -450,5 +473,6 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         resends: report.resends,
         joint_actions_identical: identical,
         secured: case.keystore.is_some(),
+        payload_protection: case.keystore.as_deref().map(payload_protection).transpose()?,
     })
 }
