@@ -19,7 +19,8 @@ pub struct RepublishArgs {
     /// Time factor: 2 plays twice as fast as recorded (default 1).
     #[arg(long, conflicts_with = "fast")]
     pub speed: Option<f64>,
-    /// As fast as possible (readers with a shallow history may miss samples).
+    /// As fast as the readers acknowledge: never more unacknowledged samples on a topic than
+    /// its history holds, so a reliable reader misses none.
     #[arg(long)]
     pub fast: bool,
     /// Only these topics (base names or full names, repeatable).
