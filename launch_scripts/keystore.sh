@@ -28,9 +28,9 @@
 # and whole RTPS messages encrypted with origin authentication; every topic read- and
 # write-access-controlled, its submessages (DATA with the sample inside, HEARTBEAT, ACKNACK)
 # encrypted with the writer's or reader's own key, which only matched, permitted endpoints
-# receive (metadata_protection_kind). The separate payload protection (data_protection_kind) is
-# NONE: in RustDDS 0.15.1 every payload decode fails ("ring ... Unspecified", SIGN or ENCRYPT,
-# measured in docs/security.md), and the payload is already inside the encrypted submessage.
+# receive (metadata_protection_kind); and each payload encrypted with the writer's key
+# (data_protection_kind, --payload: ENCRYPT by default, SIGN, or NONE to leave it to the
+# submessage protection; the cost of each is in docs/security.md).
 #
 # Keys are ECDSA P-256 (what RustDDS's built-in authentication takes) and unencrypted PKCS#8:
 # RustDDS 0.15 cannot read a password-protected participant key, so protect key.pem by its file
