@@ -262,7 +262,8 @@ impl Run {
 
 pub fn read_joints(p: &Path) -> Vec<usize> {
     let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    text.lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse().unwrap()).collect()
+    // Complete lines only: a killed sim's torn last line is dropped by the sim that resumes.
+    text.split_inclusive('\n').filter(|l| l.ends_with('\n')).skip(1).map(|l| l.trim_end().split(',').nth(2).unwrap().parse().unwrap()).collect()
 }
 
 pub fn tail(text: &str, lines: usize) -> String {

@@ -104,14 +104,37 @@ pub fn open_csv(p: Option<&PathBuf>, header: &str) -> anyhow::Result<Option<std:
         if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(d)?;
         }
+        drop_torn_line(p)?;
         let fresh = !p.exists() || std::fs::metadata(p)?.len() == 0;
         let mut f = std::fs::OpenOptions::new().create(true).append(true).open(p)?;
         if fresh && !header.is_empty() {
-            writeln!(f, "{header}")?;
+            csv_line(&mut f, format_args!("{header}"))?;
         }
         Ok(f)
     };
     open().map(Some).map_err(|e| anyhow::anyhow!("cannot open {}: {e}", p.display()))
+}
+
+/// One CSV line, written with a single write(2): a node killed (SIGKILL) between the pieces
+/// of a formatted `writeln!` on a file left half a line, which a resumed run appending to the
+/// same file then glued to its first line.
+pub fn csv_line(f: &mut std::fs::File, line: std::fmt::Arguments) -> std::io::Result<()> {
+    let mut s = line.to_string();
+    s.push('\n');
+    f.write_all(s.as_bytes())
+}
+
+/// A log that does not end with a newline ends with the torn line of a node that was killed
+/// while writing it (or cut by a full disk): the step it describes never completed, so a run
+/// that appends (a resumed one) drops it first, and says so.
+fn drop_torn_line(p: &std::path::Path) -> std::io::Result<()> {
+    let Ok(bytes) = std::fs::read(p) else { return Ok(()) };
+    if bytes.is_empty() || bytes.ends_with(b"\n") {
+        return Ok(());
+    }
+    let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    tracing::warn!("{}: dropping its torn last line {:?} (a node stopped while writing it)", p.display(), String::from_utf8_lossy(&bytes[keep..]));
+    std::fs::OpenOptions::new().write(true).open(p)?.set_len(keep as u64)
 }
 
 /// Column names of the agent's per-episode CSV for n agents.
@@ -469,7 +492,7 @@ impl AgentNode {
             .publish(action.clone())
             .map_err(|e| WaitError::Fatal(format!("cannot publish the action on {}: {e:?}", self.s.dds.topic_name(Topic::AgentAction))))?;
         if let (Some(f), Some(p), Some(negotiation)) = (self.latency.as_mut(), &self.args.latency_csv, negotiation) {
-            writeln!(f, "{},{},{}", m.episode, m.step, negotiation.as_micros())
+            csv_line(f, format_args!("{},{},{}", m.episode, m.step, negotiation.as_micros()))
                 .map_err(|e| WaitError::Fatal(format!("cannot write {}: {e}", p.display())))?;
         }
         if let Some(sent) = self.sent.as_mut() {
@@ -490,18 +513,20 @@ impl AgentNode {
         }
         if let (Some(f), Some(p)) = (self.csv.as_mut(), &self.args.csv) {
             let returns: Vec<String> = rec.returns.iter().map(|r| format!("{r}")).collect();
-            writeln!(
+            csv_line(
                 f,
-                "{e},{},{},{},{},{},{},{},{},{:.3}",
-                rec.steps,
-                returns.join(","),
-                rec.total_return(),
-                rec.epsilon,
-                rec.explored,
-                rec.no_pure_nash,
-                rec.updates,
-                rec.mean_loss,
-                self.episode_started.elapsed().as_secs_f64()
+                format_args!(
+                    "{e},{},{},{},{},{},{},{},{},{:.3}",
+                    rec.steps,
+                    returns.join(","),
+                    rec.total_return(),
+                    rec.epsilon,
+                    rec.explored,
+                    rec.no_pure_nash,
+                    rec.updates,
+                    rec.mean_loss,
+                    self.episode_started.elapsed().as_secs_f64()
+                ),
             )
             .and_then(|()| f.flush())
             .map_err(|e| WaitError::Fatal(format!("cannot write {}: {e}", p.display())))?;
@@ -596,4 +621,29 @@ pub fn write_file(p: &std::path::Path, bytes: &[u8]) -> Result<(), String> {
         f.sync_all()
     };
     write().map_err(|e| format!("{}: {e}", p.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A log left with half a line (its node killed while writing) is cut back to its last
+    /// complete line before a resumed run appends, so the two runs' lines never merge.
+    #[test]
+    fn appending_drops_a_torn_last_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("joints.csv");
+        std::fs::write(&p, "episode,step,joint\n0,0,3\n0,1,2\n0,2").unwrap();
+        let mut f = open_csv(Some(&p), "episode,step,joint").unwrap().unwrap();
+        csv_line(&mut f, format_args!("0,2,{}", 1)).unwrap();
+        drop(f);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "episode,step,joint\n0,0,3\n0,1,2\n0,2,1\n");
+        // A complete file is left as it is; a fresh one gets its header.
+        let mut f = open_csv(Some(&p), "episode,step,joint").unwrap().unwrap();
+        csv_line(&mut f, format_args!("0,3,0")).unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "episode,step,joint\n0,0,3\n0,1,2\n0,2,1\n0,3,0\n");
+        let q = dir.path().join("new.csv");
+        drop(open_csv(Some(&q), "a,b").unwrap());
+        assert_eq!(std::fs::read_to_string(&q).unwrap(), "a,b\n");
+    }
 }

@@ -245,7 +245,7 @@ impl<'a> SimNode<'a> {
             let step_us = published.elapsed().as_micros() as u64;
             self.step_times.add(step_us);
             if let (Some(f), Some(p)) = (self.latency_log.as_mut(), &self.args.step_latency_csv) {
-                writeln!(f, "{e},{step},{step_us}").map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
+                crate::agent::csv_line(f, format_args!("{e},{step},{step_us}")).map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
             }
             let joint: Vec<usize> = actions.iter().map(|a| a.action as usize).collect();
             let index = self.space.encode(&joint).ok_or_else(|| WaitError::Fatal(format!("joint action {joint:?} outside the joint space")))?;
@@ -266,7 +266,7 @@ impl<'a> SimNode<'a> {
             }
             if let (Some(f), Some(p)) = (self.joint_log.as_mut(), &self.args.joint_log) {
                 let a: Vec<String> = joint.iter().map(|x| x.to_string()).chain(result.rewards.iter().map(|r| r.to_string())).collect();
-                writeln!(f, "{e},{},{index},{}", step - 1, a.join(","))
+                crate::agent::csv_line(f, format_args!("{e},{},{index},{}", step - 1, a.join(",")))
                     .map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
             }
             let done = result.done() || step >= self.spec.horizon;
@@ -301,7 +301,7 @@ impl<'a> SimNode<'a> {
         let total: f64 = returns.iter().sum();
         if let (Some(f), Some(p)) = (self.csv.as_mut(), &self.args.csv) {
             let r: Vec<String> = returns.iter().map(|x| x.to_string()).collect();
-            writeln!(f, "{e},{step},{},{total},{:.3}", r.join(","), t_start.elapsed().as_secs_f64())
+            crate::agent::csv_line(f, format_args!("{e},{step},{},{total},{:.3}", r.join(","), t_start.elapsed().as_secs_f64()))
                 .and_then(|()| f.flush())
                 .map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
         }
