@@ -7,7 +7,7 @@
 //! - a Cyclone DDS participant with DDS Security (Debian's libddsc, C: tests/cyclone) joins as the
 //!   keystore's observer and decodes every sim state from the moment it joined to the last, with
 //!   payload protection on; Cyclone participants without a certificate or with one of another
-//!   CA decode none, and the run's nodes log their refusal of exactly those participants;
+//!   CA decode none, and their refusal is in the nodes' logs (or Cyclone's trace);
 //! - a peer with a valid identity but read-only permissions (the keystore's observer) is refused
 //!   its publishers, and one that presents permissions signed by its own CA is refused by the
 //!   run's nodes: neither changes the run;
@@ -186,20 +186,19 @@ fn cyclone_report(p: &mut Proc) -> serde_json::Value {
 /// plugins, given the keystore's observer enclave, against the project's default keystore and
 /// governance (payload protection on). It may join after the first states (its handshakes take
 /// a moment and a run waits for no observer), so "every state" is: each one from the first it
-/// decoded to the run's last, none missing.
+/// decoded to the run's last, none missing. Beside it, a Cyclone participant without a
+/// certificate gets nothing, and every node logs its refusal of exactly that participant.
 #[test]
-fn a_secured_cyclone_dds_observer_decodes_every_state_and_cyclone_without_a_valid_certificate_gets_nothing() {
+fn a_secured_cyclone_dds_observer_decodes_every_state_and_cyclone_without_a_certificate_gets_nothing() {
     let mut run = Run::new(domain(29), "cyclone");
     let ks = keystore(&run.path("ks"));
     let governance = std::fs::read_to_string(ks.join("enclaves/governance.xml")).unwrap();
     assert!(governance.contains("<data_protection_kind>ENCRYPT</data_protection_kind>"), "the default governance does not protect payloads");
-    let other = keystore(&run.path("other"));
     let reference = table1_reference(EPISODES);
     let mut observer = cyclone(&run, "cyclone_observer", Some(&enclave(&ks, "observer")));
     let mut nocert = cyclone(&run, "cyclone_nocert", None);
-    let mut otherca = cyclone(&run, "cyclone_otherca", Some(&enclave(&other, "observer")));
     secure_run(&mut run, &ks, &reference);
-    let (o, n, x) = (cyclone_report(&mut observer), cyclone_report(&mut nocert), cyclone_report(&mut otherca));
+    let (o, n) = (cyclone_report(&mut observer), cyclone_report(&mut nocert));
 
     // Every state from the first it decoded to the last (table1: 10 steps, states 0-10).
     let per_episode = 11u64;
@@ -210,25 +209,55 @@ fn a_secured_cyclone_dds_observer_decodes_every_state_and_cyclone_without_a_vali
     assert_eq!(o["sim_states"].as_u64(), Some(last - first + 1), "the secured Cyclone observer missed states between its first and last: {o}");
     assert!(first < EPISODES * per_episode / 2, "the secured Cyclone observer joined after half the run: {o}");
 
-    // The others decoded nothing, though they were there and discovering all along (they saw
-    // the run's three participants announce themselves), and each refusal is in the logs. The
-    // one without a certificate: every node refused it for having no identity. The one of
-    // another CA: whichever side replies to the handshake request checks the other's
-    // certificate, so each node's refusal is in its own log (it replied) or in Cyclone's trace
-    // naming the node's certificate (Cyclone replied).
-    let trace = std::fs::read_to_string(run.path("cyclone_otherca.trace")).unwrap();
-    for (peer, why) in [(&n, "Remote participant has incompatible Security, not matching with it. Remote guid: GUID {"), (&x, "Certificate signature verification failure")] {
-        assert_eq!(peer["sim_states"].as_u64(), Some(0), "a Cyclone peer without a valid certificate decoded sim states: {peer}");
-        assert!(peer["participants_seen"].as_u64().unwrap_or(0) >= 3, "a Cyclone peer saw too few participants to have been there: {peer}");
-        let prefix = peer["guid_prefix"].as_str().unwrap();
-        for (p, enclave) in run.procs.iter().zip(["/qvec/sim", "/qvec/agent_0", "/qvec/agent_1"]) {
-            let out = p.output();
-            let refused = out.lines().any(|l| l.contains(why) && l.contains(prefix));
-            let cyclone_refused = peer == &x
-                && trace.lines().any(|l| l.contains("Begin handshake reply failed: Certificate not valid") && l.contains(&format!("CN={}(", enclave.replace('/', "\\/"))));
-            assert!(refused || cyclone_refused, "neither {} nor Cyclone logged the refusal between them (Cyclone participant {prefix}, {why:?}):\n{}", p.name, tail(&out, 20));
-        }
+    // The one without a certificate decoded nothing, though it was there and discovering all
+    // along (it saw the run's three participants announce themselves), and every node refused
+    // it for having no identity.
+    assert_eq!(n["sim_states"].as_u64(), Some(0), "Cyclone DDS without a certificate decoded sim states: {n}");
+    assert!(n["participants_seen"].as_u64().unwrap_or(0) >= 3, "the Cyclone peer without a certificate saw too few participants to have been there: {n}");
+    let prefix = n["guid_prefix"].as_str().unwrap();
+    for p in &run.procs {
+        let out = p.output();
+        let refused = out.lines().any(|l| l.contains("Remote participant has incompatible Security, not matching with it. Remote guid: GUID {") && l.contains(prefix));
+        assert!(refused, "{} did not log its refusal of Cyclone participant {prefix}, which has no certificate:\n{}", p.name, tail(&out, 20));
     }
+}
+
+/// A Cyclone DDS participant with a certificate of another CA, beside the secured sim: whichever
+/// side answers the handshake request checks the other's certificate, so the refusal is in the
+/// sim's log (it answered) or in Cyclone's trace, naming the sim's certificate (Cyclone
+/// answered); either way the peer decodes nothing. (Without the run's agents: a participant
+/// failing its handshakes again and again beside a secured run can stall the run's own
+/// authentication, docs/security.md.)
+#[test]
+fn a_cyclone_dds_participant_of_another_ca_is_refused() {
+    let mut run = Run::new(domain(11), "otherca");
+    let ks = keystore(&run.path("ks"));
+    let other = keystore(&run.path("other"));
+    let k = Some(ks.clone());
+    run.start_sim("table1", EPISODES, 10_000, |s| s.sim.run.dds.keystore = k.clone());
+    let mut peer = cyclone(&run, "cyclone_otherca", Some(&enclave(&other, "observer")));
+    let trace_path = run.path("cyclone_otherca.trace");
+    let sim_refused = |out: &str| out.lines().any(|l| l.contains("Replying to a handshake request failed") && l.contains("Certificate signature verification failure"));
+    let cyclone_refused = |trace: &str| trace.lines().any(|l| l.contains("Begin handshake reply failed: Certificate not valid") && l.contains("CN=\\/qvec\\/sim("));
+    let deadline = std::time::Instant::now() + HANG;
+    loop {
+        let (out, trace) = (run.procs[0].output(), std::fs::read_to_string(&trace_path).unwrap_or_default());
+        if sim_refused(&out) || cyclone_refused(&trace) {
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "no refusal of the certificate of another CA within {HANG:?}, neither in the sim's log:\n{}\nnor in Cyclone's trace:\n{}", tail(&out, 20), tail(&trace, 20));
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let x = cyclone_report(&mut peer);
+    assert_eq!(x["sim_states"].as_u64(), Some(0), "a Cyclone peer of another CA decoded sim states: {x}");
+    assert!(x["participants_seen"].as_u64().unwrap_or(0) >= 1, "the Cyclone peer of another CA never saw the sim: {x}");
+    let out = run.procs[0].output();
+    if sim_refused(&out) {
+        let prefix = x["guid_prefix"].as_str().unwrap();
+        assert!(out.lines().any(|l| l.contains("Certificate signature verification failure") && l.contains(prefix)), "the sim refused another participant than the Cyclone peer {prefix}:\n{}", tail(&out, 20));
+    }
+    run.procs[0].signal(libc::SIGTERM);
+    run.procs[0].wait_timeout(Duration::from_secs(60)).expect("the sim did not end after SIGTERM");
 }
 
 /// As fast as it can, secured: the replay starts once the recorder's readers answered it (so
