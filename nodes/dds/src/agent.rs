@@ -128,6 +128,14 @@ pub fn csv_line(f: &mut std::fs::File, line: std::fmt::Arguments) -> std::io::Re
 /// while writing it (or cut by a full disk): the step it describes never completed, so a run
 /// that appends (a resumed one) drops it first, and says so.
 fn drop_torn_line(p: &std::path::Path) -> std::io::Result<()> {
+    use std::io::{Read, Seek, SeekFrom};
+    // Only the last byte is read unless the line is torn: a resumed run's log can be large.
+    let Ok(mut f) = std::fs::File::open(p) else { return Ok(()) };
+    let len = f.metadata()?.len();
+    let mut last = [0u8];
+    if len == 0 || (f.seek(SeekFrom::Start(len - 1)).is_ok() && f.read_exact(&mut last).is_ok() && last[0] == b'\n') {
+        return Ok(());
+    }
     let Ok(bytes) = std::fs::read(p) else { return Ok(()) };
     if bytes.is_empty() || bytes.ends_with(b"\n") {
         return Ok(());
