@@ -259,21 +259,35 @@ fn mujoco_case(order: &str, dom: u16) {
 }
 
 fn mujoco_method_case(method: &str, order: &str, dom: u16) {
+    mujoco_preset_case("case2", method, order, dom);
+}
+
+/// Three arms on the three-arm scene (64 joint actions): one sim bridge and three agent nodes
+/// against the in-process runner, weights, joint actions and rewards bit for bit.
+#[test]
+fn three_arm_mujoco_bridge_equals_the_in_process_scene() {
+    mujoco_preset_case("tri_case2", "maximin", "learn_during_physics", domain(12));
+}
+
+fn mujoco_preset_case(preset: &str, method: &str, order: &str, dom: u16) {
     // Two episodes of the real scene, learning from step 100 on, as the reproduction's runs do.
     let mut cfg = arms_config();
     for (k, v) in [("seed", "1"), ("method", method), ("learning_starts", "100"), ("batch_size", "16"), ("step_order", order)] {
         cfg.set(k, v).unwrap();
     }
-    let env = qvec_scene::TwoArmLift::new(qvec_scene::SceneConfig::preset("case2").unwrap(), 1).unwrap();
+    let scene = qvec_scene::SceneConfig::preset(preset).unwrap();
+    let n = scene.arms;
+    let env = qvec_scene::PotLift::new(scene, 1).unwrap();
     let reference = in_process(env, &cfg, 2);
-    let mut run = Run::new(dom, &format!("bitwise-mujoco-{method}-{order}"));
+    let mut run = Run::new(dom, &format!("bitwise-mujoco-{preset}-{method}-{order}"));
     let config = run.write_config(&cfg.to_toml_string());
-    let sim = SimBridgeArgs { preset: Some("case2".into()), ..SimBridgeArgs::new(None, 1, run.sim_args(2, 20_000)) };
+    let sim = SimBridgeArgs { preset: Some(preset.into()), ..SimBridgeArgs::new(None, 1, run.sim_args(2, 20_000)) };
     run.start_node("sim_bridge_node", &NodeCommand::SimBridge(sim));
-    for i in 0..2 {
+    for i in 0..n {
         run.start_agent(i, &config, 20_000, |_| {});
     }
     run.expect_success(Duration::from_secs(300));
-    compare(&run, &reference, 2);
+    assert_eq!(reference.weights.len(), n);
+    compare(&run, &reference, n);
 }
 

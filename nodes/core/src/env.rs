@@ -106,6 +106,12 @@ pub fn check_joint_action(spec: &EnvSpec, joint: &[usize]) -> Result<(), EnvErro
 
 /// Parses a cost vector given on the command line as "c1,c2".
 pub fn parse_costs(s: &str) -> Result<[f64; 2], EnvError> {
+    let v = parse_cost_vector(s, 2)?;
+    Ok([v[0], v[1]])
+}
+
+/// The cost vector "c1,...,cn" of `n` agents: `n` finite numbers.
+pub fn parse_cost_vector(s: &str, n: usize) -> Result<Vec<f64>, EnvError> {
     let v: Vec<f64> = s
         .split(',')
         .map(|x| {
@@ -114,9 +120,12 @@ pub fn parse_costs(s: &str) -> Result<[f64; 2], EnvError> {
                 .map_err(|e| EnvError::new(format!("--costs {s:?}: {x:?} is not a number ({e})")))
         })
         .collect::<Result<_, _>>()?;
-    match v.as_slice() {
-        [a, b] if a.is_finite() && b.is_finite() => Ok([*a, *b]),
-        [_, _] => Err(EnvError::new(format!("--costs {s:?}: expected two finite numbers"))),
-        _ => Err(EnvError::new(format!("--costs {s:?} has {} values; expected two, \"c1,c2\"", v.len()))),
+    let form = (1..=n).map(|i| format!("c{i}")).collect::<Vec<_>>().join(",");
+    if v.len() != n {
+        return Err(EnvError::new(format!("--costs {s:?} has {} values; expected {n}, \"{form}\"", v.len())));
     }
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(EnvError::new(format!("--costs {s:?}: expected {n} finite numbers")));
+    }
+    Ok(v)
 }

@@ -18,7 +18,7 @@ use qvec_bag::{summary::sim_states, Bag};
 use qvec_core::operators::{choices, Operator};
 use qvec_core::{Environment, JointSpace};
 use qvec_scene::probe::one_step_game;
-use qvec_scene::TwoArmLift;
+use qvec_scene::PotLift;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -68,7 +68,7 @@ pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Ag
     let states = sim_states(bag)?;
     anyhow::ensure!(!states.is_empty(), "{}: no SimState messages", bag.path.display());
     let by_ep = states_by_episode(&states);
-    let mut env = TwoArmLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
+    let mut env = PotLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
     let space = JointSpace::new(&env.spec().action_sizes).map_err(|e| anyhow!("{e}"))?;
     let mut out = Agreement { tie_tolerance: TIE_TOLERANCE, ..Default::default() };
     for op in Operator::ALL {

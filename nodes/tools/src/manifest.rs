@@ -33,11 +33,12 @@ pub enum Sim {
 }
 
 impl Sim {
-    /// A short label for run names: the game, or "arms".
+    /// A short label for run names: the game, or "arms" ("arms3" for three arms).
     pub fn label(&self) -> String {
         match self {
             Sim::Mock { game, .. } => game.clone(),
-            Sim::Mujoco { .. } => "arms".into(),
+            Sim::Mujoco { scene } if scene.arms == 2 => "arms".into(),
+            Sim::Mujoco { scene } => format!("arms{}", scene.arms),
         }
     }
 }

@@ -16,7 +16,7 @@ use image::{imageops, Rgb, RgbImage};
 use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
 use qvec_bag::Bag;
-use qvec_scene::{SceneConfig, TwoArmLift};
+use qvec_scene::{SceneConfig, PotLift};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -219,7 +219,7 @@ pub fn episode_qpos(bag: &Bag, episode: Option<u64>) -> Result<(SceneConfig, u64
     let steps = by_ep.get(&e).ok_or_else(|| {
         anyhow!("--episode {e}: {} holds episodes {:?}", bag.path.display(), by_ep.keys().collect::<Vec<_>>())
     })?;
-    let mut env = TwoArmLift::new(cfg.clone(), seed).map_err(|x| anyhow!("{x}"))?;
+    let mut env = PotLift::new(cfg.clone(), seed).map_err(|x| anyhow!("{x}"))?;
     let mut rep = ResimReport::default();
     let mut out = Vec::new();
     replay_episode(&mut env, e, steps, DEFAULT_STATE_TOL, DEFAULT_REWARD_TOL, &mut rep, &mut |t, env| {

@@ -172,6 +172,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
         let t = TrainArgs {
             mock: None,
             costs: Some(cell.preset.into()),
+            arms: None,
             horizon: None,
             cfg: qvec_args::ConfigArgs { config: None, sets: a.sets.clone(), method: Some(cell.method), seed: Some(seed) },
             episodes: Some(a.episodes),
@@ -602,7 +603,8 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
          an arm lifted when its joint-2 travel reached {} rad *and* its handle rose {} cm; \"both\" needs the pot {} cm up at the \
          end, never tilted past {} deg, both grasps held; one then the other: the later arm's lift starts after the earlier one \
          reached {} % of its travel; an episode whose pot was thrown (> {} cm in one step), fell ({} cm below its rest height), \
-         tipped past {} deg or slipped out of a grasp is \"dropped\" and never passes; every threshold as \
+         tipped past {} deg or slipped out of a grasp (its grasp test failing for more than one control step in a row, or at the \
+         end: `qvec_scene::grasp`, as the physics audit counts it) is \"dropped\" and never passes; every threshold as \
          `qvec_scene::behaviour::Thresholds::default()` has it: {}). Success rule: `qvec_scene::behaviour::EXPECTED` (`qvec expect`). Bar: 5 of 6 \
          seeds; the interval is the 95 % Wilson score interval of the success rate over the seeds run. The Table III cells (case 2 \
          costs on the `table3` scene preset, docs/reward-design.md section 5; bars 2 of 6 seeds \"left then right\" for Nash, 5 of 6 \

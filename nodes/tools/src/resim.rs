@@ -1,5 +1,5 @@
 //! Re-simulation of a recorded run: feed the bag's applied joint actions to a fresh
-//! [`TwoArmLift`] and check every recorded state and reward.
+//! [`PotLift`] and check every recorded state and reward.
 //!
 //! For each episode of the bag: `reset(episode)` with the run's scene config and seed (the reset
 //! is a pure function of (seed, episode)) must give the recorded reset state (step 0); then for
@@ -13,7 +13,7 @@
 //! whole [`SceneConfig`] as JSON) if present, else `scene_preset` (default case1) with `costs`
 //! ("c1,c2" or a preset name); the seed from `env_seed`, else `seed`. Command-line flags override.
 
-use qvec_scene::{SceneConfig, TwoArmLift};
+use qvec_scene::{SceneConfig, PotLift};
 use anyhow::{anyhow, bail, Context, Result};
 use qvec_core::env::Environment;
 use qvec_msgs::SimState;
@@ -108,15 +108,15 @@ fn first_over(rec: &[f32], sim: &[f32], tol: f64) -> (f64, Option<(usize, f64, f
 /// One recorded episode re-simulated step by step and checked against the recording: `visit`
 /// sees the scene after the reset (step 0) and after each recorded step. Stops at the first
 /// divergence, which it leaves in `rep` (the scene is then no longer the recorded one). A visitor
-/// that steps the scene must leave it as it found it (`TwoArmLift::snapshot`/`restore`).
+/// that steps the scene must leave it as it found it (`PotLift::snapshot`/`restore`).
 pub fn replay_episode(
-    env: &mut TwoArmLift,
+    env: &mut PotLift,
     e: u64,
     steps: &BTreeMap<u64, &SimState>,
     state_tol: f64,
     reward_tol: f64,
     rep: &mut ResimReport,
-    visit: &mut dyn FnMut(u64, &mut TwoArmLift) -> Result<()>,
+    visit: &mut dyn FnMut(u64, &mut PotLift) -> Result<()>,
 ) -> Result<()> {
     let names = env.spec().state_names.clone();
     let agent = |i: usize| match i {
@@ -190,7 +190,7 @@ pub fn resim(bag: &Bag, cfg: SceneConfig, seed: u64, state_tol: f64, reward_tol:
     let states = sim_states(bag)?;
     anyhow::ensure!(!states.is_empty(), "{}: no SimState messages to re-simulate", bag.path.display());
     let by_ep = states_by_episode(&states);
-    let mut env = TwoArmLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
+    let mut env = PotLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
     let mut rep = ResimReport::default();
     for (&e, steps) in &by_ep {
         if episodes.is_some_and(|v| !v.contains(&e)) {

@@ -24,10 +24,15 @@ pub struct TrainArgs {
     /// file (TOML, qvec_core::games).
     #[arg(long)]
     pub mock: Option<String>,
-    /// Elevation costs "c1,c2" (tables: override the preset's; MuJoCo: the cost vector), or a
-    /// MuJoCo preset: case1 (-5,-5) | case2 (0,-5).
+    /// Elevation costs "c1,c2" (tables: override the preset's; MuJoCo: the cost vector, one
+    /// per arm), or a MuJoCo preset: case1 (-5,-5) | case2 (0,-5) | table3; three arms
+    /// tri_case1 | tri_case2 | tri_asym.
     #[arg(long, allow_hyphen_values = true)]
     pub costs: Option<String>,
+    /// MuJoCo: arms around the pot, one agent each (default 2, or the --costs preset's; 3..=6:
+    /// the generated scenes). Without --costs every arm's cost is -5.
+    #[arg(long)]
+    pub arms: Option<usize>,
     /// Steps per episode (mock; default the game's).
     #[arg(long)]
     pub horizon: Option<u64>,
@@ -151,8 +156,20 @@ fn mock_sim(game: &str, costs: Option<&str>, horizon: Option<u64>) -> Result<(Si
     Ok((Sim::Mock { game: label, game_file: text, costs, horizon }, g.spec().n_agents()))
 }
 
-fn scene_of(costs: Option<&str>) -> Result<SceneConfig> {
-    SceneConfig::resolve(None, None, costs).map_err(|e| anyhow!("--costs: {e}"))
+/// The MuJoCo scene of `--arms` and `--costs`.
+fn scene_of(arms: Option<usize>, costs: Option<&str>) -> Result<SceneConfig> {
+    let scene = match arms {
+        None => SceneConfig::resolve(None, None, costs),
+        Some(n) => match costs.filter(|c| qvec_scene::PRESETS.contains(c)) {
+            Some(p) => SceneConfig::preset(p),
+            None => SceneConfig::resolve(Some(SceneConfig::for_arms(n)), None, costs),
+        },
+    }
+    .map_err(|e| anyhow!("--costs: {e}"))?;
+    if let Some(n) = arms.filter(|&n| n != scene.arms) {
+        bail!("--costs {}: a scene of {} arms; --arms is {n}", costs.unwrap_or_default(), scene.arms);
+    }
+    Ok(scene)
 }
 
 /// Rows of a CSV (header excluded); 0 if it does not exist.
@@ -197,7 +214,7 @@ fn newest_common_checkpoint(dir: &Path, agents: usize) -> Option<(u64, Vec<PathB
 fn check_checkpoints(sim: &Sim, config: &Config, episode: u64, files: &[PathBuf]) -> Result<()> {
     let spec = match sim {
         Sim::Mock { game, game_file, costs, horizon } => qvec_core::games::build_game(game, game_file.as_deref(), *costs, *horizon)?.spec().clone(),
-        Sim::Mujoco { scene } => qvec_scene::TwoArmLift::new(scene.clone(), config.seed)?.spec().clone(),
+        Sim::Mujoco { scene } => qvec_scene::PotLift::new(scene.clone(), config.seed)?.spec().clone(),
     };
     for (i, f) in files.iter().enumerate() {
         let agent = qvec_core::Agent::load_checkpoint(f, i, &spec, config).map_err(|e| anyhow!("{e}"))?;
@@ -234,9 +251,12 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
         }
         None => {
             anyhow::ensure!(a.horizon.is_none(), "--horizon applies to the mock sim; the MuJoCo scene's horizon is its configuration's");
-            (Sim::Mujoco { scene: scene_of(a.costs.as_deref())? }, 2, "nodes/config/arms.toml", 1000)
+            let scene = scene_of(a.arms, a.costs.as_deref())?;
+            let n = scene.arms;
+            (Sim::Mujoco { scene }, n, "nodes/config/arms.toml", 1000)
         }
     };
+    anyhow::ensure!(a.arms.is_none() || a.mock.is_none(), "--arms is for the MuJoCo scene; a matrix game's agents are --agents");
     if let Some(n) = a.agents {
         anyhow::ensure!(n >= 1, "--agents {n}: expected at least 1");
         anyhow::ensure!(n == game_agents, "--agents {n}: the {} has {game_agents} agents", sim.label());
@@ -529,6 +549,9 @@ pub fn eval_summary(m: &RunManifest, paths: &RunPaths) -> Result<String> {
         mean(2 + n)
     ));
     match &m.sim {
+        Sim::Mujoco { scene } if scene.arms != 2 => {
+            out.push_str(&format!("(no behaviour class: the classes are the two-arm ones; this scene has {} arms)\n", scene.arms));
+        }
         Sim::Mujoco { scene } => {
             let episodes = match &paths.bag {
                 Some(b) => crate::episodes_from_bag(&qvec_bag::Bag::open(b)?)?,

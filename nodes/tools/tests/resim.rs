@@ -7,14 +7,14 @@ use qvec_core::env::Environment;
 use qvec_msgs::SimState;
 use qvec_bag::{self as bag, Bag, BagWriter, WriterOptions};
 use qvec_tools::resim::{resim, scene_of, DEFAULT_REWARD_TOL, DEFAULT_STATE_TOL};
-use qvec_scene::{SceneConfig, TwoArmLift};
+use qvec_scene::{SceneConfig, PotLift};
 use std::collections::BTreeMap;
 use std::path::Path;
 
 const ACTIONS: [[u32; 2]; 6] = [[2, 2], [2, 2], [3, 1], [0, 2], [2, 2], [1, 3]];
 
 fn record(path: &Path, cfg: &SceneConfig, seed: u64, alter_step: Option<u64>) {
-    let mut env = TwoArmLift::new(cfg.clone(), seed).unwrap();
+    let mut env = PotLift::new(cfg.clone(), seed).unwrap();
     let mut w = BagWriter::create(path, &WriterOptions::default()).unwrap();
     let mut meta = BTreeMap::new();
     meta.insert("seed".to_string(), seed.to_string());

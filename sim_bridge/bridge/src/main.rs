@@ -7,7 +7,7 @@ use qvec_args::SimBridgeArgs;
 use qvec_msgs::Role;
 use qvec_nodes::sim::exit_with;
 use qvec_scene::config::SceneConfig;
-use qvec_scene::env::TwoArmLift;
+use qvec_scene::env::PotLift;
 use qvec_scene::viewer::Viewed;
 
 fn build(args: &SimBridgeArgs) -> anyhow::Result<Viewed> {
@@ -16,7 +16,7 @@ fn build(args: &SimBridgeArgs) -> anyhow::Result<Viewed> {
         _ => None,
     };
     let cfg = SceneConfig::resolve(file, args.preset.as_deref(), args.costs.as_deref())?;
-    Ok(Viewed::new(TwoArmLift::new(cfg, args.seed)?, args.viewer))
+    Ok(Viewed::new(PotLift::new(cfg, args.seed)?, args.viewer))
 }
 
 fn main() -> std::process::ExitCode {

@@ -2,11 +2,11 @@
 //! rise, grip distances after k control steps. For reward design.
 use qvec_core::Environment;
 use qvec_scene::config::SceneConfig;
-use qvec_scene::env::TwoArmLift;
+use qvec_scene::env::PotLift;
 
 fn main() -> anyhow::Result<()> {
     let ks: Vec<u64> = vec![1, 4, 10, 20, 40, 100];
-    let mut env = TwoArmLift::new(SceneConfig::default(), 0)?;
+    let mut env = PotLift::new(SceneConfig::default(), 0)?;
     for a0 in 0..4 {
         for a1 in 0..4 {
             env.reset(0)?;

@@ -7,7 +7,7 @@ use clap::Parser;
 use qvec_core::runner::Runner;
 use qvec_core::{Config, Environment};
 use qvec_scene::config::SceneConfig;
-use qvec_scene::env::TwoArmLift;
+use qvec_scene::env::PotLift;
 
 #[derive(Parser)]
 struct Args {
@@ -36,14 +36,14 @@ struct Args {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let scene = SceneConfig::default()
-        .with_costs(qvec_scene::config::parse_costs(&args.costs)?)
+        .with_costs(qvec_scene::config::parse_costs(&args.costs)?.to_vec())
         .patched(&args.scene)?;
     let mut cfg = Config { seed: args.seed, ..Config::default() };
     cfg.set("operator", &args.operator)?;
     for s in &args.sets {
         cfg.set_pair(s)?;
     }
-    let env = qvec_scene::viewer::Viewed::new(TwoArmLift::new(scene, args.seed)?, args.viewer);
+    let env = qvec_scene::viewer::Viewed::new(PotLift::new(scene, args.seed)?, args.viewer);
     let names = env.spec().diagnostics.clone();
     let col = |n: &str| names.iter().position(|x| x == n).unwrap();
     let mut runner = Runner::new(env, &cfg)?;

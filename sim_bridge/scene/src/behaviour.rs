@@ -11,7 +11,8 @@
 //! - **dropped** first: the pot was thrown (moved more than [`Thresholds::thrown_step`] in one
 //!   control step), fell (its centre sank more than [`Thresholds::fallen`] below its rest
 //!   height: off the table or through it), tipped past [`Thresholds::tipped_deg`], or a grasp
-//!   was lost by the end of the episode. Such an episode is [`Behaviour::Dropped`] whatever
+//!   slipped ([`crate::grasp`], the definition the physics audit uses: the grasp test failing
+//!   for more than one control step in a row, or at the episode's last step). Such an episode is [`Behaviour::Dropped`] whatever
 //!   the joints did, and no cell expects it;
 //! - an arm **lifted the pot** when its joint-2 travel reaches [`Thresholds::lifted`] (0.1 rad
 //!   of the 0.45 rad soft limit: 8 steps of the lift action; a holding arm that the pot drags
@@ -216,7 +217,7 @@ impl Series {
         }
     }
 
-    /// Append the step's diagnostics (named by [`crate::DIAGNOSTICS`] or the recorded names).
+    /// Append the step's diagnostics (named by [`crate::diagnostics`] or the recorded names).
     pub fn push_diagnostics(&mut self, names: &[String], values: &[f64]) -> Result<()> {
         let get = |n: &str| -> Result<f64> {
             let i = names.iter().position(|x| x == n).ok_or_else(|| anyhow!("diagnostic {n:?} missing (have {names:?})"))?;
@@ -247,7 +248,7 @@ pub struct Classification {
     pub dropped: Option<String>,
     pub max_step_move: f64,
     pub min_height: f64,
-    /// Both grasps held at the end of the episode.
+    /// Both grasps held through the episode ([`crate::grasp::held`]).
     pub held_at_end: bool,
     /// Step each arm's lift phase started / mostly finished (None: never).
     pub start_step: [Option<usize>; 2],
@@ -279,7 +280,7 @@ pub fn classify(s: &Series, th: &Thresholds) -> Classification {
         dropped: None,
         max_step_move: max(&s.pot_step_move),
         min_height: s.pot_height.iter().copied().fold(f64::NAN, f64::min),
-        held_at_end: last(&s.left_grasp) > 0.5 && last(&s.right_grasp) > 0.5,
+        held_at_end: crate::grasp::held(&s.left_grasp) && crate::grasp::held(&s.right_grasp),
         final_height: last(&s.pot_height),
         final_tilt_deg: last(&s.tilt_deg),
         max_height: max(&s.pot_height),
@@ -292,7 +293,7 @@ pub fn classify(s: &Series, th: &Thresholds) -> Classification {
     } else if c.max_tilt_deg > th.tipped_deg {
         Some(format!("tipped: {:.1} deg (> {} deg)", c.max_tilt_deg, th.tipped_deg))
     } else if !c.held_at_end {
-        Some(format!("grasp lost: held at the end (left, right) = ({}, {})", last(&s.left_grasp) > 0.5, last(&s.right_grasp) > 0.5))
+        Some(format!("grasp lost: held (left, right) = ({}, {})", crate::grasp::held(&s.left_grasp), crate::grasp::held(&s.right_grasp)))
     } else {
         None
     };
@@ -365,7 +366,7 @@ pub fn episodes_from_joint_log(path: &Path, cfg: crate::SceneConfig, seed: u64) 
         rows.entry(e).or_default().insert(t, ([num(a0)? as usize, num(a1)? as usize], [num(r0)?, num(r1)?]));
     }
     anyhow::ensure!(!rows.is_empty(), "{}: no steps logged", path.display());
-    let mut env = crate::TwoArmLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
+    let mut env = crate::PotLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
     let names: Vec<String> = env.spec().diagnostics.clone();
     let mut out = Vec::new();
     for (e, steps) in rows {

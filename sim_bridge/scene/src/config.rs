@@ -123,8 +123,11 @@ impl Default for ControllerGains {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SceneConfig {
-    /// c = (c^1, c^2): reward of arm i for a step in which its joint 2 elevates.
-    pub costs: [f64; 2],
+    /// Arms around the pot, one agent each (2: the paper's scene; 3..=6: the generated scenes,
+    /// [`crate::mjcf`]).
+    pub arms: usize,
+    /// c = (c^1, ..., c^n): reward of arm i for a step in which its joint 2 elevates.
+    pub costs: Vec<f64>,
     pub weights: RewardWeights,
     pub gains: ControllerGains,
     /// Control steps per episode.
@@ -152,14 +155,15 @@ pub struct SceneConfig {
     pub max_travel_elbow: Option<f64>,
     /// A grasp counts as held while the grip point is within this distance of its handle, m.
     pub grasp_distance: f64,
-    /// MJCF scene; defaults to the repository's assets/two_arm_lift.xml ([`SceneConfig::model_path`]).
+    /// MJCF scene; defaults to the repository's scene for `arms` ([`SceneConfig::model_path`]).
     pub model_path: Option<PathBuf>,
 }
 
 impl Default for SceneConfig {
     fn default() -> Self {
         Self {
-            costs: [-5.0, -5.0],
+            arms: 2,
+            costs: vec![-5.0, -5.0],
             weights: RewardWeights::default(),
             gains: ControllerGains::default(),
             horizon: 100,
@@ -175,8 +179,15 @@ impl Default for SceneConfig {
     }
 }
 
-/// Names accepted by [`SceneConfig::preset`].
-pub const PRESETS: [&str; 3] = ["case1", "case2", "table3"];
+/// The joint-2 soft limit of the scenes of more than two arms, rad (two arms: 0.45). A lone
+/// arm tilts the pot about the line through the other handles, which is closer to it than the
+/// other handle of two arms (0.24 m instead of 0.32 m for three): at 0.45 rad it tilted the pot
+/// 43 deg and lost a grasp in 3 of 6 seeds at its soft limit (`cargo run --example lone_lift
+/// -- 3 0.45`), at 0.35 rad 32 deg (the two-arm scene's lone lift: 30 deg) and none.
+pub const N_ARM_MAX_TRAVEL: f64 = 0.35;
+
+/// Names accepted by [`SceneConfig::preset`]: the two-arm presets, then the three-arm ones.
+pub const PRESETS: [&str; 6] = ["case1", "case2", "table3", "tri_case1", "tri_case2", "tri_asym"];
 
 /// The levelling reward of the "table3" preset: tilt-squared weight (reward per rad^2 of tilt,
 /// change form) and the centre height from which it pays, m (`weights.angle_sq`,
@@ -195,18 +206,26 @@ impl SceneConfig {
     /// with the tilt and pays once the pot is up (`weights.angle_sq`, `angle_sq_above`), so that
     /// once the left arm has lifted the pot alone, levelling is worth more than the right arm's
     /// cost of a lift.
+    ///
+    /// Three arms (docs/three-arms.md): "tri_case1" c = (-5, -5, -5), every arm pays for a lift;
+    /// "tri_case2" c = (0, -5, -5), arm 0 lifts for free, the others pay; "tri_asym"
+    /// c = (0, -2.5, -5), costs graded from arm 0 to arm 2.
     pub fn preset(name: &str) -> Result<Self, EnvError> {
         let (costs, (angle_sq, angle_sq_above)) = match name {
-            "case1" => ([-5.0, -5.0], (0.0, 0.0)),
-            "case2" => ([0.0, -5.0], (0.0, 0.0)),
-            "table3" => ([0.0, -5.0], (TABLE3_ANGLE_SQ, TABLE3_ANGLE_SQ_ABOVE)),
+            "case1" => (vec![-5.0, -5.0], (0.0, 0.0)),
+            "case2" => (vec![0.0, -5.0], (0.0, 0.0)),
+            "table3" => (vec![0.0, -5.0], (TABLE3_ANGLE_SQ, TABLE3_ANGLE_SQ_ABOVE)),
+            "tri_case1" => (vec![-5.0, -5.0, -5.0], (0.0, 0.0)),
+            "tri_case2" => (vec![0.0, -5.0, -5.0], (0.0, 0.0)),
+            "tri_asym" => (vec![0.0, -2.5, -5.0], (0.0, 0.0)),
             other => {
                 return Err(EnvError::new(format!(
                     "unknown scene preset {other:?}; expected one of {PRESETS:?}"
                 )))
             }
         };
-        let mut cfg = Self { costs, ..Self::default() };
+        let n = costs.len();
+        let mut cfg = Self { costs, ..Self::for_arms(n) };
         cfg.weights.angle_sq = angle_sq;
         cfg.weights.angle_sq_above = angle_sq_above;
         Ok(cfg)
@@ -215,7 +234,8 @@ impl SceneConfig {
     /// The scene of a command line, the one place it is resolved: `base` (a whole scene, from
     /// a file or a bag) if given, with the preset's costs over it; else the preset `preset`
     /// (whole); else case 1's scene, or, when `costs` names a preset, that whole preset. Then
-    /// `costs` over it: "c1,c2", or a preset's name for that preset's costs.
+    /// `costs` over it: "c1,...,cn" (n = the scene's arms), or a preset's name for that preset's
+    /// costs.
     pub fn resolve(base: Option<SceneConfig>, preset: Option<&str>, costs: Option<&str>) -> Result<Self, EnvError> {
         let mut cfg = match (base, preset) {
             (Some(b), None) => b,
@@ -230,16 +250,25 @@ impl SceneConfig {
             cfg.costs = if PRESETS.contains(&c) {
                 Self::preset(c)?.costs
             } else {
-                parse_costs(c).map_err(|e| EnvError::new(format!("{e}; expected a preset ({}) or two numbers c1,c2", PRESETS.join(", "))))?
+                parse_cost_vector(c, cfg.arms).map_err(|e| {
+                    EnvError::new(format!("{e}; expected a preset ({}) or {} numbers, one per arm", PRESETS.join(", "), cfg.arms))
+                })?
             };
         }
         cfg.validate()?;
         Ok(cfg)
     }
 
-    pub fn with_costs(mut self, costs: [f64; 2]) -> Self {
+    pub fn with_costs(mut self, costs: Vec<f64>) -> Self {
         self.costs = costs;
         self
+    }
+
+    /// Case 1's scene for `arms` arms: every arm pays -5 for a lift; more than two arms with
+    /// the joint-2 soft limit [`N_ARM_MAX_TRAVEL`].
+    pub fn for_arms(arms: usize) -> Self {
+        let max_travel = if arms > 2 { N_ARM_MAX_TRAVEL } else { Self::default().max_travel };
+        Self { arms, costs: vec![-5.0; arms], max_travel, ..Self::default() }
     }
 
     /// This config with TOML lines merged over it, one level deep ("horizon = 50",
@@ -261,12 +290,13 @@ impl SceneConfig {
         Ok(cfg)
     }
 
-    /// The MJCF to load: `model_path`, else the repository's `assets/two_arm_lift.xml`
-    /// ([`crate::root`] says how the repository is found).
+    /// The MJCF to load: `model_path`, else the repository's scene for `arms`
+    /// (`assets/two_arm_lift.xml`, `assets/three_arm_lift.xml`, ...: [`crate::mjcf::scene_file`];
+    /// [`crate::root`] says how the repository is found).
     pub fn model_path(&self) -> Result<PathBuf, EnvError> {
         match &self.model_path {
             Some(p) => Ok(p.clone()),
-            None => crate::root::repo_file(crate::root::MARKER).map_err(EnvError::new),
+            None => crate::root::repo_file(crate::mjcf::scene_file(self.arms)?).map_err(EnvError::new),
         }
     }
 
@@ -274,9 +304,25 @@ impl SceneConfig {
     pub fn validate(&self) -> Result<(), EnvError> {
         let w = &self.weights;
         let g = &self.gains;
-        let finite: [(&str, f64); 15] = [
-            ("costs[0]", self.costs[0]),
-            ("costs[1]", self.costs[1]),
+        if self.model_path.is_none() {
+            crate::mjcf::scene_file(self.arms)?;
+        } else if self.arms < 2 {
+            return Err(EnvError::new(format!("scene config arms = {}; expected at least 2", self.arms)));
+        }
+        if self.costs.len() != self.arms {
+            return Err(EnvError::new(format!(
+                "scene config costs = {:?} has {} values for {} arms; expected one cost per arm",
+                self.costs,
+                self.costs.len(),
+                self.arms
+            )));
+        }
+        for (i, c) in self.costs.iter().enumerate() {
+            if !c.is_finite() {
+                return Err(EnvError::new(format!("scene config costs[{i}] = {c}; expected a finite number")));
+            }
+        }
+        let finite: [(&str, f64); 13] = [
             ("weights.height", w.height),
             ("weights.height_cap", w.height_cap),
             ("weights.rise_per_step", w.rise_per_step),
@@ -333,6 +379,6 @@ impl SceneConfig {
     }
 }
 
-/// The cost vector "c1,c2" of the command line ([`qvec_core::env::parse_costs`], one parser
+/// The cost vectors of the command line ([`qvec_core::env::parse_cost_vector`], one parser
 /// for the scene and the games).
-pub use qvec_core::env::parse_costs;
+pub use qvec_core::env::{parse_cost_vector, parse_costs};

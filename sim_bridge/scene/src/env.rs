@@ -1,4 +1,4 @@
-//! The two-arm pot lift as a [`qvec_core::env::Environment`].
+//! The pot lift for n arms as a [`qvec_core::env::Environment`] (n = 2: the paper's scene).
 
 use std::sync::Arc;
 
@@ -7,9 +7,8 @@ use qvec_core::draw::{DrawKey, Purpose};
 use qvec_core::env::{check_joint_action, EnvError, EnvSpec, Environment, StepResult};
 
 use crate::config::{HeightOf, RewardForm, SceneConfig};
+use crate::mjcf::{arm_names, scene_name};
 
-/// Arm prefixes in agent order: agent 0 is the paper's left arm (i = 1, at y = -0.56).
-pub const ARMS: [&str; 2] = ["left", "right"];
 pub const ARM_JOINTS: [&str; 6] = ["shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"];
 
 /// Actions per arm: index = 2 b1 + b2, b1 = 1 when joint 2 (shoulder lift) gets -0.1 and
@@ -29,24 +28,24 @@ fn joint_speed(action: f64, action_speed: f64) -> f64 {
 }
 
 /// The MJCF keyframe every reset starts from (before the noise): the grasp pose, fingers on
-/// the bars, pot on the table (assets/two_arm_lift.xml).
+/// the bars, pot on the table (assets/two_arm_lift.xml, and the generated n-arm scenes).
 pub const GRASP_KEY: &str = "grasp";
 
-pub const DIAGNOSTICS: [&str; 13] = [
-    "pot_height",
-    "tilt_deg",
-    "left_grip_dist",
-    "right_grip_dist",
-    "left_grasp",
-    "right_grasp",
-    "left_j2_travel",
-    "right_j2_travel",
-    "left_j3_travel",
-    "right_j3_travel",
-    "left_handle_rise",
-    "right_handle_rise",
-    "pot_step_move",
-];
+/// Per-arm diagnostics, each once per arm (named `{arm}_{what}`, arms in agent order),
+/// between `pot_height`, `tilt_deg` and `pot_step_move` ([`diagnostics`]).
+pub const ARM_DIAGNOSTICS: [&str; 5] = ["grip_dist", "grasp", "j2_travel", "j3_travel", "handle_rise"];
+
+/// The scene's diagnostics for n arms, in the order of [`PotReading`]'s diagnostics vector:
+/// pot_height, tilt_deg, then each of [`ARM_DIAGNOSTICS`] for every arm, then pot_step_move.
+pub fn diagnostics(n: usize) -> Vec<String> {
+    let arms = arm_names(n);
+    let mut v = vec!["pot_height".to_string(), "tilt_deg".to_string()];
+    for what in ARM_DIAGNOSTICS {
+        v.extend(arms.iter().map(|a| format!("{a}_{what}")));
+    }
+    v.push("pot_step_move".into());
+    v
+}
 pub const REWARD_TERMS: [&str; 4] = ["height", "angle", "gripper", "action"];
 
 #[derive(Clone, Copy, Debug)]
@@ -74,32 +73,32 @@ struct ArmControl {
     origin: [f64; 6],
 }
 
-/// Everything a step reports besides the state, in SI units.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// Everything a step reports besides the state, in SI units; per-arm fields in agent order.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct PotReading {
     /// Rise of the pot's centre above its settled rest height, m.
     pub height: f64,
     /// Angle between the pot's axis and the vertical, rad.
     pub tilt: f64,
-    pub grip_dist: [f64; 2],
+    pub grip_dist: Vec<f64>,
     /// Both pads of the gripper touch its handle and the grip point is near it.
-    pub grasp: [bool; 2],
-    pub j2_travel: [f64; 2],
-    pub j3_travel: [f64; 2],
+    pub grasp: Vec<bool>,
+    pub j2_travel: Vec<f64>,
+    pub j3_travel: Vec<f64>,
     /// Rise of each handle above its rest height, m.
-    pub handle_rise: [f64; 2],
+    pub handle_rise: Vec<f64>,
     /// How far the pot's centre moved in the last control step, m (0 at reset).
     pub step_move: f64,
 }
 
-/// What a [`TwoArmLift`] carries from one control step to the next besides the MuJoCo data:
+/// What a [`PotLift`] carries from one control step to the next besides the MuJoCo data:
 /// the controllers and the readings the next reward compares against.
 #[derive(Clone, Debug, Default)]
 struct Carried {
-    control: [ArmControl; 2],
+    control: Vec<ArmControl>,
     rest_z: f64,
     /// Each handle's height at rest (after the settle phase), m.
-    rest_handle_z: [f64; 2],
+    rest_handle_z: Vec<f64>,
     /// The reading after the last step (or the reset): the "before" of the next step's reward.
     last_reading: PotReading,
     /// The pot's centre after the last step (or the reset), and how far the last step moved it.
@@ -109,12 +108,13 @@ struct Carried {
     episode: Option<u64>,
 }
 
-pub struct TwoArmLift {
+/// n UR5e arms holding one pot ([`SceneConfig::arms`]; the MJCF [`SceneConfig::model_path`]).
+pub struct PotLift {
     cfg: SceneConfig,
     seed: u64,
     spec: EnvSpec,
     data: MjData<Arc<MjModel>>,
-    arms: [ArmIndex; 2],
+    arms: Vec<ArmIndex>,
     pot_body: usize,
     /// What the scene carries from step to step besides the MuJoCo data.
     now: Carried,
@@ -122,7 +122,9 @@ pub struct TwoArmLift {
     ctrl_log: Option<Vec<f64>>,
     /// Index of [`GRASP_KEY`] and the arm joint angles it holds, per arm.
     grasp_key: usize,
-    grasp_pose: [[f64; 6]; 2],
+    grasp_pose: Vec<[f64; 6]>,
+    /// Half sizes (x, y) of the `table_top` geom the pot rests on, m.
+    table_half: [f64; 2],
 }
 
 fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, EnvError> {
@@ -131,14 +133,16 @@ fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, EnvError> 
         .ok_or_else(|| EnvError::new(format!("scene model has no {kind:?} named {name:?}")))
 }
 
-impl TwoArmLift {
+impl PotLift {
     pub fn new(cfg: SceneConfig, seed: u64) -> Result<Self, EnvError> {
         cfg.validate()?;
         let path = cfg.model_path()?;
         let model = MjModel::from_xml(&path)
             .map_err(|e| EnvError::new(format!("cannot load scene {}: {e}", path.display())))?;
+        let n = cfg.arms;
+        let names = arm_names(n);
         let mut arms = Vec::new();
-        for arm in ARMS {
+        for arm in &names {
             let mut ix = ArmIndex {
                 qpos: [0; 6],
                 dof: [0; 6],
@@ -185,10 +189,12 @@ impl TwoArmLift {
             }
         }
         let pot_body = id(&model, MjtObjBase::mjOBJ_BODY, "pot")?;
+        let table = model.geom_size()[id(&model, MjtObjBase::mjOBJ_GEOM, "table_top")?];
+        let table_half = [table[0], table[1]];
         let grasp_key = id(&model, MjtObjBase::mjOBJ_KEY, GRASP_KEY)?;
         let nq = model.ffi().nq as usize;
         let key_qpos = &model.key_qpos()[grasp_key * nq..(grasp_key + 1) * nq];
-        let mut grasp_pose = [[0.0; 6]; 2];
+        let mut grasp_pose = vec![[0.0; 6]; n];
         for (a, ix) in arms.iter().enumerate() {
             for j in 0..6 {
                 grasp_pose[a][j] = key_qpos[ix.qpos[j]];
@@ -196,19 +202,18 @@ impl TwoArmLift {
         }
         let model = Arc::new(model);
         let data = MjData::new(model);
-        let arms = [arms[0], arms[1]];
         let labels: Vec<String> = ARM_ACTIONS.iter().map(|(a, b)| format!("({a}, {b})")).collect();
         let state_names =
-            ARMS.iter().flat_map(|arm| ARM_JOINTS.iter().map(move |j| format!("{arm}_{j}"))).collect();
+            names.iter().flat_map(|arm| ARM_JOINTS.iter().map(move |j| format!("{arm}_{j}"))).collect();
         let spec = EnvSpec {
-            name: "two_arm_lift".into(),
-            action_sizes: vec![ARM_ACTIONS.len(); 2],
-            action_labels: vec![labels.clone(), labels],
-            state_dim: 12,
+            name: scene_name(n),
+            action_sizes: vec![ARM_ACTIONS.len(); n],
+            action_labels: vec![labels; n],
+            state_dim: 6 * n,
             state_names,
             horizon: cfg.horizon,
             reward_terms: REWARD_TERMS.iter().map(|s| s.to_string()).collect(),
-            diagnostics: DIAGNOSTICS.iter().map(|s| s.to_string()).collect(),
+            diagnostics: diagnostics(n),
         };
         Ok(Self {
             cfg,
@@ -217,16 +222,26 @@ impl TwoArmLift {
             data,
             arms,
             pot_body,
-            now: Carried::default(),
+            now: Carried {
+                control: vec![ArmControl::default(); n],
+                rest_handle_z: vec![0.0; n],
+                ..Carried::default()
+            },
             ctrl_log: None,
             grasp_key,
             grasp_pose,
+            table_half,
         })
     }
 
     /// The arm joint angles of the grasp keyframe (before the reset noise), per arm.
-    pub fn grasp_pose(&self) -> [[f64; 6]; 2] {
-        self.grasp_pose
+    pub fn grasp_pose(&self) -> &[[f64; 6]] {
+        &self.grasp_pose
+    }
+
+    /// Arms in the scene.
+    pub fn arms(&self) -> usize {
+        self.arms.len()
     }
 
     pub fn config(&self) -> &SceneConfig {
@@ -240,15 +255,20 @@ impl TwoArmLift {
 
     /// The integral part of each arm joint's PID torque (ki kp sum e), N m, per arm: what the
     /// velocity controller has wound up to hold its joints (physics audit).
-    pub fn integral_torque(&self) -> [[f64; 6]; 2] {
+    pub fn integral_torque(&self) -> Vec<[f64; 6]> {
         let g = &self.cfg.gains;
-        let mut t = [[0.0; 6]; 2];
+        let mut t = vec![[0.0; 6]; self.arms.len()];
         for (a, ctl) in self.now.control.iter().enumerate() {
             for j in 0..6 {
                 t[a][j] = g.ki_ratio * g.kp[j] * ctl.summed[j];
             }
         }
         t
+    }
+
+    /// Half sizes (x, y) of the table top the pot rests on (its `table_top` geom), m.
+    pub fn table_half_size(&self) -> [f64; 2] {
+        self.table_half
     }
 
     /// The pot's body id in the model.
@@ -324,10 +344,9 @@ impl TwoArmLift {
     /// leaves. The episode then starts from a grasp at rest instead of the fingers striking the
     /// bar at closing speed (which shoved the pot, docs/scene.md).
     fn close_fingers_on_handles(&mut self) {
-        let arms = self.arms;
         for _ in 0..2 {
             self.data.forward();
-            for arm in arms {
+            for arm in &self.arms {
                 for f in 0..2 {
                     let gap = self.data.geom_distance(arm.pads[f], arm.handle_geom, 0.1, None);
                     let q = arm.finger_qpos[f];
@@ -355,14 +374,15 @@ impl TwoArmLift {
         let d = &self.data;
         let height = d.xpos()[self.pot_body][2] - self.now.rest_z;
         let tilt = d.xmat()[self.pot_body][8].clamp(-1.0, 1.0).acos();
+        let n = self.arms.len();
         let mut r = PotReading {
             height,
             tilt,
-            grip_dist: [0.0; 2],
-            grasp: [false; 2],
-            j2_travel: [0.0; 2],
-            j3_travel: [0.0; 2],
-            handle_rise: [0.0; 2],
+            grip_dist: vec![0.0; n],
+            grasp: vec![false; n],
+            j2_travel: vec![0.0; n],
+            j3_travel: vec![0.0; n],
+            handle_rise: vec![0.0; n],
             step_move: self.now.last_step_move,
         };
         for (a, arm) in self.arms.iter().enumerate() {
@@ -379,22 +399,16 @@ impl TwoArmLift {
         r
     }
 
+    /// The reading as the diagnostics vector named by [`diagnostics`].
     fn diagnostics_of(r: &PotReading) -> Vec<f64> {
-        vec![
-            r.height,
-            r.tilt.to_degrees(),
-            r.grip_dist[0],
-            r.grip_dist[1],
-            r.grasp[0] as u8 as f64,
-            r.grasp[1] as u8 as f64,
-            r.j2_travel[0],
-            r.j2_travel[1],
-            r.j3_travel[0],
-            r.j3_travel[1],
-            r.handle_rise[0],
-            r.handle_rise[1],
-            r.step_move,
-        ]
+        let mut v = vec![r.height, r.tilt.to_degrees()];
+        v.extend(&r.grip_dist);
+        v.extend(r.grasp.iter().map(|&g| g as u8 as f64));
+        v.extend(&r.j2_travel);
+        v.extend(&r.j3_travel);
+        v.extend(&r.handle_rise);
+        v.push(r.step_move);
+        v
     }
 
     /// The state-dependent reward terms of agent `agent` at reading `r`: (height, angle,
@@ -403,13 +417,13 @@ impl TwoArmLift {
         let w = &self.cfg.weights;
         let rise = match w.height_of {
             HeightOf::Centre => r.height,
-            HeightOf::HighestHandle => r.handle_rise[0].max(r.handle_rise[1]),
+            HeightOf::HighestHandle => r.handle_rise.iter().copied().fold(f64::MIN, f64::max),
             HeightOf::SoftMaxHandle => {
                 let t = w.height_temperature;
-                let (x, y) = (r.handle_rise[0], r.handle_rise[1]);
-                let m = x.max(y);
-                // log-sum-exp around the max, so large rises cannot overflow.
-                m + t * ((((x - m) / t).exp() + ((y - m) / t).exp()) / 2.0).ln()
+                let m = r.handle_rise.iter().copied().fold(f64::MIN, f64::max);
+                // log-mean-exp around the max, so large rises cannot overflow.
+                let sum: f64 = r.handle_rise.iter().map(|&x| ((x - m) / t).exp()).sum();
+                m + t * (sum / r.handle_rise.len() as f64).ln()
             }
         };
         [
@@ -448,7 +462,7 @@ impl TwoArmLift {
     }
 }
 
-impl Environment for TwoArmLift {
+impl Environment for PotLift {
     fn spec(&self) -> &EnvSpec {
         &self.spec
     }
@@ -466,15 +480,15 @@ impl Environment for TwoArmLift {
     }
 }
 
-impl TwoArmLift {
+impl PotLift {
     /// [`Environment::reset`], calling `observe` after every physics substep of the settle phase.
     pub fn reset_observed(&mut self, episode: u64, observe: &mut dyn FnMut(&MjData<Arc<MjModel>>)) -> Result<Vec<f32>, EnvError> {
         // The grasp keyframe: pot on the table, arms at the grasp pose, finger servos closing.
         self.data
             .reset_keyframe(self.grasp_key)
-            .map_err(|e| EnvError::new(format!("two_arm_lift: cannot load keyframe {GRASP_KEY:?}: {e}")))?;
+            .map_err(|e| EnvError::new(format!("{}: cannot load keyframe {GRASP_KEY:?}: {e}", self.spec.name)))?;
         let key = DrawKey { seed: self.seed, episode, step: 0, sample: 0 };
-        let arms = self.arms;
+        let arms = self.arms.clone();
         for (a, arm) in arms.iter().enumerate() {
             let mut origin = [0.0; 6];
             for j in 0..6 {
@@ -517,11 +531,12 @@ impl TwoArmLift {
     pub fn step_observed(&mut self, joint: &[usize], observe: &mut dyn FnMut(&MjData<Arc<MjModel>>)) -> Result<StepResult, EnvError> {
         check_joint_action(&self.spec, joint)?;
         if self.now.episode.is_none() {
-            return Err(EnvError::new("two_arm_lift: step() before reset(); call reset(episode) first"));
+            return Err(EnvError::new(format!("{}: step() before reset(); call reset(episode) first", self.spec.name)));
         }
         if self.now.step >= self.cfg.horizon {
             return Err(EnvError::new(format!(
-                "two_arm_lift: step {} is past the horizon {}; call reset(episode) for a new episode",
+                "{}: step {} is past the horizon {}; call reset(episode) for a new episode",
+                self.spec.name,
                 self.now.step + 1,
                 self.cfg.horizon
             )));
@@ -542,11 +557,10 @@ impl TwoArmLift {
         let q = self.now.last_pot_pos;
         self.now.last_step_move = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
         self.now.last_pot_pos = p;
-        let before = self.now.last_reading;
         let reading = self.reading();
-        self.now.last_reading = reading;
-        let mut rewards = Vec::with_capacity(2);
-        let mut reward_terms = Vec::with_capacity(2);
+        let before = std::mem::replace(&mut self.now.last_reading, reading.clone());
+        let mut rewards = Vec::with_capacity(joint.len());
+        let mut reward_terms = Vec::with_capacity(joint.len());
         for (a, &act) in joint.iter().enumerate() {
             let t = self.terms(&before, &reading, a, act);
             let t32: Vec<f32> = t.iter().map(|&x| x as f32).collect();
@@ -556,8 +570,8 @@ impl TwoArmLift {
         let state = self.state();
         if state.iter().any(|x| !x.is_finite()) {
             return Err(EnvError::new(format!(
-                "two_arm_lift: simulation diverged at step {} of episode {:?} (non-finite joint angle)",
-                self.now.step, self.now.episode
+                "{}: simulation diverged at step {} of episode {:?} (non-finite joint angle)",
+                self.spec.name, self.now.step, self.now.episode
             )));
         }
         Ok(StepResult {
@@ -571,15 +585,15 @@ impl TwoArmLift {
     }
 }
 
-/// Everything a [`TwoArmLift`] carries from one step to the next (the MuJoCo data in full and
+/// Everything a [`PotLift`] carries from one step to the next (the MuJoCo data in full and
 /// the [`Carried`] state), to go back to a state.
 pub struct Snapshot {
     data: MjData<Arc<MjModel>>,
     now: Carried,
 }
 
-impl TwoArmLift {
-    /// The scene's state now, for [`TwoArmLift::restore`]: stepping after a restore gives
+impl PotLift {
+    /// The scene's state now, for [`PotLift::restore`]: stepping after a restore gives
     /// exactly what stepping from here gives (mj_copyData copies the warm start too).
     pub fn snapshot(&self) -> Snapshot {
         Snapshot { data: self.data.clone(), now: self.now.clone() }
@@ -587,13 +601,13 @@ impl TwoArmLift {
 
     /// Go back to the state of `snap` (taken from this scene).
     pub fn restore(&mut self, snap: &Snapshot) -> Result<(), EnvError> {
-        snap.data.copy_to(&mut self.data).map_err(|e| EnvError::new(format!("two_arm_lift: cannot restore a snapshot of another model: {e}")))?;
+        snap.data.copy_to(&mut self.data).map_err(|e| EnvError::new(format!("{}: cannot restore a snapshot of another model: {e}", self.spec.name)))?;
         self.now = snap.now.clone();
         Ok(())
     }
 }
 
-impl TwoArmLift {
+impl PotLift {
     /// Starts (or stops, returning it) a log of the ctrl vector of every physics step.
     pub fn log_ctrl(&mut self, on: bool) -> Option<Vec<f64>> {
         std::mem::replace(&mut self.ctrl_log, on.then(Vec::new))

@@ -1,12 +1,12 @@
-//! qvec-arms' MuJoCo scene: two UR5e arms lifting a pot (the paper's section IV), as a
+//! qvec-arms' MuJoCo scene: UR5e arms lifting a pot (two: the paper's section IV; n: generated), as a
 //! [`qvec_core::env::Environment`], plus the payoff probe that predicts what each operator
 //! should learn on it, the physics audit and the behaviour classes. It depends on the core
 //! only: no DDS, no bags (the tools read bags into [`behaviour::Series`]).
 //!
 //! ```no_run
 //! use qvec_core::env::Environment;
-//! use qvec_scene::{SceneConfig, TwoArmLift};
-//! let mut env = TwoArmLift::new(SceneConfig::preset("case1").unwrap(), 7).unwrap();
+//! use qvec_scene::{SceneConfig, PotLift};
+//! let mut env = PotLift::new(SceneConfig::preset("case1").unwrap(), 7).unwrap();
 //! let s0 = env.reset(0).unwrap();
 //! let step = env.step(&[qvec_scene::LIFT, qvec_scene::LIFT]).unwrap();
 //! ```
@@ -15,9 +15,12 @@ pub mod audit;
 pub mod behaviour;
 pub mod config;
 pub mod env;
+pub mod grasp;
+pub mod mjcf;
 pub mod probe;
 pub mod root;
 pub mod viewer;
 
 pub use config::{ControllerGains, RewardWeights, SceneConfig, PRESETS};
-pub use env::{PotReading, Snapshot, TwoArmLift, ARM_ACTIONS, DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS};
+pub use env::{diagnostics, PotLift, PotReading, Snapshot, ARM_ACTIONS, ARM_DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS};
+pub use mjcf::arm_names;

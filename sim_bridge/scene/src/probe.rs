@@ -7,73 +7,92 @@ use qvec_core::operators::{select, Operator};
 use qvec_core::JointSpace;
 
 use crate::config::SceneConfig;
-use crate::env::{TwoArmLift, LIFT};
+use crate::env::{PotLift, LIFT};
 
-/// One constant joint policy over a full episode, averaged over seeds.
+/// One constant joint policy over a full episode, averaged over seeds. Per-arm fields in agent
+/// order.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CellResult {
-    /// (left lifts, right lifts).
-    pub lifts: [bool; 2],
+    /// Per arm: whether its joint 2 lifts.
+    pub lifts: Vec<bool>,
     /// Mean undiscounted return R^i over the seeds.
-    pub returns: [f64; 2],
+    pub returns: Vec<f64>,
     /// The same without the action term, and the mean number of steps in which arm i's
     /// joint 2 elevated: R^i = gross^i + c^i * lift_steps^i, so any cost vector can be
     /// evaluated without re-simulating.
-    pub gross: [f64; 2],
-    pub lift_steps: [f64; 2],
+    pub gross: Vec<f64>,
+    pub lift_steps: Vec<f64>,
     pub max_height: f64,
     pub final_height: f64,
     pub max_tilt_deg: f64,
     pub final_tilt_deg: f64,
     /// Fraction of seeds in which each grasp is still held at the last step.
-    pub grasp_held: [f64; 2],
+    pub grasp_held: Vec<f64>,
 }
 
+/// A lift/hold game of n arms: 2^n cells.
 #[derive(Clone, Debug)]
 pub struct ProbedGame {
-    pub costs: [f64; 2],
-    /// Row-major, left arm most significant: (0,0), (0,L), (L,0), (L,L).
+    pub costs: Vec<f64>,
+    /// Row-major, arm 0 most significant: (0,0), (0,L), (L,0), (L,L) for two arms
+    /// ([`lift_masks`]).
     pub cells: Vec<CellResult>,
-    /// Joint actions picked (decoded: per arm, true = lift), for Max, Nash, Maximin.
-    pub picks: Vec<(Operator, [bool; 2], usize)>,
+    /// Joint actions picked (decoded: per arm, true = lift), for Max, Nash, Maximin, with the
+    /// number of candidates the tie-break chose among.
+    pub picks: Vec<(Operator, Vec<bool>, usize)>,
 }
 
-pub fn run_cell(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64) -> Result<CellResult, EnvError> {
+/// The 2^n lift masks of n arms in the networks' row-major order (arm 0 most significant).
+pub fn lift_masks(n: usize) -> Vec<Vec<bool>> {
+    (0..1usize << n).map(|j| (0..n).map(|i| (j >> (n - 1 - i)) & 1 == 1).collect()).collect()
+}
+
+fn lift_joint(lifts: &[bool]) -> Vec<usize> {
+    lifts.iter().map(|&l| if l { LIFT } else { 0 }).collect()
+}
+
+pub fn run_cell(cfg: &SceneConfig, lifts: &[bool], seeds: u64) -> Result<CellResult, EnvError> {
     run_cell_after(cfg, lifts, seeds, 0)
 }
 
-/// [`run_cell`] from the state reached after `left_lead` steps in which the left arm alone
-/// lifts (not counted): the continuation game of the paper's Table III, where the left arm has
-/// already lifted and the question is which arm should move next.
-pub fn run_cell_after(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64, left_lead: u64) -> Result<CellResult, EnvError> {
+/// [`run_cell`] from the state reached after `left_lead` steps in which arm 0 (the left arm)
+/// alone lifts (not counted): the continuation game of the paper's Table III, where the left arm
+/// has already lifted and the question is which arm should move next.
+pub fn run_cell_after(cfg: &SceneConfig, lifts: &[bool], seeds: u64, left_lead: u64) -> Result<CellResult, EnvError> {
     if left_lead >= cfg.horizon {
         return Err(EnvError::new(format!(
             "probe lead-in of {left_lead} steps leaves no step of the {}-step episode",
             cfg.horizon
         )));
     }
+    let n = cfg.arms;
+    if lifts.len() != n {
+        return Err(EnvError::new(format!("probe cell {lifts:?} has {} arms; the scene has {n}", lifts.len())));
+    }
     let mut acc = CellResult {
-        lifts,
-        returns: [0.0; 2],
-        gross: [0.0; 2],
-        lift_steps: [0.0; 2],
+        lifts: lifts.to_vec(),
+        returns: vec![0.0; n],
+        gross: vec![0.0; n],
+        lift_steps: vec![0.0; n],
         max_height: f64::MIN,
         final_height: 0.0,
         max_tilt_deg: 0.0,
         final_tilt_deg: 0.0,
-        grasp_held: [0.0; 2],
+        grasp_held: vec![0.0; n],
     };
-    let action = |l: bool| if l { LIFT } else { 0 };
-    let joint = [action(lifts[0]), action(lifts[1])];
+    let joint = lift_joint(lifts);
+    let first_alone = lift_joint(&(0..n).map(|i| i == 0).collect::<Vec<_>>());
+    // The diagnostics' grasp flags: pot_height, tilt_deg, n grip distances, then n grasps.
+    let grasp_at = 2 + n;
     for seed in 0..seeds {
-        let mut env = TwoArmLift::new(cfg.clone(), seed)?;
+        let mut env = PotLift::new(cfg.clone(), seed)?;
         env.reset(0)?;
         for _ in 0..left_lead {
-            env.step(&[LIFT, 0])?;
+            env.step(&first_alone)?;
         }
         loop {
             let s = env.step(&joint)?;
-            for i in 0..2 {
+            for i in 0..n {
                 acc.returns[i] += s.rewards[i] as f64 / seeds as f64;
                 let action_term = s.reward_terms[i][3] as f64;
                 acc.gross[i] += (s.rewards[i] as f64 - action_term) / seeds as f64;
@@ -84,8 +103,9 @@ pub fn run_cell_after(cfg: &SceneConfig, lifts: [bool; 2], seeds: u64, left_lead
             if s.done() {
                 acc.final_height += s.diagnostics[0] / seeds as f64;
                 acc.final_tilt_deg += s.diagnostics[1] / seeds as f64;
-                acc.grasp_held[0] += s.diagnostics[4] / seeds as f64;
-                acc.grasp_held[1] += s.diagnostics[5] / seeds as f64;
+                for i in 0..n {
+                    acc.grasp_held[i] += s.diagnostics[grasp_at + i] / seeds as f64;
+                }
                 break;
             }
         }
@@ -97,34 +117,48 @@ pub fn stage_game(cfg: &SceneConfig, seeds: u64) -> Result<ProbedGame, EnvError>
     stage_game_after(cfg, seeds, 0)
 }
 
-/// The stage game from the state after `left_lead` left-only lifting steps (Table III).
+/// The stage game from the state after `left_lead` steps of arm 0 lifting alone (Table III).
 pub fn stage_game_after(cfg: &SceneConfig, seeds: u64, left_lead: u64) -> Result<ProbedGame, EnvError> {
     if seeds == 0 {
         return Err(EnvError::new("probe needs at least one seed"));
     }
     let mut cells = Vec::new();
-    for lifts in [[false, false], [false, true], [true, false], [true, true]] {
-        cells.push(run_cell_after(cfg, lifts, seeds, left_lead)?);
+    for lifts in lift_masks(cfg.arms) {
+        cells.push(run_cell_after(cfg, &lifts, seeds, left_lead)?);
     }
-    ProbedGame::from_cells(cfg.costs, cells)
+    ProbedGame::from_cells(cfg.costs.clone(), cells)
 }
 
-/// A lead-in to a state of the lifting path, as a list of joint actions: `b10` = both arms lift
-/// 10 steps, `l3` = the left alone 3, `r3` = the right alone 3, parts joined by commas; `b0`
-/// is the reset state.
-pub fn lead_in(spec: &str) -> Result<Vec<[usize; 2]>, EnvError> {
+/// A lead-in to a state of the lifting path, as a list of joint actions, parts joined by
+/// commas: `b10` = every arm lifts 10 steps; `101x3` = the arms marked 1 lift 3 steps (one digit
+/// per arm, arm 0 first); two arms also `l3` = the left alone 3, `r3` = the right alone 3.
+/// `b0` is the reset state.
+pub fn lead_in(spec: &str, arms: usize) -> Result<Vec<Vec<usize>>, EnvError> {
     let mut steps = Vec::new();
     for part in spec.split(',') {
-        let bad = || EnvError::new(format!("lead-in {spec:?}: part {part:?}; expected b, l or r then a step count"));
-        let who = part.get(..1).ok_or_else(bad)?;
-        let n: usize = part[1..].parse().map_err(|_| bad())?;
-        let a = match who {
-            "b" => [LIFT, LIFT],
-            "l" => [LIFT, 0],
-            "r" => [0, LIFT],
-            _ => return Err(bad()),
+        let bad = || {
+            let two = if arms == 2 { ", l or r" } else { "" };
+            EnvError::new(format!(
+                "lead-in {spec:?}: part {part:?}; expected b{two} then a step count, or {arms} digits 0/1 (one per arm), x and a step count"
+            ))
         };
-        steps.extend(std::iter::repeat(a).take(n));
+        let (lifts, count) = if let Some((mask, count)) = part.split_once('x') {
+            if mask.len() != arms || !mask.chars().all(|c| c == '0' || c == '1') {
+                return Err(bad());
+            }
+            (mask.chars().map(|c| c == '1').collect::<Vec<_>>(), count)
+        } else {
+            let who = part.get(..1).ok_or_else(bad)?;
+            let lifts = match who {
+                "b" => vec![true; arms],
+                "l" if arms == 2 => vec![true, false],
+                "r" if arms == 2 => vec![false, true],
+                _ => return Err(bad()),
+            };
+            (lifts, &part[1..])
+        };
+        let n: usize = count.parse().map_err(|_| bad())?;
+        steps.extend(std::iter::repeat(lift_joint(&lifts)).take(n));
     }
     Ok(steps)
 }
@@ -132,19 +166,19 @@ pub fn lead_in(spec: &str) -> Result<Vec<[usize; 2]>, EnvError> {
 /// What one step of a joint-2 joint action does from a lead-in state.
 #[derive(Clone, Debug)]
 pub struct StepCell {
-    pub lifts: [bool; 2],
+    pub lifts: Vec<bool>,
     /// Pot centre rise in the step, m; tilt change, deg.
     pub rise: f64,
     pub tilt_deg: f64,
     /// Per arm: the height, angle and gripper terms of the step's reward.
-    pub terms: [[f32; 3]; 2],
+    pub terms: Vec<[f32; 3]>,
 }
 
 /// The one-step game the Q-values are built from (Q^i(s, a) = r^i(s, a) + gamma V^i(s')):
 /// from the state `lead` reaches (from reset of episode 0), each arm's reward for one more
 /// step of each joint-2 action, with the operators' picks. Where the episode-level
 /// [`stage_game`] assumes constant policies, this is the game at one state of the path.
-pub fn step_game(env: &mut TwoArmLift, lead: &[[usize; 2]]) -> Result<(ProbedGame, Vec<StepCell>), EnvError> {
+pub fn step_game(env: &mut PotLift, lead: &[Vec<usize>]) -> Result<(ProbedGame, Vec<StepCell>), EnvError> {
     if lead.len() as u64 >= env.config().horizon {
         return Err(EnvError::new(format!(
             "lead-in of {} steps leaves no step of the {}-step episode",
@@ -152,36 +186,40 @@ pub fn step_game(env: &mut TwoArmLift, lead: &[[usize; 2]]) -> Result<(ProbedGam
             env.config().horizon
         )));
     }
+    let n = env.arms();
     let mut cells = Vec::new();
     let mut detail = Vec::new();
-    for lifts in [[false, false], [false, true], [true, false], [true, true]] {
-        env.reset(0)?;
-        for a in lead {
-            env.step(a)?;
-        }
+    env.reset(0)?;
+    for a in lead {
+        env.step(a)?;
+    }
+    let at = env.snapshot();
+    for lifts in lift_masks(n) {
         let before = env.reading();
-        let s = env.step(&lifts.map(|l| if l { LIFT } else { 0 }))?;
+        let s = env.step(&lift_joint(&lifts));
         let after = env.reading();
+        env.restore(&at)?;
+        let s = s?;
         let t = &s.reward_terms;
         detail.push(StepCell {
-            lifts,
+            lifts: lifts.clone(),
             rise: after.height - before.height,
             tilt_deg: (after.tilt - before.tilt).to_degrees(),
-            terms: [0, 1].map(|i| [t[i][0], t[i][1], t[i][2]]),
+            terms: (0..n).map(|i| [t[i][0], t[i][1], t[i][2]]).collect(),
         });
         cells.push(CellResult {
+            lift_steps: lifts.iter().map(|&l| l as u8 as f64).collect(),
             lifts,
-            returns: [0.0; 2],
-            gross: [0, 1].map(|i| (s.rewards[i] - t[i][3]) as f64),
-            lift_steps: lifts.map(|l| l as u8 as f64),
+            returns: vec![0.0; n],
+            gross: (0..n).map(|i| (s.rewards[i] - t[i][3]) as f64).collect(),
             max_height: after.height,
             final_height: after.height,
             max_tilt_deg: after.tilt.to_degrees(),
             final_tilt_deg: after.tilt.to_degrees(),
-            grasp_held: after.grasp.map(|g| g as u8 as f64),
+            grasp_held: after.grasp.iter().map(|&g| g as u8 as f64).collect(),
         });
     }
-    Ok((ProbedGame::from_cells(env.config().costs, cells)?, detail))
+    Ok((ProbedGame::from_cells(env.config().costs.clone(), cells)?, detail))
 }
 
 /// The true one-step game at the scene's current state: each arm's reward r^i(s, a) for one
@@ -189,7 +227,7 @@ pub fn step_game(env: &mut TwoArmLift, lead: &[[usize; 2]]) -> Result<(ProbedGam
 /// the order of the networks' tables), simulated from a snapshot of s. The scene is back at s
 /// afterwards. Where [`step_game`] looks at the four joint-2 actions of a lead-in state, this
 /// covers the whole joint action space at any state (operator agreement).
-pub fn one_step_game(env: &mut TwoArmLift) -> Result<Vec<Vec<f32>>, EnvError> {
+pub fn one_step_game(env: &mut PotLift) -> Result<Vec<Vec<f32>>, EnvError> {
     let space = JointSpace::new(&env.spec().action_sizes).map_err(|e| EnvError::new(e.to_string()))?;
     let at = env.snapshot();
     let mut q = vec![vec![0.0f32; space.len()]; space.n_agents()];
@@ -209,7 +247,7 @@ pub fn one_step_game(env: &mut TwoArmLift) -> Result<Vec<Vec<f32>>, EnvError> {
 /// the agents had learned the immediate game exactly (gamma = 0). Returns the joint actions
 /// taken and the episode's behaviour class: what a reward design asks of each operator, before
 /// any training.
-pub fn one_step_rollout(env: &mut TwoArmLift, op: Operator, episode: u64) -> Result<(Vec<usize>, crate::behaviour::Classification), EnvError> {
+pub fn one_step_rollout(env: &mut PotLift, op: Operator, episode: u64) -> Result<(Vec<usize>, crate::behaviour::Classification), EnvError> {
     let space = JointSpace::new(&env.spec().action_sizes).map_err(|e| EnvError::new(e.to_string()))?;
     let names = env.spec().diagnostics.clone();
     let mut series = crate::behaviour::Series::default();
@@ -234,64 +272,89 @@ pub fn one_step_rollout(env: &mut TwoArmLift, op: Operator, episode: u64) -> Res
 impl ProbedGame {
     /// The game for cost vector `costs` on already simulated cells (physics does not depend
     /// on the costs), with the operators' picks.
-    pub fn from_cells(costs: [f64; 2], mut cells: Vec<CellResult>) -> Result<Self, EnvError> {
-        if cells.len() != 4 {
-            return Err(EnvError::new(format!("a 2x2 stage game needs 4 cells, got {}", cells.len())));
+    pub fn from_cells(costs: Vec<f64>, mut cells: Vec<CellResult>) -> Result<Self, EnvError> {
+        let n = costs.len();
+        if cells.len() != 1 << n || cells.iter().any(|c| c.lifts.len() != n) {
+            return Err(EnvError::new(format!(
+                "a lift/hold game of {n} arms needs {} cells of {n} arms, got {}",
+                1 << n,
+                cells.len()
+            )));
         }
         for c in &mut cells {
-            for i in 0..2 {
+            for i in 0..n {
                 c.returns[i] = c.gross[i] + costs[i] * c.lift_steps[i];
             }
         }
-        let space = JointSpace::new(&[2, 2]).map_err(|e| EnvError::new(format!("{e:?}")))?;
-        let q: Vec<Vec<f32>> = (0..2).map(|i| cells.iter().map(|c| c.returns[i] as f32).collect()).collect();
+        let space = JointSpace::new(&vec![2; n]).map_err(|e| EnvError::new(format!("{e:?}")))?;
+        let q: Vec<Vec<f32>> = (0..n).map(|i| cells.iter().map(|c| c.returns[i] as f32).collect()).collect();
         let qs: Vec<&[f32]> = q.iter().map(|v| v.as_slice()).collect();
         let mut picks = Vec::new();
         for op in Operator::ALL {
             let out = select(op, &space, &qs, DrawKey::acting(0, 0, 0), 1e-3);
             let a = space.decode(out.joint);
-            picks.push((op, [a[0] == 1, a[1] == 1], out.candidates));
+            picks.push((op, a.iter().map(|&x| x == 1).collect(), out.candidates));
         }
         Ok(Self { costs, cells, picks })
     }
 
-    pub fn with_costs(&self, costs: [f64; 2]) -> Result<Self, EnvError> {
+    pub fn with_costs(&self, costs: Vec<f64>) -> Result<Self, EnvError> {
         Self::from_cells(costs, self.cells.clone())
+    }
+
+    pub fn arms(&self) -> usize {
+        self.costs.len()
     }
 }
 
-/// One line per state: the four cells and the picks, then each cell's rise, tilt and terms.
+/// A lift mask as the paper writes joint actions: (-0.1, 0) = arm 0 lifts, arm 1 holds.
+pub fn mask_label(lifts: &[bool]) -> String {
+    format!("({})", lifts.iter().map(|&l| label(l)).collect::<Vec<_>>().join(", "))
+}
+
+/// One line per state: the cells and the picks, then each cell's rise, tilt and terms.
 pub fn render_step(lead: &str, game: &ProbedGame, cells: &[StepCell]) -> String {
     let r = &game.cells;
-    let picks: Vec<String> =
-        game.picks.iter().map(|(op, a, _)| format!("{op:?} ({}, {})", label(a[0]), label(a[1]))).collect();
-    let mut s = format!(
-        "{lead:>10}: (0,0) ({:6.2},{:6.2})  (0,-.1) ({:6.2},{:6.2})  (-.1,0) ({:6.2},{:6.2})  (-.1,-.1) ({:6.2},{:6.2})   {}\n",
-        r[0].returns[0], r[0].returns[1], r[1].returns[0], r[1].returns[1],
-        r[2].returns[0], r[2].returns[1], r[3].returns[0], r[3].returns[1],
-        picks.join("  ")
-    );
-    // The paper's Table III in cell form (case 2 costs included in the returns): the left arm
-    // gains more by holding while the right levels than by lifting with it (p1 + delta > p2),
-    // the right arm loses more by holding while the left lifts on than by lifting with it
-    // (p1 - delta < p2 - 5), and the Nash action is (0, -0.1).
-    let nash = game.pick(qvec_core::Operator::Nash);
-    let (a, b) = (r[1].returns[0] > r[3].returns[0], r[2].returns[1] < r[3].returns[1]);
-    s += &format!(
-        "    Table III {}: left (0,-.1) {:.2} {} (-.1,-.1) {:.2} [p1 + delta > p2]; right (-.1,0) {:.2} {} (-.1,-.1) {:.2} [p1 - delta < p2 - 5]; Nash (0, -0.1): {}\n",
-        if a && b && nash == [false, true] { "holds" } else { "does not hold" },
-        r[1].returns[0],
-        if a { ">" } else { "<=" },
-        r[3].returns[0],
-        r[2].returns[1],
-        if b { "<" } else { ">=" },
-        r[3].returns[1],
-        if nash == [false, true] { "yes" } else { "no" }
-    );
-    for c in cells {
+    let picks: Vec<String> = game.picks.iter().map(|(op, a, _)| format!("{op:?} {}", mask_label(a))).collect();
+    let mut s = if game.arms() == 2 {
+        format!(
+            "{lead:>10}: (0,0) ({:6.2},{:6.2})  (0,-.1) ({:6.2},{:6.2})  (-.1,0) ({:6.2},{:6.2})  (-.1,-.1) ({:6.2},{:6.2})   {}\n",
+            r[0].returns[0], r[0].returns[1], r[1].returns[0], r[1].returns[1],
+            r[2].returns[0], r[2].returns[1], r[3].returns[0], r[3].returns[1],
+            picks.join("  ")
+        )
+    } else {
+        let mut s = format!("{lead:>10}: {}\n", picks.join("  "));
+        for c in r {
+            let v: Vec<String> = c.returns.iter().map(|x| format!("{x:6.2}")).collect();
+            s += &format!("    {:>20} ({})\n", mask_label(&c.lifts), v.join(","));
+        }
+        s
+    };
+    if game.arms() == 2 {
+        // The paper's Table III in cell form (case 2 costs included in the returns): the left arm
+        // gains more by holding while the right levels than by lifting with it (p1 + delta > p2),
+        // the right arm loses more by holding while the left lifts on than by lifting with it
+        // (p1 - delta < p2 - 5), and the Nash action is (0, -0.1).
+        let nash = game.pick(qvec_core::Operator::Nash);
+        let (a, b) = (r[1].returns[0] > r[3].returns[0], r[2].returns[1] < r[3].returns[1]);
         s += &format!(
-            "    ({:>4}, {:>4}): centre {:+.4} m, tilt {:+.2} deg; height/angle/gripper terms left {:+.2?} right {:+.2?}\n",
-            label(c.lifts[0]), label(c.lifts[1]), c.rise, c.tilt_deg, c.terms[0], c.terms[1]
+            "    Table III {}: left (0,-.1) {:.2} {} (-.1,-.1) {:.2} [p1 + delta > p2]; right (-.1,0) {:.2} {} (-.1,-.1) {:.2} [p1 - delta < p2 - 5]; Nash (0, -0.1): {}\n",
+            if a && b && nash == [false, true] { "holds" } else { "does not hold" },
+            r[1].returns[0],
+            if a { ">" } else { "<=" },
+            r[3].returns[0],
+            r[2].returns[1],
+            if b { "<" } else { ">=" },
+            r[3].returns[1],
+            if nash == [false, true] { "yes" } else { "no" }
+        );
+    }
+    for c in cells {
+        let terms: Vec<String> = c.terms.iter().map(|t| format!("{t:+.2?}")).collect();
+        s += &format!(
+            "    {}: centre {:+.4} m, tilt {:+.2} deg; height/angle/gripper terms per arm {}\n",
+            mask_label(&c.lifts), c.rise, c.tilt_deg, terms.join(" ")
         );
     }
     s
@@ -306,43 +369,55 @@ fn label(l: bool) -> &'static str {
 }
 
 impl ProbedGame {
-    pub fn pick(&self, op: Operator) -> [bool; 2] {
-        self.picks.iter().find(|p| p.0 == op).map(|p| p.1).expect("all three operators are probed")
+    pub fn pick(&self, op: Operator) -> Vec<bool> {
+        self.picks.iter().find(|p| p.0 == op).map(|p| p.1.clone()).expect("all three operators are probed")
     }
 
     pub fn render(&self) -> String {
+        let n = self.arms();
         let mut s = String::new();
-        s += &format!(
-            "stage game of constant policies, c = ({}, {}); lift = joint 2 at -0.1 (action {LIFT}), returns (R1 left, R2 right)\n",
-            self.costs[0], self.costs[1]
-        );
-        s += "                      right 0                right -0.1\n";
-        for l in [false, true] {
-            let row: Vec<String> = [false, true]
-                .iter()
-                .map(|&r| {
-                    let c = &self.cells[(l as usize) * 2 + r as usize];
-                    format!("({:8.1}, {:8.1})", c.returns[0], c.returns[1])
-                })
-                .collect();
-            s += &format!("left {:>4}   {}   {}\n", label(l), row[0], row[1]);
-        }
-        s += "per cell: max/final pot height (m), max/final tilt (deg), grasps held at end (left, right)\n";
-        for c in &self.cells {
+        let costs: Vec<String> = self.costs.iter().map(|c| c.to_string()).collect();
+        if n == 2 {
             s += &format!(
-                "  ({:>4}, {:>4})  height {:.3}/{:.3}  tilt {:5.1}/{:5.1}  held ({:.2}, {:.2})\n",
-                label(c.lifts[0]),
-                label(c.lifts[1]),
+                "stage game of constant policies, c = ({}); lift = joint 2 at -0.1 (action {LIFT}), returns (R1 left, R2 right)\n",
+                costs.join(", ")
+            );
+            s += "                      right 0                right -0.1\n";
+            for l in [false, true] {
+                let row: Vec<String> = [false, true]
+                    .iter()
+                    .map(|&r| {
+                        let c = &self.cells[(l as usize) * 2 + r as usize];
+                        format!("({:8.1}, {:8.1})", c.returns[0], c.returns[1])
+                    })
+                    .collect();
+                s += &format!("left {:>4}   {}   {}\n", label(l), row[0], row[1]);
+            }
+        } else {
+            s += &format!(
+                "stage game of constant policies, c = ({}); lift = joint 2 at -0.1 (action {LIFT}), returns (R1, ..., R{n}) per joint action (arm 0 first)\n",
+                costs.join(", ")
+            );
+            for c in &self.cells {
+                let v: Vec<String> = c.returns.iter().map(|x| format!("{x:8.1}")).collect();
+                s += &format!("{:>24}   ({})\n", mask_label(&c.lifts), v.join(", "));
+            }
+        }
+        s += "per cell: max/final pot height (m), max/final tilt (deg), grasps held at end (per arm)\n";
+        for c in &self.cells {
+            let held: Vec<String> = c.grasp_held.iter().map(|h| format!("{h:.2}")).collect();
+            s += &format!(
+                "  {:>20}  height {:.3}/{:.3}  tilt {:5.1}/{:5.1}  held ({})\n",
+                mask_label(&c.lifts),
                 c.max_height,
                 c.final_height,
                 c.max_tilt_deg,
                 c.final_tilt_deg,
-                c.grasp_held[0],
-                c.grasp_held[1]
+                held.join(", ")
             );
         }
-        for (op, a, n) in &self.picks {
-            s += &format!("{op:?}: ({}, {})  [candidates {n}]\n", label(a[0]), label(a[1]));
+        for (op, a, k) in &self.picks {
+            s += &format!("{op:?}: {}  [candidates {k}]\n", mask_label(a));
         }
         s
     }

@@ -6,7 +6,7 @@
 //! bitwise equal to runs without it. Without a display the viewer says so in one line and the
 //! run goes on.
 
-use crate::env::TwoArmLift;
+use crate::env::PotLift;
 use mujoco_rs::prelude::*;
 use mujoco_rs::viewer::MjViewer;
 use qvec_core::env::{EnvError, EnvSpec, Environment, StepResult};
@@ -20,7 +20,7 @@ pub struct LiveViewer {
 
 impl LiveViewer {
     /// Opens the viewer on `env`'s model, or says in one line why not and returns `None`.
-    pub fn open(env: &TwoArmLift) -> Option<Self> {
+    pub fn open(env: &PotLift) -> Option<Self> {
         if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
             eprintln!("--viewer: no display here (DISPLAY and WAYLAND_DISPLAY are unset); going on without the viewer");
             return None;
@@ -42,7 +42,7 @@ impl LiveViewer {
     }
 
     /// Shows the scene's current positions (call after each reset and step).
-    pub fn show(&mut self, env: &TwoArmLift) {
+    pub fn show(&mut self, env: &PotLift) {
         if self.closed {
             return;
         }
@@ -64,13 +64,13 @@ impl LiveViewer {
 /// The scene with an optional live viewer: the same [`Environment`], shown after every reset
 /// and step.
 pub struct Viewed {
-    pub env: TwoArmLift,
+    pub env: PotLift,
     viewer: Option<LiveViewer>,
 }
 
 impl Viewed {
     /// `show`: open the viewer (where a display exists).
-    pub fn new(env: TwoArmLift, show: bool) -> Self {
+    pub fn new(env: PotLift, show: bool) -> Self {
         let viewer = if show { LiveViewer::open(&env) } else { None };
         Self { env, viewer }
     }

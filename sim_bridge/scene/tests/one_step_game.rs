@@ -2,11 +2,11 @@
 
 use qvec_core::Environment;
 use qvec_scene::probe::one_step_game;
-use qvec_scene::{SceneConfig, TwoArmLift, LIFT};
+use qvec_scene::{SceneConfig, PotLift, LIFT};
 
 #[test]
 fn a_restored_snapshot_steps_exactly_as_the_state_it_was_taken_at() {
-    let mut env = TwoArmLift::new(SceneConfig::preset("case1").unwrap(), 3).unwrap();
+    let mut env = PotLift::new(SceneConfig::preset("case1").unwrap(), 3).unwrap();
     env.reset(2).unwrap();
     for _ in 0..5 {
         env.step(&[LIFT, 1]).unwrap();
@@ -29,14 +29,14 @@ fn the_one_step_game_holds_each_joint_actions_reward_and_leaves_the_state() {
     let cfg = SceneConfig::preset("case2").unwrap();
     let lead = [[LIFT, 0], [LIFT, 0], [0, 1], [LIFT, LIFT]];
     let fresh = |extra: Option<[usize; 2]>| {
-        let mut env = TwoArmLift::new(cfg.clone(), 1).unwrap();
+        let mut env = PotLift::new(cfg.clone(), 1).unwrap();
         env.reset(0).unwrap();
         for a in lead {
             env.step(&a).unwrap();
         }
         extra.map(|a| env.step(&a).unwrap())
     };
-    let mut env = TwoArmLift::new(cfg.clone(), 1).unwrap();
+    let mut env = PotLift::new(cfg.clone(), 1).unwrap();
     env.reset(0).unwrap();
     for a in lead {
         env.step(&a).unwrap();

@@ -2,7 +2,7 @@
 //! lifts, random joint actions with the elbow, one arm then the other, alternation). Fails on any
 //! launch (a control step moving the pot more than 3 cm), drop (the pot leaving the table), lost
 //! grasp, unconverged solver step or reset that is not a resting grasp. The full 1,000-seed audit
-//! is `sim_bridge audit --out docs/physics.md`.
+//! is `qvec audit --out docs/physics.md` (three arms: `qvec audit --arms 3 --out docs/physics.md`).
 
 use qvec_scene::audit::{audit, Policy};
 use qvec_scene::SceneConfig;
@@ -11,7 +11,25 @@ use qvec_scene::SceneConfig;
 fn fifty_seeds_of_every_policy_keep_the_pot_in_both_grippers() {
     let cfg = SceneConfig::preset("case1").unwrap();
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let r = audit(&cfg, 50, &Policy::all(), threads, &|_, _| {}).unwrap();
+    let r = audit(&cfg, 50, &Policy::all(2), threads, &|_, _| {}).unwrap();
+    assert_strict(&r);
+}
+
+/// Three arms, 20 reset seeds of each of the 16 policies (every order of the arms among them).
+#[test]
+fn twenty_seeds_of_every_policy_keep_the_pot_in_three_grippers() {
+    let cfg = SceneConfig::preset("tri_case1").unwrap();
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let policies = Policy::all(3);
+    assert_eq!(policies.len(), 16, "{:?}", policies.iter().map(|p| p.name()).collect::<Vec<_>>());
+    let r = audit(&cfg, 20, &policies, threads, &|_, _| {}).unwrap();
+    assert_strict(&r);
+    for p in &r.policies {
+        assert!(p.episodes.iter().all(|e| e.reset_grasped), "{}: a reset without every grasp", p.policy.name());
+    }
+}
+
+fn assert_strict(r: &qvec_scene::audit::AuditReport) {
     println!("{}", r.markdown());
     let mut broken = r.violations();
     for p in &r.policies {
@@ -40,7 +58,7 @@ fn audit_catches_a_scene_that_throws_the_pot() {
     let scene = dir.path().join("two_arm_lift.xml");
     assert!(std::fs::read_to_string(&scene).unwrap().contains(r#"ls_iterations="10""#), "the scene's solver option moved; update this test");
     let cfg = SceneConfig { model_path: Some(scene), ..SceneConfig::preset("case1").unwrap() };
-    let both = [Policy::Constant { name: "both lift", joint: [qvec_scene::LIFT, qvec_scene::LIFT] }];
+    let both = [Policy::Constant { lifts: vec![true, true] }];
     let r = audit(&cfg, 20, &both, 2, &|_, _| {}).unwrap();
     assert!(r.policies[0].solver_capped() > 0, "capped solver not detected:\n{}", r.markdown());
     let v = r.violations();

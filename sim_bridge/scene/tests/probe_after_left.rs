@@ -28,18 +28,18 @@ fn the_table3_preset_gives_table_ii_at_reset_and_table_iii_after_the_left_arm_li
     let cfg = SceneConfig::preset("table3").unwrap();
     assert_eq!(cfg.costs, SceneConfig::preset("case2").unwrap().costs);
     assert_eq!(SceneConfig::preset("case2").unwrap().weights.angle_sq, 0.0, "the case presets are unchanged");
-    let mut env = qvec_scene::TwoArmLift::new(cfg, 0).unwrap();
-    let (b0, _) = step_game(&mut env, &lead_in("b0").unwrap()).unwrap();
+    let mut env = qvec_scene::PotLift::new(cfg, 0).unwrap();
+    let (b0, _) = step_game(&mut env, &lead_in("b0", 2).unwrap()).unwrap();
     assert_eq!(b0.pick(Operator::Max), [true, false]);
     assert_eq!(b0.pick(Operator::Nash), [true, false]);
     assert_eq!(b0.pick(Operator::Maximin), [true, true]);
     // Below the gate height (l16-l28) the left arm's lone lift is still Table II.
     for lead in ["l16", "l28"] {
-        let (g, _) = step_game(&mut env, &lead_in(lead).unwrap()).unwrap();
+        let (g, _) = step_game(&mut env, &lead_in(lead, 2).unwrap()).unwrap();
         assert_eq!(g.pick(Operator::Nash), [true, false], "{lead}");
     }
     for lead in ["l32"] {
-        let (g, _) = step_game(&mut env, &lead_in(lead).unwrap()).unwrap();
+        let (g, _) = step_game(&mut env, &lead_in(lead, 2).unwrap()).unwrap();
         let r = |cell: usize, arm: usize| g.cells[cell].returns[arm];
         assert!(r(1, 0) > r(3, 0), "{lead}: p1 + delta > p2 fails: {} vs {}", r(1, 0), r(3, 0));
         assert!(r(2, 1) < r(3, 1), "{lead}: p1 - delta < p2 - 5 fails: {} vs {}", r(2, 1), r(3, 1));

@@ -4,10 +4,10 @@
 
 use qvec_core::env::Environment;
 use qvec_scene::config::{HeightOf, RewardForm};
-use qvec_scene::{SceneConfig, TwoArmLift, LIFT};
+use qvec_scene::{SceneConfig, PotLift, LIFT};
 
-fn returns(cfg: SceneConfig, joint: [usize; 2]) -> (Vec<[f64; 4]>, TwoArmLift) {
-    let mut env = TwoArmLift::new(cfg, 3).unwrap();
+fn returns(cfg: SceneConfig, joint: [usize; 2]) -> (Vec<[f64; 4]>, PotLift) {
+    let mut env = PotLift::new(cfg, 3).unwrap();
     env.reset(0).unwrap();
     let mut sums = vec![[0.0f64; 4]; 2];
     for _ in 0..40 {
@@ -60,7 +60,7 @@ fn rise_saturation_pays_a_fast_step_little_more_than_a_slow_one() {
     assert_eq!(w.form, RewardForm::Change);
     let per_metre = w.height / w.height_cap;
     let height_term = |joint: [usize; 2]| {
-        let mut env = TwoArmLift::new(cfg.clone(), 0).unwrap();
+        let mut env = PotLift::new(cfg.clone(), 0).unwrap();
         env.reset(0).unwrap();
         for _ in 0..5 {
             env.step(&[LIFT, LIFT]).unwrap();
@@ -83,7 +83,7 @@ fn rise_saturation_pays_a_fast_step_little_more_than_a_slow_one() {
 fn elbow_soft_limit_holds_joint_three() {
     let cfg = SceneConfig::default();
     assert_eq!(cfg.max_travel_elbow, Some(0.05));
-    let mut env = TwoArmLift::new(cfg, 1).unwrap();
+    let mut env = PotLift::new(cfg, 1).unwrap();
     env.reset(0).unwrap();
     for _ in 0..40 {
         env.step(&[1, 1]).unwrap(); // joint 3 elevates on both arms
@@ -92,7 +92,7 @@ fn elbow_soft_limit_holds_joint_three() {
     assert!(r.j3_travel.iter().all(|&t| (0.04..0.07).contains(&t)), "joint 3 travel {:?}", r.j3_travel);
     let mut bad = SceneConfig::default();
     bad.max_travel_elbow = Some(f64::NAN);
-    let e = TwoArmLift::new(bad, 1).err().expect("NaN limit rejected").to_string();
+    let e = PotLift::new(bad, 1).err().expect("NaN limit rejected").to_string();
     assert!(e.contains("max_travel_elbow"), "{e}");
 }
 
@@ -104,7 +104,7 @@ fn soft_max_height_lies_between_mean_and_max_of_the_handles() {
     cfg.weights.height_temperature = 0.01;
     cfg.weights.height_cap = 1.0;
     cfg.weights.height = 1.0;
-    let mut env = TwoArmLift::new(cfg, 2).unwrap();
+    let mut env = PotLift::new(cfg, 2).unwrap();
     env.reset(0).unwrap();
     let mut last = None;
     for _ in 0..20 {
@@ -117,6 +117,6 @@ fn soft_max_height_lies_between_mean_and_max_of_the_handles() {
     assert!(height > (x + y) / 2.0 && height < x.max(y), "soft max {height} outside ({}, {})", (x + y) / 2.0, x.max(y));
     let mut bad = SceneConfig::default();
     bad.weights.height_temperature = 0.0;
-    let e = TwoArmLift::new(bad, 1).err().expect("zero temperature rejected").to_string();
+    let e = PotLift::new(bad, 1).err().expect("zero temperature rejected").to_string();
     assert!(e.contains("height_temperature"), "{e}");
 }

@@ -4,7 +4,7 @@
 use qvec_core::env::Environment;
 use qvec_core::Operator;
 use qvec_scene::probe::{lead_in, stage_game, step_game, ProbedGame};
-use qvec_scene::{SceneConfig, TwoArmLift, LIFT};
+use qvec_scene::{SceneConfig, PotLift, LIFT};
 
 const HEIGHT: usize = 0;
 const TILT: usize = 1;
@@ -13,7 +13,7 @@ const RIGHT_GRASP: usize = 5;
 
 /// Runs one full episode of a constant joint action; returns every step's diagnostics.
 fn episode(joint: [usize; 2], seed: u64) -> Vec<Vec<f64>> {
-    let mut env = TwoArmLift::new(SceneConfig::default(), seed).unwrap();
+    let mut env = PotLift::new(SceneConfig::default(), seed).unwrap();
     env.reset(0).unwrap();
     let mut out = Vec::new();
     loop {
@@ -52,7 +52,7 @@ fn one_arm_alone_tilts_the_pot() {
 
 #[test]
 fn nobody_moving_leaves_the_pot_on_the_table() {
-    let mut env = TwoArmLift::new(SceneConfig::default(), 3).unwrap();
+    let mut env = PotLift::new(SceneConfig::default(), 3).unwrap();
     env.reset(0).unwrap();
     for _ in 0..40 {
         let s = env.step(&[0, 0]).unwrap();
@@ -65,7 +65,7 @@ fn nobody_moving_leaves_the_pot_on_the_table() {
 #[test]
 fn stepping_is_deterministic_for_a_seed_and_episode() {
     let run = |seed: u64, episode: u64| {
-        let mut env = TwoArmLift::new(SceneConfig::default(), seed).unwrap();
+        let mut env = PotLift::new(SceneConfig::default(), seed).unwrap();
         let s0 = env.reset(episode).unwrap();
         let mut trace = vec![s0];
         for t in 0..12usize {
@@ -84,7 +84,7 @@ fn stepping_is_deterministic_for_a_seed_and_episode() {
 fn assert_picks(game: &ProbedGame, max: [bool; 2], nash: &[[bool; 2]], maximin: [bool; 2]) {
     let shown = game.render();
     assert_eq!(game.pick(Operator::Max), max, "{shown}");
-    assert!(nash.contains(&game.pick(Operator::Nash)), "{shown}");
+    assert!(nash.iter().any(|n| game.pick(Operator::Nash) == *n), "{shown}");
     assert_eq!(game.pick(Operator::Maximin), maximin, "{shown}");
 }
 
@@ -93,10 +93,10 @@ fn one_step_games_along_the_path_are_the_papers_tables() {
     // The game a DQN agent's Q-values are built from is the one-step game at each state it
     // visits. Physics does not depend on c, so each state is simulated once and re-costed.
     let case2 = SceneConfig::preset("case2").unwrap().costs;
-    let mut env = TwoArmLift::new(SceneConfig::preset("case1").unwrap(), 0).unwrap();
+    let mut env = PotLift::new(SceneConfig::preset("case1").unwrap(), 0).unwrap();
     // Reset, part-way up together, the left ahead, the right ahead, the left ahead mid-way.
     for lead in ["b0", "b10", "l4", "r4", "b8,l6"] {
-        let (g1, _) = step_game(&mut env, &lead_in(lead).unwrap()).unwrap();
+        let (g1, _) = step_game(&mut env, &lead_in(lead, 2).unwrap()).unwrap();
         // Table I: Max (0, 0); Nash one arm, either; Maximin both.
         assert_picks(&g1, [false, false], &[[true, false], [false, true]], [true, true]);
         let c = &g1.cells;
@@ -105,18 +105,18 @@ fn one_step_games_along_the_path_are_the_papers_tables() {
             assert!(p1 > 5.0 && p2 > p1 && p1 > p2 - 5.0, "at {lead}: p1 {p1:.2}, p2 {p2:.2}\n{}", g1.render());
         }
         // Table II: Max (-0.1, 0); Nash (-0.1, 0); Maximin both.
-        assert_picks(&g1.with_costs(case2).unwrap(), [true, false], &[[true, false]], [true, true]);
+        assert_picks(&g1.with_costs(case2.clone()).unwrap(), [true, false], &[[true, false]], [true, true]);
     }
     // Once a lone left arm has raised the centre past the height cap, the right arm's lift is
     // not worth its cost in either case: a lone lifter is not followed.
-    let (g, _) = step_game(&mut env, &lead_in("l34").unwrap()).unwrap();
+    let (g, _) = step_game(&mut env, &lead_in("l34", 2).unwrap()).unwrap();
     assert!(g.cells[0].final_height > SceneConfig::default().weights.height_cap, "{}", g.render());
     assert_picks(&g, [false, false], &[[false, false]], [false, false]);
     let g2 = g.with_costs(case2).unwrap();
     assert!(!g2.pick(Operator::Max)[1] && !g2.pick(Operator::Nash)[1], "{}", g2.render());
-    assert!(step_game(&mut env, &lead_in("b100").unwrap()).unwrap_err().to_string().contains("no step"));
+    assert!(step_game(&mut env, &lead_in("b100", 2).unwrap()).unwrap_err().to_string().contains("no step"));
     for bad in ["x3", "b", "l-1", ""] {
-        assert!(lead_in(bad).unwrap_err().to_string().contains("expected b, l or r"), "{bad}");
+        assert!(lead_in(bad, 2).unwrap_err().to_string().contains("expected b, l or r"), "{bad}");
     }
 }
 
@@ -142,15 +142,15 @@ fn bad_configuration_is_a_clear_error() {
 
     let mut cfg = SceneConfig::default();
     cfg.costs[1] = f64::NAN;
-    let e = TwoArmLift::new(cfg, 0).err().expect("NaN cost must be refused").to_string();
+    let e = PotLift::new(cfg, 0).err().expect("NaN cost must be refused").to_string();
     assert!(e.contains("costs[1]") && e.contains("NaN") && e.contains("finite"), "{e}");
 
     let mut cfg = SceneConfig::default();
     cfg.weights.height_cap = 0.0;
-    let e = TwoArmLift::new(cfg, 0).err().unwrap().to_string();
+    let e = PotLift::new(cfg, 0).err().unwrap().to_string();
     assert!(e.contains("height_cap") && e.contains("> 0"), "{e}");
 
-    let mut env = TwoArmLift::new(SceneConfig::default(), 0).unwrap();
+    let mut env = PotLift::new(SceneConfig::default(), 0).unwrap();
     let e = env.step(&[0, 0]).unwrap_err().to_string();
     assert!(e.contains("before reset"), "{e}");
     env.reset(0).unwrap();
@@ -161,7 +161,7 @@ fn bad_configuration_is_a_clear_error() {
 
     let mut cfg = SceneConfig::default();
     cfg.model_path = Some("/nonexistent/scene.xml".into());
-    let e = TwoArmLift::new(cfg, 0).err().unwrap().to_string();
+    let e = PotLift::new(cfg, 0).err().unwrap().to_string();
     assert!(e.contains("/nonexistent/scene.xml"), "{e}");
 
     let bad: Result<SceneConfig, _> = serde_json::from_str(r#"{"costs": [0, -5], "horizonn": 5}"#);
@@ -175,11 +175,11 @@ fn torque_limits_are_the_mjcf_ctrlrange() {
     let old = SceneConfig::default()
         .patched(&["gains.torque_limit = [150.0, 150.0, 150.0, 28.0, 28.0, 28.0]".to_string()])
         .expect("an old record's limits parse");
-    TwoArmLift::new(old, 0).expect("limits equal to the MJCF's are accepted");
+    PotLift::new(old, 0).expect("limits equal to the MJCF's are accepted");
     let other = SceneConfig::default()
         .patched(&["gains.torque_limit = [150.0, 150.0, 150.0, 28.0, 28.0, 20.0]".to_string()])
         .unwrap();
-    let e = TwoArmLift::new(other, 0).err().expect("limits that differ from the MJCF's are refused").to_string();
+    let e = PotLift::new(other, 0).err().expect("limits that differ from the MJCF's are refused").to_string();
     assert!(e.contains("torque_limit") && e.contains("ctrlrange") && e.contains("20.0"), "{e}");
     let toml = toml::to_string(&SceneConfig::default()).unwrap();
     assert!(!toml.contains("torque_limit"), "new records do not carry the limits:\n{toml}");

@@ -365,7 +365,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         (Some(g), true) => in_process(MockSimArgs::new(GameSource::from_arg(g), SimArgs::default()).game()?, &cfg, case.episodes)?,
         (None, true) => {
             let scene = qvec_scene::SceneConfig::preset(&case.preset)?;
-            in_process(qvec_scene::TwoArmLift::new(scene, cfg.seed)?, &cfg, case.episodes)?
+            in_process(qvec_scene::PotLift::new(scene, cfg.seed)?, &cfg, case.episodes)?
         }
     };
     let inproc_sps = steps as f64 / inproc_s;

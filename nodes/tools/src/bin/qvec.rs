@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use qvec_core::env::Environment;
-use qvec_scene::{probe, SceneConfig, TwoArmLift, LIFT};
+use qvec_scene::{probe, SceneConfig, PotLift, LIFT};
 
 #[derive(Parser)]
 #[command(name = "qvec", about = "qvec-arms: train, evaluate and reproduce runs of the node system; the MuJoCo scene's probe, physics audit, benchmark, behaviour classification and re-simulation")]
@@ -63,25 +63,45 @@ enum Cmd {
     /// The effective scene configuration (TOML) for a cost preset or vector: the weights, gains
     /// and limits every run of that preset uses.
     SceneConfig(SceneConfigArgs),
+    /// The MJCF of the pot lift for n arms (qvec_scene::mjcf: the arm attached n times around a
+    /// round table, the pot with n handles, the grasp keyframe), to stdout or --out. The
+    /// committed assets/three_arm_lift.xml and four_arm_lift.xml are its output.
+    SceneMjcf(SceneMjcfArgs),
 }
 
-/// Empirical 2x2 stage game of the four constant policies and the operators' picks.
+#[derive(clap::Args)]
+struct SceneMjcfArgs {
+    /// Arms (3..=6).
+    #[arg(long)]
+    arms: usize,
+    /// Write here instead of stdout (e.g. assets/three_arm_lift.xml).
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+}
+
+/// Empirical lift/hold stage game (2^n cells: each arm's joint 2 lifts or holds) and the
+/// operators' picks.
 #[derive(clap::Args)]
 struct ProbeArgs {
-    /// Cost vector c = (c1, c2), e.g. "-5,-5".
+    /// Cost vector c = (c1, ..., cn), e.g. "-5,-5".
     #[arg(long, allow_hyphen_values = true)]
     costs: Option<String>,
-    /// Scene preset (case1, case2); --costs overrides its costs.
-    #[arg(long, default_value = "case1")]
-    preset: String,
+    /// Scene preset (case1, case2, table3; three arms tri_case1, tri_case2, tri_asym); --costs
+    /// overrides its costs. Default: case 1 of --arms.
+    #[arg(long)]
+    preset: Option<String>,
+    /// Arms around the pot (without --preset: every arm's cost -5, then --costs).
+    #[arg(long)]
+    arms: Option<usize>,
     #[arg(long, default_value_t = 3)]
     seeds: u64,
     /// Play the game from the state after this many left-only lifting steps (the paper's
     /// Table III: which arm moves next once the left arm has lifted alone).
     #[arg(long, default_value_t = 0)]
     after_left: u64,
-    /// Instead: the one-step game at the state a lead-in reaches (repeatable): `b10` = both
-    /// arms lift 10 steps, `l4` the left alone 4, `r4` the right alone, joined by commas.
+    /// Instead: the one-step game at the state a lead-in reaches (repeatable): `b10` = every
+    /// arm lifts 10 steps, `l4` the left alone 4, `r4` the right alone (two arms), `101x4` the
+    /// arms marked 1 lift 4 steps (one digit per arm), joined by commas.
     #[arg(long = "at", value_name = "LEAD_IN")]
     at: Vec<String>,
     /// TOML patch of the scene configuration (repeatable), e.g.
@@ -211,9 +231,13 @@ struct ClassifyArgs {
 /// pot off the table) and writes them to --out as Markdown. Exit status 1 if a target fails.
 #[derive(clap::Args)]
 struct AuditArgs {
-    /// Scene presets to audit (repeatable; default both, case1 and case2).
+    /// Scene presets to audit (repeatable; default: the presets for --arms, or for an arm count
+    /// without presets its case-1 scene).
     #[arg(long = "preset")]
     presets: Vec<String>,
+    /// Arms around the pot (2: the paper's scene; 3..=6: the generated scenes, qvec_scene::mjcf).
+    #[arg(long, default_value_t = 2)]
+    arms: usize,
     /// Reset seeds per policy.
     #[arg(long, default_value_t = 1000)]
     seeds: u64,
@@ -292,6 +316,13 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Audit(a) => audit(a),
         Cmd::Expect(a) => expect(a),
         Cmd::SceneConfig(a) => scene_config(a),
+        Cmd::SceneMjcf(SceneMjcfArgs { arms, out }) => {
+            let xml = qvec_scene::mjcf::scene(arms)?;
+            match out {
+                Some(p) => std::fs::write(&p, xml).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display())),
+                None => Ok(print!("{xml}")),
+            }
+        }
         Cmd::Render(a) => render(a),
         Cmd::Agreement(a) => agreement(a),
         Cmd::Resim(a) => resim(a),
@@ -388,15 +419,33 @@ fn classify(ClassifyArgs { bag, joint_log, costs, seed, expect, thresholds }: Cl
     Ok(())
 }
 
-fn audit(AuditArgs { presets, seeds, threads, scene, out, json }: AuditArgs) -> Result<()> {
-    let presets = if presets.is_empty() { qvec_scene::PRESETS.iter().map(|s| s.to_string()).collect() } else { presets };
+fn audit(AuditArgs { presets, arms, seeds, threads, scene, out, json }: AuditArgs) -> Result<()> {
+    qvec_scene::mjcf::scene_file(arms)?;
+    let mut configs = Vec::new();
+    for p in &presets {
+        configs.push((p.clone(), SceneConfig::preset(p)?));
+    }
+    if presets.is_empty() {
+        for p in qvec_scene::PRESETS {
+            let cfg = SceneConfig::preset(p)?;
+            if cfg.arms == arms {
+                configs.push((p.to_string(), cfg));
+            }
+        }
+        if configs.is_empty() {
+            configs.push((format!("{arms} arms, c = -5 each"), SceneConfig::for_arms(arms)));
+        }
+    }
+    if let Some((p, cfg)) = configs.iter().find(|(_, c)| c.arms != arms) {
+        anyhow::bail!("--preset {p} is a scene of {} arms; --arms is {arms}", cfg.arms);
+    }
     let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-    let policies = qvec_scene::audit::Policy::all();
+    let policies = qvec_scene::audit::Policy::all(arms);
     let mut md = String::new();
     let mut all_json = Vec::new();
     let mut failed = Vec::new();
-    for preset in &presets {
-        let cfg = SceneConfig::preset(preset)?.patched(&scene)?;
+    for (preset, cfg) in &configs {
+        let cfg = cfg.patched(&scene)?;
         let step = (seeds * policies.len() as u64 / 20).max(1);
         let progress = |done: u64, total: u64| {
             if done % step == 0 || done == total {
@@ -422,7 +471,9 @@ fn audit(AuditArgs { presets, seeds, threads, scene, out, json }: AuditArgs) -> 
     }
     if let Some(path) = out {
         let commit = qvec_tools::manifest::Versions::current(&qvec_tools::launch::repo_root()?).git_commit;
-        std::fs::write(&path, qvec_scene::audit::document(&md, seeds, &scene, &commit, &qvec_tools::manifest::load_average()))?;
+        let section = qvec_scene::audit::document(&md, arms, seeds, &scene, &commit, &qvec_tools::manifest::load_average());
+        let existing = std::fs::read_to_string(&path).ok();
+        std::fs::write(&path, qvec_scene::audit::merge_document(existing.as_deref(), arms, &section))?;
         eprintln!("wrote {}", path.display());
     }
     if let Some(path) = json {
@@ -513,14 +564,24 @@ fn resim(ResimArgs { bag, preset, costs, seed, state_tol, reward_tol, episodes, 
     Ok(())
 }
 
-fn probe(ProbeArgs { costs, preset, seeds, after_left, at, scene, rollout }: ProbeArgs) -> Result<()> {
-    let mut cfg = SceneConfig::resolve(None, Some(&preset), costs.as_deref())?;
+fn probe(ProbeArgs { costs, preset, arms, seeds, after_left, at, scene, rollout }: ProbeArgs) -> Result<()> {
+    let mut cfg = match (&preset, arms) {
+        (Some(p), _) => SceneConfig::resolve(None, Some(p), costs.as_deref())?,
+        (None, Some(n)) => SceneConfig::resolve(Some(SceneConfig::for_arms(n)), None, costs.as_deref())?,
+        (None, None) => SceneConfig::resolve(None, Some("case1"), costs.as_deref())?,
+    };
+    if let Some(n) = arms.filter(|&n| n != cfg.arms) {
+        anyhow::bail!("--preset {} is a scene of {} arms; --arms is {n}", preset.unwrap_or_default(), cfg.arms);
+    }
     if !scene.is_empty() {
         cfg = cfg.patched(&scene)?;
     }
     let t = Instant::now();
     if !rollout.is_empty() {
-        let mut env = TwoArmLift::new(cfg.clone(), 0)?;
+        if cfg.arms != 2 {
+            anyhow::bail!("--rollout classifies the episode with the two-arm behaviour classes; the scene has {} arms", cfg.arms);
+        }
+        let mut env = PotLift::new(cfg.clone(), 0)?;
         for op in &rollout {
             let o: qvec_core::Operator = op.parse().map_err(|e: String| anyhow::anyhow!("--rollout {op}: {e}"))?;
             let (joints, c) = probe::one_step_rollout(&mut env, o, 0)?;
@@ -552,11 +613,12 @@ fn probe(ProbeArgs { costs, preset, seeds, after_left, at, scene, rollout }: Pro
         return Ok(());
     }
     if !at.is_empty() {
-        let leads = at.iter().map(|l| probe::lead_in(l)).collect::<Result<Vec<_>, _>>()?;
-        let mut env = TwoArmLift::new(cfg.clone(), 0)?;
+        let leads = at.iter().map(|l| probe::lead_in(l, cfg.arms)).collect::<Result<Vec<_>, _>>()?;
+        let mut env = PotLift::new(cfg.clone(), 0)?;
+        let names = qvec_scene::arm_names(cfg.arms).join(", ");
         println!(
-            "one-step games, c = ({}, {}): reward (left, right) of one more step of each joint-2 action",
-            cfg.costs[0], cfg.costs[1]
+            "one-step games, c = ({}): reward ({names}) of one more step of each joint-2 action",
+            cfg.costs.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(", ")
         );
         for (name, lead) in at.iter().zip(&leads) {
             let (game, cells) = probe::step_game(&mut env, lead)?;
@@ -567,7 +629,7 @@ fn probe(ProbeArgs { costs, preset, seeds, after_left, at, scene, rollout }: Pro
     }
     let game = probe::stage_game_after(&cfg, seeds, after_left)?;
     if after_left > 0 {
-        println!("from the state after {after_left} steps of the left arm lifting alone (returns of the remaining steps)");
+        println!("from the state after {after_left} steps of arm 0 (the left arm) lifting alone (returns of the remaining steps)");
     }
     print!("{}", game.render());
     println!("({} seeds, {:.1} s)", seeds, t.elapsed().as_secs_f64());
@@ -578,7 +640,7 @@ fn bench(BenchArgs { episodes }: BenchArgs) -> Result<()> {
     let cfg = SceneConfig::default();
     let substeps = cfg.substeps as u64;
     let horizon = cfg.horizon;
-    let mut env = TwoArmLift::new(cfg, 0)?;
+    let mut env = PotLift::new(cfg, 0)?;
     // Both arms lifting: the scene's busiest contact set. Resets (settle phase) are
     // timed apart. The raw baseline replays each episode's logged ctrl vectors through
     // bare mj_step from the same reset state, so both see the same trajectory.
