@@ -207,9 +207,10 @@ impl SceneConfig {
     /// once the left arm has lifted the pot alone, levelling is worth more than the right arm's
     /// cost of a lift.
     ///
-    /// Three arms (docs/three-arms.md): "tri_case1" c = (-5, -5, -5), every arm pays for a lift;
-    /// "tri_case2" c = (0, -5, -5), arm 0 lifts for free, the others pay; "tri_asym"
-    /// c = (0, -2.5, -5), costs graded from arm 0 to arm 2.
+    /// Three arms (docs/three-arms.md, with the probed games): "tri_case1" c = (-5, -5, -5),
+    /// every arm pays for a lift; "tri_case2" c = (0, -5, -5), arm 0 lifts for free, the others
+    /// pay; "tri_asym"
+    /// c = (0, 0, -5), arms 0 and 1 lift for free, arm 2 pays.
     pub fn preset(name: &str) -> Result<Self, EnvError> {
         let (costs, (angle_sq, angle_sq_above)) = match name {
             "case1" => (vec![-5.0, -5.0], (0.0, 0.0)),
@@ -217,7 +218,7 @@ impl SceneConfig {
             "table3" => (vec![0.0, -5.0], (TABLE3_ANGLE_SQ, TABLE3_ANGLE_SQ_ABOVE)),
             "tri_case1" => (vec![-5.0, -5.0, -5.0], (0.0, 0.0)),
             "tri_case2" => (vec![0.0, -5.0, -5.0], (0.0, 0.0)),
-            "tri_asym" => (vec![0.0, -2.5, -5.0], (0.0, 0.0)),
+            "tri_asym" => (vec![0.0, 0.0, -5.0], (0.0, 0.0)),
             other => {
                 return Err(EnvError::new(format!(
                     "unknown scene preset {other:?}; expected one of {PRESETS:?}"
