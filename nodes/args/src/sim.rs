@@ -183,14 +183,16 @@ fn read(p: &Path) -> anyhow::Result<String> {
 
 /// `sim_bridge_node`: the MuJoCo scene.
 #[derive(Clone, Debug, PartialEq, Serialize, clap::Parser)]
-#[command(name = "sim_bridge_node", about = "MuJoCo two-arm pot-lift sim bridge, over DDS.")]
+#[command(name = "sim_bridge_node", about = "MuJoCo pot-lift sim bridge (two arms, or n arms: --preset tri_case1 or a scene config), over DDS.")]
 pub struct SimBridgeArgs {
     /// Scene preset: case1 (c = (-5,-5), the default without --scene-config), case2 (c = (0,-5))
-    /// or table3 (case 2 with the delta effect of the paper's Table III); with --scene-config only
-    /// its costs apply.
+    /// or table3 (case 2 with the delta effect of the paper's Table III); three arms tri_case1
+    /// (-5,-5,-5), tri_case2 (0,-5,-5), tri_asym (0,0,-5) (docs/three-arms.md); with
+    /// --scene-config only its costs apply.
     #[arg(long)]
     pub preset: Option<String>,
-    /// Elevation costs "c1,c2", or a preset name (its costs; alone, its whole scene).
+    /// Elevation costs "c1,...,cn" (one per arm of the scene), or a preset name (its costs;
+    /// alone, its whole scene).
     #[arg(long, allow_hyphen_values = true)]
     pub costs: Option<String>,
     /// Scene configuration (TOML, qvec_scene::SceneConfig); preset and costs apply on top.

@@ -1,5 +1,6 @@
 //! Core throughput figures (`cargo bench -p qvec-core`): operator selections per second for
-//! 2 agents x 4 actions and 3 agents x 4 actions at batch 1, 64 and 256, and the time of one
+//! 2, 3 and 4 agents x 4 actions (the arms' joint spaces: 16, 64 and 256 joint actions) at batch
+//! 1, 64 and 256, and the time of one
 //! DQN update of the two-arm shape (12-D state, 16 joint actions, batch 64), with the share of
 //! it spent in the operator; and the operators' time per selection for n = 2..8 agents with 2
 //! actions each. All measured in this one run, single thread.
@@ -49,7 +50,7 @@ fn main() {
     println!("operator throughput (selections/s; one selection = one state's joint action)");
     println!("{:<10} {:>6} {:>8} {:>14} {:>14}", "agents", "batch", "operator", "selections/s", "us per batch");
     let mut op_time_64 = std::collections::HashMap::new();
-    for sizes in [vec![4usize, 4], vec![4, 4, 4]] {
+    for sizes in [vec![4usize, 4], vec![4, 4, 4], vec![4, 4, 4, 4]] {
         let space = JointSpace::new(&sizes).unwrap();
         for batch in [1usize, 64, 256] {
             let tables = random_tables(&space, batch, 7);

@@ -104,7 +104,7 @@ pub fn check_joint_action(spec: &EnvSpec, joint: &[usize]) -> Result<(), EnvErro
     Ok(())
 }
 
-/// Parses a cost vector given on the command line as "c1,c2".
+/// Parses a two-agent cost vector given on the command line as "c1,c2".
 pub fn parse_costs(s: &str) -> Result<[f64; 2], EnvError> {
     let v = parse_cost_vector(s, 2)?;
     Ok([v[0], v[1]])

@@ -69,7 +69,7 @@ impl Arm {
     }
 }
 
-/// What the two arms did in one episode.
+/// What the two arms did in one episode (the classes of the two-arm scene).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Behaviour {
     NoArm,

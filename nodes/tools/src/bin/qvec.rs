@@ -167,7 +167,7 @@ struct ResimArgs {
     /// Scene preset (default: the bag's metadata, else case1).
     #[arg(long)]
     preset: Option<String>,
-    /// Costs "c1,c2" or a preset name (default: the bag's metadata).
+    /// Costs "c1,...,cn" (one per arm) or a preset name (default: the bag's metadata).
     #[arg(long, allow_hyphen_values = true)]
     costs: Option<String>,
     /// Env seed (default: the bag's metadata).
@@ -211,7 +211,7 @@ struct ClassifyArgs {
     /// and --seed (default: the run's settings.env next to it, else case1 and 0).
     #[arg(long, conflicts_with = "bag")]
     joint_log: Option<std::path::PathBuf>,
-    /// Costs "c1,c2" or a preset name, for --joint-log.
+    /// Costs "c1,...,cn" (one per arm) or a preset name, for --joint-log.
     #[arg(long, allow_hyphen_values = true)]
     costs: Option<String>,
     /// Env seed, for --joint-log.
