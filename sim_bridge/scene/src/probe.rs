@@ -82,8 +82,6 @@ pub fn run_cell_after(cfg: &SceneConfig, lifts: &[bool], seeds: u64, left_lead: 
     };
     let joint = lift_joint(lifts);
     let first_alone = lift_joint(&(0..n).map(|i| i == 0).collect::<Vec<_>>());
-    // The diagnostics' grasp flags: pot_height, tilt_deg, n grip distances, then n grasps.
-    let grasp_at = 2 + n;
     for seed in 0..seeds {
         let mut env = PotLift::new(cfg.clone(), seed)?;
         env.reset(0)?;
@@ -103,8 +101,8 @@ pub fn run_cell_after(cfg: &SceneConfig, lifts: &[bool], seeds: u64, left_lead: 
             if s.done() {
                 acc.final_height += s.diagnostics[0] / seeds as f64;
                 acc.final_tilt_deg += s.diagnostics[1] / seeds as f64;
-                for i in 0..n {
-                    acc.grasp_held[i] += s.diagnostics[grasp_at + i] / seeds as f64;
+                for (held, &g) in acc.grasp_held.iter_mut().zip(&env.reading().grasp) {
+                    *held += g as u8 as f64 / seeds as f64;
                 }
                 break;
             }
