@@ -28,6 +28,10 @@ pub fn episodes_from_bag(bag: &qvec_bag::Bag) -> Result<Vec<Episode>> {
         let ep = out.entry(*e).or_insert_with(|| Episode { episode: *e, series: Series::default(), returns: vec![0.0; s.rewards.len().max(2)] });
         ep.series.push_diagnostics(&s.diagnostic_names, &s.diagnostics).with_context(|| format!("episode {e} step {t}"))?;
         if *t > 0 {
+            // The reset state (step 0) carries no rewards; later states one per arm.
+            if ep.returns.len() < s.rewards.len() {
+                ep.returns.resize(s.rewards.len(), 0.0);
+            }
             for (i, r) in s.rewards.iter().enumerate() {
                 ep.returns[i] += *r as f64;
             }

@@ -124,6 +124,17 @@ const GREEN: RGBColor = RGBColor(44, 160, 44);
 const BLUE: RGBColor = RGBColor(31, 119, 180);
 const OTHERS: [RGBColor; 4] = [RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75), RGBColor(227, 119, 194)];
 
+/// Agent i of n on every plot: its label and colour (two agents are the left and right arm).
+fn agent_style(n: usize, i: usize) -> (String, RGBColor) {
+    match (n, i) {
+        (2, 0) => ("left arm".to_string(), ORANGE),
+        (2, 1) => ("right arm".to_string(), GREEN),
+        (_, 0) => ("agent 0".into(), ORANGE),
+        (_, 1) => ("agent 1".into(), GREEN),
+        _ => (format!("agent {i}"), OTHERS[(i - 2) % OTHERS.len()]),
+    }
+}
+
 /// The curves to draw: (label, colour, curve).
 pub fn curves(runs: &[Returns], w: usize) -> Result<Vec<(String, RGBColor, Curve)>> {
     let n = runs.iter().map(|r| r.agents.len()).min().unwrap_or(0);
@@ -131,13 +142,7 @@ pub fn curves(runs: &[Returns], w: usize) -> Result<Vec<(String, RGBColor, Curve
     let shortest = runs.iter().min_by_key(|r| r.episodes.len()).unwrap();
     let mut out = Vec::new();
     for i in 0..n {
-        let (label, colour) = match (n, i) {
-            (2, 0) => ("left arm".to_string(), ORANGE),
-            (2, 1) => ("right arm".to_string(), GREEN),
-            (_, 0) => ("agent 0".into(), ORANGE),
-            (_, 1) => ("agent 1".into(), GREEN),
-            _ => (format!("agent {i}"), OTHERS[(i - 2) % OTHERS.len()]),
-        };
+        let (label, colour) = agent_style(n, i);
         let rs: Vec<&Vec<f64>> = runs.iter().map(|r| &r.agents[i]).collect();
         out.push((label, colour, mean_band(&rs, &shortest.episodes, w)));
     }
@@ -308,8 +313,8 @@ pub struct EpisodeCourse {
     pub episode: u64,
     pub pot_height: Vec<f64>,
     pub tilt_deg: Vec<f64>,
-    pub left_j2: Vec<f64>,
-    pub right_j2: Vec<f64>,
+    /// Each arm's joint-2 travel, [arm][step].
+    pub j2: Vec<Vec<f64>>,
 }
 
 /// The episodes of a run's bag, from its SimState diagnostics.
@@ -320,8 +325,7 @@ pub fn courses_of_bag(bag: &qvec_bag::Bag) -> Result<Vec<EpisodeCourse>> {
             episode: e.episode,
             pot_height: e.series.pot_height.clone(),
             tilt_deg: e.series.tilt_deg.clone(),
-            left_j2: e.series.left_j2.clone(),
-            right_j2: e.series.right_j2.clone(),
+            j2: e.series.j2.clone(),
         })
         .collect())
 }
@@ -350,14 +354,19 @@ where
     root.fill(&WHITE).map_err(e)?;
     let root = root.titled(title, ("sans-serif", 20)).map_err(e)?;
     let panels = root.split_evenly((3, 1));
-    type Pick = fn(&EpisodeCourse) -> Vec<(&[f64], RGBColor, &'static str)>;
+    type Pick = fn(&EpisodeCourse) -> Vec<(&[f64], RGBColor, String)>;
     let specs: [(&str, Pick); 3] = [
-        ("pot height (m)", |c| vec![(&c.pot_height[..], BLUE, "pot")]),
-        ("tilt (deg)", |c| vec![(&c.tilt_deg[..], BLUE, "pot")]),
-        ("joint-2 travel (rad)", |c| vec![(&c.left_j2[..], ORANGE, "left arm"), (&c.right_j2[..], GREEN, "right arm")]),
+        ("pot height (m)", |c| vec![(&c.pot_height[..], BLUE, "pot".into())]),
+        ("tilt (deg)", |c| vec![(&c.tilt_deg[..], BLUE, "pot".into())]),
+        ("joint-2 travel (rad)", |c| {
+            c.j2.iter().enumerate().map(|(i, v)| {
+                let (label, colour) = agent_style(c.j2.len(), i);
+                (&v[..], colour, label)
+            }).collect()
+        }),
     ];
     for (k, (panel, (ylabel, pick))) in panels.iter().zip(specs).enumerate() {
-        let series: Vec<(&[f64], RGBColor, &str)> = courses.iter().flat_map(pick).collect();
+        let series: Vec<(&[f64], RGBColor, String)> = courses.iter().flat_map(pick).collect();
         let n = series.iter().map(|s| s.0.len()).max().unwrap_or(1).max(2);
         let (mut y0, mut y1) = series.iter().flat_map(|s| s.0.iter()).fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
         if y0 > y1 {
@@ -382,7 +391,7 @@ where
         for (values, colour, label) in series {
             let col = colour;
             let s = chart.draw_series(LineSeries::new(values.iter().enumerate().map(|(t, &v)| (t as f64, v)), col.mix(0.8).stroke_width(2))).map_err(e)?;
-            if labelled.insert(label) {
+            if labelled.insert(label.clone()) {
                 s.label(label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
             }
         }

@@ -28,6 +28,11 @@ pub fn table3_cells() -> Vec<&'static str> {
     behaviour::TABLE_III.iter().map(|e| e.0).collect()
 }
 
+/// The three-arm cells (issue 26, docs/three-arms.md), reported in a section of their own.
+pub fn three_arm_cells() -> Vec<&'static str> {
+    behaviour::THREE_ARMS.iter().map(|e| e.0).collect()
+}
+
 /// The baseline cells (welfare maximum, independent DQN), reported after the paper's.
 pub fn baseline_cells() -> Vec<&'static str> {
     behaviour::BASELINES.iter().map(|e| e.0).collect()
@@ -166,7 +171,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
     let dds = qvec_args::DdsArgs { domain_id: Some(domain), discovery, keystore: a.keystore.clone(), enclave: None };
     let net = NetArgs { dds, peer_timeout_ms: 10_000 };
     let t0 = Instant::now();
-    let trained = csv_rows(&dir.join("returns.csv")) >= a.episodes as usize && (0..2).all(|i| dir.join(format!("checkpoints/agent{i}-last.ckpt")).exists());
+    let trained = csv_rows(&dir.join("returns.csv")) >= a.episodes as usize && (0..cell.arms()).all(|i| dir.join(format!("checkpoints/agent{i}-last.ckpt")).exists());
     if !trained {
         *state.lock().unwrap() = "train".into();
         let t = TrainArgs {
@@ -227,7 +232,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
     let episodes = crate::episodes_from_bag(&recorded)?;
     let report = behaviour::report(&episodes, &behaviour::Thresholds::default(), Some(&cell.to_string()))?;
     *state.lock().unwrap() = "agreement".into();
-    let agreement = crate::agreement::agreement(&recorded).context("operator agreement")?;
+    let agreement = if with_agreement(cell) { Some(crate::agreement::agreement(&recorded).context("operator agreement")?) } else { None };
     Ok(RunResult {
         name,
         seed,
@@ -237,8 +242,16 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
         domain,
         source: bag.strip_prefix(&l.root).unwrap_or(&bag).display().to_string(),
         report,
-        agreement: Some(agreement),
+        agreement,
     })
+}
+
+/// Whether the reproduction computes a cell's operator agreement: two arms only. Its cost is one
+/// simulated step of every joint action at every visited state, 4^n of them: 16 for two arms,
+/// 64 for three (about five minutes of one core per three-arm run of 5 evaluation episodes, more
+/// than its training's evaluation); `qvec agreement BAG` computes it for any bag.
+fn with_agreement(cell: Cell) -> bool {
+    cell.arms() == 2
 }
 
 /// The operator agreement of finished runs whose results predate it, from their evaluation
@@ -246,6 +259,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
 fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &AtomicBool) -> Result<()> {
     let todo: Vec<PathBuf> = runs
         .iter()
+        .filter(|(c, _)| with_agreement(cell_of(c)))
         .map(|(c, s)| l.result(c, *s))
         .filter(|p| std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str::<RunResult>(&t).ok()).is_some_and(|r| r.agreement.is_none()))
         .collect();
@@ -376,7 +390,11 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
                 let Some((cell, seed)) = queue.lock().unwrap().pop_front() else { return };
                 *slot.lock().unwrap() = Some((cell, seed));
                 let name = l.name(&cell.to_string(), seed);
-                match run_one(l, a, cell, seed, a.domain_base + k as u16, stop, &state) {
+                // A panic is this run's failure, not the reproduction's: the slot must be freed
+                // or the progress loop below waits on it for ever.
+                let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_one(l, a, cell, seed, a.domain_base + k as u16, stop, &state)))
+                    .unwrap_or_else(|p| Err(anyhow!("panicked: {}", p.downcast_ref::<String>().map(String::as_str).or(p.downcast_ref::<&str>().copied()).unwrap_or("(no message)"))));
+                match outcome {
                     Ok(r) => {
                         let path = l.result(&cell.to_string(), seed);
                         let text = serde_json::to_string_pretty(&r).expect("serialises") + "\n";
@@ -589,6 +607,178 @@ fn write_agreement(md: &mut String, results: &[RunResult], extra: &[&str]) {
     md.push('\n');
 }
 
+/// The returns' column header(s) of a table row: one column per arm for two (left, right), one
+/// column of them all for more.
+fn returns_header(arms: usize) -> String {
+    if arms == 2 {
+        "return left | return right".into()
+    } else {
+        format!("returns ({})", qvec_scene::arm_names(arms).join(", "))
+    }
+}
+
+/// Mean returns per arm as [`returns_header`]'s cells.
+fn returns_cells(returns: &[f64]) -> String {
+    let v: Vec<String> = returns.iter().map(|x| format!("{x:.0}")).collect();
+    if v.len() == 2 { v.join(" | ") } else { v.join(", ") }
+}
+
+/// A preset's cost vector as the tables show it: "(0,-5,-5)".
+fn costs_of(preset: &str) -> String {
+    let c = qvec_scene::SceneConfig::preset(preset).map(|c| c.costs).unwrap_or_default();
+    format!("({})", c.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(","))
+}
+
+/// The three-arm section (issue 26): its own summary and cells, where any was run.
+fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult]) -> Result<()> {
+    let cells = three_arm_cells();
+    if !results.iter().any(|r| cells.contains(&r.cell())) {
+        return Ok(());
+    }
+    let _ = writeln!(
+        md,
+        "# Three arms (issue 26)\n\nThree UR5e arms around one pot (`assets/three_arm_lift.xml`), one agent each, 64 joint actions; \
+         the scene, the cost presets, the probed one-step games and every cell's expected behaviour are in docs/three-arms.md, \
+         written there before these runs. Classes as above for n arms (`qvec_scene::behaviour`): the arms that lifted, in phases \
+         (`+` joins arms that lifted together, `_then_` a later phase that started once every arm of the one before had mostly \
+         finished), \"all\" for all three together with the pot high and level, \"dropped\" as above. Success rule: \
+         `qvec_scene::behaviour::THREE_ARMS`. Operator agreement is not computed for three arms (64 simulated one-step games per \
+         visited state; `qvec agreement BAG` gives it).\n"
+    );
+    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | dropped episodes | final pot height (m) | final tilt (deg) | returns (arm0, arm1, arm2) |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for cell in &cells {
+        let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == *cell).collect();
+        let (exp, method) = (behaviour::expected(cell)?.0, cell_of(cell).method);
+        let costs = costs_of(cell_of(cell).preset);
+        if rs.is_empty() {
+            let _ = writeln!(md, "| {cell} | {costs} | {method} | {exp} | not run | - | - | - | - | - | - |");
+            continue;
+        }
+        let passed = rs.iter().filter(|r| r.report.pass == Some(true)).count();
+        let (lo, hi) = wilson(passed, rs.len());
+        let n = rs.len() as f64;
+        let mean = |f: &dyn Fn(&RunResult) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / n;
+        let arms = cell_of(cell).arms();
+        let returns: Vec<f64> = (0..arms).map(|i| mean(&|r| r.report.returns.get(i).copied().unwrap_or(f64::NAN))).collect();
+        let observed: Vec<String> = rs.iter().map(|r| format!("s{}: {} {}{}", r.seed, r.report.label, r.report.share, if r.report.pass == Some(true) { " ✓" } else { " ✗" })).collect();
+        let _ = writeln!(
+            md,
+            "| {cell} | {costs} | {method} | {exp} | {} | {passed}/{} | {lo:.2}-{hi:.2} | {} | {:.3} | {:.1} | {} |",
+            observed.join(", "),
+            rs.len(),
+            rs.iter().map(|r| r.report.dropped_episodes).sum::<usize>(),
+            mean(&|r| r.report.final_pot_height_m),
+            mean(&|r| r.report.final_tilt_deg),
+            returns_cells(&returns)
+        );
+    }
+    md.push('\n');
+    for cell in &cells {
+        let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == *cell).collect();
+        if !rs.is_empty() {
+            write_cell(md, l, cell, &rs)?;
+        }
+    }
+    Ok(())
+}
+
+/// A cell's section: per-seed table, training returns, one evaluation episode drawn.
+fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Result<()> {
+    let arms = cell_of(cell).arms();
+    let names = qvec_scene::arm_names(arms).join(", ");
+    let _ = writeln!(md, "## {cell}\n\nExpected: {}.\n", behaviour::expected(cell)?.0);
+    let _ = writeln!(md, "| seed | behaviour | share | episodes | pass | dropped | final pot height (m) | final tilt (deg) | max tilt (deg) | {} | max joint-2 travel (rad) | lift start step ({names}) | train wall | eval wall |", returns_header(arms));
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|{}---|---|---|---|", if arms == 2 { "---|---|" } else { "---|" });
+    for r in rs {
+        let p = &r.report;
+        let dropped = if p.dropped.is_empty() {
+            "0".to_string()
+        } else {
+            format!("{}: {}", p.dropped.len(), p.dropped.iter().map(|d| format!("ep {} {}", d.episode, d.why)).collect::<Vec<_>>().join("; "))
+        };
+        let step = |s: Option<usize>| s.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {dropped} | {:.3} | {:.1} | {:.1} | {} | {} | {} | {:.0} s | {:.0} s |",
+            r.seed,
+            p.label,
+            p.share,
+            p.per_episode.join(" "),
+            match p.pass {
+                Some(true) => "yes",
+                Some(false) => "no",
+                None => "-",
+            },
+            p.final_pot_height_m,
+            p.final_tilt_deg,
+            p.max_tilt_deg,
+            returns_cells(&p.returns),
+            p.max_j2_travel.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", "),
+            p.lift_start_step.iter().map(|&x| step(x)).collect::<Vec<_>>().join(", "),
+            r.train_wall_s,
+            r.eval_wall_s
+        );
+    }
+    md.push('\n');
+    let runs: Vec<PathBuf> = rs.iter().map(|r| l.run_dir(&r.name)).filter(|d| d.join("returns.csv").exists()).collect();
+    let png = l.out.join("results").join(format!("{}-{cell}-e{}.png", l.tag, l.episodes));
+    let smooth = if l.episodes < 10 { 1 } else { 10 };
+    let plotted = if runs.is_empty() && png.exists() {
+        // A page rebuilt where the runs' folders are not (a fresh clone): the plot that was
+        // drawn from them stays.
+        Ok(vec![png.clone()])
+    } else if runs.is_empty() {
+        Err(anyhow!("no runs/ folders of these runs on this machine"))
+    } else {
+        let args = crate::plot::PlotArgs {
+            inputs: runs.iter().map(|d| d.join("returns.csv")).collect(),
+            out: png.clone(),
+            title: Some(format!("{cell}: training returns, {} seed(s), mean and band", runs.len())),
+            smooth,
+            size: "900,520".into(),
+        };
+        crate::plot::plot(&args)
+    };
+    match plotted {
+        Ok(_) => {
+            let _ = writeln!(md, "![training returns {cell}]({})\n", png.strip_prefix(&l.out).unwrap_or(&png).display());
+            let colours = if arms == 2 { "left arm orange, right arm green" } else { "agent (arm) 0 orange, 1 green, 2 red" };
+            let _ = writeln!(md, "Training returns per episode over the seeds (moving average of {smooth}): {colours}, total blue.\n");
+        }
+        Err(e) => {
+            let _ = writeln!(md, "Plot not drawn: {e:#}\n");
+        }
+    }
+    // What the behaviour looks like: one evaluation episode of the first seed that passed
+    // (else the first), drawn from its bag, and the course of all its evaluation episodes.
+    if let Some(r) = rs.iter().find(|r| r.report.pass == Some(true)).or(rs.first()) {
+        match episode_figures(l, cell, r) {
+            Ok(f) => {
+                let rel = |p: &Path| p.strip_prefix(&l.out).unwrap_or(p).display().to_string();
+                let _ = writeln!(
+                    md,
+                    "Seed {}, evaluation episode {} (`{}`, class {}): first and last frame from the front camera ([animation]({}), [key frames]({}), [side view, last frame]({})), and the course of its {} evaluation episodes.\n",
+                    r.seed,
+                    f.episode,
+                    r.source,
+                    r.report.per_episode.first().map(String::as_str).unwrap_or("?"),
+                    rel(&f.animation),
+                    rel(&f.sheet),
+                    rel(&f.side_last),
+                    f.episodes
+                );
+                let _ = writeln!(md, "![first and last frame {cell}]({})\n", rel(&f.frames));
+                let _ = writeln!(md, "![evaluation episodes {cell}: pot height, tilt, joint-2 travel]({})\n", rel(&f.course));
+            }
+            Err(e) => {
+                let _ = writeln!(md, "Frames not drawn: {e:#}\n");
+            }
+        }
+    }
+    Ok(())
+}
+
 fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cmdline: &str) -> Result<()> {
     let results = load_results(l)?;
     let mut md = String::new();
@@ -675,101 +865,11 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
     write_agreement(&mut md, &results, &extra);
     for cell in all_cells().into_iter().chain(extra.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
-        if rs.is_empty() {
-            continue;
-        }
-        let _ = writeln!(md, "## {cell}\n\nExpected: {}.\n", behaviour::expected(cell)?.0);
-        let _ = writeln!(md, "| seed | behaviour | share | episodes | pass | dropped | final pot height (m) | final tilt (deg) | max tilt (deg) | return left | return right | max joint-2 travel (rad) | lift start step (left, right) | train wall | eval wall |");
-        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-        for r in &rs {
-            let p = &r.report;
-            let dropped = if p.dropped.is_empty() {
-                "0".to_string()
-            } else {
-                format!("{}: {}", p.dropped.len(), p.dropped.iter().map(|d| format!("ep {} {}", d.episode, d.why)).collect::<Vec<_>>().join("; "))
-            };
-            let step = |s: Option<usize>| s.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
-            let _ = writeln!(
-                md,
-                "| {} | {} | {} | {} | {} | {dropped} | {:.3} | {:.1} | {:.1} | {:.0} | {:.0} | {:.3}, {:.3} | {}, {} | {:.0} s | {:.0} s |",
-                r.seed,
-                p.label,
-                p.share,
-                p.per_episode.join(" "),
-                match p.pass {
-                    Some(true) => "yes",
-                    Some(false) => "no",
-                    None => "-",
-                },
-                p.final_pot_height_m,
-                p.final_tilt_deg,
-                p.max_tilt_deg,
-                p.returns[0],
-                p.returns[1],
-                p.max_j2_travel[0],
-                p.max_j2_travel[1],
-                step(p.lift_start_step[0]),
-                step(p.lift_start_step[1]),
-                r.train_wall_s,
-                r.eval_wall_s
-            );
-        }
-        md.push('\n');
-        let runs: Vec<PathBuf> = rs.iter().map(|r| l.run_dir(&r.name)).filter(|d| d.join("returns.csv").exists()).collect();
-        let png = l.out.join("results").join(format!("{}-{cell}-e{}.png", l.tag, l.episodes));
-        let smooth = if l.episodes < 10 { 1 } else { 10 };
-        let plotted = if runs.is_empty() && png.exists() {
-            // A page rebuilt where the runs' folders are not (a fresh clone): the plot that was
-            // drawn from them stays.
-            Ok(vec![png.clone()])
-        } else if runs.is_empty() {
-            Err(anyhow!("no runs/ folders of these runs on this machine"))
-        } else {
-            let args = crate::plot::PlotArgs {
-                inputs: runs.iter().map(|d| d.join("returns.csv")).collect(),
-                out: png.clone(),
-                title: Some(format!("{cell}: training returns, {} seed(s), mean and band", runs.len())),
-                smooth,
-                size: "900,520".into(),
-            };
-            crate::plot::plot(&args)
-        };
-        match plotted {
-            Ok(_) => {
-                let _ = writeln!(md, "![training returns {cell}]({})\n", png.strip_prefix(&l.out).unwrap_or(&png).display());
-                let _ = writeln!(md, "Training returns per episode over the seeds (moving average of {smooth}): left arm orange, right arm green, total blue.\n");
-            }
-            Err(e) => {
-                let _ = writeln!(md, "Plot not drawn: {e:#}\n");
-            }
-        }
-        // What the behaviour looks like: one evaluation episode of the first seed that passed
-        // (else the first), drawn from its bag, and the course of all its evaluation episodes.
-        if let Some(r) = rs.iter().find(|r| r.report.pass == Some(true)).or(rs.first()) {
-            match episode_figures(l, cell, r) {
-                Ok(f) => {
-                    let rel = |p: &Path| p.strip_prefix(&l.out).unwrap_or(p).display().to_string();
-                    let _ = writeln!(
-                        md,
-                        "Seed {}, evaluation episode {} (`{}`, class {}): first and last frame from the front camera ([animation]({}), [key frames]({}), [side view, last frame]({})), and the course of its {} evaluation episodes.\n",
-                        r.seed,
-                        f.episode,
-                        r.source,
-                        r.report.per_episode.first().map(String::as_str).unwrap_or("?"),
-                        rel(&f.animation),
-                        rel(&f.sheet),
-                        rel(&f.side_last),
-                        f.episodes
-                    );
-                    let _ = writeln!(md, "![first and last frame {cell}]({})\n", rel(&f.frames));
-                    let _ = writeln!(md, "![evaluation episodes {cell}: pot height, tilt, joint-2 travel]({})\n", rel(&f.course));
-                }
-                Err(e) => {
-                    let _ = writeln!(md, "Frames not drawn: {e:#}\n");
-                }
-            }
+        if !rs.is_empty() {
+            write_cell(&mut md, l, cell, &rs)?;
         }
     }
+    write_three_arms(&mut md, l, &results)?;
     if let Some(first) = results.first() {
         let _ = writeln!(md, "## Hyper-parameters\n");
         let _ = writeln!(

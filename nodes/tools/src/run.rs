@@ -549,9 +549,6 @@ pub fn eval_summary(m: &RunManifest, paths: &RunPaths) -> Result<String> {
         mean(2 + n)
     ));
     match &m.sim {
-        Sim::Mujoco { scene } if scene.arms != 2 => {
-            out.push_str(&format!("(no behaviour class: the classes are the two-arm ones; this scene has {} arms)\n", scene.arms));
-        }
         Sim::Mujoco { scene } => {
             let episodes = match &paths.bag {
                 Some(b) => crate::episodes_from_bag(&qvec_bag::Bag::open(b)?)?,

@@ -1,39 +1,45 @@
 //! What the arms did in an evaluation episode, what happened to the pot, and whether that is
-//! what the paper expects.
+//! what the paper expects, for any number of arms around the pot.
 //!
 //! The behaviour is read from the per-step time series of the episode (step 0 = the reset state,
-//! then one value per control step), the scene's diagnostics: joint-2 travel of each arm
-//! (`left_j2_travel`, `right_j2_travel`, rad of elevation from the reset pose), each handle's
-//! rise (`left_handle_rise`, `right_handle_rise`, m), the pot's rise and tilt (`pot_height`,
-//! `tilt_deg`), how far the pot moved in the step (`pot_step_move`, m) and the grasp tests
-//! (`left_grasp`, `right_grasp`). All thresholds are in [`Thresholds`]:
+//! then one value per control step), the scene's diagnostics ([`crate::diagnostics`]): each arm's
+//! joint-2 travel (`{arm}_j2_travel`, rad of elevation from the reset pose), each handle's rise
+//! (`{arm}_handle_rise`, m), the pot's rise and tilt (`pot_height`, `tilt_deg`), how far the pot
+//! moved in the step (`pot_step_move`, m) and each arm's grasp test (`{arm}_grasp`); the arms are
+//! named as the scene names them (two arms: left, right; more: arm0, arm1, ...). All thresholds
+//! are in [`Thresholds`]:
 //!
 //! - **dropped** first: the pot was thrown (moved more than [`Thresholds::thrown_step`] in one
 //!   control step), fell (its centre sank more than [`Thresholds::fallen`] below its rest
 //!   height: off the table or through it), tipped past [`Thresholds::tipped_deg`], or a grasp
 //!   slipped ([`crate::grasp`], the definition the physics audit uses: the grasp test failing
-//!   for more than one control step in a row, or at the episode's last step). Such an episode is [`Behaviour::Dropped`] whatever
-//!   the joints did, and no cell expects it;
-//! - an arm **lifted the pot** when its joint-2 travel reaches [`Thresholds::lifted`] (0.1 rad
-//!   of the 0.45 rad soft limit: 8 steps of the lift action; a holding arm that the pot drags
-//!   moves a few hundredths at most) *and* its handle rose at least [`Thresholds::handle_rise`]:
-//!   the pot went up with it. Joint 3 does not count (the cost c^i is paid for joint 2);
+//!   for more than one control step in a row, or at the episode's last step). Such an episode is
+//!   [`Behaviour::Dropped`] whatever the joints did, and no cell expects it;
+//! - an arm **lifted the pot** when its joint-2 travel reaches [`Thresholds::lifted`] (0.1 rad:
+//!   8 steps of the lift action; a holding arm that the pot drags moves a few hundredths at
+//!   most) *and* its handle rose at least [`Thresholds::handle_rise`]: the pot went up with it.
+//!   Joint 3 does not count (the cost c^i is paid for joint 2);
 //! - an arm's **lift phase** starts at the first step its travel exceeds
 //!   [`Thresholds::start`] (0.03 rad) and has **mostly finished** at the first step its travel
 //!   reaches [`Thresholds::finished`] (80 %) of the largest travel it reaches in the episode;
-//! - no arm lifted: [`Behaviour::NoArm`]; one: [`Behaviour::Left`] / [`Behaviour::Right`];
-//!   both, the later arm's lift starting no earlier than the step the earlier arm's has mostly
-//!   finished: [`Behaviour::OneThenOther`]; both, overlapping: [`Behaviour::Both`] when the pot
-//!   ended at least [`Thresholds::both_min_height`] up and never tilted past
-//!   [`Thresholds::both_max_tilt_deg`] (the paper: Maximin lifts the pot "to its highest
-//!   position", as level as possible), else [`Behaviour::Uneven`].
+//! - the arms that lifted, in the order their lifts started, form **phases**: an arm joins the
+//!   current phase unless its lift starts no earlier than the step every arm of that phase has
+//!   mostly finished, where it opens the next phase;
+//! - no arm lifted: [`Behaviour::NoArm`]; every arm in one phase: [`Behaviour::All`] ("both" for
+//!   two arms) when the pot ended at least [`Thresholds::both_min_height`] up and never tilted
+//!   past [`Thresholds::both_max_tilt_deg`] (the paper: Maximin lifts the pot "to its highest
+//!   position", as level as possible), else [`Behaviour::Uneven`]; otherwise
+//!   [`Behaviour::Lifts`], the phases in order: "left", "right", "left_then_right" for two arms,
+//!   "arm0", "arm0+arm1", "arm0_then_arm2", "arm1_then_arm0+arm2" for more (`+` joins the arms
+//!   of a phase, `_then_` the phases).
 //!
 //! Several episodes: each is classified, the run's behaviour is the most frequent class (ties:
 //! the earliest episode's), reported with its share ("5/5 both") and the number of dropped
 //! episodes.
 //!
-//! The success rule of issue 6 (the paper's Tables I-III and section IV-B) is [`EXPECTED`], the
-//! one table the reproduction script asks through `sim_bridge classify --expect CELL`.
+//! The success rules are [`EXPECTED`] (the paper's Tables I-III and section IV-B, issue 6),
+//! [`TABLE_III`] and [`THREE_ARMS`] (docs/three-arms.md), the tables the reproduction asks
+//! through [`expected`].
 
 use qvec_core::Method;
 use anyhow::{anyhow, bail, Context, Result};
@@ -42,87 +48,109 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Arm {
-    Left,
-    Right,
+/// The most arms a class names (the generated scenes' largest count).
+pub const MAX_ARMS: usize = *crate::mjcf::ARM_COUNTS.end();
+
+/// A set of arms: bit i is arm i (agent i).
+pub type ArmSet = u8;
+
+fn arm_name(arms: usize, i: usize) -> String {
+    crate::arm_names(arms).swap_remove(i)
 }
 
-impl Arm {
-    pub fn other(self) -> Arm {
-        match self {
-            Arm::Left => Arm::Right,
-            Arm::Right => Arm::Left,
-        }
-    }
-    fn index(self) -> usize {
-        match self {
-            Arm::Left => 0,
-            Arm::Right => 1,
-        }
-    }
-    fn name(self) -> &'static str {
-        match self {
-            Arm::Left => "left",
-            Arm::Right => "right",
-        }
-    }
+fn set_code(arms: usize, set: ArmSet) -> String {
+    (0..arms).filter(|i| set >> i & 1 == 1).map(|i| arm_name(arms, i)).collect::<Vec<_>>().join("+")
 }
 
-/// What the two arms did in one episode (the classes of the two-arm scene).
+/// What the arms did in one episode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Behaviour {
     NoArm,
-    Left,
-    Right,
-    Both,
-    /// Both lifted, the second only after the first had mostly finished.
-    OneThenOther { first: Arm },
-    /// Both lifted together, but the pot ended too low or tilted too far to count as "both".
-    Uneven,
+    /// Some arms lifted, not all of them in one phase: `phases[k]` the arms of the k-th phase
+    /// (unused entries 0). The lifts of a phase overlap; a phase starts once every arm of the
+    /// one before has mostly finished.
+    Lifts { arms: u8, phases: [ArmSet; MAX_ARMS] },
+    /// Every arm lifted in one phase, and the pot ended high and level ("both" for two arms).
+    All { arms: u8 },
+    /// Every arm lifted in one phase, but the pot ended too low or tilted too far for [`Behaviour::All`].
+    Uneven { arms: u8 },
     /// The pot was thrown, fell, tipped over or slipped out of a grasp.
     Dropped,
 }
 
 impl Behaviour {
-    /// Machine-readable name: no_arm, left, right, both, left_then_right, right_then_left.
-    pub fn code(&self) -> &'static str {
-        match self {
-            Behaviour::NoArm => "no_arm",
-            Behaviour::Left => "left",
-            Behaviour::Right => "right",
-            Behaviour::Both => "both",
-            Behaviour::OneThenOther { first: Arm::Left } => "left_then_right",
-            Behaviour::OneThenOther { first: Arm::Right } => "right_then_left",
-            Behaviour::Uneven => "uneven",
-            Behaviour::Dropped => "dropped",
+    /// Arms lifted in these phases (each a set of arm indices), of a scene of `arms` arms.
+    pub fn lifts(arms: usize, phases: &[&[usize]]) -> Behaviour {
+        let mut p = [0; MAX_ARMS];
+        for (k, set) in phases.iter().enumerate() {
+            p[k] = set.iter().fold(0, |s, &i| s | 1 << i);
+        }
+        Behaviour::Lifts { arms: arms as u8, phases: p }
+    }
+
+    /// Machine-readable name: no_arm, left, right, both, left_then_right, right_then_left,
+    /// uneven, dropped for two arms; no_arm, arm0, arm0+arm1, arm0_then_arm1, all, uneven,
+    /// dropped for more (see the module docs).
+    pub fn code(&self) -> String {
+        match *self {
+            Behaviour::NoArm => "no_arm".into(),
+            Behaviour::Lifts { arms, phases } => {
+                phases.iter().take_while(|&&s| s != 0).map(|&s| set_code(arms as usize, s)).collect::<Vec<_>>().join("_then_")
+            }
+            Behaviour::All { arms: 2 } => "both".into(),
+            Behaviour::All { .. } => "all".into(),
+            Behaviour::Uneven { .. } => "uneven".into(),
+            Behaviour::Dropped => "dropped".into(),
         }
     }
 
-    pub fn parse(s: &str) -> Result<Behaviour> {
-        Ok(match s {
+    /// The class of `code` in a scene of `arms` arms.
+    pub fn parse(code: &str, arms: usize) -> Result<Behaviour> {
+        anyhow::ensure!((2..=MAX_ARMS).contains(&arms), "behaviour {code:?}: {arms} arms; expected 2 to {MAX_ARMS}");
+        let names = crate::arm_names(arms);
+        let bad = || {
+            anyhow!(
+                "unknown behaviour {code:?} for {arms} arms; expected no_arm, {}, uneven or dropped, or phases of arms ({}) joined by + within a phase and _then_ between phases",
+                if arms == 2 { "both" } else { "all" },
+                names.join(", ")
+            )
+        };
+        Ok(match code {
             "no_arm" => Behaviour::NoArm,
-            "left" => Behaviour::Left,
-            "right" => Behaviour::Right,
-            "both" => Behaviour::Both,
-            "left_then_right" => Behaviour::OneThenOther { first: Arm::Left },
-            "right_then_left" => Behaviour::OneThenOther { first: Arm::Right },
-            "uneven" => Behaviour::Uneven,
+            "both" if arms == 2 => Behaviour::All { arms: 2 },
+            "all" if arms > 2 => Behaviour::All { arms: arms as u8 },
+            "uneven" => Behaviour::Uneven { arms: arms as u8 },
             "dropped" => Behaviour::Dropped,
-            _ => bail!("unknown behaviour {s:?}; expected no_arm, left, right, both, left_then_right, right_then_left, uneven or dropped"),
+            _ => {
+                let mut phases = [0; MAX_ARMS];
+                let mut seen: ArmSet = 0;
+                for (k, phase) in code.split("_then_").enumerate() {
+                    for name in phase.split('+') {
+                        let i = names.iter().position(|n| n == name).ok_or_else(bad)?;
+                        anyhow::ensure!(seen >> i & 1 == 0, "behaviour {code:?}: arm {name} in two places");
+                        seen |= 1 << i;
+                        phases[k] |= 1 << i;
+                    }
+                }
+                anyhow::ensure!(!(phases[1] == 0 && seen.count_ones() as usize == arms), "behaviour {code:?}: every arm in one phase is \"{}\" or \"uneven\"", if arms == 2 { "both" } else { "all" });
+                Behaviour::Lifts { arms: arms as u8, phases }
+            }
         })
     }
 }
 
 impl fmt::Display for Behaviour {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
+        match *self {
             Behaviour::NoArm => write!(f, "no arm"),
-            Behaviour::Left => write!(f, "left"),
-            Behaviour::Right => write!(f, "right"),
-            Behaviour::Both => write!(f, "both"),
-            Behaviour::OneThenOther { first } => write!(f, "{} then {}", first.name(), first.other().name()),
-            Behaviour::Uneven => write!(f, "both, uneven"),
+            Behaviour::Lifts { arms, phases } => {
+                let named: Vec<String> = phases.iter().take_while(|&&s| s != 0).map(|&s| set_code(arms as usize, s).replace('+', " and ")).collect();
+                write!(f, "{}", named.join(" then "))
+            }
+            Behaviour::All { arms: 2 } => write!(f, "both"),
+            Behaviour::All { .. } => write!(f, "all"),
+            Behaviour::Uneven { arms: 2 } => write!(f, "both, uneven"),
+            Behaviour::Uneven { .. } => write!(f, "all, uneven"),
             Behaviour::Dropped => write!(f, "dropped"),
         }
     }
@@ -131,7 +159,8 @@ impl fmt::Display for Behaviour {
 /// The thresholds of the classification, all in one place (see the module docs). The pot
 /// figures come from the scene (docs/scene.md, docs/physics.md): both arms lifting tilt it at
 /// most ~5 deg, one arm alone ~31 deg at its soft limit; a lifting step moves it 2-5 mm; the
-/// reward stops paying for height at 8 cm.
+/// reward stops paying for height at 8 cm. Three arms (docs/three-arms.md): a lone lifter
+/// tilts it ~32 deg at its 0.35 rad limit, all three raise it 12.7 cm.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Thresholds {
@@ -143,9 +172,9 @@ pub struct Thresholds {
     pub finished: f64,
     /// Rise of an arm's handle (m) for its lift to count: the pot went up with it.
     pub handle_rise: f64,
-    /// "Both": the pot's centre ends at least this high above its rest height, m.
+    /// "Both"/"all": the pot's centre ends at least this high above its rest height, m.
     pub both_min_height: f64,
-    /// "Both": the pot never tilts more than this, deg (half of one arm's lone lift).
+    /// "Both"/"all": the pot never tilts more than this, deg (half of one arm's lone lift).
     pub both_max_tilt_deg: f64,
     /// Dropped: the pot tilted past this, deg (a pot this steep spills).
     pub tipped_deg: f64,
@@ -187,72 +216,69 @@ impl Thresholds {
     }
 }
 
-/// Per-step time series of one episode (index = step; all the same length).
+/// Per-step time series of one episode (index = step; all the same length; the per-arm ones
+/// indexed [arm][step], arm i = agent i).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Series {
-    pub left_j2: Vec<f64>,
-    pub right_j2: Vec<f64>,
+    pub j2: Vec<Vec<f64>>,
+    pub handle_rise: Vec<Vec<f64>>,
+    /// 1 while the arm's grasp test passes, else 0.
+    pub grasp: Vec<Vec<f64>>,
     pub pot_height: Vec<f64>,
     pub tilt_deg: Vec<f64>,
-    pub left_handle_rise: Vec<f64>,
-    pub right_handle_rise: Vec<f64>,
     pub pot_step_move: Vec<f64>,
-    /// 1 while the grasp test passes, else 0.
-    pub left_grasp: Vec<f64>,
-    pub right_grasp: Vec<f64>,
 }
 
 impl Series {
-    fn j2(&self, arm: Arm) -> &[f64] {
-        match arm {
-            Arm::Left => &self.left_j2,
-            Arm::Right => &self.right_j2,
-        }
+    /// The number of arms (0 before the first step).
+    pub fn arms(&self) -> usize {
+        self.j2.len()
     }
 
-    fn handle_rise(&self, arm: Arm) -> &[f64] {
-        match arm {
-            Arm::Left => &self.left_handle_rise,
-            Arm::Right => &self.right_handle_rise,
-        }
-    }
-
-    /// Append the step's diagnostics (named by [`crate::diagnostics`] or the recorded names).
+    /// Append the step's diagnostics (named by [`crate::diagnostics`] or the recorded names);
+    /// the arm count is that of the names.
     pub fn push_diagnostics(&mut self, names: &[String], values: &[f64]) -> Result<()> {
         let get = |n: &str| -> Result<f64> {
             let i = names.iter().position(|x| x == n).ok_or_else(|| anyhow!("diagnostic {n:?} missing (have {names:?})"))?;
             values.get(i).copied().ok_or_else(|| anyhow!("diagnostic {n:?} has no value ({} values for {} names)", values.len(), names.len()))
         };
-        self.left_j2.push(get("left_j2_travel")?);
-        self.right_j2.push(get("right_j2_travel")?);
+        let arms = names.iter().filter(|n| n.ends_with("_j2_travel")).count();
+        anyhow::ensure!((2..=MAX_ARMS).contains(&arms), "diagnostics of {arms} arms (names {names:?}); expected 2 to {MAX_ARMS} arms' *_j2_travel");
+        if self.j2.is_empty() && self.pot_height.is_empty() {
+            self.j2 = vec![Vec::new(); arms];
+            self.handle_rise = vec![Vec::new(); arms];
+            self.grasp = vec![Vec::new(); arms];
+        }
+        anyhow::ensure!(arms == self.arms(), "diagnostics of {arms} arms in an episode of {} arms", self.arms());
+        for (i, a) in crate::arm_names(arms).iter().enumerate() {
+            self.j2[i].push(get(&format!("{a}_j2_travel"))?);
+            self.handle_rise[i].push(get(&format!("{a}_handle_rise"))?);
+            self.grasp[i].push(get(&format!("{a}_grasp"))?);
+        }
         self.pot_height.push(get("pot_height")?);
         self.tilt_deg.push(get("tilt_deg")?);
-        self.left_handle_rise.push(get("left_handle_rise")?);
-        self.right_handle_rise.push(get("right_handle_rise")?);
         self.pot_step_move.push(get("pot_step_move")?);
-        self.left_grasp.push(get("left_grasp")?);
-        self.right_grasp.push(get("right_grasp")?);
         Ok(())
     }
 }
 
-/// One episode's class and what it was read from.
+/// One episode's class and what it was read from (per-arm vectors indexed by arm).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Classification {
     pub behaviour: Behaviour,
-    pub max_travel: [f64; 2],
+    pub max_travel: Vec<f64>,
     /// Each arm's joint 2 travelled far enough and its handle went up with it.
-    pub lifted: [bool; 2],
-    pub max_handle_rise: [f64; 2],
+    pub lifted: Vec<bool>,
+    pub max_handle_rise: Vec<f64>,
     /// Why the episode is [`Behaviour::Dropped`] (None: it is not).
     pub dropped: Option<String>,
     pub max_step_move: f64,
     pub min_height: f64,
-    /// Both grasps held through the episode ([`crate::grasp::held`]).
+    /// Every grasp held through the episode ([`crate::grasp::held`]).
     pub held_at_end: bool,
     /// Step each arm's lift phase started / mostly finished (None: never).
-    pub start_step: [Option<usize>; 2],
-    pub finish_step: [Option<usize>; 2],
+    pub start_step: Vec<Option<usize>>,
+    pub finish_step: Vec<Option<usize>>,
     pub final_height: f64,
     pub final_tilt_deg: f64,
     pub max_height: f64,
@@ -269,18 +295,19 @@ fn max(v: &[f64]) -> f64 {
 
 /// Classify one episode (see the module docs for the rule).
 pub fn classify(s: &Series, th: &Thresholds) -> Classification {
-    let arms = [Arm::Left, Arm::Right];
+    let n = s.arms();
+    let held: Vec<bool> = s.grasp.iter().map(|g| crate::grasp::held(g)).collect();
     let mut c = Classification {
         behaviour: Behaviour::NoArm,
-        max_travel: [0.0; 2],
-        lifted: [false; 2],
-        start_step: [None; 2],
-        finish_step: [None; 2],
-        max_handle_rise: [max(&s.left_handle_rise), max(&s.right_handle_rise)],
+        max_travel: vec![0.0; n],
+        lifted: vec![false; n],
+        start_step: vec![None; n],
+        finish_step: vec![None; n],
+        max_handle_rise: s.handle_rise.iter().map(|h| max(h)).collect(),
         dropped: None,
         max_step_move: max(&s.pot_step_move),
         min_height: s.pot_height.iter().copied().fold(f64::NAN, f64::min),
-        held_at_end: crate::grasp::held(&s.left_grasp) && crate::grasp::held(&s.right_grasp),
+        held_at_end: held.iter().all(|&h| h),
         final_height: last(&s.pot_height),
         final_tilt_deg: last(&s.tilt_deg),
         max_height: max(&s.pot_height),
@@ -293,41 +320,44 @@ pub fn classify(s: &Series, th: &Thresholds) -> Classification {
     } else if c.max_tilt_deg > th.tipped_deg {
         Some(format!("tipped: {:.1} deg (> {} deg)", c.max_tilt_deg, th.tipped_deg))
     } else if !c.held_at_end {
-        Some(format!("grasp lost: held (left, right) = ({}, {})", crate::grasp::held(&s.left_grasp), crate::grasp::held(&s.right_grasp)))
+        Some(format!(
+            "grasp lost: held ({}) = ({})",
+            crate::arm_names(n).join(", "),
+            held.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(", ")
+        ))
     } else {
         None
     };
-    for arm in arms {
-        let j2 = s.j2(arm);
+    for a in 0..n {
+        let j2 = &s.j2[a];
         let m = j2.iter().copied().fold(0.0f64, f64::max);
-        let a = arm.index();
         c.max_travel[a] = m;
-        c.lifted[a] = m >= th.lifted && max(s.handle_rise(arm)) >= th.handle_rise;
+        c.lifted[a] = m >= th.lifted && max(&s.handle_rise[a]) >= th.handle_rise;
         c.start_step[a] = j2.iter().position(|&x| x > th.start);
         c.finish_step[a] = if c.start_step[a].is_some() { j2.iter().position(|&x| x >= th.finished * m) } else { None };
     }
-    c.behaviour = match c.lifted {
-        [false, false] => Behaviour::NoArm,
-        [true, false] => Behaviour::Left,
-        [false, true] => Behaviour::Right,
-        [true, true] => {
-            // Both started (lifted >= start), so both steps exist.
-            let (sl, sr) = (c.start_step[0].unwrap_or(0), c.start_step[1].unwrap_or(0));
-            let first = if sl < sr {
-                Some(Arm::Left)
-            } else if sr < sl {
-                Some(Arm::Right)
+    // The lifting arms in the order their lifts started (a lifted arm's travel passed `start`).
+    let mut order: Vec<usize> = (0..n).filter(|&a| c.lifted[a]).collect();
+    order.sort_by_key(|&a| (c.start_step[a].unwrap_or(0), a));
+    let mut phases: Vec<Vec<usize>> = Vec::new();
+    for a in order {
+        let start = c.start_step[a].unwrap_or(0);
+        match phases.last_mut() {
+            // Lifts that start together are one phase whatever their speed.
+            Some(p) if p.iter().any(|&b| start < c.finish_step[b].unwrap_or(usize::MAX) || Some(start) == c.start_step[b]) => p.push(a),
+            _ => phases.push(vec![a]),
+        }
+    }
+    c.behaviour = match phases.len() {
+        0 => Behaviour::NoArm,
+        1 if phases[0].len() == n => {
+            if c.final_height >= th.both_min_height && c.max_tilt_deg <= th.both_max_tilt_deg {
+                Behaviour::All { arms: n as u8 }
             } else {
-                None
-            };
-            match first {
-                Some(f) if c.start_step[f.other().index()].unwrap_or(0) >= c.finish_step[f.index()].unwrap_or(usize::MAX) => {
-                    Behaviour::OneThenOther { first: f }
-                }
-                _ if c.final_height >= th.both_min_height && c.max_tilt_deg <= th.both_max_tilt_deg => Behaviour::Both,
-                _ => Behaviour::Uneven,
+                Behaviour::Uneven { arms: n as u8 }
             }
         }
+        _ => Behaviour::lifts(n, &phases.iter().map(Vec::as_slice).collect::<Vec<_>>()),
     };
     if c.dropped.is_some() {
         c.behaviour = Behaviour::Dropped;
@@ -343,27 +373,32 @@ pub struct Episode {
     pub returns: Vec<f64>,
 }
 
-/// The episodes of a sim joint log (`episode,step,joint,a_0,a_1,r_0,r_1`), re-simulated in the
-/// scene `cfg` with env seed `seed` to get the diagnostics (resets are a function of (seed,
-/// episode), so this is the run the log came from on the same build). Returns are the logged
-/// rewards.
+/// The episodes of a sim joint log (`episode,step,joint,a_0,...,a_{n-1},r_0,...,r_{n-1}`),
+/// re-simulated in the scene `cfg` (n = its arms) with env seed `seed` to get the diagnostics
+/// (resets are a function of (seed, episode), so this is the run the log came from on the same
+/// build). Returns are the logged rewards.
 pub fn episodes_from_joint_log(path: &Path, cfg: crate::SceneConfig, seed: u64) -> Result<Vec<Episode>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().ok_or_else(|| anyhow!("{}: empty", path.display()))?.split(',').collect();
-    let col = |n: &str| header.iter().position(|h| *h == n).ok_or_else(|| anyhow!("{}: no column {n:?} in {header:?}", path.display()));
-    let (ce, ct, a0, a1, r0, r1) = (col("episode")?, col("step")?, col("a_0")?, col("a_1")?, col("r_0")?, col("r_1")?);
-    let mut rows: BTreeMap<u64, BTreeMap<u64, ([usize; 2], [f64; 2])>> = BTreeMap::new();
-    for (n, line) in lines.enumerate() {
+    let col = |n: &str| header.iter().position(|h| *h == n).ok_or_else(|| anyhow!("{}: no column {n:?} in {header:?} (a scene of {} arms)", path.display(), cfg.arms));
+    let n = cfg.arms;
+    let (ce, ct) = (col("episode")?, col("step")?);
+    let ca: Vec<usize> = (0..n).map(|i| col(&format!("a_{i}"))).collect::<Result<_>>()?;
+    let cr: Vec<usize> = (0..n).map(|i| col(&format!("r_{i}"))).collect::<Result<_>>()?;
+    let mut rows: BTreeMap<u64, BTreeMap<u64, (Vec<usize>, Vec<f64>)>> = BTreeMap::new();
+    for (k, line) in lines.enumerate() {
         if line.trim().is_empty() {
             continue;
         }
         let f: Vec<&str> = line.split(',').collect();
-        let parse = |i: usize| f.get(i).copied().ok_or_else(|| anyhow!("{}:{}: too few columns", path.display(), n + 2));
-        let num = |i: usize| -> Result<f64> { parse(i)?.trim().parse::<f64>().map_err(|e| anyhow!("{}:{}: {e}", path.display(), n + 2)) };
+        let parse = |i: usize| f.get(i).copied().ok_or_else(|| anyhow!("{}:{}: too few columns", path.display(), k + 2));
+        let num = |i: usize| -> Result<f64> { parse(i)?.trim().parse::<f64>().map_err(|e| anyhow!("{}:{}: {e}", path.display(), k + 2)) };
         let e = num(ce)? as u64;
         let t = num(ct)? as u64;
-        rows.entry(e).or_default().insert(t, ([num(a0)? as usize, num(a1)? as usize], [num(r0)?, num(r1)?]));
+        let a = ca.iter().map(|&i| num(i).map(|x| x as usize)).collect::<Result<Vec<_>>>()?;
+        let r = cr.iter().map(|&i| num(i)).collect::<Result<Vec<_>>>()?;
+        rows.entry(e).or_default().insert(t, (a, r));
     }
     anyhow::ensure!(!rows.is_empty(), "{}: no steps logged", path.display());
     let mut env = crate::PotLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
@@ -371,42 +406,59 @@ pub fn episodes_from_joint_log(path: &Path, cfg: crate::SceneConfig, seed: u64) 
     let mut out = Vec::new();
     for (e, steps) in rows {
         env.reset(e).map_err(|err| anyhow!("reset of episode {e}: {err}"))?;
-        let mut ep = Episode { episode: e, series: Series::default(), returns: vec![0.0; 2] };
+        let mut ep = Episode { episode: e, series: Series::default(), returns: vec![0.0; n] };
         ep.series.push_diagnostics(&names, &env.diagnostics())?;
         for (expect, (t, (a, r))) in steps.into_iter().enumerate() {
             anyhow::ensure!(t == expect as u64, "{}: episode {e} has no step {expect} (next logged: {t})", path.display());
             let res = env.step(&a).map_err(|err| anyhow!("episode {e} step {t}: {err}"))?;
             ep.series.push_diagnostics(&names, &res.diagnostics)?;
-            ep.returns[0] += r[0];
-            ep.returns[1] += r[1];
+            for (sum, x) in ep.returns.iter_mut().zip(r) {
+                *sum += x;
+            }
         }
         out.push(ep);
     }
     Ok(out)
 }
 
-/// The expected behaviours per cell (issue 6, from the paper's Tables I-III and section IV-B):
-/// (cell, description, accepted behaviours).
-pub const EXPECTED: [(&str, &str, &[Behaviour]); 6] = [
-    ("case1-max", "no arm", &[Behaviour::NoArm]),
-    (
-        "case1-nash",
-        "one arm (either), or one then the other",
-        &[Behaviour::Left, Behaviour::Right, Behaviour::OneThenOther { first: Arm::Left }, Behaviour::OneThenOther { first: Arm::Right }],
-    ),
-    ("case1-maximin", "both", &[Behaviour::Both]),
-    ("case2-max", "left", &[Behaviour::Left]),
-    ("case2-nash", "left, or left then right", &[Behaviour::Left, Behaviour::OneThenOther { first: Arm::Left }]),
-    ("case2-maximin", "both", &[Behaviour::Both]),
+/// A cell's expectation: (cell, description, accepted behaviour codes ([`Behaviour::code`])).
+pub type Expectation = (&'static str, &'static str, &'static [&'static str]);
+
+/// The expected behaviours per cell (issue 6, from the paper's Tables I-III and section IV-B).
+pub const EXPECTED: [Expectation; 6] = [
+    ("case1-max", "no arm", &["no_arm"]),
+    ("case1-nash", "one arm (either), or one then the other", &["left", "right", "left_then_right", "right_then_left"]),
+    ("case1-maximin", "both", &["both"]),
+    ("case2-max", "left", &["left"]),
+    ("case2-nash", "left, or left then right", &["left", "left_then_right"]),
+    ("case2-maximin", "both", &["both"]),
 ];
 
 /// The Table III cells (issue 12): case 2 costs on the "table3" scene preset, where the one-step
 /// game at the left-lifted states is the paper's Table III. Nash should then lift the left arm
 /// and then the right in some seeds (the paper's Fig. "Nash05_1"; issue 12's bar: 2 of 6), so
 /// only that passes here; Max should still lift the left alone (bar 5 of 6).
-pub const TABLE_III: [(&str, &str, &[Behaviour]); 2] = [
-    ("table3-nash", "left then right (Table III; bar 2 of 6 seeds)", &[Behaviour::OneThenOther { first: Arm::Left }]),
-    ("table3-max", "left", &[Behaviour::Left]),
+pub const TABLE_III: [Expectation; 2] = [
+    ("table3-nash", "left then right (Table III; bar 2 of 6 seeds)", &["left_then_right"]),
+    ("table3-max", "left", &["left"]),
+];
+
+/// The three-arm cells (issue 26), from the probed one-step games of docs/three-arms.md, written
+/// there before any three-arm training: the picks at the start state and along the lift.
+pub const THREE_ARMS: [Expectation; 9] = [
+    ("tri_case1-max", "no arm (Max holds at every probed state)", &["no_arm"]),
+    (
+        "tri_case1-nash",
+        "one arm (any), or one then one other; never all three",
+        &["arm0", "arm1", "arm2", "arm0_then_arm1", "arm0_then_arm2", "arm1_then_arm0", "arm1_then_arm2", "arm2_then_arm0", "arm2_then_arm1"],
+    ),
+    ("tri_case1-maximin", "all three together, level", &["all"]),
+    ("tri_case2-max", "arm 0 alone", &["arm0"]),
+    ("tri_case2-nash", "arm 0, or arm 0 then one other arm", &["arm0", "arm0_then_arm1", "arm0_then_arm2"]),
+    ("tri_case2-maximin", "all three together, level", &["all"]),
+    ("tri_asym-max", "arms 0 and 1 together (arm 2 holding)", &["arm0+arm1"]),
+    ("tri_asym-nash", "arms 0 and 1 together (arm 2 holding)", &["arm0+arm1"]),
+    ("tri_asym-maximin", "all three together, level", &["all"]),
 ];
 
 /// Baseline cells (issue 12): not the paper's, so no behaviour is expected of them; they are
@@ -423,21 +475,19 @@ pub fn is_baseline(cell: &str) -> bool {
     BASELINES.iter().any(|(c, _)| *c == cell)
 }
 
-/// The expectation of a cell ("case1-max", ...): its description and accepted behaviours (none
-/// for a baseline).
-pub fn expected(cell: &str) -> Result<(&'static str, &'static [Behaviour])> {
-    EXPECTED
-        .iter()
-        .chain(TABLE_III.iter())
+/// Every cell with an expectation: [`EXPECTED`], [`TABLE_III`], [`THREE_ARMS`].
+pub fn expectations() -> impl Iterator<Item = &'static Expectation> {
+    EXPECTED.iter().chain(TABLE_III.iter()).chain(THREE_ARMS.iter())
+}
+
+/// The expectation of a cell ("case1-max", ...): its description and accepted behaviour codes
+/// (none for a baseline).
+pub fn expected(cell: &str) -> Result<(&'static str, &'static [&'static str])> {
+    expectations()
         .find(|(c, _, _)| *c == cell)
         .map(|(_, d, b)| (*d, *b))
         .or_else(|| BASELINES.iter().find(|(c, _)| *c == cell).map(|(_, d)| (*d, &[][..])))
-        .ok_or_else(|| {
-            anyhow!(
-                "unknown cell {cell:?}; expected one of {:?}",
-                EXPECTED.iter().chain(TABLE_III.iter()).map(|e| e.0).chain(BASELINES.iter().map(|b| b.0)).collect::<Vec<_>>()
-            )
-        })
+        .ok_or_else(|| anyhow!("unknown cell {cell:?}; expected one of {:?}", expectations().map(|e| e.0).chain(BASELINES.iter().map(|b| b.0)).collect::<Vec<_>>()))
 }
 
 /// A cell of the reproduction: a scene preset ([`crate::PRESETS`]) and a method, written
@@ -454,6 +504,11 @@ impl Cell {
     /// Whether it is one of the cells this crate knows an expectation (or a baseline) for.
     pub fn known(&self) -> bool {
         expected(&self.to_string()).is_ok()
+    }
+
+    /// The arms of its scene preset.
+    pub fn arms(&self) -> usize {
+        crate::SceneConfig::preset(self.preset).map(|c| c.arms).unwrap_or_else(|e| panic!("a preset of PRESETS does not build: {e}"))
     }
 }
 
@@ -478,7 +533,7 @@ impl std::str::FromStr for Cell {
 
 /// Whether `b` is the expected behaviour of `cell` (never, for a baseline).
 pub fn meets(cell: &str, b: Behaviour) -> Result<bool> {
-    Ok(expected(cell)?.1.contains(&b))
+    Ok(expected(cell)?.1.contains(&b.code().as_str()))
 }
 
 /// The run's behaviour over several episodes: the most frequent class, ties to the earliest.
@@ -517,16 +572,19 @@ pub struct Report {
     pub per_episode: Vec<String>,
     pub max_tilt_deg: f64,
     pub max_step_move_m: f64,
-    pub max_handle_rise_m: [f64; 2],
+    /// Arms in the scene (results made before n arms: 2).
+    #[serde(default = "two_arms")]
+    pub arms: usize,
+    pub max_handle_rise_m: Vec<f64>,
     pub final_pot_height_m: f64,
     pub final_tilt_deg: f64,
     pub max_pot_height_m: f64,
     /// Mean return per arm.
-    pub returns: [f64; 2],
-    pub max_j2_travel: [f64; 2],
+    pub returns: Vec<f64>,
+    pub max_j2_travel: Vec<f64>,
     /// Of the first episode: the step each arm's lift started and mostly finished.
-    pub lift_start_step: [Option<usize>; 2],
-    pub lift_finish_step: [Option<usize>; 2],
+    pub lift_start_step: Vec<Option<usize>>,
+    pub lift_finish_step: Vec<Option<usize>>,
     pub thresholds: Thresholds,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cell: Option<String>,
@@ -536,9 +594,18 @@ pub struct Report {
     pub pass: Option<bool>,
 }
 
+fn two_arms() -> usize {
+    2
+}
+
 /// Classify every episode of an evaluation (see [`Report`]).
+
 pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Result<Report> {
     anyhow::ensure!(!episodes.is_empty(), "no episodes to classify");
+    let arms = episodes[0].series.arms();
+    if let Some(e) = episodes.iter().find(|e| e.series.arms() != arms) {
+        bail!("episode {} has {} arms, episode {} has {arms}", e.episode, e.series.arms(), episodes[0].episode);
+    }
     let cs: Vec<Classification> = episodes.iter().map(|e| classify(&e.series, th)).collect();
     let classes: Vec<Behaviour> = cs.iter().map(|c| c.behaviour).collect();
     let b = overall(&classes).expect("non-empty");
@@ -565,14 +632,15 @@ pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Resu
         per_episode: classes.iter().map(|c| c.code().to_string()).collect(),
         max_tilt_deg: r6(cs.iter().map(|c| c.max_tilt_deg).fold(f64::NAN, f64::max)),
         max_step_move_m: r6(cs.iter().map(|c| c.max_step_move).fold(f64::NAN, f64::max)),
-        max_handle_rise_m: [r6(mean(&|c| c.max_handle_rise[0])), r6(mean(&|c| c.max_handle_rise[1]))],
+        arms,
+        max_handle_rise_m: (0..arms).map(|i| r6(mean(&|c| c.max_handle_rise[i]))).collect(),
         final_pot_height_m: r6(mean(&|c| c.final_height)),
         final_tilt_deg: r6(mean(&|c| c.final_tilt_deg)),
         max_pot_height_m: r6(mean(&|c| c.max_height)),
-        returns: [r6(ret(0)), r6(ret(1))],
-        max_j2_travel: [r6(mean(&|c| c.max_travel[0])), r6(mean(&|c| c.max_travel[1]))],
-        lift_start_step: cs[0].start_step,
-        lift_finish_step: cs[0].finish_step,
+        returns: (0..arms).map(|i| r6(ret(i))).collect(),
+        max_j2_travel: (0..arms).map(|i| r6(mean(&|c| c.max_travel[i]))).collect(),
+        lift_start_step: cs[0].start_step.clone(),
+        lift_finish_step: cs[0].finish_step.clone(),
         thresholds: *th,
         cell: cell.map(str::to_string),
         expected: expected_desc,
@@ -600,79 +668,173 @@ mod tests {
         j2.iter().map(|x| 0.4 * x).collect()
     }
 
-    fn series(l: Option<usize>, r: Option<usize>) -> Series {
+    /// Arms whose lifts start at these steps (None: holds), up to `cap` rad.
+    fn series_n(starts: &[Option<usize>], cap: f64) -> Series {
         let len = 101;
-        let (left_j2, right_j2) = (ramp(l, 0.45, len), ramp(r, 0.45, len));
+        let j2: Vec<Vec<f64>> = starts.iter().map(|&s| ramp(s, cap, len)).collect();
         Series {
-            left_handle_rise: rise(&left_j2),
-            right_handle_rise: rise(&right_j2),
-            left_j2,
-            right_j2,
+            handle_rise: j2.iter().map(|v| rise(v)).collect(),
+            grasp: vec![vec![1.0; len]; starts.len()],
+            j2,
             pot_height: vec![0.1; len],
             tilt_deg: vec![1.0; len],
             pot_step_move: vec![0.004; len],
-            left_grasp: vec![1.0; len],
-            right_grasp: vec![1.0; len],
         }
+    }
+
+    fn series(l: Option<usize>, r: Option<usize>) -> Series {
+        series_n(&[l, r], 0.45)
     }
 
     fn b(l: Option<usize>, r: Option<usize>) -> Behaviour {
         classify(&series(l, r), &Thresholds::default()).behaviour
     }
 
+    fn code(starts: &[Option<usize>]) -> String {
+        classify(&series_n(starts, 0.35), &Thresholds::default()).behaviour.code()
+    }
+
+    const LEFT: Behaviour = Behaviour::Lifts { arms: 2, phases: [1, 0, 0, 0, 0, 0] };
+    const RIGHT: Behaviour = Behaviour::Lifts { arms: 2, phases: [2, 0, 0, 0, 0, 0] };
+    const LEFT_THEN_RIGHT: Behaviour = Behaviour::Lifts { arms: 2, phases: [1, 2, 0, 0, 0, 0] };
+    const RIGHT_THEN_LEFT: Behaviour = Behaviour::Lifts { arms: 2, phases: [2, 1, 0, 0, 0, 0] };
+    const BOTH: Behaviour = Behaviour::All { arms: 2 };
+
     #[test]
     fn classes_of_synthetic_series() {
         assert_eq!(b(None, None), Behaviour::NoArm);
-        assert_eq!(b(Some(0), None), Behaviour::Left);
-        assert_eq!(b(None, Some(0)), Behaviour::Right);
-        assert_eq!(b(Some(0), Some(0)), Behaviour::Both);
+        assert_eq!(b(Some(0), None), LEFT);
+        assert_eq!(b(None, Some(0)), RIGHT);
+        assert_eq!(b(Some(0), Some(0)), BOTH);
         // Overlapping phases: the right starts 10 steps later, the left is at 0.125 of 0.45.
-        assert_eq!(b(Some(0), Some(10)), Behaviour::Both);
-        assert_eq!(b(Some(12), Some(0)), Behaviour::Both);
+        assert_eq!(b(Some(0), Some(10)), BOTH);
+        assert_eq!(b(Some(12), Some(0)), BOTH);
         // The second starts after the first reached the soft limit (36 steps of lifting).
-        assert_eq!(b(Some(0), Some(40)), Behaviour::OneThenOther { first: Arm::Left });
-        assert_eq!(b(Some(50), Some(5)), Behaviour::OneThenOther { first: Arm::Right });
+        assert_eq!(b(Some(0), Some(40)), LEFT_THEN_RIGHT);
+        assert_eq!(b(Some(50), Some(5)), RIGHT_THEN_LEFT);
         // At the boundary: 80 % of 0.45 = 0.36 rad, reached 29 steps after the start (step 29
         // for a start at 0), while the later arm is above 0.03 rad 3 steps after its start.
-        assert_eq!(b(Some(0), Some(26)), Behaviour::OneThenOther { first: Arm::Left });
-        assert_eq!(b(Some(0), Some(25)), Behaviour::Both);
+        assert_eq!(b(Some(0), Some(26)), LEFT_THEN_RIGHT);
+        assert_eq!(b(Some(0), Some(25)), BOTH);
+    }
+
+    #[test]
+    fn classes_of_three_arms() {
+        assert_eq!(code(&[None, None, None]), "no_arm");
+        assert_eq!(code(&[Some(0), None, None]), "arm0");
+        assert_eq!(code(&[None, None, Some(4)]), "arm2");
+        assert_eq!(code(&[Some(0), Some(3), None]), "arm0+arm1");
+        assert_eq!(code(&[Some(0), Some(0), Some(0)]), "all");
+        assert_eq!(code(&[Some(0), Some(5), Some(10)]), "all");
+        // 80 % of 0.35 rad = 0.28 rad, 23 steps after the start.
+        assert_eq!(code(&[Some(0), Some(30), None]), "arm0_then_arm1");
+        assert_eq!(code(&[Some(30), None, Some(0)]), "arm2_then_arm0");
+        assert_eq!(code(&[Some(0), Some(30), Some(60)]), "arm0_then_arm1_then_arm2");
+        assert_eq!(code(&[Some(30), Some(0), Some(32)]), "arm1_then_arm0+arm2");
+        // A phase ends when every arm of it has mostly finished: arm 2 starts after arm 0's
+        // finish (step 23) but before arm 1's (step 28), so it joins them.
+        assert_eq!(code(&[Some(0), Some(5), Some(24)]), "all");
+        assert_eq!(code(&[Some(0), Some(5), Some(29)]), "arm0+arm1_then_arm2");
+        // All three together but the pot low: uneven.
+        let mut low = series_n(&[Some(0), Some(0), Some(0)], 0.35);
+        low.pot_height = vec![0.03; 101];
+        assert_eq!(classify(&low, &Thresholds::default()).behaviour, Behaviour::Uneven { arms: 3 });
+        // A dropped grasp of the third arm names it.
+        let mut lost = series_n(&[Some(0), None, None], 0.35);
+        *lost.grasp[2].last_mut().unwrap() = 0.0;
+        let c = classify(&lost, &Thresholds::default());
+        assert_eq!(c.behaviour, Behaviour::Dropped);
+        assert_eq!(c.dropped.as_deref(), Some("grasp lost: held (arm0, arm1, arm2) = (true, true, false)"));
+    }
+
+    #[test]
+    fn codes_parse_back_and_bad_codes_are_named() {
+        for arms in 2..=4 {
+            let n = arms;
+            let mut all = vec![Behaviour::NoArm, Behaviour::All { arms: n as u8 }, Behaviour::Uneven { arms: n as u8 }, Behaviour::Dropped];
+            for a in 0..n {
+                all.push(Behaviour::lifts(n, &[&[a]]));
+                for b in (0..n).filter(|&b| b != a) {
+                    all.push(Behaviour::lifts(n, &[&[a], &[b]]));
+                    if n > 2 {
+                        all.push(Behaviour::lifts(n, &[&[a, b]]));
+                    }
+                }
+            }
+            for b in all {
+                assert_eq!(Behaviour::parse(&b.code(), n).unwrap(), b, "{} arms: {}", n, b.code());
+            }
+        }
+        assert_eq!(LEFT_THEN_RIGHT.code(), "left_then_right");
+        assert_eq!(Behaviour::lifts(3, &[&[1], &[0, 2]]).code(), "arm1_then_arm0+arm2");
+        assert_eq!(Behaviour::lifts(3, &[&[1], &[0, 2]]).to_string(), "arm1 then arm0 and arm2");
+        let e = Behaviour::parse("arm3", 3).unwrap_err().to_string();
+        assert!(e.contains("unknown behaviour \"arm3\" for 3 arms") && e.contains("arm0, arm1, arm2"), "{e}");
+        assert!(Behaviour::parse("left", 3).is_err() && Behaviour::parse("arm0", 2).is_err());
+        assert!(Behaviour::parse("all", 2).is_err() && Behaviour::parse("both", 3).is_err());
+        let e = Behaviour::parse("arm0_then_arm0", 3).unwrap_err().to_string();
+        assert!(e.contains("arm arm0 in two places"), "{e}");
+        let e = Behaviour::parse("arm0+arm1+arm2", 3).unwrap_err().to_string();
+        assert!(e.contains("is \"all\" or \"uneven\""), "{e}");
+    }
+
+    #[test]
+    fn every_expectation_names_classes_of_its_scene() {
+        for (cell, _, codes) in expectations() {
+            let c: Cell = cell.parse().unwrap();
+            assert!(!codes.is_empty(), "{cell}");
+            for code in *codes {
+                Behaviour::parse(code, c.arms()).unwrap_or_else(|e| panic!("{cell}: {e}"));
+            }
+        }
+        let pass = |cell: &str, starts: &[Option<usize>]| meets(cell, classify(&series_n(starts, 0.35), &Thresholds::default()).behaviour).unwrap();
+        assert!(pass("tri_case1-nash", &[None, Some(30), Some(0)]) && pass("tri_case1-nash", &[Some(0), None, None]));
+        assert!(!pass("tri_case1-nash", &[Some(0), Some(1), None]) && !pass("tri_case1-nash", &[Some(0), Some(1), Some(2)]));
+        assert!(!pass("tri_case1-nash", &[Some(0), Some(30), Some(60)]));
+        assert!(pass("tri_case2-nash", &[Some(0), None, Some(30)]) && pass("tri_case2-nash", &[Some(0), None, None]));
+        assert!(!pass("tri_case2-nash", &[Some(30), None, Some(0)]) && !pass("tri_case2-nash", &[None, Some(0), None]));
+        assert!(pass("tri_asym-max", &[Some(0), Some(1), None]) && !pass("tri_asym-max", &[Some(0), Some(1), Some(2)]));
+        assert!(pass("tri_case1-maximin", &[Some(0), Some(1), Some(2)]));
     }
 
     #[test]
     fn small_travel_is_not_a_lift() {
         // A holding arm dragged by the pot: a few hundredths of a radian.
         let mut s = series(Some(0), None);
-        s.right_j2 = (0..101).map(|t| 0.0008 * t as f64).collect(); // up to 0.08 rad
-        assert_eq!(classify(&s, &Thresholds::default()).behaviour, Behaviour::Left);
+        s.j2[1] = (0..101).map(|t| 0.0008 * t as f64).collect(); // up to 0.08 rad
+        assert_eq!(classify(&s, &Thresholds::default()).behaviour, LEFT);
         // A short lift (6 steps = 0.075 rad) does not count either; 8 steps (0.1 rad) does.
         let arm = |cap: f64| {
             let j2 = ramp(Some(3), cap, 101);
-            Series { right_handle_rise: rise(&j2), right_j2: j2, ..series(None, None) }
+            let mut s = series(None, None);
+            s.handle_rise[1] = rise(&j2);
+            s.j2[1] = j2;
+            s
         };
         assert_eq!(classify(&arm(0.075), &Thresholds::default()).behaviour, Behaviour::NoArm);
-        assert_eq!(classify(&arm(0.1), &Thresholds::default()).behaviour, Behaviour::Right);
+        assert_eq!(classify(&arm(0.1), &Thresholds::default()).behaviour, RIGHT);
     }
 
     #[test]
     fn an_arm_lifts_only_if_the_pot_goes_up_with_it() {
         // Joint 2 travels to its limit but the handle stays down (the gripper slid up the bar).
         let mut s = series(Some(0), None);
-        s.left_handle_rise = vec![0.01; 101];
+        s.handle_rise[0] = vec![0.01; 101];
         assert_eq!(classify(&s, &Thresholds::default()).behaviour, Behaviour::NoArm);
-        s.left_handle_rise[60] = 0.031;
-        assert_eq!(classify(&s, &Thresholds::default()).behaviour, Behaviour::Left);
+        s.handle_rise[0][60] = 0.031;
+        assert_eq!(classify(&s, &Thresholds::default()).behaviour, LEFT);
     }
 
     #[test]
     fn thrown_fallen_tipped_or_released_is_dropped() {
         let th = Thresholds::default();
         let ok = series(Some(0), Some(0));
-        assert_eq!(classify(&ok, &th).behaviour, Behaviour::Both);
+        assert_eq!(classify(&ok, &th).behaviour, BOTH);
         let cases: [(&str, Box<dyn Fn(&mut Series)>); 4] = [
             ("thrown", Box::new(|s: &mut Series| s.pot_step_move[40] = 0.98)),
             ("fell", Box::new(|s: &mut Series| s.pot_height[70] = -0.8)),
             ("tipped", Box::new(|s: &mut Series| s.tilt_deg[50] = 99.0)),
-            ("grasp lost", Box::new(|s: &mut Series| *s.right_grasp.last_mut().unwrap() = 0.0)),
+            ("grasp lost", Box::new(|s: &mut Series| *s.grasp[1].last_mut().unwrap() = 0.0)),
         ];
         for (why, spoil) in cases {
             let mut s = ok.clone();
@@ -680,7 +842,7 @@ mod tests {
             let c = classify(&s, &th);
             assert_eq!(c.behaviour, Behaviour::Dropped, "{why}");
             assert!(c.dropped.as_deref().unwrap().starts_with(why), "{why}: {:?}", c.dropped);
-            for cell in EXPECTED.iter().map(|e| e.0) {
+            for cell in expectations().map(|e| e.0) {
                 assert!(!meets(cell, Behaviour::Dropped).unwrap(), "{cell} accepts a dropped pot");
             }
         }
@@ -689,7 +851,7 @@ mod tests {
         s.pot_step_move[40] = 0.029;
         s.pot_height[70] = -0.019;
         s.tilt_deg[50] = 14.9;
-        assert_eq!(classify(&s, &th).behaviour, Behaviour::Both);
+        assert_eq!(classify(&s, &th).behaviour, BOTH);
     }
 
     #[test]
@@ -697,15 +859,15 @@ mod tests {
         let th = Thresholds::default();
         let mut low = series(Some(0), Some(0));
         low.pot_height = vec![0.04; 101];
-        assert_eq!(classify(&low, &th).behaviour, Behaviour::Uneven);
+        assert_eq!(classify(&low, &th).behaviour, Behaviour::Uneven { arms: 2 });
         let mut tilted = series(Some(0), Some(0));
         tilted.tilt_deg[30] = 20.0;
-        assert_eq!(classify(&tilted, &th).behaviour, Behaviour::Uneven);
-        assert!(!meets("case1-maximin", Behaviour::Uneven).unwrap());
+        assert_eq!(classify(&tilted, &th).behaviour, Behaviour::Uneven { arms: 2 });
+        assert!(!meets("case1-maximin", Behaviour::Uneven { arms: 2 }).unwrap());
         // One arm alone tilts the pot 31 deg: still "left", not dropped.
         let mut left = series(Some(0), None);
         left.tilt_deg = vec![31.0; 101];
-        assert_eq!(classify(&left, &th).behaviour, Behaviour::Left);
+        assert_eq!(classify(&left, &th).behaviour, LEFT);
     }
 
     #[test]
@@ -732,27 +894,26 @@ mod tests {
     #[test]
     fn expectations_and_codes() {
         use Behaviour::*;
-        let ltr = OneThenOther { first: Arm::Left };
-        let rtl = OneThenOther { first: Arm::Right };
-        for b in [NoArm, Left, Right, Both, ltr, rtl, Uneven, Dropped] {
-            assert_eq!(Behaviour::parse(b.code()).unwrap(), b);
+        for (b, code) in [(NoArm, "no_arm"), (LEFT, "left"), (RIGHT, "right"), (BOTH, "both"), (LEFT_THEN_RIGHT, "left_then_right"), (RIGHT_THEN_LEFT, "right_then_left"), (Uneven { arms: 2 }, "uneven"), (Dropped, "dropped")] {
+            assert_eq!(b.code(), code);
+            assert_eq!(Behaviour::parse(code, 2).unwrap(), b);
         }
         let pass = |cell: &str, b| meets(cell, b).unwrap();
-        assert!(pass("case1-max", NoArm) && !pass("case1-max", Left));
-        assert!(pass("case1-nash", Left) && pass("case1-nash", Right) && pass("case1-nash", rtl) && !pass("case1-nash", Both));
-        assert!(pass("case1-maximin", Both) && !pass("case1-maximin", ltr));
-        assert!(pass("case2-max", Left) && !pass("case2-max", Right));
-        assert!(pass("case2-nash", Left) && pass("case2-nash", ltr) && !pass("case2-nash", rtl) && !pass("case2-nash", Right));
-        assert!(pass("case2-maximin", Both) && !pass("case2-maximin", NoArm));
-        assert!(meets("case3-max", Both).is_err());
-        assert_eq!(ltr.to_string(), "left then right");
+        assert!(pass("case1-max", NoArm) && !pass("case1-max", LEFT));
+        assert!(pass("case1-nash", LEFT) && pass("case1-nash", RIGHT) && pass("case1-nash", RIGHT_THEN_LEFT) && !pass("case1-nash", BOTH));
+        assert!(pass("case1-maximin", BOTH) && !pass("case1-maximin", LEFT_THEN_RIGHT));
+        assert!(pass("case2-max", LEFT) && !pass("case2-max", RIGHT));
+        assert!(pass("case2-nash", LEFT) && pass("case2-nash", LEFT_THEN_RIGHT) && !pass("case2-nash", RIGHT_THEN_LEFT) && !pass("case2-nash", RIGHT));
+        assert!(pass("case2-maximin", BOTH) && !pass("case2-maximin", NoArm));
+        assert!(meets("case3-max", BOTH).is_err());
+        assert_eq!(LEFT_THEN_RIGHT.to_string(), "left then right");
+        assert_eq!(Uneven { arms: 2 }.to_string(), "both, uneven");
     }
 
     #[test]
     fn overall_is_the_most_frequent() {
-        use Behaviour::*;
-        assert_eq!(overall(&[Left, Both, Both]), Some(Both));
-        assert_eq!(overall(&[Left, Both]), Some(Left));
+        assert_eq!(overall(&[LEFT, BOTH, BOTH]), Some(BOTH));
+        assert_eq!(overall(&[LEFT, BOTH]), Some(LEFT));
         assert_eq!(overall(&[]), None);
         let eps: Vec<Episode> = [series(Some(0), Some(0)), series(None, None), series(Some(1), Some(1))]
             .into_iter()
@@ -767,5 +928,11 @@ mod tests {
         assert_eq!(v.share, "2/3");
         let back: Report = serde_json::from_str(&serde_json::to_string(&v).unwrap()).unwrap();
         assert_eq!(back, v);
+        // Three arms: per-arm vectors of three.
+        let eps: Vec<Episode> = (0..2).map(|i| Episode { episode: i, series: series_n(&[Some(0), Some(0), Some(0)], 0.35), returns: vec![1.0, 2.0, 3.0] }).collect();
+        let v = report(&eps, &Thresholds::default(), Some("tri_case2-maximin")).unwrap();
+        assert_eq!((v.arms, v.behaviour.as_str(), v.pass, v.returns.len(), v.lift_start_step.len()), (3, "all", Some(true), 3, 3));
+        let mixed = vec![eps[0].clone(), Episode { episode: 7, series: series(None, None), returns: vec![0.0; 2] }];
+        assert!(report(&mixed, &Thresholds::default(), None).unwrap_err().to_string().contains("episode 7 has 2 arms"));
     }
 }

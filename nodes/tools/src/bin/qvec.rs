@@ -490,8 +490,8 @@ fn expect(ExpectArgs { cell }: ExpectArgs) -> Result<()> {
     match cell {
         Some(c) => println!("{}", qvec_scene::behaviour::expected(&c)?.0),
         None => {
-            for (c, d, bs) in qvec_scene::behaviour::EXPECTED {
-                println!("{c}\t{d}\t{}", bs.iter().map(|b| b.code()).collect::<Vec<_>>().join(","));
+            for (c, d, codes) in qvec_scene::behaviour::expectations() {
+                println!("{c}\t{d}\t{}", codes.join(","));
             }
         }
     }
@@ -578,9 +578,6 @@ fn probe(ProbeArgs { costs, preset, arms, seeds, after_left, at, scene, rollout 
     }
     let t = Instant::now();
     if !rollout.is_empty() {
-        if cfg.arms != 2 {
-            anyhow::bail!("--rollout classifies the episode with the two-arm behaviour classes; the scene has {} arms", cfg.arms);
-        }
         let mut env = PotLift::new(cfg.clone(), 0)?;
         for op in &rollout {
             let o: qvec_core::Operator = op.parse().map_err(|e: String| anyhow::anyhow!("--rollout {op}: {e}"))?;
@@ -598,14 +595,16 @@ fn probe(ProbeArgs { costs, preset, arms, seeds, after_left, at, scene, rollout 
                 .iter()
                 .map(|(j, n)| {
                     let a = space.decode(*j);
-                    format!("({},{})x{n}", a[0], a[1])
+                    format!("({})x{n}", a.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(","))
                 })
                 .collect();
             println!(
-                "{o}: {} (joint-2 travel {:.3}, {:.3} rad); actions (left, right) x steps: {}",
+                "{o}: {} (joint-2 travel {} rad; pot {:.3} m up at the end, tilt at most {:.1} deg); actions ({}) x steps: {}",
                 c.behaviour,
-                c.max_travel[0],
-                c.max_travel[1],
+                c.max_travel.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", "),
+                c.final_height,
+                c.max_tilt_deg,
+                qvec_scene::arm_names(cfg.arms).join(", "),
                 course.join(" ")
             );
         }
