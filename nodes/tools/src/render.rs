@@ -20,8 +20,11 @@ use qvec_scene::{SceneConfig, PotLift};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// The cameras of `assets/two_arm_lift.xml`.
-pub const CAMERAS: [&str; 2] = ["front", "side"];
+/// The cameras of a scene of `arms` arms: `assets/two_arm_lift.xml`'s, or the generated
+/// scenes' ([`qvec_scene::mjcf`]: `top` looks straight down on every arm).
+pub fn cameras(arms: usize) -> &'static [&'static str] {
+    if arms == 2 { &["front", "side"] } else { &["front", "top", "side"] }
+}
 
 /// Pixel box (x0, y0, x1, y1), inclusive, clipped to the image.
 pub type PixelBox = (u32, u32, u32, u32);
@@ -45,7 +48,7 @@ impl SceneRenderer {
         let path = cfg.model_path()?;
         let model = Arc::new(MjModel::from_xml(&path).map_err(|e| anyhow!("cannot load scene {}: {e}", path.display()))?);
         let camera_id = model.name_to_id(MjtObjBase::mjOBJ_CAMERA, camera).ok_or_else(|| {
-            anyhow!("--camera {camera:?}: the scene {} has no such camera; expected one of {}", path.display(), CAMERAS.join(", "))
+            anyhow!("--camera {camera:?}: the scene {} has no such camera; expected one of {}", path.display(), cameras(cfg.arms).join(", "))
         })?;
         let (max_w, max_h) = (model.vis().global.offwidth as u32, model.vis().global.offheight as u32);
         if width == 0 || height == 0 || width > max_w || height > max_h {

@@ -499,6 +499,8 @@ struct EpisodeFigures {
     animation: PathBuf,
     sheet: PathBuf,
     side_last: PathBuf,
+    /// The camera of `side_last`.
+    view: &'static str,
     course: PathBuf,
 }
 
@@ -523,9 +525,12 @@ fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigur
     let front = crate::render::render_episode(&cfg, episode, &qpos, &o, &crate::progress::Progress::hidden())?.remove(0);
     let frames = dir.join(format!("ep{episode}-front-first-last.png"));
     crate::render::side_by_side(&image::open(&front.first)?.to_rgb8(), &image::open(&front.last)?.to_rgb8()).save(&frames)?;
-    let side_last = dir.join(format!("ep{episode}-side-last.png"));
+    // The last frame from a second camera: the side for two arms, from above for more (where
+    // the side camera hides an arm behind the pot).
+    let view = if cfg.arms > 2 { "top" } else { "side" };
+    let side_last = dir.join(format!("ep{episode}-{view}-last.png"));
     let last = &qpos.last().ok_or_else(|| anyhow!("{}: an empty episode", r.source))?.1;
-    crate::render::SceneRenderer::new(&cfg, "side", o.width, o.height)?.render(last)?.save(&side_last)?;
+    crate::render::SceneRenderer::new(&cfg, view, o.width, o.height)?.render(last)?.save(&side_last)?;
     let courses = crate::plot::courses_of_bag(&bag)?;
     let course = dir.join("episodes.png");
     crate::plot::plot_episodes(&courses, &format!("{cell} seed {}: {} evaluation episodes", r.seed, courses.len()), &course, (800, 600))?;
@@ -536,6 +541,7 @@ fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigur
         animation: front.animation,
         sheet: front.sheet,
         side_last,
+        view,
         course,
     })
 }
@@ -758,13 +764,14 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Res
                 let rel = |p: &Path| p.strip_prefix(&l.out).unwrap_or(p).display().to_string();
                 let _ = writeln!(
                     md,
-                    "Seed {}, evaluation episode {} (`{}`, class {}): first and last frame from the front camera ([animation]({}), [key frames]({}), [side view, last frame]({})), and the course of its {} evaluation episodes.\n",
+                    "Seed {}, evaluation episode {} (`{}`, class {}): first and last frame from the front camera ([animation]({}), [key frames]({}), [{} view, last frame]({})), and the course of its {} evaluation episodes.\n",
                     r.seed,
                     f.episode,
                     r.source,
                     r.report.per_episode.first().map(String::as_str).unwrap_or("?"),
                     rel(&f.animation),
                     rel(&f.sheet),
+                    f.view,
                     rel(&f.side_last),
                     f.episodes
                 );
