@@ -81,6 +81,29 @@ pub struct Agent {
     pub(crate) counters: Counters,
 }
 
+/// Epsilon-greedy around the greedy joint action `greedy` with the shared draws of `key`: the
+/// joint action taken and whether any component was drawn at random. Every agent computes the
+/// same (the draws are keyed, not stateful); [`crate::exploration`] replays them.
+pub fn explore(exploration: Exploration, space: &JointSpace, key: DrawKey, epsilon: f64, greedy: usize) -> (usize, bool) {
+    match exploration {
+        Exploration::Joint => {
+            let explored = key.unit(Purpose::Explore, 0) < epsilon;
+            (if explored { key.below(Purpose::RandomAction, 0, space.len()) } else { greedy }, explored)
+        }
+        Exploration::PerAgent => {
+            let mut actions = space.decode(greedy);
+            let mut explored = false;
+            for (i, a) in actions.iter_mut().enumerate() {
+                if key.unit(Purpose::Explore, i as u64) < epsilon {
+                    *a = key.below(Purpose::RandomAction, i as u64, space.sizes()[i]);
+                    explored = true;
+                }
+            }
+            (space.encode(&actions).expect("components are in range"), explored)
+        }
+    }
+}
+
 impl Agent {
     /// Agent `id` of the environment `spec`. Torch runs on one intra-op thread in every thread
     /// an agent computes in ([`crate::net::one_intra_op_thread`]): results must not depend on the
@@ -198,23 +221,7 @@ impl Agent {
             let own = if explored { key.below(Purpose::RandomAction, i, self.q_space.len()) } else { outcome.joint };
             return Decision { own, joint: own, actions: vec![own], explored, outcome, epsilon };
         }
-        let (joint, explored) = match self.cfg.exploration {
-            Exploration::Joint => {
-                let explored = key.unit(Purpose::Explore, 0) < epsilon;
-                (if explored { key.below(Purpose::RandomAction, 0, self.space.len()) } else { outcome.joint }, explored)
-            }
-            Exploration::PerAgent => {
-                let mut actions = self.space.decode(outcome.joint);
-                let mut explored = false;
-                for (i, a) in actions.iter_mut().enumerate() {
-                    if key.unit(Purpose::Explore, i as u64) < epsilon {
-                        *a = key.below(Purpose::RandomAction, i as u64, self.space.sizes()[i]);
-                        explored = true;
-                    }
-                }
-                (self.space.encode(&actions).expect("components are in range"), explored)
-            }
-        };
+        let (joint, explored) = explore(self.cfg.exploration, &self.space, key, epsilon, outcome.joint);
         Decision { own: self.own_of(joint), joint, actions: self.space.decode(joint), explored, outcome, epsilon }
     }
 

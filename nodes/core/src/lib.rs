@@ -27,6 +27,7 @@ pub mod config;
 pub mod dqn;
 pub mod draw;
 pub mod env;
+pub mod exploration;
 pub mod games;
 pub mod net;
 pub mod operators;

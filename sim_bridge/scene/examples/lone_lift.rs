@@ -1,5 +1,6 @@
 //! One arm of n lifting alone: per step, the tilt, the pot's step move and each grasp test
 //! (where a lone lift loses a grasp, for the n-arm scene's limits).
+//! `cargo run -p qvec-scene --example lone_lift -- N TRAVEL LIFTER [SEEDS]`, e.g. `-- 3 0.35 2 63`.
 use qvec_core::Environment;
 use qvec_scene::{PotLift, SceneConfig, LIFT};
 
@@ -8,7 +9,12 @@ fn main() -> anyhow::Result<()> {
     let n: usize = a.next().unwrap_or("3".into()).parse()?;
     let travel: f64 = a.next().unwrap_or("0.35".into()).parse()?;
     let lifter: usize = a.next().unwrap_or("0".into()).parse()?;
-    for seed in 0..6 {
+    // Reset seeds as the physics audit numbers them, comma-separated (default 0-5).
+    let seeds: Vec<u64> = match a.next() {
+        Some(list) => list.split(',').map(|x| x.trim().parse()).collect::<Result<_, _>>()?,
+        None => (0..6).collect(),
+    };
+    for seed in seeds {
         let cfg = SceneConfig { max_travel: travel, ..SceneConfig::for_arms(n) };
         let mut env = PotLift::new(cfg, seed)?;
         env.reset(0)?;
@@ -21,7 +27,7 @@ fn main() -> anyhow::Result<()> {
             let r = env.reading();
             max_tilt = max_tilt.max(r.tilt.to_degrees());
             if !r.grasp.iter().all(|&g| g) {
-                lost += &format!(" {t}:{:?}", r.grasp.iter().map(|&g| g as u8).collect::<Vec<_>>());
+                lost += &format!(" {t}:{:?} (grip {:?} m, tilt {:.1} deg)", r.grasp.iter().map(|&g| g as u8).collect::<Vec<_>>(), r.grip_dist.iter().map(|d| (d * 1000.0).round() / 1000.0).collect::<Vec<_>>(), r.tilt.to_degrees());
             }
             if first_loss.is_none() && !r.grasp.iter().all(|&g| g) {
                 first_loss = Some((t, r.tilt.to_degrees(), r.grasp.clone(), r.grip_dist.clone(), r.j2_travel[lifter]));

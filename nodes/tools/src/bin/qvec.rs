@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use qvec_core::env::Environment;
 use qvec_scene::{probe, SceneConfig, PotLift, LIFT};
@@ -49,7 +49,8 @@ enum Cmd {
     /// operator's choice on it (qvec_tools::agreement). Prints one JSON line.
     Agreement(AgreementArgs),
     /// Classify the behaviour of an evaluation (qvec_scene::behaviour: no_arm, left, right, both,
-    /// left_then_right, right_then_left, uneven, dropped) from a bag's SimState diagnostics, or from a sim joint
+    /// left_then_right, right_then_left, uneven, dropped; more arms: arm0, arm0+arm1,
+    /// arm0_then_arm2, all, ...) from a bag's SimState diagnostics, or from a sim joint
     /// log re-simulated in the scene. Prints one JSON line: behaviour, mean final pot height and
     /// tilt, mean returns per arm, and with --expect CELL the expectation and pass.
     Classify(ClassifyArgs),
@@ -60,6 +61,10 @@ enum Cmd {
     /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
     /// per line: CELL<TAB>description<TAB>accepted codes.
     Expect(ExpectArgs),
+    /// How often a training schedule samples each deviation cell the operators read (one agent
+    /// off the greedy joint action), replayed from the keyed exploration draws
+    /// (qvec_core::exploration), for both exploration kinds and each arm count; prints Markdown.
+    Exploration(ExplorationArgs),
     /// The effective scene configuration (TOML) for a cost preset or vector: the weights, gains
     /// and limits every run of that preset uses.
     SceneConfig(SceneConfigArgs),
@@ -262,6 +267,29 @@ struct ExpectArgs {
     cell: Option<String>,
 }
 
+/// Deviation samples of a training schedule (qvec_core::exploration).
+#[derive(clap::Args)]
+struct ExplorationArgs {
+    /// Hyper-parameters (TOML; default nodes/config/arms.toml, the MuJoCo runs').
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// Override one hyper-parameter (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Arm counts (agents of 4 actions each), comma-separated.
+    #[arg(long, default_value = "2,3,4")]
+    arms: String,
+    /// Training episodes (the reproduction's: 150).
+    #[arg(long, default_value_t = 150)]
+    episodes: u64,
+    /// Steps per episode (the MuJoCo scene's: 100).
+    #[arg(long, default_value_t = 100)]
+    horizon: u64,
+    /// Seeds 0..N; the table gives the fewest samples of any cell over them and the mean.
+    #[arg(long, default_value_t = 6)]
+    seeds: u64,
+}
+
 /// The effective scene configuration (TOML) for a cost preset or vector: the weights, gains
 /// and limits every run of that preset uses.
 #[derive(clap::Args)]
@@ -315,6 +343,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Classify(a) => classify(a),
         Cmd::Audit(a) => audit(a),
         Cmd::Expect(a) => expect(a),
+        Cmd::Exploration(a) => exploration(a),
         Cmd::SceneConfig(a) => scene_config(a),
         Cmd::SceneMjcf(SceneMjcfArgs { arms, out }) => {
             let xml = qvec_scene::mjcf::scene(arms)?;
@@ -482,6 +511,58 @@ fn audit(AuditArgs { presets, arms, seeds, threads, scene, out, json }: AuditArg
     }
     if !failed.is_empty() {
         std::process::exit(1);
+    }
+    Ok(())
+}
+
+fn exploration(a: ExplorationArgs) -> Result<()> {
+    use qvec_core::exploration::deviation_samples;
+    let path = match &a.config {
+        Some(p) => p.clone(),
+        None => qvec_tools::launch::repo_root()?.join("nodes/config/arms.toml"),
+    };
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut base = qvec_core::Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    for s in &a.sets {
+        base.set_pair(s)?;
+    }
+    anyhow::ensure!(a.seeds >= 1 && a.episodes >= 1 && a.horizon >= 1, "--seeds, --episodes and --horizon must be at least 1");
+    let arms: Vec<usize> = a
+        .arms
+        .split(',')
+        .map(|x| x.trim().parse::<usize>().ok().filter(|n| (1..=8).contains(n)).ok_or_else(|| anyhow::anyhow!("--arms {x:?}: expected arm counts 1 to 8, comma-separated")))
+        .collect::<Result<_>>()?;
+    println!(
+        "Deviation samples of {} training episodes of {} steps ({}; epsilon {} to {} over {} steps), seeds 0-{}: steps whose joint action \
+         differs from the greedy one in exactly one agent's component, per (agent, action) deviation cell.\n",
+        a.episodes, a.horizon, path.display(), base.epsilon_start, base.epsilon_end, base.epsilon_decay_steps, a.seeds - 1
+    );
+    println!("| arms | joint actions | exploration | unilateral steps (share) | two or more off (share) | samples per deviation cell: fewest, mean |");
+    println!("|---|---|---|---|---|---|");
+    for n in arms {
+        let space = qvec_core::JointSpace::new(&vec![qvec_scene::ARM_ACTIONS.len(); n])?;
+        for exploration in [qvec_core::Exploration::Joint, qvec_core::Exploration::PerAgent] {
+            let (mut uni, mut multi, mut steps, mut fewest, mut mean) = (0u64, 0u64, 0u64, u64::MAX, 0.0);
+            for seed in 0..a.seeds {
+                let cfg = qvec_core::Config { seed, exploration, ..base.clone() };
+                let d = deviation_samples(&cfg, &space, a.episodes, a.horizon, 0);
+                let (lo, m) = d.cell_min_mean();
+                uni += d.unilateral_steps;
+                multi += d.multilateral_steps;
+                steps += d.steps;
+                fewest = fewest.min(lo);
+                mean += m / a.seeds as f64;
+            }
+            let name = serde_json::to_value(exploration)?.as_str().unwrap_or("?").to_string();
+            println!(
+                "| {n} | {} | {name} | {:.0} ({:.1} %) | {:.0} ({:.1} %) | {fewest}, {mean:.0} |",
+                space.len(),
+                uni as f64 / a.seeds as f64,
+                100.0 * uni as f64 / steps as f64,
+                multi as f64 / a.seeds as f64,
+                100.0 * multi as f64 / steps as f64
+            );
+        }
     }
     Ok(())
 }
