@@ -342,8 +342,10 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
     std::fs::create_dir_all(out.join("results/runs"))?;
     let l = Layout { root: root.to_path_buf(), out: out.clone(), tag: a.tag.clone(), episodes: a.episodes };
     let started = Instant::now();
+    // The checkout that built the runs, taken now: a commit made while they run is not theirs.
+    let commit = crate::manifest::Versions::current(root).git_commit;
     if a.report_only {
-        write_report(&l, a, jobs, started, cmdline)?;
+        write_report(&l, a, jobs, (started, &commit), cmdline)?;
         return Ok(0);
     }
     let mut queue = VecDeque::new();
@@ -457,7 +459,7 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         let selected: Vec<(String, u64)> = cells.iter().flat_map(|c| seeds.iter().map(move |&s| (c.to_string(), s))).collect();
         fill_agreement(&l, &selected, jobs, stop)?;
     }
-    write_report(&l, a, jobs, started, cmdline)?;
+    write_report(&l, a, jobs, (started, &commit), cmdline)?;
     let (done, failed) = { let f = finished.lock().unwrap(); (f.0, f.1.clone()) };
     if stop.load(Ordering::Relaxed) {
         eprintln!("qvec reproduce: interrupted; {}/{total} runs done. Run the same command again to resume.", done_before + done);
@@ -559,7 +561,7 @@ struct Invocation {
 }
 
 impl Invocation {
-    fn now(root: &Path, jobs: usize, wall_s: f64, command: &str) -> Self {
+    fn now(commit: &str, jobs: usize, wall_s: f64, command: &str) -> Self {
         let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())).unwrap_or_default();
         let mem_gb = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| t.lines().next().and_then(|l| l.split_whitespace().nth(1)).and_then(|kb| kb.parse::<f64>().ok())).map(|kb| kb / 1e6).unwrap_or(0.0);
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
@@ -570,7 +572,7 @@ impl Invocation {
             finished_utc: crate::manifest::utc_now(),
             machine: format!("{cores} cores ({cpu}), {mem_gb:.0} GB RAM, {}", std::fs::read_to_string("/proc/sys/kernel/osrelease").map(|r| format!("Linux {}", r.trim())).unwrap_or_default()),
             load: crate::manifest::load_average(),
-            commit: crate::manifest::Versions::current(root).git_commit,
+            commit: commit.to_string(),
         }
     }
 }
@@ -786,7 +788,7 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Res
     Ok(())
 }
 
-fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cmdline: &str) -> Result<()> {
+fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, (started, commit): (Instant, &str), cmdline: &str) -> Result<()> {
     let results = load_results(l)?;
     let mut md = String::new();
     let th = behaviour::Thresholds::default();
@@ -918,7 +920,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, started: Instant, cm
             .and_then(|t| serde_json::from_str::<Vec<Invocation>>(&t).ok().or_else(|| serde_json::from_str::<Invocation>(&t).ok().map(|i| vec![i])))
             .unwrap_or_default();
         if !a.report_only {
-            invs.push(Invocation::now(&l.root, jobs, started.elapsed().as_secs_f64(), cmdline));
+            invs.push(Invocation::now(commit, jobs, started.elapsed().as_secs_f64(), cmdline));
             std::fs::write(&record, serde_json::to_string_pretty(&invs)? + "\n").with_context(|| format!("cannot write {}", record.display()))?;
         }
         let _ = writeln!(md, "## Wall time and machine\n");

@@ -258,6 +258,11 @@ struct AuditArgs {
     /// Write the figures here as JSON.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
+    /// Audit only these policies (repeatable; names as in the report's first column, e.g.
+    /// "arm2 lifts"): to study one failure over many seeds. Not with --out, whose document is
+    /// the whole audit.
+    #[arg(long = "policy", value_name = "NAME")]
+    policies: Vec<String>,
 }
 
 /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
@@ -448,7 +453,7 @@ fn classify(ClassifyArgs { bag, joint_log, costs, seed, expect, thresholds }: Cl
     Ok(())
 }
 
-fn audit(AuditArgs { presets, arms, seeds, threads, scene, out, json }: AuditArgs) -> Result<()> {
+fn audit(AuditArgs { presets, arms, seeds, threads, scene, out, json, policies: only }: AuditArgs) -> Result<()> {
     qvec_scene::mjcf::scene_file(arms)?;
     let mut configs = Vec::new();
     for p in &presets {
@@ -469,12 +474,35 @@ fn audit(AuditArgs { presets, arms, seeds, threads, scene, out, json }: AuditArg
         anyhow::bail!("--preset {p} is a scene of {} arms; --arms is {arms}", cfg.arms);
     }
     let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-    let policies = qvec_scene::audit::Policy::all(arms);
+    let mut policies = qvec_scene::audit::Policy::all(arms);
+    if !only.is_empty() {
+        anyhow::ensure!(out.is_none(), "--policy with --out: the document is the whole audit; write a partial one with --json");
+        let names: Vec<String> = policies.iter().map(|p| p.name()).collect();
+        if let Some(bad) = only.iter().find(|n| !names.contains(n)) {
+            anyhow::bail!("--policy {bad:?}: no such policy for {arms} arms; expected one of {names:?}");
+        }
+        policies.retain(|p| only.contains(&p.name()));
+    }
     let mut md = String::new();
     let mut all_json = Vec::new();
     let mut failed = Vec::new();
+    // The build's checkout, taken before hours of simulation so that a commit made meanwhile is
+    // not credited with the figures.
+    let commit = qvec_tools::manifest::Versions::current(&qvec_tools::launch::repo_root()?).git_commit;
+    // The policies are fixed, so presets that differ only in the reward (costs, weights) have
+    // the same physics: each distinct physics is simulated once.
+    let mut simulated: Vec<(String, SceneConfig)> = Vec::new();
     for (preset, cfg) in &configs {
         let cfg = cfg.patched(&scene)?;
+        let physics = SceneConfig { costs: Vec::new(), weights: Default::default(), ..cfg.clone() };
+        if let Some((first, _)) = simulated.iter().find(|(_, p)| *p == physics) {
+            let costs = cfg.costs.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(", ");
+            let line = format!("Costs c = ({costs}); the rest of the scene is {first}'s, and the costs enter only the reward, not the physics under fixed policies: {first}'s figures are this preset's (not simulated again).\n\n");
+            println!("## {preset}\n\n{line}");
+            md.push_str(&format!("## {preset}\n\n{line}"));
+            continue;
+        }
+        simulated.push((preset.clone(), physics));
         let step = (seeds * policies.len() as u64 / 20).max(1);
         let progress = |done: u64, total: u64| {
             if done % step == 0 || done == total {
@@ -499,7 +527,6 @@ fn audit(AuditArgs { presets, arms, seeds, threads, scene, out, json }: AuditArg
         failed.extend(v);
     }
     if let Some(path) = out {
-        let commit = qvec_tools::manifest::Versions::current(&qvec_tools::launch::repo_root()?).git_commit;
         let section = qvec_scene::audit::document(&md, arms, seeds, &scene, &commit, &qvec_tools::manifest::load_average());
         let existing = std::fs::read_to_string(&path).ok();
         std::fs::write(&path, qvec_scene::audit::merge_document(existing.as_deref(), arms, &section))?;
