@@ -108,16 +108,20 @@ pub enum OutcomeKind {
     Tie,
     /// Nash only: no pure equilibrium; the least-maximum-regret fallback.
     NoPureNash,
+    /// A distribution operator (correlated or mixed equilibrium) sampled a joint action from a
+    /// distribution of several.
+    Mixed,
 }
 
 impl OutcomeKind {
-    pub const ALL: [OutcomeKind; 3] = [OutcomeKind::Unique, OutcomeKind::Tie, OutcomeKind::NoPureNash];
+    pub const ALL: [OutcomeKind; 4] = [OutcomeKind::Unique, OutcomeKind::Tie, OutcomeKind::NoPureNash, OutcomeKind::Mixed];
 
     pub fn wire(self) -> &'static str {
         match self {
             OutcomeKind::Unique => "unique",
             OutcomeKind::Tie => "tie",
             OutcomeKind::NoPureNash => "no_pure_nash",
+            OutcomeKind::Mixed => "mixed",
         }
     }
 

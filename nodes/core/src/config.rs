@@ -31,7 +31,7 @@ pub enum Exploration {
 /// How the agents choose joint actions: Q-vectors with an operator (the paper's), or the
 /// independent-DQN baseline. One value, so that no operator can be paired with a learner it
 /// does not apply to. In TOML and on the command line it is one name: `max`, `nash`,
-/// `maximin`, `welfare` or `independent`.
+/// `maximin`, `welfare`, `ce_utilitarian`, `ce_egalitarian`, `nash_mixed` or `independent`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Method {
     /// The paper's: Q^i over the joint actions; the agents exchange Q-values to pick a* = P{Q}
@@ -48,11 +48,14 @@ pub enum Method {
 
 impl Method {
     /// Every method: the operators' Q-vector learners, then the independent learner.
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 8] = [
         Method::QVector(Operator::Max),
         Method::QVector(Operator::Nash),
         Method::QVector(Operator::Maximin),
         Method::QVector(Operator::Welfare),
+        Method::QVector(Operator::CeUtilitarian),
+        Method::QVector(Operator::CeEgalitarian),
+        Method::QVector(Operator::NashMixed),
         Method::Independent,
     ];
 

@@ -24,7 +24,7 @@ pub use crate::replay::{Batch, ReplayBuffer, Transition};
 use crate::draw::{derive_seed, DrawKey, Purpose};
 use crate::env::EnvSpec;
 use crate::net::{tensor_to_vec, NetShape, QNet};
-use crate::operators::{select_batch, select_led, Operator, Outcome, OutcomeKind};
+use crate::operators::{select_batch, select_sampled, strategy, strategy_kind, Operator, Outcome, OutcomeKind};
 use crate::space::JointSpace;
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Reduction, Tensor};
@@ -118,6 +118,15 @@ impl Agent {
                 space.n_agents()
             )));
         }
+        if let (Method::QVector(op), Some(most)) = (cfg.method, cfg.method.operator().max_agents()) {
+            if space.n_agents() > most {
+                return Err(CoreError::Config(format!(
+                    "method = {op}: it is defined for at most {most} agents, and {} has {} (for more agents take ce_utilitarian or ce_egalitarian)",
+                    spec.name,
+                    space.n_agents()
+                )));
+            }
+        }
         crate::net::one_intra_op_thread();
         let q_space = match cfg.method {
             Method::QVector(_) => space.clone(),
@@ -203,7 +212,8 @@ impl Agent {
         let tables: Vec<&[f32]> = all_q.iter().map(|q| q.as_slice()).collect();
         let key = self.cfg.tie_break.acting_key(self.cfg.seed, episode, step);
         let leader = self.cfg.tie_break.leader(self.cfg.seed, self.q_space.n_agents());
-        select_led(self.q_operator(), &self.q_space, &tables, key, self.cfg.nash_tolerance, leader)
+        let sample = DrawKey::acting(self.cfg.seed, episode, step);
+        select_sampled(self.q_operator(), &self.q_space, &tables, key, sample, self.cfg.nash_tolerance, leader)
     }
 
     /// Step 2: a* = P{q}, then epsilon-greedy. All draws are shared (keyed by seed, episode,
@@ -271,7 +281,27 @@ impl Agent {
         let (tie, seed, update) = (self.cfg.tie_break, self.cfg.seed, batch.update);
         let key_of = |sample| tie.training_key(seed, update, sample);
         let leader = tie.leader(seed, self.q_space.n_agents());
-        let outcomes = select_batch(self.q_operator(), &self.q_space, &tables, b, key_of, self.cfg.nash_tolerance, leader);
+        let op = self.q_operator();
+        // A distribution operator's target is the expectation under its distribution sigma on
+        // Q_phi(s', .) (Greenwald & Hall's V^i(s') = sum_a sigma(a) Q^i(s', a)); the others'
+        // the value of their one joint action.
+        let (outcomes, sigma) = if op.is_mixed() {
+            let m = self.q_space.len();
+            let mut rows: Vec<&[f32]> = Vec::with_capacity(tables.len());
+            let mut sigma = Vec::with_capacity(b * m);
+            let outcomes = (0..b)
+                .map(|k| {
+                    rows.clear();
+                    rows.extend(tables.iter().map(|t| &t[k * m..(k + 1) * m]));
+                    let st = strategy(op, &self.q_space, &rows, key_of(k as u64)).expect("a distribution operator");
+                    sigma.extend(st.sigma.iter().map(|&p| p as f32));
+                    Outcome { joint: 0, kind: strategy_kind(&st), candidates: st.support() }
+                })
+                .collect::<Vec<_>>();
+            (outcomes, Some(Tensor::from_slice(&sigma).view([b as i64, m as i64])))
+        } else {
+            (select_batch(op, &self.q_space, &tables, b, key_of, self.cfg.nash_tolerance, leader), None)
+        };
         let a_star: Vec<i64> = outcomes.iter().map(|o| o.joint as i64).collect();
 
         let idx = &batch.indices;
@@ -281,9 +311,12 @@ impl Agent {
         let r = Tensor::from_slice(&idx.iter().map(|&i| self.replay.rewards[i]).collect::<Vec<_>>());
         let term = Tensor::from_slice(&idx.iter().map(|&i| self.replay.terminals[i]).collect::<Vec<_>>());
 
-        // y = r + gamma (1 - terminal) Q_theta(s', a*)
+        // y = r + gamma (1 - terminal) Q_theta(s', a*), or E_sigma[Q_theta(s', .)]
         let y = tch::no_grad(|| {
-            let q_theta_next = self.q_theta.forward(&s_next).gather(1, &Tensor::from_slice(&a_star).view([-1, 1]), false).squeeze_dim(1);
+            let q_theta_next = match &sigma {
+                None => self.q_theta.forward(&s_next).gather(1, &Tensor::from_slice(&a_star).view([-1, 1]), false).squeeze_dim(1),
+                Some(sigma) => (self.q_theta.forward(&s_next) * sigma).sum_dim_intlist(1, false, Kind::Float),
+            };
             &r + (1.0 - &term) * q_theta_next * self.cfg.gamma
         });
         let q = self.q_phi.forward(&s).gather(1, &a, false).squeeze_dim(1);

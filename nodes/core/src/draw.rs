@@ -27,6 +27,8 @@ pub enum Purpose {
     Init = 5,
     /// Environment noise at reset.
     EnvReset = 6,
+    /// The joint action sampled from a distribution operator's distribution.
+    Mix = 7,
 }
 
 /// Where a draw happens. `sample` is the index in a batch (0 when acting), `sub` separates

@@ -9,6 +9,7 @@
 //! Module map, in the order of the paper:
 //! - [`space`]: the joint action space of n agents with k_i actions each.
 //! - [`operators`]: the action-selection operators P_max, P_nash, P_mm (section II).
+//! - [`strategies`]: distributions beyond them: correlated equilibria (LP), mixed Nash, NashConv.
 //! - [`draw`]: the shared, stateless random draws every agent reproduces (ties, exploration, replay).
 //! - [`net`]: per-agent dueling (or plain) Q-network.
 //! - [`config`]: every hyper-parameter, its TOML form and `--set` overrides; the [`Method`].
@@ -35,6 +36,7 @@ pub mod replay;
 pub mod runner;
 pub mod space;
 pub mod step;
+pub mod strategies;
 
 pub use config::{Config, CoreError, Exploration, Method, StepOrder};
 pub use dqn::Agent;

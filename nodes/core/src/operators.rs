@@ -25,6 +25,7 @@
 
 use crate::draw::{DrawKey, Purpose};
 use crate::space::JointSpace;
+use crate::strategies::{self, Strategy, Welfare};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -41,6 +42,14 @@ pub enum Operator {
     /// Not one of the paper's: the welfare maximum a* = argmax_a sum_i Q^i(a), a cooperative
     /// reference (every agent maximises the team's total, exchanged like the others).
     Welfare,
+    /// Not one of the paper's: the correlated equilibrium of Q maximising the agents' summed
+    /// expected value (Greenwald & Hall's uCE-Q), a* sampled from it ([`crate::strategies`]).
+    CeUtilitarian,
+    /// The correlated equilibrium maximising the smallest expected value (eCE-Q).
+    CeEgalitarian,
+    /// A mixed Nash equilibrium of the two-player stage game (the one of largest summed value),
+    /// a* sampled from it. Two agents only.
+    NashMixed,
 }
 
 /// Which key ranks tied candidates (see the module docs).
@@ -88,7 +97,20 @@ impl TieBreak {
 const LEADER_SUB: u64 = u32::MAX as u64;
 
 impl Operator {
+    /// The operators that choose one joint action: the paper's three and the welfare baseline.
     pub const ALL: [Operator; 4] = [Operator::Max, Operator::Nash, Operator::Maximin, Operator::Welfare];
+    /// The operators that choose a distribution over joint actions ([`crate::strategies`]).
+    pub const STRATEGIES: [Operator; 3] = [Operator::CeUtilitarian, Operator::CeEgalitarian, Operator::NashMixed];
+    /// Every operator.
+    pub const EVERY: [Operator; 7] = [
+        Operator::Max,
+        Operator::Nash,
+        Operator::Maximin,
+        Operator::Welfare,
+        Operator::CeUtilitarian,
+        Operator::CeEgalitarian,
+        Operator::NashMixed,
+    ];
     /// The paper's three (section II).
     pub const PAPER: [Operator; 3] = [Operator::Max, Operator::Nash, Operator::Maximin];
     pub fn name(self) -> &'static str {
@@ -97,7 +119,19 @@ impl Operator {
             Operator::Nash => "nash",
             Operator::Maximin => "maximin",
             Operator::Welfare => "welfare",
+            Operator::CeUtilitarian => "ce_utilitarian",
+            Operator::CeEgalitarian => "ce_egalitarian",
+            Operator::NashMixed => "nash_mixed",
         }
+    }
+    /// Whether the operator's choice is a distribution (sampled when acting, its expectation in
+    /// the targets).
+    pub fn is_mixed(self) -> bool {
+        Operator::STRATEGIES.contains(&self)
+    }
+    /// The most agents the operator handles (`None`: any number).
+    pub fn max_agents(self) -> Option<usize> {
+        (self == Operator::NashMixed).then_some(2)
     }
 }
 
@@ -114,8 +148,9 @@ impl FromStr for Operator {
             "max" => Ok(Operator::Max),
             "nash" => Ok(Operator::Nash),
             "maximin" | "mm" => Ok(Operator::Maximin),
-            "welfare" => Ok(Operator::Welfare),
-            other => Err(format!("unknown operator {other:?}; expected one of max, nash, maximin, welfare")),
+            other => Operator::EVERY.into_iter().find(|o| o.name() == other).ok_or_else(|| {
+                format!("unknown operator {other:?}; expected one of {}", Operator::EVERY.map(Operator::name).join(", "))
+            }),
         }
     }
 }
@@ -128,8 +163,13 @@ pub enum OutcomeKind {
     Unique,
     /// Several optimal choices; one was drawn with the shared tie-break.
     Tie,
-    /// P_nash only: the stage game has no pure equilibrium; least-maximum-regret fallback.
+    /// P_nash only: the stage game has no pure equilibrium; least-maximum-regret fallback
+    /// (nash_mixed: support enumeration found no equilibrium, a degenerate game; the same
+    /// fallback).
     NoPureNash,
+    /// A distribution operator: its distribution has several joint actions; one was sampled
+    /// with the shared draw.
+    Mixed,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -139,7 +179,7 @@ pub struct Outcome {
     pub kind: OutcomeKind,
     /// For Nash: number of pure equilibria (0 when falling back). For Max and Maximin: the
     /// largest number of tied candidates any agent drew from. For Welfare: the number of joint
-    /// actions of maximal total.
+    /// actions of maximal total. For the distribution operators: the support's size.
     pub candidates: usize,
 }
 
@@ -157,6 +197,21 @@ pub fn select_led(
     nash_tolerance: f32,
     leader: Option<usize>,
 ) -> Outcome {
+    select_sampled(op, space, q, key, key, nash_tolerance, leader)
+}
+
+/// [`select_led`] with the draw that samples a distribution operator's joint action keyed
+/// apart from the tie-break: acting samples afresh at every step even where ties are broken
+/// by one key per run.
+pub fn select_sampled(
+    op: Operator,
+    space: &JointSpace,
+    q: &[&[f32]],
+    key: DrawKey,
+    sample_key: DrawKey,
+    nash_tolerance: f32,
+    leader: Option<usize>,
+) -> Outcome {
     debug_assert_eq!(q.len(), space.n_agents());
     debug_assert!(q.iter().all(|t| t.len() == space.len()));
     match op {
@@ -164,7 +219,41 @@ pub fn select_led(
         Operator::Nash => select_nash(space, q, key, nash_tolerance, leader),
         Operator::Maximin => select_maximin(space, q, key),
         Operator::Welfare => select_welfare(q, key),
+        Operator::CeUtilitarian | Operator::CeEgalitarian | Operator::NashMixed => {
+            let st = strategy(op, space, q, key).expect("a distribution operator");
+            Outcome { joint: st.sample_with(sample_key), kind: strategy_kind(&st), candidates: st.support() }
+        }
     }
+}
+
+/// The distribution a distribution operator chooses on `q` (ties by `key`); `None` for the
+/// operators that choose one joint action.
+pub fn strategy(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Option<Strategy> {
+    match op {
+        Operator::CeUtilitarian => Some(strategies::correlated(space, q, Welfare::Utilitarian, key)),
+        Operator::CeEgalitarian => Some(strategies::correlated(space, q, Welfare::Egalitarian, key)),
+        Operator::NashMixed => Some(strategies::mixed_nash(space, q, key)),
+        _ => None,
+    }
+}
+
+/// How a distribution operator reached its distribution, in the pure operators' terms.
+pub fn strategy_kind(st: &Strategy) -> OutcomeKind {
+    if st.fallback {
+        OutcomeKind::NoPureNash
+    } else if st.tied {
+        OutcomeKind::Tie
+    } else if st.support() > 1 {
+        OutcomeKind::Mixed
+    } else {
+        OutcomeKind::Unique
+    }
+}
+
+/// The operator's choice on `q` as a distribution: its own for a distribution operator, else
+/// the selected joint action with probability 1 (for NashConv of any choice).
+pub fn choice_distribution(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey, nash_tolerance: f32, leader: Option<usize>) -> Strategy {
+    strategy(op, space, q, key).unwrap_or_else(|| Strategy::pure(space.len(), select_led(op, space, q, key, nash_tolerance, leader).joint))
 }
 
 /// Batched form for training targets: `q[i]` is agent i's [batch, |A|] row-major table; sample
@@ -336,6 +425,11 @@ pub fn choices(op: Operator, space: &JointSpace, q: &[&[f32]], tolerance: f32) -
             }
         }
         Operator::Welfare => near_best(&(0..space.len()).map(|j| q.iter().map(|t| t[j]).sum::<f32>()).collect::<Vec<_>>()),
+        // The support of the distribution chosen under one fixed tie-break.
+        Operator::CeUtilitarian | Operator::CeEgalitarian | Operator::NashMixed => {
+            let st = strategy(op, space, q, DrawKey::per_run(0)).expect("a distribution operator");
+            (0..space.len()).filter(|&j| st.sigma[j] > 0.0).collect()
+        }
     }
 }
 

@@ -618,6 +618,7 @@ fn wire_outcome(k: qvec_core::OutcomeKind) -> qvec_msgs::OutcomeKind {
         qvec_core::OutcomeKind::Unique => qvec_msgs::OutcomeKind::Unique,
         qvec_core::OutcomeKind::Tie => qvec_msgs::OutcomeKind::Tie,
         qvec_core::OutcomeKind::NoPureNash => qvec_msgs::OutcomeKind::NoPureNash,
+        qvec_core::OutcomeKind::Mixed => qvec_msgs::OutcomeKind::Mixed,
     }
 }
 
