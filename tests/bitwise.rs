@@ -2,7 +2,7 @@
 //! weights bitwise identical to the in-process runner's for the same seed and config, and the
 //! sim applied the same joint actions (and paid the same rewards) as the runner.
 //!
-//! Covered: every operator; each tie-break (`per_step`, `per_run`, `leader`) and exploration
+//! Covered: every operator (the distribution operators included); each tie-break (`per_step`, `per_run`, `leader`) and exploration
 //! mode (`joint`, `per_agent`); the shipped `nodes/config/arms.toml` on the mock; three agents
 //! on a three-player game; the no-pure-Nash game (matching pennies: the fallback decides);
 //! and a MuJoCo run through `sim_bridge_node` against the in-process scene. Each step order
@@ -180,6 +180,23 @@ fn shipped_arms_config_on_the_mock() {
 fn three_agents_on_a_three_player_game() {
     for (k, op) in ["nash", "maximin"].iter().enumerate() {
         check_mock(&format!("pg3-{op}"), THREE_PLAYER_GAME, &test_config(&[("method", op)]), 30, domain(15 + k as u16));
+    }
+}
+
+/// The distribution operators (docs/strategies.md): each process solves the same LP (support
+/// enumeration) and samples the same joint action; matching pennies has only a mixed
+/// equilibrium, so every step is a sample, and the tie-break of a per-run key must not freeze
+/// the sample; the three-player game takes the correlated equilibria to n = 3.
+#[test]
+fn distribution_operators() {
+    let cases = [
+        ("t1-ce-utilitarian", "table1", vec![("method", "ce_utilitarian")]),
+        ("t2-ce-egalitarian", "table2", vec![("method", "ce_egalitarian"), ("exploration", "per_agent")]),
+        ("pennies-nash-mixed-per-run", "pennies", vec![("method", "nash_mixed"), ("tie_break", "per_run")]),
+        ("pg3-ce-utilitarian", THREE_PLAYER_GAME, vec![("method", "ce_utilitarian")]),
+    ];
+    for (k, (tag, game, sets)) in cases.iter().enumerate() {
+        check_mock(tag, game, &test_config(sets), 30, domain(60 + k as u16));
     }
 }
 

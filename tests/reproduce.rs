@@ -8,7 +8,7 @@
 //! as docs/results/runs/ records, and pass.
 //!
 //! Uses DDS domain `QVEC_TEST_DOMAIN_BASE` (default 60) + 150 (the other system tests use
-//! offsets below 30) and a run tag unique to this process; removes its runs/ and bags/ files.
+//! offsets below 150) and a run tag unique to this process; removes its runs/ and bags/ files.
 
 use qvec_system_tests::root;
 use std::path::{Path, PathBuf};

@@ -2,7 +2,7 @@
 //! games, and is deterministic: same seed, same bits; save/load/continue = uninterrupted.
 
 use qvec_core::games::{MatrixGame, StageGame};
-use qvec_core::operators::{pure_equilibria, select};
+use qvec_core::operators::{pure_equilibria, select, strategy};
 use qvec_core::runner::Runner;
 use qvec_core::{Agent, Config, Environment, Method, Operator, StepOrder};
 
@@ -31,6 +31,13 @@ fn predicted(game: &StageGame, op: Operator) -> Vec<usize> {
     if op == Operator::Nash {
         return pure_equilibria(&game.space, &q, 0.0);
     }
+    if op.is_mixed() {
+        // The support of the operator's distribution, under every tie-break.
+        let mut v: Vec<usize> = (0..64).flat_map(|s| strategy(op, &game.space, &q, qvec_core::draw::DrawKey::acting(s, 0, 0)).unwrap().sigma.into_iter().enumerate().filter(|(_, p)| *p > 0.0).map(|(j, _)| j).collect::<Vec<_>>()).collect();
+        v.sort();
+        v.dedup();
+        return v;
+    }
     let mut v: Vec<usize> = (0..64).map(|s| select(op, &game.space, &q, qvec_core::draw::DrawKey::acting(s, 0, 0), 0.0).joint).collect();
     v.sort();
     v.dedup();
@@ -41,12 +48,14 @@ const EPISODES: usize = 250; // 2,500 environment steps
 
 #[test]
 fn learns_each_operators_joint_action_on_tables_one_and_two() {
-    learns_each_operators_joint_action(StepOrder::LearnBeforeActing, 0..3);
+    learns_each_operators_joint_action(StepOrder::LearnBeforeActing, &Operator::EVERY, 0..3);
 }
 
+/// The step order changes when an update happens, not what an operator computes: the
+/// one-joint-action operators suffice here (the distribution operators' LPs are the cost).
 #[test]
 fn learns_each_operators_joint_action_learning_during_the_physics() {
-    learns_each_operators_joint_action(StepOrder::LearnDuringPhysics, 0..3);
+    learns_each_operators_joint_action(StepOrder::LearnDuringPhysics, &Operator::ALL, 0..3);
 }
 
 /// More seeds of both orders (`cargo test --release -p qvec-core --test learning -- --ignored`).
@@ -54,14 +63,14 @@ fn learns_each_operators_joint_action_learning_during_the_physics() {
 #[ignore]
 fn both_step_orders_on_six_seeds() {
     for order in [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics] {
-        learns_each_operators_joint_action(order, 0..6);
+        learns_each_operators_joint_action(order, &Operator::EVERY, 0..6);
     }
 }
 
-fn learns_each_operators_joint_action(order: StepOrder, seeds: std::ops::Range<u64>) {
+fn learns_each_operators_joint_action(order: StepOrder, operators: &[Operator], seeds: std::ops::Range<u64>) {
     let mut failures = Vec::new();
     for preset in ["table1", "table2"] {
-        for op in Operator::ALL {
+        for &op in operators {
             let expected = predicted(&StageGame::preset(preset).unwrap(), op);
             for seed in seeds.clone() {
                 let cfg = Config { step_order: order, ..mock_config(op, seed) };
