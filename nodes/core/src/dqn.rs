@@ -26,6 +26,7 @@ use crate::env::EnvSpec;
 use crate::net::{tensor_to_vec, NetShape, QNet};
 use crate::operators::{select_batch, select_sampled, strategy, strategy_kind, Operator, Outcome, OutcomeKind};
 use crate::space::JointSpace;
+use crate::strategies::{nash_conv, Strategy};
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Reduction, Tensor};
 
@@ -43,6 +44,11 @@ pub struct Decision {
     /// The operator's greedy choice (taken unless `explored`).
     pub outcome: Outcome,
     pub epsilon: f64,
+    /// NashConv of the operator's choice (its joint action, or its distribution) on the
+    /// exchanged Q-values of this state ([`crate::strategies::nash_conv`]): what the agents
+    /// together could gain by deviating alone, by their own estimates. NaN for the independent
+    /// learner, which holds no Q-vector.
+    pub nash_conv: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Default)]
@@ -54,6 +60,22 @@ pub struct LearnStats {
     pub ties: usize,
     pub no_pure_nash: usize,
     pub target_synced: bool,
+}
+
+/// The operator's greedy choice at the state of (episode, step) on the tables `q` over
+/// `space`, with the run's shared draws: the outcome, and the choice as a distribution (its
+/// own for a distribution operator, else its joint action with probability 1). What every
+/// agent computes when acting, and what a bag's reader recomputes from the recorded Q-values.
+pub fn choice(cfg: &Config, space: &JointSpace, q: &[&[f32]], episode: u64, step: u64) -> (Outcome, Strategy) {
+    let key = cfg.tie_break.acting_key(cfg.seed, episode, step);
+    let sample = DrawKey::acting(cfg.seed, episode, step);
+    let op = cfg.method.operator();
+    if let Some(st) = strategy(op, space, q, key) {
+        return (Outcome { joint: st.sample_with(sample), kind: strategy_kind(&st), candidates: st.support() }, st);
+    }
+    let leader = cfg.tie_break.leader(cfg.seed, space.n_agents());
+    let outcome = select_sampled(op, space, q, key, sample, cfg.nash_tolerance, leader);
+    (outcome, Strategy::pure(space.len(), outcome.joint))
 }
 
 /// Counters that, with the run seed, fix every future draw: the agent's whole RNG state.
@@ -209,11 +231,15 @@ impl Agent {
     /// agent's table (Q-vector), or argmax of this agent's own table (independent: `all_q` is
     /// `[mine]`).
     pub fn greedy(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Outcome {
+        self.greedy_scored(all_q, episode, step).0
+    }
+
+    /// [`Agent::greedy`] and the NashConv of the choice ([`Decision::nash_conv`]).
+    fn greedy_scored(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> (Outcome, f64) {
         let tables: Vec<&[f32]> = all_q.iter().map(|q| q.as_slice()).collect();
-        let key = self.cfg.tie_break.acting_key(self.cfg.seed, episode, step);
-        let leader = self.cfg.tie_break.leader(self.cfg.seed, self.q_space.n_agents());
-        let sample = DrawKey::acting(self.cfg.seed, episode, step);
-        select_sampled(self.q_operator(), &self.q_space, &tables, key, sample, self.cfg.nash_tolerance, leader)
+        let (outcome, chosen) = choice(&self.cfg, &self.q_space, &tables, episode, step);
+        let score = if self.exchanges() { nash_conv(&self.q_space, &tables, &chosen.sigma) } else { f64::NAN };
+        (outcome, score)
     }
 
     /// Step 2: a* = P{q}, then epsilon-greedy. All draws are shared (keyed by seed, episode,
@@ -221,7 +247,7 @@ impl Agent {
     /// decides the same joint action.
     pub fn decide(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Decision {
         let key = DrawKey::acting(self.cfg.seed, episode, step);
-        let outcome = self.greedy(all_q, episode, step);
+        let (outcome, nash_conv) = self.greedy_scored(all_q, episode, step);
         let epsilon = self.cfg.epsilon(self.counters.env_steps);
         if self.cfg.method == Method::Independent {
             // This agent's own test, with the draws a per-agent exploring Q-vector agent uses
@@ -229,17 +255,17 @@ impl Agent {
             let i = self.id as u64;
             let explored = key.unit(Purpose::Explore, i) < epsilon;
             let own = if explored { key.below(Purpose::RandomAction, i, self.q_space.len()) } else { outcome.joint };
-            return Decision { own, joint: own, actions: vec![own], explored, outcome, epsilon };
+            return Decision { own, joint: own, actions: vec![own], explored, outcome, epsilon, nash_conv };
         }
         let (joint, explored) = explore(self.cfg.exploration, &self.space, key, epsilon, outcome.joint);
-        Decision { own: self.own_of(joint), joint, actions: self.space.decode(joint), explored, outcome, epsilon }
+        Decision { own: self.own_of(joint), joint, actions: self.space.decode(joint), explored, outcome, epsilon, nash_conv }
     }
 
     /// The greedy decision (epsilon = 0), for evaluation.
     pub fn decide_greedy(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Decision {
-        let outcome = self.greedy(all_q, episode, step);
+        let (outcome, nash_conv) = self.greedy_scored(all_q, episode, step);
         let j = outcome.joint;
-        Decision { own: self.own_of(j), joint: j, actions: self.q_space.decode(j), explored: false, outcome, epsilon: 0.0 }
+        Decision { own: self.own_of(j), joint: j, actions: self.q_space.decode(j), explored: false, outcome, epsilon: 0.0, nash_conv }
     }
 
     /// Step 4: store the transition with this agent's own reward.

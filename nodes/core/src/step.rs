@@ -91,11 +91,14 @@ pub struct EpisodeRecord {
     /// Updates this agent made in the episode, and their mean loss.
     pub updates: u64,
     pub mean_loss: f64,
+    /// Mean over the episode's steps of [`crate::dqn::Decision::nash_conv`] (NaN for the
+    /// independent learner).
+    pub mean_nash_conv: f64,
 }
 
 impl EpisodeRecord {
     fn new(episode: u64, n: usize) -> Self {
-        Self { episode, steps: 0, returns: vec![0.0; n], joints: Vec::new(), explored: 0, no_pure_nash: 0, epsilon: 0.0, updates: 0, mean_loss: 0.0 }
+        Self { episode, steps: 0, returns: vec![0.0; n], joints: Vec::new(), explored: 0, no_pure_nash: 0, epsilon: 0.0, updates: 0, mean_loss: 0.0, mean_nash_conv: 0.0 }
     }
 
     pub fn total_return(&self) -> f64 {
@@ -278,6 +281,8 @@ impl AgentStep {
         rec.joints.push(applied_joint);
         rec.explored += decision.explored as u64;
         rec.no_pure_nash += (decision.outcome.kind == OutcomeKind::NoPureNash) as u64;
+        // A running mean, so that the record is whole at every step.
+        rec.mean_nash_conv += (decision.nash_conv - rec.mean_nash_conv) / rec.steps as f64;
         rec.epsilon = decision.epsilon;
         let mut batch = None;
         if self.learning {

@@ -106,6 +106,15 @@ pub fn open_csv(p: Option<&PathBuf>, header: &str) -> anyhow::Result<Option<std:
         }
         drop_torn_line(p)?;
         let fresh = !p.exists() || std::fs::metadata(p)?.len() == 0;
+        if !fresh && !header.is_empty() {
+            // Appending rows of other columns would leave a CSV no reader can parse.
+            let first = std::fs::read_to_string(p)?.lines().next().unwrap_or("").to_string();
+            if first != header {
+                return Err(std::io::Error::other(format!(
+                    "its header is {first:?} and this build writes {header:?}: continue it with the build that started it, or move it away"
+                )));
+            }
+        }
         let mut f = std::fs::OpenOptions::new().create(true).append(true).open(p)?;
         if fresh && !header.is_empty() {
             csv_line(&mut f, format_args!("{header}"))?;
@@ -148,7 +157,7 @@ fn drop_torn_line(p: &std::path::Path) -> std::io::Result<()> {
 /// Column names of the agent's per-episode CSV for n agents.
 pub fn csv_header(n: usize) -> String {
     let r: Vec<String> = (0..n).map(|i| format!("return_{i}")).collect();
-    format!("episode,steps,{},total,epsilon,explored,no_pure_nash,updates,mean_loss,wall_s", r.join(","))
+    format!("episode,steps,{},total,epsilon,explored,no_pure_nash,updates,mean_loss,wall_s,mean_nash_conv", r.join(","))
 }
 
 impl AgentNode {
@@ -524,7 +533,7 @@ impl AgentNode {
             csv_line(
                 f,
                 format_args!(
-                    "{e},{},{},{},{},{},{},{},{},{:.3}",
+                    "{e},{},{},{},{},{},{},{},{},{:.3},{}",
                     rec.steps,
                     returns.join(","),
                     rec.total_return(),
@@ -533,7 +542,8 @@ impl AgentNode {
                     rec.no_pure_nash,
                     rec.updates,
                     rec.mean_loss,
-                    self.episode_started.elapsed().as_secs_f64()
+                    self.episode_started.elapsed().as_secs_f64(),
+                    rec.mean_nash_conv
                 ),
             )
             .and_then(|()| f.flush())

@@ -11,11 +11,20 @@
 //! operator applied to the true Q may choose otherwise where the next state's value differs
 //! between joint actions. Agreement is therefore the share of states where the learned choice
 //! is also the immediate game's, a direct measure beside the behaviour class, not a pass mark.
+//!
+//! **Exploitability.** At every state also the NashConv of the operator's choice
+//! ([`qvec_core::strategies::nash_conv`]: what the arms together could gain by each deviating
+//! alone): on the learned game, the recorded acting Q-values, with the choice recomputed from
+//! them as the agents made it ([`qvec_core::dqn::choice`]); and on the true one-step game,
+//! for that same choice. Zero on the learned game for a Nash or correlated equilibrium
+//! operator (up to the Nash tolerance); Max and Maximin may leave a gain.
 
 use crate::resim::{replay_episode, scene_of, states_by_episode, ResimReport, DEFAULT_REWARD_TOL, DEFAULT_STATE_TOL};
 use anyhow::{anyhow, bail, Result};
 use qvec_bag::{summary::sim_states, Bag};
 use qvec_core::operators::{choices, Operator};
+use qvec_core::strategies::{nash_conv, Strategy};
+use qvec_msgs::QValues;
 use qvec_core::{Environment, JointSpace};
 use qvec_scene::probe::one_step_game;
 use qvec_scene::PotLift;
@@ -35,6 +44,13 @@ pub struct Agreement {
     /// Per operator ("max", "nash", "maximin", "welfare"): states where the learned joint action
     /// was among its choices.
     pub matched: BTreeMap<String, usize>,
+    /// Mean NashConv of the run's choice over the states, on the learned Q-game (absent where
+    /// the bag holds no acting Q-values or no manifest) and on the true one-step game (absent
+    /// in results computed before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nash_conv_learned: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nash_conv_true: Option<f64>,
 }
 
 impl Agreement {
@@ -55,6 +71,10 @@ pub struct StateCheck {
     pub choices: BTreeMap<String, Vec<Vec<usize>>>,
     /// The true one-step game, one table per arm over the joint actions (row-major).
     pub game: Vec<Vec<f32>>,
+    /// NashConv of the run's choice on the learned game (the recorded Q-values) and on the
+    /// true one.
+    pub nash_conv_learned: Option<f64>,
+    pub nash_conv_true: f64,
 }
 
 /// The operator agreement of a recorded MuJoCo evaluation (or training) bag.
@@ -68,6 +88,15 @@ pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Ag
     let states = sim_states(bag)?;
     anyhow::ensure!(!states.is_empty(), "{}: no SimState messages", bag.path.display());
     let by_ep = states_by_episode(&states);
+    // The run's operator and draws, and the acting Q-values the agents exchanged.
+    let config = crate::manifest::RunManifest::of_bag(bag)?.map(|m| m.config);
+    let mut learned: BTreeMap<(u64, u64), BTreeMap<u32, Vec<f32>>> = BTreeMap::new();
+    for (_, m) in bag.decode_all::<QValues>("q_values")? {
+        if m.kind == QValues::KIND_ACTING {
+            learned.entry((m.episode, m.step)).or_default().insert(m.agent_id, m.values);
+        }
+    }
+    let (mut sum_learned, mut n_learned, mut sum_true) = (0.0, 0usize, 0.0);
     let mut env = PotLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
     let space = JointSpace::new(&env.spec().action_sizes).map_err(|e| anyhow!("{e}"))?;
     let mut out = Agreement { tie_tolerance: TIE_TOLERANCE, ..Default::default() };
@@ -84,7 +113,25 @@ pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Ag
             let q = one_step_game(env).map_err(|x| anyhow!("episode {e} step {t}: {x}"))?;
             let tables: Vec<&[f32]> = q.iter().map(|v| v.as_slice()).collect();
             out.states += 1;
-            let mut check = StateCheck { episode: e, step: t, taken, choices: BTreeMap::new(), game: Vec::new() };
+            // The choice as the agents made it, where the bag lets us recompute it; else the
+            // joint action taken.
+            let tables_at = learned.get(&(e, t)).filter(|a| a.len() == space.n_agents() && a.values().all(|v| v.len() == space.len()));
+            let (chosen, nash_conv_learned) = match (config.as_ref().filter(|c| c.method.exchanges()), tables_at) {
+                (Some(cfg), Some(a)) => {
+                    let lq: Vec<&[f32]> = a.values().map(|v| v.as_slice()).collect();
+                    let (_, st) = qvec_core::dqn::choice(cfg, &space, &lq, e, t);
+                    let score = nash_conv(&space, &lq, &st.sigma);
+                    (st, Some(score))
+                }
+                _ => (Strategy::pure(space.len(), j), None),
+            };
+            let nash_conv_true = nash_conv(&space, &tables, &chosen.sigma);
+            sum_true += nash_conv_true;
+            if let Some(x) = nash_conv_learned {
+                sum_learned += x;
+                n_learned += 1;
+            }
+            let mut check = StateCheck { episode: e, step: t, taken, choices: BTreeMap::new(), game: Vec::new(), nash_conv_learned, nash_conv_true };
             for op in Operator::ALL {
                 let set = choices(op, &space, &tables, TIE_TOLERANCE);
                 if set.contains(&j) {
@@ -99,6 +146,11 @@ pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Ag
         if let Some(d) = &rep.divergence {
             bail!("{}: the re-simulation left the recording, so its states are not the visited ones: {d}", bag.path.display());
         }
+    }
+    if out.states > 0 {
+        out.nash_conv_true = Some(sum_true / out.states as f64);
+        // Only where every visited state had its Q-values: a mean over some states is not the run's.
+        out.nash_conv_learned = (n_learned == out.states).then(|| sum_learned / n_learned as f64);
     }
     Ok(out)
 }

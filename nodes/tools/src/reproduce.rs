@@ -38,6 +38,12 @@ pub fn baseline_cells() -> Vec<&'static str> {
     behaviour::BASELINES.iter().map(|e| e.0).collect()
 }
 
+/// The distribution operators' cells (issue 28, docs/strategies.md), reported after the
+/// baselines: case 1 (no expectation), then case 2.
+pub fn strategy_cells() -> Vec<&'static str> {
+    behaviour::STRATEGIES_OPEN.iter().map(|e| e.0).chain(behaviour::STRATEGIES.iter().map(|e| e.0)).collect()
+}
+
 /// The 95 % Wilson score interval of a success rate of `k` out of `n` (z = 1.96): unlike the
 /// normal approximation it stays inside [0, 1] and is not empty at 0/n or n/n.
 pub fn wilson(k: usize, n: usize) -> (f64, f64) {
@@ -261,12 +267,17 @@ fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &Atomic
         .iter()
         .filter(|(c, _)| with_agreement(cell_of(c)))
         .map(|(c, s)| l.result(c, *s))
-        .filter(|p| std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str::<RunResult>(&t).ok()).is_some_and(|r| r.agreement.is_none()))
+        .filter(|p| {
+            std::fs::read_to_string(p)
+                .ok()
+                .and_then(|t| serde_json::from_str::<RunResult>(&t).ok())
+                .is_some_and(|r| r.agreement.as_ref().is_none_or(|a| a.nash_conv_true.is_none()))
+        })
         .collect();
     if todo.is_empty() {
         return Ok(());
     }
-    eprintln!("qvec reproduce: operator agreement of {} finished run(s) made before it", todo.len());
+    eprintln!("qvec reproduce: operator agreement (or its NashConv) of {} finished run(s) made before it", todo.len());
     let queue = Mutex::new(VecDeque::from(todo));
     let failed = Mutex::new(Vec::new());
     std::thread::scope(|scope| {
@@ -279,6 +290,18 @@ fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &Atomic
                 let done = (|| -> Result<String> {
                     let mut r: RunResult = serde_json::from_str(&std::fs::read_to_string(&path)?)?;
                     let a = crate::agreement::agreement(&qvec_bag::Bag::open(&l.root.join(&r.source))?)?;
+                    if let Some(old) = &r.agreement {
+                        // Only NashConv is new: the agreement itself must come out as recorded.
+                        anyhow::ensure!(
+                            (old.states, &old.matched) == (a.states, &a.matched),
+                            "{}: the agreement recomputed from its bag ({} states, {:?}) is not the recorded one ({} states, {:?})",
+                            r.name,
+                            a.states,
+                            a.matched,
+                            old.states,
+                            old.matched
+                        );
+                    }
                     let own = agreement_op(r.cell()).and_then(|op| a.rate(op)).map(|x| format!("{:.2}", x)).unwrap_or_else(|| "-".into());
                     r.agreement = Some(a);
                     std::fs::write(&path, serde_json::to_string_pretty(&r)? + "\n")?;
@@ -594,8 +617,15 @@ fn write_agreement(md: &mut String, results: &[RunResult], extra: &[&str]) {
         qvec_scene::ARM_ACTIONS.len().pow(2),
         crate::agreement::TIE_TOLERANCE,
     );
-    let _ = writeln!(md, "| cell | runs | states | {} |", ops.join(" | "));
-    let _ = writeln!(md, "|---|---|---|{}", "---|".repeat(ops.len()));
+    let _ = writeln!(
+        md,
+        "NashConv (`qvec_core::strategies::nash_conv`): at every visited state, what the arms together could gain by each \
+         deviating alone from the cell's choice (its joint action, or a distribution operator's distribution), on the learned \
+         game (the recorded acting Q-values, the choice recomputed from them as the agents made it) and on the true one-step \
+         game; the mean over the states, in reward units. Zero on the learned game for an equilibrium operator.\n"
+    );
+    let _ = writeln!(md, "| cell | runs | states | {} | NashConv learned | NashConv true |", ops.join(" | "));
+    let _ = writeln!(md, "|---|---|---|{}---|---|", "---|".repeat(ops.len()));
     for cell in all_cells().into_iter().chain(extra.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell && r.agreement.is_some()).collect();
         if rs.is_empty() {
@@ -610,7 +640,19 @@ fn write_agreement(md: &mut String, results: &[RunResult], extra: &[&str]) {
             })
             .collect();
         let states: usize = rs.iter().filter_map(|r| r.agreement.as_ref()).map(|a| a.states).sum();
-        let _ = writeln!(md, "| {cell} | {} | {states} | {} |", rs.len(), rates.join(" | "));
+        // State-weighted over the runs, where every run has it.
+        let pooled = |f: fn(&Agreement) -> Option<f64>| -> String {
+            let parts: Option<Vec<(f64, usize)>> = rs.iter().filter_map(|r| r.agreement.as_ref()).map(|a| f(a).map(|x| (x, a.states))).collect();
+            parts.map(|p| format!("{:.3}", p.iter().map(|(x, n)| x * *n as f64).sum::<f64>() / states.max(1) as f64)).unwrap_or_else(|| "-".into())
+        };
+        let _ = writeln!(
+            md,
+            "| {cell} | {} | {states} | {} | {} | {} |",
+            rs.len(),
+            rates.join(" | "),
+            pooled(|a| a.nash_conv_learned),
+            pooled(|a| a.nash_conv_true)
+        );
     }
     md.push('\n');
 }
@@ -809,7 +851,11 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, (started, commit): (
          costs on the `table3` scene preset, docs/reward-design.md section 5; bars 2 of 6 seeds \"left then right\" for Nash, 5 of 6 \
          \"left\" for Max): `qvec_scene::behaviour::TABLE_III`. Baselines (not \
          the paper's operators, no expected behaviour): `qvec_scene::behaviour::BASELINES` (welfare: argmax of the summed \
-         Q-values, exchanged like the operators; independent: each agent learns Q over its own actions and exchanges nothing).\n",
+         Q-values, exchanged like the operators; independent: each agent learns Q over its own actions and exchanges nothing). \
+         Additional strategies (not the paper's; docs/strategies.md): the correlated-equilibrium operators `ce_utilitarian`, \
+         `ce_egalitarian` and the mixed Nash operator `nash_mixed`, expected to lift the left arm on case 2 where both probes of \
+         the one-step games say so (`qvec_scene::behaviour::STRATEGIES`) and without an expectation on case 1, where they \
+         disagree (`STRATEGIES_OPEN`).\n",
         crate::manifest::utc_now(),
         l.out.join("results/runs").strip_prefix(&l.root).unwrap_or(&l.out).display(),
         a.eval_episodes,
@@ -828,7 +874,8 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, (started, commit): (
     let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | operator agreement | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     // Cells beyond the paper's six, where run: the Table III cells, then the baselines.
-    let extra: Vec<&str> = table3_cells().into_iter().chain(baseline_cells()).filter(|c| results.iter().any(|r| r.cell() == *c)).collect();
+    let extra: Vec<&str> =
+        table3_cells().into_iter().chain(baseline_cells()).chain(strategy_cells()).filter(|c| results.iter().any(|r| r.cell() == *c)).collect();
     for cell in all_cells().into_iter().chain(extra.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
         let costs = match cell_of(cell).preset {
@@ -837,7 +884,11 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, (started, commit): (
             _ => "(0,-5)",
         };
         let baseline = behaviour::is_baseline(cell);
-        let exp = if baseline { "(baseline)" } else { behaviour::expected(cell)?.0 };
+        let exp = match (baseline, cell_of(cell).method) {
+            (true, qvec_core::Method::QVector(op)) if op.is_mixed() => "(additional strategy; none)",
+            (true, _) => "(baseline)",
+            (false, _) => behaviour::expected(cell)?.0,
+        };
         if rs.is_empty() {
             let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - | - | - |", cell_of(cell).method);
             continue;

@@ -470,14 +470,35 @@ pub const BASELINES: [(&str, &str); 4] = [
     ("case2-independent", "baseline: independent DQN (own actions only, no Q exchange), no expectation"),
 ];
 
-/// Whether `cell` is one of the [`BASELINES`].
+/// The distribution operators' cells (issue 28, docs/strategies.md) whose behaviour the probed
+/// games predict, written before their training: on case 2 the stage game of constant
+/// policies and the one-step rollout (`qvec probe --preset case2 --rollout ce_utilitarian
+/// --rollout ce_egalitarian --rollout nash_mixed`) both give the left arm alone for every one
+/// of them.
+pub const STRATEGIES: [Expectation; 3] = [
+    ("case2-ce_utilitarian", "left (both probes)", &["left"]),
+    ("case2-ce_egalitarian", "left (both probes)", &["left"]),
+    ("case2-nash_mixed", "left (both probes)", &["left"]),
+];
+
+/// The distribution operators' cells the probes do not predict: on case 1 the stage game of
+/// constant policies gives no arm and the one-step rollout both arms (as it does for Nash,
+/// whose learned behaviour is one arm: the one-step game does not decide case 1).
+pub const STRATEGIES_OPEN: [(&str, &str); 3] = [
+    ("case1-ce_utilitarian", "additional strategy, no expectation (the probes disagree: no arm / both)"),
+    ("case1-ce_egalitarian", "additional strategy, no expectation (the probes disagree: no arm / both)"),
+    ("case1-nash_mixed", "additional strategy, no expectation (the probes disagree: no arm / both)"),
+];
+
+/// Whether `cell` has no expected behaviour and so no pass mark: one of the [`BASELINES`] or
+/// of the [`STRATEGIES_OPEN`].
 pub fn is_baseline(cell: &str) -> bool {
-    BASELINES.iter().any(|(c, _)| *c == cell)
+    BASELINES.iter().chain(STRATEGIES_OPEN.iter()).any(|(c, _)| *c == cell)
 }
 
-/// Every cell with an expectation: [`EXPECTED`], [`TABLE_III`], [`THREE_ARMS`].
+/// Every cell with an expectation: [`EXPECTED`], [`TABLE_III`], [`THREE_ARMS`], [`STRATEGIES`].
 pub fn expectations() -> impl Iterator<Item = &'static Expectation> {
-    EXPECTED.iter().chain(TABLE_III.iter()).chain(THREE_ARMS.iter())
+    EXPECTED.iter().chain(TABLE_III.iter()).chain(THREE_ARMS.iter()).chain(STRATEGIES.iter())
 }
 
 /// The expectation of a cell ("case1-max", ...): its description and accepted behaviour codes
@@ -486,8 +507,13 @@ pub fn expected(cell: &str) -> Result<(&'static str, &'static [&'static str])> {
     expectations()
         .find(|(c, _, _)| *c == cell)
         .map(|(_, d, b)| (*d, *b))
-        .or_else(|| BASELINES.iter().find(|(c, _)| *c == cell).map(|(_, d)| (*d, &[][..])))
-        .ok_or_else(|| anyhow!("unknown cell {cell:?}; expected one of {:?}", expectations().map(|e| e.0).chain(BASELINES.iter().map(|b| b.0)).collect::<Vec<_>>()))
+        .or_else(|| BASELINES.iter().chain(STRATEGIES_OPEN.iter()).find(|(c, _)| *c == cell).map(|(_, d)| (*d, &[][..])))
+        .ok_or_else(|| {
+            anyhow!(
+                "unknown cell {cell:?}; expected one of {:?}",
+                expectations().map(|e| e.0).chain(BASELINES.iter().chain(STRATEGIES_OPEN.iter()).map(|b| b.0)).collect::<Vec<_>>()
+            )
+        })
 }
 
 /// A cell of the reproduction: a scene preset ([`crate::PRESETS`]) and a method, written

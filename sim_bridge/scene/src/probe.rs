@@ -40,6 +40,9 @@ pub struct ProbedGame {
     /// Joint actions picked (decoded: per arm, true = lift), for Max, Nash, Maximin, with the
     /// number of candidates the tie-break chose among.
     pub picks: Vec<(Operator, Vec<bool>, usize)>,
+    /// The distribution operators' distributions over the cells (row-major as `cells`), where
+    /// defined for this many arms (nash_mixed: two).
+    pub distributions: Vec<(Operator, Vec<f64>)>,
 }
 
 /// The 2^n lift masks of n arms in the networks' row-major order (arm 0 most significant).
@@ -293,7 +296,12 @@ impl ProbedGame {
             let a = space.decode(out.joint);
             picks.push((op, a.iter().map(|&x| x == 1).collect(), out.candidates));
         }
-        Ok(Self { costs, cells, picks })
+        let distributions = Operator::STRATEGIES
+            .into_iter()
+            .filter(|op| op.max_agents().is_none_or(|most| n <= most))
+            .map(|op| (op, qvec_core::operators::strategy(op, &space, &qs, DrawKey::acting(0, 0, 0)).expect("a distribution operator").sigma))
+            .collect();
+        Ok(Self { costs, cells, picks, distributions })
     }
 
     pub fn with_costs(&self, costs: Vec<f64>) -> Result<Self, EnvError> {
@@ -313,7 +321,12 @@ pub fn mask_label(lifts: &[bool]) -> String {
 /// One line per state: the cells and the picks, then each cell's rise, tilt and terms.
 pub fn render_step(lead: &str, game: &ProbedGame, cells: &[StepCell]) -> String {
     let r = &game.cells;
-    let picks: Vec<String> = game.picks.iter().map(|(op, a, _)| format!("{op:?} {}", mask_label(a))).collect();
+    let picks: Vec<String> = game
+        .picks
+        .iter()
+        .map(|(op, a, _)| format!("{op:?} {}", mask_label(a)))
+        .chain(game.distributions.iter().map(|(op, sigma)| format!("{op:?} {}", game.distribution_label(sigma))))
+        .collect();
     let mut s = if game.arms() == 2 {
         format!(
             "{lead:>10}: (0,0) ({:6.2},{:6.2})  (0,-.1) ({:6.2},{:6.2})  (-.1,0) ({:6.2},{:6.2})  (-.1,-.1) ({:6.2},{:6.2})   {}\n",
@@ -417,6 +430,15 @@ impl ProbedGame {
         for (op, a, k) in &self.picks {
             s += &format!("{op:?}: {}  [candidates {k}]\n", mask_label(a));
         }
+        for (op, sigma) in &self.distributions {
+            s += &format!("{op:?}: {}\n", self.distribution_label(sigma));
+        }
         s
+    }
+
+    /// A distribution over the cells as "(-0.1, 0) 0.50 + (0, -0.1) 0.50" (positive cells only).
+    pub fn distribution_label(&self, sigma: &[f64]) -> String {
+        let parts: Vec<String> = self.cells.iter().zip(sigma).filter(|(_, &p)| p > 0.0).map(|(c, p)| format!("{} {p:.2}", mask_label(&c.lifts))).collect();
+        parts.join(" + ")
     }
 }

@@ -645,7 +645,10 @@ fn agreement(AgreementArgs { bag, states }: AgreementArgs) -> Result<()> {
         }
     })?;
     let rates: std::collections::BTreeMap<&str, f64> = a.matched.keys().map(|k| (k.as_str(), a.rate(k).unwrap_or(0.0))).collect();
-    println!("{}", serde_json::json!({ "bag": bag.display().to_string(), "states": a.states, "tie_tolerance": a.tie_tolerance, "matched": a.matched, "rate": rates }));
+    println!(
+        "{}",
+        serde_json::json!({ "bag": bag.display().to_string(), "states": a.states, "tie_tolerance": a.tie_tolerance, "matched": a.matched, "rate": rates, "nash_conv_learned": a.nash_conv_learned, "nash_conv_true": a.nash_conv_true })
+    );
     Ok(())
 }
 
