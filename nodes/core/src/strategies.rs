@@ -118,8 +118,8 @@ fn priority(key: DrawKey, j: usize) -> f64 {
 
 /// The correlated equilibrium of the stage game `q` that maximises `welfare`, ties broken by
 /// the shared `key` (module docs). Always exists (every Nash equilibrium is one), so the LP is
-/// feasible; a solver failure (numerical) panics with the tables, since no process could agree
-/// on a substitute.
+/// feasible; where the solver still fails (numerically), the pure profile of least maximum
+/// regret is taken with `fallback` set.
 ///
 /// Ties: the LP's objective gains [`TIE_TOLERANCE`] x the shared priority of each joint
 /// action (on Q / scale), so among vertices of the CE polytope whose values differ by less
@@ -139,7 +139,9 @@ pub fn correlated(space: &JointSpace, q: &[&[f32]], welfare: Welfare, key: DrawK
             };
             own + tie_weight * priority(key, j)
         };
-        let sigma: Vec<_> = (0..m).map(|j| lp.add_var(objective(j), (0.0, 1.0))).collect();
+        // No upper bound: sum sigma = 1 implies it, and microlp 0.2.11 declared feasible CE
+        // programs infeasible with the bound (a 4 x 4 game of learned Q-values; kept in the tests).
+        let sigma: Vec<_> = (0..m).map(|j| lp.add_var(objective(j), (0.0, f64::INFINITY))).collect();
         lp.add_constraint(sigma.iter().map(|&x| (x, 1.0)).collect::<LinearExpr>(), ComparisonOp::Eq, 1.0);
         for i in 0..n {
             for a in 0..space.sizes()[i] {
@@ -161,13 +163,19 @@ pub fn correlated(space: &JointSpace, q: &[&[f32]], welfare: Welfare, key: DrawK
                 lp.add_constraint(expr, ComparisonOp::Ge, 0.0);
             }
         }
-        let solution = lp.solve().unwrap_or_else(|e| panic!("correlated-equilibrium LP ({welfare:?}): {e}; tables {q:?}"));
-        sigma.iter().map(|&x| *solution.var_value(x)).collect::<Vec<f64>>()
+        let solution = lp.solve().ok()?;
+        Some(sigma.iter().map(|&x| *solution.var_value(x)).collect::<Vec<f64>>())
     };
-    let plain = solve(0.0);
-    let chosen = solve(TIE_TOLERANCE);
-    let tied = plain.iter().zip(&chosen).any(|(a, b)| (a - b).abs() > 1e-9);
-    Strategy::new(chosen, tied, false)
+    match (solve(0.0), solve(TIE_TOLERANCE)) {
+        (Some(plain), Some(chosen)) => {
+            let tied = plain.iter().zip(&chosen).any(|(a, b)| (a - b).abs() > 1e-9);
+            Strategy::new(chosen, tied, false)
+        }
+        // A CE always exists, so this is the solver's numerical failure; every process fails
+        // alike on the same input, and all fall back alike, to the pure profile of least maximum
+        // regret (outcome `no_pure_nash`, counted in the logs), as P_nash does.
+        _ => least_regret(space, q, key),
+    }
 }
 
 /// Solves `a x = b` (n x n, row-major) by Gaussian elimination with partial pivoting; `None`
@@ -277,15 +285,20 @@ pub fn mixed_equilibria(space: &JointSpace, q: &[&[f32]]) -> Vec<(Vec<f64>, f64,
 pub fn mixed_nash(space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Strategy {
     let eqs = mixed_equilibria(space, q);
     if eqs.is_empty() {
-        let regret = crate::operators::max_regret(space, q);
-        let least = (0..regret.len()).min_by(|&a, &b| regret[a].total_cmp(&regret[b]).then(priority(key, b).total_cmp(&priority(key, a))));
-        return Strategy { fallback: true, ..Strategy::pure(space.len(), least.expect("a game has a joint action")) };
+        return least_regret(space, q, key);
     }
     let s = scale_of(q);
     let best = eqs.iter().map(|(_, u, w)| u + w).fold(f64::NEG_INFINITY, f64::max);
     let near: Vec<usize> = (0..eqs.len()).filter(|&e| eqs[e].1 + eqs[e].2 >= best - 2.0 * TIE_TOLERANCE * s).collect();
     let chosen = *near.iter().max_by(|&&a, &&b| priority(key, a).total_cmp(&priority(key, b))).expect("one equilibrium is the best");
     Strategy { tied: near.len() > 1, ..Strategy::new(eqs[chosen].0.clone(), false, false) }
+}
+
+/// The pure profile of least maximum regret (ties: the shared priority), marked as a fallback.
+fn least_regret(space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Strategy {
+    let regret = crate::operators::max_regret(space, q);
+    let least = (0..regret.len()).min_by(|&a, &b| regret[a].total_cmp(&regret[b]).then(priority(key, b).total_cmp(&priority(key, a))));
+    Strategy { fallback: true, ..Strategy::pure(space.len(), least.expect("a game has a joint action")) }
 }
 
 /// NashConv of a distribution on the stage game `q`: sum over agents of the most each gains

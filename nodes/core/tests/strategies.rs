@@ -198,6 +198,26 @@ fn three_players_correlated() {
     }
 }
 
+/// A 4 x 4 game of learned Q-values (two arms, a training run's next state) that microlp
+/// declared infeasible while sigma had the upper bound 1.
+#[test]
+fn a_learned_game_the_solver_once_failed() {
+    let t0: Vec<f32> = vec![
+        1.2126963, 0.72308993, 3.4705484, 4.1805964, 1.2130432, 0.9410219, 4.575634, 2.414527, -0.21695846, -0.28480566, -0.31652415, -0.37573147,
+        -0.84897816, -0.37120807, -0.2159999, -1.1588466,
+    ];
+    let t1: Vec<f32> = vec![
+        1.5734884, 1.3763405, -0.7102101, -0.07351282, 1.700029, 1.7102278, 0.04782471, -1.2219206, 4.8204727, 4.6254983, -0.35427943, -0.028797776,
+        4.322911, 4.601817, 0.119044036, -0.53374016,
+    ];
+    let space = JointSpace::new(&[4, 4]).unwrap();
+    let q = [t0.as_slice(), t1.as_slice()];
+    for welfare in [Welfare::Utilitarian, Welfare::Egalitarian] {
+        let ce = correlated(&space, &q, welfare, key(0));
+        assert!(!ce.fallback && ce_violation(&space, &q, &ce.sigma) < 1e-6, "{welfare:?}: {ce:?}");
+    }
+}
+
 #[test]
 fn the_sample_follows_the_distribution() {
     let g = chicken();
@@ -287,6 +307,21 @@ proptest! {
         } else {
             let best = eqs.iter().map(|(_, u, w)| u + w).fold(f64::NEG_INFINITY, f64::max);
             prop_assert!((g.values(&m).iter().sum::<f64>() - best).abs() < 1e-6);
+        }
+    }
+
+    /// Games like the arms' (4 actions each, continuous values of mixed sign): the LP always
+    /// solves (no fallback) and its answer is a CE, for two and three agents.
+    #[test]
+    fn the_lp_solves_games_of_the_arms_size(v in proptest::collection::vec(-5.0f32..5.0, 3 * 64), three in proptest::bool::ANY) {
+        let space = JointSpace::new(if three { &[4, 4, 4][..] } else { &[4, 4][..] }).unwrap();
+        let m = space.len();
+        let tables: Vec<Vec<f32>> = (0..space.n_agents()).map(|i| v[i * m..(i + 1) * m].to_vec()).collect();
+        let q: Vec<&[f32]> = tables.iter().map(|t| t.as_slice()).collect();
+        for welfare in [Welfare::Utilitarian, Welfare::Egalitarian] {
+            let ce = correlated(&space, &q, welfare, key(1));
+            prop_assert!(!ce.fallback, "{:?}: the LP failed on {:?}", welfare, tables);
+            prop_assert!(ce_violation(&space, &q, &ce.sigma) < 1e-6, "{:?}: {:?}", welfare, ce);
         }
     }
 
