@@ -24,7 +24,7 @@ pub use crate::replay::{Batch, ReplayBuffer, Transition};
 use crate::draw::{derive_seed, DrawKey, Purpose};
 use crate::env::EnvSpec;
 use crate::net::{tensor_to_vec, NetShape, QNet};
-use crate::operators::{select_batch, select_sampled, strategy, strategy_kind, Operator, Outcome, OutcomeKind};
+use crate::operators::{select_batch, select_sampled, strategy, strategy_for_target, strategy_kind, Operator, Outcome, OutcomeKind};
 use crate::space::JointSpace;
 use crate::strategies::{nash_conv, Strategy};
 use serde::{Deserialize, Serialize};
@@ -319,7 +319,7 @@ impl Agent {
                 .map(|k| {
                     rows.clear();
                     rows.extend(tables.iter().map(|t| &t[k * m..(k + 1) * m]));
-                    let st = strategy(op, &self.q_space, &rows, key_of(k as u64)).expect("a distribution operator");
+                    let st = strategy_for_target(op, &self.q_space, &rows, key_of(k as u64)).expect("a distribution operator");
                     sigma.extend(st.sigma.iter().map(|&p| p as f32));
                     Outcome { joint: 0, kind: strategy_kind(&st), candidates: st.support() }
                 })

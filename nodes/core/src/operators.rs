@@ -229,9 +229,19 @@ pub fn select_sampled(
 /// The distribution a distribution operator chooses on `q` (ties by `key`); `None` for the
 /// operators that choose one joint action.
 pub fn strategy(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Option<Strategy> {
+    strategy_with(op, space, q, key, true)
+}
+
+/// [`strategy`] for a training target: the same distribution, without telling whether the
+/// tie-break decided ([`strategies::correlated_with`]).
+pub fn strategy_for_target(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Option<Strategy> {
+    strategy_with(op, space, q, key, false)
+}
+
+fn strategy_with(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey, detect_ties: bool) -> Option<Strategy> {
     match op {
-        Operator::CeUtilitarian => Some(strategies::correlated(space, q, Welfare::Utilitarian, key)),
-        Operator::CeEgalitarian => Some(strategies::correlated(space, q, Welfare::Egalitarian, key)),
+        Operator::CeUtilitarian => Some(strategies::correlated_with(space, q, Welfare::Utilitarian, key, detect_ties)),
+        Operator::CeEgalitarian => Some(strategies::correlated_with(space, q, Welfare::Egalitarian, key, detect_ties)),
         Operator::NashMixed => Some(strategies::mixed_nash(space, q, key)),
         _ => None,
     }

@@ -126,6 +126,13 @@ fn priority(key: DrawKey, j: usize) -> f64 {
 /// than that the priorities decide; the answer is still a vertex, an exact CE. `tied` says the
 /// priorities moved the answer from the one the plain objective gives.
 pub fn correlated(space: &JointSpace, q: &[&[f32]], welfare: Welfare, key: DrawKey) -> Strategy {
+    correlated_with(space, q, welfare, key, true)
+}
+
+/// [`correlated`]; with `detect_ties` false the plain LP that only tells whether the
+/// priorities decided is skipped (half the cost; `tied` is then false): the training targets,
+/// which count no ties, solve one LP per sample.
+pub fn correlated_with(space: &JointSpace, q: &[&[f32]], welfare: Welfare, key: DrawKey, detect_ties: bool) -> Strategy {
     let m = space.len();
     let n = q.len();
     let s = scale_of(q);
@@ -166,7 +173,9 @@ pub fn correlated(space: &JointSpace, q: &[&[f32]], welfare: Welfare, key: DrawK
         let solution = lp.solve().ok()?;
         Some(sigma.iter().map(|&x| *solution.var_value(x)).collect::<Vec<f64>>())
     };
-    match (solve(0.0), solve(TIE_TOLERANCE)) {
+    let chosen = solve(TIE_TOLERANCE);
+    let plain = if detect_ties { solve(0.0) } else { chosen.clone() };
+    match (plain, chosen) {
         (Some(plain), Some(chosen)) => {
             let tied = plain.iter().zip(&chosen).any(|(a, b)| (a - b).abs() > 1e-9);
             Strategy::new(chosen, tied, false)
