@@ -48,14 +48,16 @@ fn arms_spec() -> EnvSpec {
 fn main() {
     let budget = Duration::from_millis(if std::env::var_os("QVEC_BENCH_QUICK").is_some() { 50 } else { 400 });
     println!("operator throughput (selections/s; one selection = one state's joint action)");
-    println!("{:<10} {:>6} {:>8} {:>14} {:>14}", "agents", "batch", "operator", "selections/s", "us per batch");
+    println!("{:<10} {:>6} {:>14} {:>14} {:>14}", "agents", "batch", "operator", "selections/s", "us per batch");
     let mut op_time_64 = std::collections::HashMap::new();
     for sizes in [vec![4usize, 4], vec![4, 4, 4], vec![4, 4, 4, 4]] {
         let space = JointSpace::new(&sizes).unwrap();
         for batch in [1usize, 64, 256] {
             let tables = random_tables(&space, batch, 7);
             let q: Vec<&[f32]> = tables.iter().map(|t| t.as_slice()).collect();
-            for op in Operator::ALL {
+            // The distribution operators solve an LP (two when acting) per selection: measured to
+            // three agents (64 joint actions); nash_mixed is for two.
+            for op in Operator::EVERY.into_iter().filter(|op| !op.is_mixed() || sizes.len() <= op.max_agents().unwrap_or(3)) {
                 let mut update = 0;
                 let t = time_per_call(budget, || {
                     update += 1;
@@ -64,7 +66,7 @@ fn main() {
                 if sizes.len() == 2 && batch == 64 {
                     op_time_64.insert(op, t);
                 }
-                println!("{:<10} {:>6} {:>8} {:>14.0} {:>14.2}", format!("{}x4", sizes.len()), batch, op.name(), batch as f64 / t, t * 1e6);
+                println!("{:<10} {:>6} {:>14} {:>14.0} {:>14.2}", format!("{}x4", sizes.len()), batch, op.name(), batch as f64 / t, t * 1e6);
             }
         }
     }
@@ -92,9 +94,9 @@ fn main() {
     }
 
     println!("\none DQN update, 2 agents, 12-D state, 16 joint actions, batch 64, hidden [128, 128], dueling");
-    println!("{:<8} {:>16} {:>18} {:>16}", "operator", "update (us)", "operator (us)", "operator share");
+    println!("{:<14} {:>16} {:>18} {:>16}", "operator", "update (us)", "operator (us)", "operator share");
     let spec = arms_spec();
-    for op in Operator::ALL {
+    for op in Operator::EVERY {
         let cfg = Config { method: qvec_core::Method::QVector(op), learning_starts: 0, ..Config::default() };
         let mut agents: Vec<Agent> = (0..2).map(|i| Agent::new(i, &spec, &cfg).unwrap()).collect();
         for t in 0..2_000u64 {
@@ -114,6 +116,6 @@ fn main() {
         });
         // Each agent evaluates P on the batch once per update.
         let t_op = 2.0 * op_time_64[&op];
-        println!("{:<8} {:>16.1} {:>18.1} {:>15.1}%", op.name(), t_update * 1e6, t_op * 1e6, 100.0 * t_op / t_update);
+        println!("{:<14} {:>16.1} {:>18.1} {:>15.1}%", op.name(), t_update * 1e6, t_op * 1e6, 100.0 * t_op / t_update);
     }
 }

@@ -469,7 +469,8 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
                 .collect();
             let (done, failed) = { let f = finished.lock().unwrap(); (f.0, f.1.len()) };
             let left = queue.lock().unwrap().len() + busy.len();
-            if left == 0 && busy.is_empty() {
+            // Stopped (SIGINT, SIGTERM): the slots take no more runs, so the queue stays as it is.
+            if busy.is_empty() && (left == 0 || stop.load(Ordering::Relaxed)) {
                 break;
             }
             progress.set_position((done + failed) as u64 * a.episodes + played);
