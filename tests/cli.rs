@@ -60,7 +60,7 @@ fn bad_input_is_refused_before_any_node_starts() {
     refused(&home, &["--mock", "table1", "--config", "/nonexistent/cfg.toml"], &["/nonexistent/cfg.toml", "cannot read"]);
     refused(&home, &["--mock", "table1", "--set", "gama=0.5"], &["--set gama=0.5", "unknown key \"gama\""]);
     refused(&home, &["--mock", "table1", "--set", "gamma=2"], &["--set gamma=2", "gamma = 2", "[0, 1]"]);
-    refused(&home, &["--mock", "table1", "--operator", "minimax"], &["minimax", "max, nash, maximin, welfare, independent"]);
+    refused(&home, &["--mock", "table1", "--operator", "minimax"], &["minimax", "max, nash, maximin, welfare, ce_utilitarian, ce_egalitarian, nash_mixed, independent"]);
     refused(&home, &["--mock", "table9"], &["table9"]);
     refused(&home, &["--mock", "table1", "--resume", "--name", "never"], &["--resume", "holds no run"]);
     assert!(!home.runs().join("never").join("returns.csv").exists());

@@ -17,7 +17,8 @@ pub struct ConfigArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// How the agents choose: max | nash | maximin (the paper's); baselines: welfare, or
-    /// independent (independent DQN, no Q exchange). Wins over the file and --set.
+    /// independent (independent DQN, no Q exchange); distributions (docs/strategies.md):
+    /// ce_utilitarian | ce_egalitarian | nash_mixed. Wins over the file and --set.
     #[arg(long = "operator", visible_alias = "method", value_name = "METHOD")]
     pub method: Option<Method>,
     /// Run seed (network initialisation, draws, the MuJoCo reset noise). Wins over the file and
