@@ -658,6 +658,48 @@ fn write_agreement(md: &mut String, results: &[RunResult], extra: &[&str]) {
     md.push('\n');
 }
 
+/// A cell's summary over its runs, as the results tables show it.
+struct Summary {
+    /// "s0: left 5/5 ✓, s1: ..." (no mark for a cell without an expectation).
+    observed: String,
+    /// "k/n" and its Wilson interval; "-" without an expectation.
+    success: String,
+    interval: String,
+    dropped: usize,
+    /// Means over the runs.
+    height: f64,
+    tilt: f64,
+    returns: Vec<f64>,
+}
+
+impl Summary {
+    fn of(rs: &[&RunResult], arms: usize, baseline: bool) -> Summary {
+        let passed = rs.iter().filter(|r| r.report.pass == Some(true)).count();
+        let (success, interval) = if baseline {
+            ("-".to_string(), "-".to_string())
+        } else {
+            let (lo, hi) = wilson(passed, rs.len());
+            (format!("{passed}/{}", rs.len()), format!("{lo:.2}-{hi:.2}"))
+        };
+        let n = rs.len() as f64;
+        let mean = |f: &dyn Fn(&RunResult) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / n;
+        let mark = |r: &RunResult| match r.report.pass {
+            Some(true) => " ✓",
+            Some(false) => " ✗",
+            None => "",
+        };
+        Summary {
+            observed: rs.iter().map(|r| format!("s{}: {} {}{}", r.seed, r.report.label, r.report.share, mark(r))).collect::<Vec<_>>().join(", "),
+            success,
+            interval,
+            dropped: rs.iter().map(|r| r.report.dropped_episodes).sum(),
+            height: mean(&|r| r.report.final_pot_height_m),
+            tilt: mean(&|r| r.report.final_tilt_deg),
+            returns: (0..arms).map(|i| mean(&|r| r.report.returns.get(i).copied().unwrap_or(f64::NAN))).collect(),
+        }
+    }
+}
+
 /// The returns' column header(s) of a table row: one column per arm for two (left, right), one
 /// column of them all for more.
 fn returns_header(arms: usize) -> String {
@@ -696,7 +738,7 @@ fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult]) -> Resul
          `qvec_scene::behaviour::THREE_ARMS`. Operator agreement is not computed for three arms (64 simulated one-step games per \
          visited state; `qvec agreement BAG` gives it).\n"
     );
-    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | dropped episodes | final pot height (m) | final tilt (deg) | returns (arm0, arm1, arm2) |");
+    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | dropped episodes | final pot height (m) | final tilt (deg) | {} |", returns_header(3));
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
     for cell in &cells {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == *cell).collect();
@@ -706,22 +748,17 @@ fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult]) -> Resul
             let _ = writeln!(md, "| {cell} | {costs} | {method} | {exp} | not run | - | - | - | - | - | - |");
             continue;
         }
-        let passed = rs.iter().filter(|r| r.report.pass == Some(true)).count();
-        let (lo, hi) = wilson(passed, rs.len());
-        let n = rs.len() as f64;
-        let mean = |f: &dyn Fn(&RunResult) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / n;
-        let arms = cell_of(cell).arms();
-        let returns: Vec<f64> = (0..arms).map(|i| mean(&|r| r.report.returns.get(i).copied().unwrap_or(f64::NAN))).collect();
-        let observed: Vec<String> = rs.iter().map(|r| format!("s{}: {} {}{}", r.seed, r.report.label, r.report.share, if r.report.pass == Some(true) { " ✓" } else { " ✗" })).collect();
+        let row = Summary::of(&rs, cell_of(cell).arms(), false);
         let _ = writeln!(
             md,
-            "| {cell} | {costs} | {method} | {exp} | {} | {passed}/{} | {lo:.2}-{hi:.2} | {} | {:.3} | {:.1} | {} |",
-            observed.join(", "),
-            rs.len(),
-            rs.iter().map(|r| r.report.dropped_episodes).sum::<usize>(),
-            mean(&|r| r.report.final_pot_height_m),
-            mean(&|r| r.report.final_tilt_deg),
-            returns_cells(&returns)
+            "| {cell} | {costs} | {method} | {exp} | {} | {} | {} | {} | {:.3} | {:.1} | {} |",
+            row.observed,
+            row.success,
+            row.interval,
+            row.dropped,
+            row.height,
+            row.tilt,
+            returns_cells(&row.returns)
         );
     }
     md.push('\n');
@@ -894,32 +931,19 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, (started, commit): (
             let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - | - | - |", cell_of(cell).method);
             continue;
         }
-        let passed = rs.iter().filter(|r| r.report.pass == Some(true)).count();
-        let (success, interval) = if baseline {
-            ("-".to_string(), "-".to_string())
-        } else {
-            let (lo, hi) = wilson(passed, rs.len());
-            (format!("{passed}/{}", rs.len()), format!("{lo:.2}-{hi:.2}"))
-        };
-        let n = rs.len() as f64;
-        let mean = |f: &dyn Fn(&RunResult) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / n;
-        let mark = |r: &RunResult| match r.report.pass {
-            Some(true) => " ✓",
-            Some(false) => " ✗",
-            None => "",
-        };
-        let observed: Vec<String> = rs.iter().map(|r| format!("s{}: {} {}{}", r.seed, r.report.label, r.report.share, mark(r))).collect();
+        let row = Summary::of(&rs, cell_of(cell).arms(), baseline);
         let _ = writeln!(
             md,
-            "| {cell} | {costs} | {} | {exp} | {} | {success} | {interval} | {} | {} | {:.3} | {:.1} | {:.0} | {:.0} |",
+            "| {cell} | {costs} | {} | {exp} | {} | {} | {} | {} | {} | {:.3} | {:.1} | {} |",
             cell_of(cell).method,
-            observed.join(", "),
+            row.observed,
+            row.success,
+            row.interval,
             agreement_op(cell).and_then(|op| pooled_agreement(&rs, op)).map(|(k, n)| format!("{:.2}", k as f64 / n as f64)).unwrap_or_else(|| "-".into()),
-            rs.iter().map(|r| r.report.dropped_episodes).sum::<usize>(),
-            mean(&|r| r.report.final_pot_height_m),
-            mean(&|r| r.report.final_tilt_deg),
-            mean(&|r| r.report.returns[0]),
-            mean(&|r| r.report.returns[1])
+            row.dropped,
+            row.height,
+            row.tilt,
+            returns_cells(&row.returns)
         );
     }
     md.push('\n');
