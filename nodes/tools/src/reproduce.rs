@@ -323,9 +323,12 @@ fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &Atomic
 }
 
 /// The operator whose agreement a cell is judged by (none for the independent learners, which
-/// apply no operator).
+/// apply no operator, and for the distribution operators).
 fn agreement_op(cell: &str) -> Option<&'static str> {
     match cell_of(cell).method {
+        // A distribution operator's choice is sampled from a distribution, not one of a set of
+        // joint actions; the agreement table gives its NashConv on the true game instead.
+        qvec_core::Method::QVector(op) if op.is_mixed() => None,
         qvec_core::Method::QVector(op) => Some(op.name()),
         qvec_core::Method::Independent => None,
     }
