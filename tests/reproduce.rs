@@ -7,8 +7,9 @@
 //! reproduction's own committed evaluation bags: each must classify, with the rule of its cell,
 //! as docs/results/runs/ records, and pass.
 //!
-//! Uses DDS domain `QVEC_TEST_DOMAIN_BASE` (default 60) + 150 (the other system tests use
-//! offsets below 150) and a run tag unique to this process; removes its runs/ and bags/ files.
+//! Uses DDS domains `QVEC_TEST_DOMAIN_BASE` (default 60) + 150 and + 151 (the other system
+//! tests use offsets below 150) and run tags unique to this process; removes its runs/ and bags/
+//! files.
 
 use qvec_system_tests::root;
 use std::path::{Path, PathBuf};
@@ -33,14 +34,17 @@ fn reproduce(out: &Path, tag: &str) -> (bool, String) {
     (o.status.success(), text)
 }
 
+/// Removes the runs/ and bags/ files of every run of tag `.0`.
 struct Cleanup(String);
 impl Drop for Cleanup {
     fn drop(&mut self) {
-        let name = format!("{}-case1-maximin-s0-e2", self.0);
-        let _ = std::fs::remove_dir_all(root().join("runs").join(&name));
-        for f in std::fs::read_dir(root().join("bags")).into_iter().flatten().flatten() {
-            if f.file_name().to_string_lossy().starts_with(&name) {
-                let _ = std::fs::remove_file(f.path());
+        let prefix = format!("{}-case1-maximin-", self.0);
+        for dir in ["runs", "bags"] {
+            for f in std::fs::read_dir(root().join(dir)).into_iter().flatten().flatten() {
+                if f.file_name().to_string_lossy().starts_with(&prefix) {
+                    let _ = std::fs::remove_dir_all(f.path());
+                    let _ = std::fs::remove_file(f.path());
+                }
             }
         }
     }
@@ -82,6 +86,59 @@ fn reproduce_one_cell_then_resume() {
     assert_eq!(std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap(), trained);
     assert!(std::fs::read_to_string(out.path().join("results.md")).unwrap().contains("| case1-maximin |"));
     eprintln!("second call: {:.1} s", t.elapsed().as_secs_f64());
+}
+
+/// Ctrl-C of a reproduction with runs still queued: the running run stops (it resumes on the
+/// next call), no queued run starts, and the process exits 130 once its slot is idle, leaving no
+/// node behind. (It used to wait for the queue forever.)
+#[test]
+fn ctrl_c_ends_a_reproduction_with_runs_queued() {
+    let tag = format!("stop{}", std::process::id());
+    let _cleanup = Cleanup(tag.clone());
+    let out = tempfile::tempdir().unwrap();
+    let domain = qvec_system_tests::domain(151);
+    let mut cmd = Command::new(root().join("launch_scripts/reproduce.sh"));
+    qvec_system_tests::outside_cargo_test(&mut cmd);
+    let mut child = cmd
+        .args(["--cells", "case1-maximin", "--seeds", "2", "--episodes", "50", "--jobs", "1", "--quiet"])
+        .args(["--tag", &tag, "--domain-base", &domain.to_string(), "--out"])
+        .arg(out.path())
+        .env_remove("ROS_DOMAIN_ID")
+        .env("QVEC_PROFILE", qvec_system_tests::cargo_profile())
+        .current_dir(root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run reproduce.sh");
+    // Once seed 0 has played an episode (seed 1 is still queued), Ctrl-C.
+    let returns = root().join("runs").join(format!("{tag}-case1-maximin-s0-e50")).join("returns.csv");
+    let playing = || std::fs::read_to_string(&returns).map(|t| t.lines().count() > 1).unwrap_or(false);
+    let deadline = Instant::now() + std::time::Duration::from_secs(300);
+    while !playing() {
+        assert!(Instant::now() < deadline, "seed 0 played no episode within 300 s");
+        assert!(child.try_wait().unwrap().is_none(), "reproduce.sh ended before it was interrupted");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    // SAFETY: kill(2) on our own child (reproduce.sh execs qvec, so this is qvec).
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let deadline = Instant::now() + std::time::Duration::from_secs(120);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("qvec reproduce did not exit within 120 s of SIGINT");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    let mut log = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut log).unwrap();
+    assert_eq!(status.code(), Some(130), "{log}");
+    assert!(log.contains("interrupted; 0/2 runs done"), "{log}");
+    assert!(!root().join("runs").join(format!("{tag}-case1-maximin-s1-e50")).exists(), "the queued run started:\n{log}");
 }
 
 /// The committed evaluation bags of docs/results.md (`bags/repro-CELL-sSEED-eEPISODES-eval.mcap`,
