@@ -24,7 +24,7 @@ pub use crate::replay::{Batch, ReplayBuffer, Transition};
 use crate::draw::{derive_seed, DrawKey, Purpose};
 use crate::env::EnvSpec;
 use crate::net::{tensor_to_vec, NetShape, QNet};
-use crate::operators::{select_batch, select_sampled, strategy, strategy_for_target, strategy_kind, Operator, Outcome, OutcomeKind};
+use crate::operators::{select_batch, select_sampled, strategy, strategy_for_target, strategy_kind, strategy_outcome, Operator, Outcome, OutcomeKind};
 use crate::space::JointSpace;
 use crate::strategies::{nash_conv, Strategy};
 use serde::{Deserialize, Serialize};
@@ -71,7 +71,7 @@ pub fn choice(cfg: &Config, space: &JointSpace, q: &[&[f32]], episode: u64, step
     let sample = DrawKey::acting(cfg.seed, episode, step);
     let op = cfg.method.operator();
     if let Some(st) = strategy(op, space, q, key) {
-        return (Outcome { joint: st.sample_with(sample), kind: strategy_kind(&st), candidates: st.support() }, st);
+        return (strategy_outcome(&st, sample), st);
     }
     let leader = cfg.tie_break.leader(cfg.seed, space.n_agents());
     let outcome = select_sampled(op, space, q, key, sample, cfg.nash_tolerance, leader);
@@ -231,7 +231,8 @@ impl Agent {
     /// agent's table (Q-vector), or argmax of this agent's own table (independent: `all_q` is
     /// `[mine]`).
     pub fn greedy(&self, all_q: &[Vec<f32>], episode: u64, step: u64) -> Outcome {
-        self.greedy_scored(all_q, episode, step).0
+        let tables: Vec<&[f32]> = all_q.iter().map(|q| q.as_slice()).collect();
+        choice(&self.cfg, &self.q_space, &tables, episode, step).0
     }
 
     /// [`Agent::greedy`] and the NashConv of the choice ([`Decision::nash_conv`]).

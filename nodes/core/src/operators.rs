@@ -220,8 +220,7 @@ pub fn select_sampled(
         Operator::Maximin => select_maximin(space, q, key),
         Operator::Welfare => select_welfare(q, key),
         Operator::CeUtilitarian | Operator::CeEgalitarian | Operator::NashMixed => {
-            let st = strategy(op, space, q, key).expect("a distribution operator");
-            Outcome { joint: st.sample_with(sample_key), kind: strategy_kind(&st), candidates: st.support() }
+            strategy_outcome(&strategy(op, space, q, key).expect("a distribution operator"), sample_key)
         }
     }
 }
@@ -247,6 +246,11 @@ fn strategy_with(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey, d
     }
 }
 
+/// A distribution operator's outcome: the joint action drawn from `st` with `sample_key`.
+pub fn strategy_outcome(st: &Strategy, sample_key: DrawKey) -> Outcome {
+    Outcome { joint: st.sample_with(sample_key), kind: strategy_kind(st), candidates: st.support() }
+}
+
 /// How a distribution operator reached its distribution, in the pure operators' terms.
 pub fn strategy_kind(st: &Strategy) -> OutcomeKind {
     if st.fallback {
@@ -258,12 +262,6 @@ pub fn strategy_kind(st: &Strategy) -> OutcomeKind {
     } else {
         OutcomeKind::Unique
     }
-}
-
-/// The operator's choice on `q` as a distribution: its own for a distribution operator, else
-/// the selected joint action with probability 1 (for NashConv of any choice).
-pub fn choice_distribution(op: Operator, space: &JointSpace, q: &[&[f32]], key: DrawKey, nash_tolerance: f32, leader: Option<usize>) -> Strategy {
-    strategy(op, space, q, key).unwrap_or_else(|| Strategy::pure(space.len(), select_led(op, space, q, key, nash_tolerance, leader).joint))
 }
 
 /// Batched form for training targets: `q[i]` is agent i's [batch, |A|] row-major table; sample
