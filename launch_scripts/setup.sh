@@ -28,6 +28,9 @@ stamp="$deps/.installed-torch-$torch_version-mujoco-$mujoco_version"
 #   libddsc0debian cyclonedds-dev cyclonedds-tools
 #                      Cyclone DDS 0.10 with its DDS Security plugins, headers and idlc: the secured
 #                      Cyclone DDS peer of the security tests (tests/cyclone/build.sh)
+#   slurmctld slurmd slurm-client munge
+#                      Slurm 22.05 and munge: `qvec reproduce --launcher slurm` and its tests, which
+#                      start a one-host cluster of their own (launch_scripts/slurm_cluster.sh)
 #   libegl1 libegl-mesa0 libgl1-mesa-dri
 #                      offscreen rendering (`qvec render`, the results page's frames, the render
 #                      test): EGL and Mesa's software rasteriser, so no GPU or display is needed
@@ -55,6 +58,9 @@ egl_lib() { ldconfig -p 2>/dev/null | grep -q "$1" || compgen -G "/usr/lib/*/$1"
 [[ -f /usr/include/dds/dds.h ]] || apt_install cyclonedds-dev "Cyclone DDS headers (the secured Cyclone peer test)"
 command -v idlc >/dev/null || apt_install cyclonedds-tools "Cyclone DDS's idlc (the secured Cyclone peer test)"
 command -v cc >/dev/null || apt_install gcc "a C compiler (the secured Cyclone peer test)"
+for p in slurmctld slurmd; do [[ -x /usr/sbin/$p ]] || apt_install $p "Slurm, for qvec reproduce --launcher slurm and its tests"; done
+command -v sbatch >/dev/null || apt_install slurm-client "Slurm's sbatch, squeue, scontrol (qvec reproduce --launcher slurm)"
+[[ -x /usr/sbin/munged ]] || apt_install munge "munge, Slurm's authentication (the Slurm tests' cluster)"
 egl_lib libEGL.so.1 || apt_install libegl1 "EGL, for offscreen rendering"
 egl_lib libEGL_mesa.so.0 || apt_install libegl-mesa0 "Mesa's EGL, for offscreen rendering without a GPU"
 compgen -G "/usr/lib/*/dri/swrast_dri.so" >/dev/null || apt_install libgl1-mesa-dri "Mesa's software rasteriser, for offscreen rendering"

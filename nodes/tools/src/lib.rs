@@ -12,6 +12,7 @@ pub mod render;
 pub mod reproduce;
 pub mod resim;
 pub mod run;
+pub mod slurm;
 pub mod soak;
 pub mod timeline;
 

@@ -58,7 +58,7 @@ pub fn wilson(k: usize, n: usize) -> (f64, f64) {
     ((center - half).max(0.0), (center + half).min(1.0))
 }
 
-#[derive(Clone, Debug, clap::Args)]
+#[derive(Clone, Debug, clap::Args, Serialize, Deserialize)]
 pub struct ReproduceArgs {
     /// Cells, comma-separated (default all six).
     #[arg(long)]
@@ -102,6 +102,9 @@ pub struct ReproduceArgs {
     pub report_only: bool,
     #[arg(long)]
     pub quiet: bool,
+    /// Where the runs go: local slots (default) or Slurm job arrays (docs/deployment.md).
+    #[command(flatten)]
+    pub slurm: crate::slurm::SlurmArgs,
 }
 
 /// One run of the reproduction, as stored in OUT/results/runs/NAME.json: the run's facts and
@@ -122,6 +125,9 @@ pub struct RunResult {
     /// made before it, which the next `qvec reproduce` of their cells fills in.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub agreement: Option<Agreement>,
+    /// The Slurm task that ran it ("job 123_4 on node7"); absent for runs of local slots.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slurm: Option<String>,
 }
 
 impl RunResult {
@@ -145,25 +151,29 @@ fn parse_seeds(s: &str) -> Result<Vec<u64>> {
 }
 
 /// A cell of this crate's tables, typed (they are checked by the tables' own test).
-fn cell_of(cell: &str) -> Cell {
+pub(crate) fn cell_of(cell: &str) -> Cell {
     cell.parse().unwrap_or_else(|e| panic!("a table's cell does not parse: {e}"))
 }
 
-struct Layout {
-    root: PathBuf,
-    out: PathBuf,
-    tag: String,
-    episodes: u64,
+pub(crate) struct Layout {
+    pub(crate) root: PathBuf,
+    pub(crate) out: PathBuf,
+    pub(crate) tag: String,
+    pub(crate) episodes: u64,
 }
 
 impl Layout {
-    fn name(&self, cell: &str, seed: u64) -> String {
+    pub(crate) fn new(a: &ReproduceArgs, root: &Path) -> Layout {
+        let out = if a.out.is_absolute() { a.out.clone() } else { root.join(&a.out) };
+        Layout { root: root.to_path_buf(), out, tag: a.tag.clone(), episodes: a.episodes }
+    }
+    pub(crate) fn name(&self, cell: &str, seed: u64) -> String {
         format!("{}-{cell}-s{seed}-e{}", self.tag, self.episodes)
     }
-    fn result(&self, cell: &str, seed: u64) -> PathBuf {
+    pub(crate) fn result(&self, cell: &str, seed: u64) -> PathBuf {
         self.out.join("results/runs").join(format!("{}.json", self.name(cell, seed)))
     }
-    fn run_dir(&self, name: &str) -> PathBuf {
+    pub(crate) fn run_dir(&self, name: &str) -> PathBuf {
         self.root.join("runs").join(name)
     }
 }
@@ -249,6 +259,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
         source: bag.strip_prefix(&l.root).unwrap_or(&bag).display().to_string(),
         report,
         agreement,
+        slurm: None,
     })
 }
 
@@ -362,16 +373,19 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
     let seeds = parse_seeds(&a.seeds)?;
     anyhow::ensure!(a.episodes >= 1 && a.eval_episodes >= 1, "--episodes and --eval-episodes must be at least 1");
     anyhow::ensure!(a.tag.chars().all(|c| c.is_ascii_alphanumeric() || c == '.' || c == '_') && !a.tag.is_empty(), "--tag {:?}: use letters, digits, . _", a.tag);
+    a.slurm.check()?;
+    let slurm = a.slurm.launcher == crate::slurm::Launcher::Slurm;
     let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
-    anyhow::ensure!(a.domain_base as usize + jobs - 1 <= 232, "--domain-base {} + --jobs {jobs}: DDS domains end at 232", a.domain_base);
-    let out = if a.out.is_absolute() { a.out.clone() } else { root.join(&a.out) };
+    anyhow::ensure!(!slurm || a.jobs.is_none(), "--jobs {jobs}: with --launcher slurm, Slurm decides how many runs run at once (sbatch's --array=...%N through --sbatch limits it)");
+    anyhow::ensure!(slurm || a.domain_base as usize + jobs - 1 <= 232, "--domain-base {} + --jobs {jobs}: DDS domains end at 232", a.domain_base);
+    let l = Layout::new(a, root);
+    let out = l.out.clone();
     std::fs::create_dir_all(out.join("results/runs"))?;
-    let l = Layout { root: root.to_path_buf(), out: out.clone(), tag: a.tag.clone(), episodes: a.episodes };
     let started = Instant::now();
     // The checkout that built the runs, taken now: a commit made while they run is not theirs.
     let commit = crate::manifest::Versions::current(root).git_commit;
     if a.report_only {
-        write_report(&l, a, jobs, (started, &commit), cmdline)?;
+        write_report(&l, a, Ran::Slots(jobs), (started, &commit), cmdline)?;
         return Ok(0);
     }
     let mut queue = VecDeque::new();
@@ -395,12 +409,90 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         }
     }
     let total = cells.len() * seeds.len();
+    let (done, failed, ran) = if slurm {
+        eprintln!(
+            "qvec reproduce: {total} runs ({done_before} done before), {} to go on Slurm, {} episodes each; results in {}",
+            queue.len(),
+            a.episodes,
+            out.join("results.md").display()
+        );
+        let o = crate::slurm::launch(&l, a, Vec::from(queue), stop)?;
+        if o.submitted_only {
+            // --no-wait: the tasks write the results; the same command again waits and reports.
+            return Ok(0);
+        }
+        (o.done, o.failed, Ran::Slurm(o.arrays))
+    } else {
+        eprintln!(
+            "qvec reproduce: {total} runs ({done_before} done before), {} to go, {jobs} in parallel, {} episodes each; results in {}",
+            queue.len(),
+            a.episodes,
+            out.join("results.md").display()
+        );
+        let (done, failed) = run_slots(&l, a, queue, jobs, total, done_before, stop);
+        (done, failed, Ran::Slots(jobs))
+    };
+    if !stop.load(Ordering::Relaxed) {
+        let selected: Vec<(String, u64)> = cells.iter().flat_map(|c| seeds.iter().map(move |&s| (c.to_string(), s))).collect();
+        fill_agreement(&l, &selected, jobs, stop)?;
+    }
+    write_report(&l, a, ran, (started, &commit), cmdline)?;
+    if stop.load(Ordering::Relaxed) {
+        eprintln!("qvec reproduce: interrupted; {}/{total} runs done. Run the same command again to resume.", done_before + done);
+        return Ok(failed.len());
+    }
+    let results = load_results(&l)?;
+    let passed = results.iter().filter(|r| r.report.pass == Some(true)).count();
     eprintln!(
-        "qvec reproduce: {total} runs ({done_before} done before), {} to go, {jobs} in parallel, {} episodes each; results in {}",
-        queue.len(),
-        a.episodes,
+        "qvec reproduce: {}/{total} runs done, {} failed{}; {passed} pass the expected behaviour; see {}",
+        done_before + done,
+        failed.len(),
+        if failed.is_empty() { String::new() } else { format!(" ({})", failed.join(" ")) },
         out.join("results.md").display()
     );
+    Ok(failed.len())
+}
+
+/// How the runs of an invocation ran: in local slots, or as Slurm job arrays (their ids).
+pub(crate) enum Ran {
+    Slots(usize),
+    Slurm(Vec<String>),
+}
+
+/// A run's result, written whole or not at all (a temporary file renamed into place): a run
+/// stopped or killed while writing it leaves no result that counts it as done.
+pub(crate) fn write_result(l: &Layout, cell: Cell, seed: u64, r: &RunResult) -> Result<PathBuf> {
+    let path = l.result(&cell.to_string(), seed);
+    let tmp = path.with_extension(format!("json.tmp{}", std::process::id()));
+    let text = serde_json::to_string_pretty(r).expect("serialises") + "\n";
+    std::fs::write(&tmp, text)
+        .and_then(|()| std::fs::rename(&tmp, &path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            anyhow!("cannot write {}: {e}", path.display())
+        })?;
+    Ok(path)
+}
+
+/// The one line that reports a finished run (local slots and Slurm tasks alike).
+pub(crate) fn verdict_line(r: &RunResult) -> String {
+    let verdict = match r.report.pass {
+        Some(true) => format!("pass; expected {}", r.report.expected.as_deref().unwrap_or("?")),
+        Some(false) => format!("fail; expected {}", r.report.expected.as_deref().unwrap_or("?")),
+        None => "a baseline, no expectation".to_string(),
+    };
+    format!("{}: {} {} ({verdict}), pot {:.3} m, tilt {:.1} deg", r.name, r.report.label, r.report.share, r.report.final_pot_height_m, r.report.final_tilt_deg)
+}
+
+/// Runs `run_one` from a catch_unwind: a panic is this run's failure, not the caller's.
+pub(crate) fn run_guarded(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, stop: &AtomicBool, state: &Mutex<String>) -> Result<RunResult> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_one(l, a, cell, seed, domain, stop, state)))
+        .unwrap_or_else(|p| Err(anyhow!("panicked: {}", p.downcast_ref::<String>().map(String::as_str).or(p.downcast_ref::<&str>().copied()).unwrap_or("(no message)"))))
+}
+
+/// The local scheduler: `jobs` slots on this machine, slot k on DDS domain base + k. Returns the
+/// runs done and the names of the failed ones.
+fn run_slots(l: &Layout, a: &ReproduceArgs, queue: VecDeque<(Cell, u64)>, jobs: usize, total: usize, done_before: usize, stop: &AtomicBool) -> (usize, Vec<String>) {
     // Overall progress in training episodes (the runs' evaluations are short beside them).
     let progress = crate::progress::Progress::new("reproduce", "episodes", queue.len() as u64 * a.episodes, a.quiet);
     let progress = &progress;
@@ -410,7 +502,7 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
     let running: Vec<Arc<Mutex<Option<(Cell, u64)>>>> = (0..jobs).map(|_| Arc::new(Mutex::new(None))).collect();
     std::thread::scope(|scope| {
         for k in 0..jobs {
-            let (queue, finished, state, slot, l, stop) = (queue.clone(), finished.clone(), states[k].clone(), running[k].clone(), &l, stop);
+            let (queue, finished, state, slot) = (queue.clone(), finished.clone(), states[k].clone(), running[k].clone());
             scope.spawn(move || loop {
                 if stop.load(Ordering::Relaxed) {
                     return;
@@ -418,35 +510,19 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
                 let Some((cell, seed)) = queue.lock().unwrap().pop_front() else { return };
                 *slot.lock().unwrap() = Some((cell, seed));
                 let name = l.name(&cell.to_string(), seed);
-                // A panic is this run's failure, not the reproduction's: the slot must be freed
-                // or the progress loop below waits on it for ever.
-                let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_one(l, a, cell, seed, a.domain_base + k as u16, stop, &state)))
-                    .unwrap_or_else(|p| Err(anyhow!("panicked: {}", p.downcast_ref::<String>().map(String::as_str).or(p.downcast_ref::<&str>().copied()).unwrap_or("(no message)"))));
-                match outcome {
-                    Ok(r) => {
-                        let path = l.result(&cell.to_string(), seed);
-                        let text = serde_json::to_string_pretty(&r).expect("serialises") + "\n";
-                        if let Err(e) = std::fs::write(&path, text) {
-                            // The run's result is what counts it as done: without it, it failed.
-                            progress.println(&format!("qvec reproduce: {name} failed: cannot write {}: {e}", path.display()));
-                            finished.lock().unwrap().1.push(name);
-                            *slot.lock().unwrap() = None;
-                            continue;
+                // The slot must be freed whatever happens, or the progress loop below waits on it for ever.
+                match run_guarded(l, a, cell, seed, a.domain_base + k as u16, stop, &state) {
+                    Ok(r) => match write_result(l, cell, seed, &r) {
+                        Ok(_) => {
+                            progress.println(&format!("qvec reproduce: {}", verdict_line(&r)));
+                            finished.lock().unwrap().0 += 1;
                         }
-                        let verdict = match r.report.pass {
-                            Some(true) => format!("pass; expected {}", r.report.expected.as_deref().unwrap_or("?")),
-                            Some(false) => format!("fail; expected {}", r.report.expected.as_deref().unwrap_or("?")),
-                            None => "a baseline, no expectation".to_string(),
-                        };
-                        progress.println(&format!(
-                            "qvec reproduce: {name}: {} {} ({verdict}), pot {:.3} m, tilt {:.1} deg",
-                            r.report.label,
-                            r.report.share,
-                            r.report.final_pot_height_m,
-                            r.report.final_tilt_deg
-                        ));
-                        finished.lock().unwrap().0 += 1;
-                    }
+                        // The run's result is what counts it as done: without it, it failed.
+                        Err(e) => {
+                            progress.println(&format!("qvec reproduce: {name} failed: {e:#}"));
+                            finished.lock().unwrap().1.push(name);
+                        }
+                    },
                     Err(e) if stop.load(Ordering::Relaxed) => progress.println(&format!("qvec reproduce: {name} stopped ({e:#}); it resumes on the next call")),
                     Err(e) => {
                         progress.println(&format!("qvec reproduce: {name} failed: {e:#}"));
@@ -482,29 +558,11 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         }
         progress.finish();
     });
-    if !stop.load(Ordering::Relaxed) {
-        let selected: Vec<(String, u64)> = cells.iter().flat_map(|c| seeds.iter().map(move |&s| (c.to_string(), s))).collect();
-        fill_agreement(&l, &selected, jobs, stop)?;
-    }
-    write_report(&l, a, jobs, (started, &commit), cmdline)?;
-    let (done, failed) = { let f = finished.lock().unwrap(); (f.0, f.1.clone()) };
-    if stop.load(Ordering::Relaxed) {
-        eprintln!("qvec reproduce: interrupted; {}/{total} runs done. Run the same command again to resume.", done_before + done);
-        return Ok(failed.len());
-    }
-    let results = load_results(&l)?;
-    let passed = results.iter().filter(|r| r.report.pass == Some(true)).count();
-    eprintln!(
-        "qvec reproduce: {}/{total} runs done, {} failed{}; {passed} pass the expected behaviour; see {}",
-        done_before + done,
-        failed.len(),
-        if failed.is_empty() { String::new() } else { format!(" ({})", failed.join(" ")) },
-        out.join("results.md").display()
-    );
-    Ok(failed.len())
+    let f = finished.lock().unwrap();
+    (f.0, f.1.clone())
 }
 
-fn load_results(l: &Layout) -> Result<Vec<RunResult>> {
+pub(crate) fn load_results(l: &Layout) -> Result<Vec<RunResult>> {
     let mut v = Vec::new();
     let suffix = format!("-e{}.json", l.episodes);
     for e in std::fs::read_dir(l.out.join("results/runs"))?.flatten() {
@@ -580,6 +638,9 @@ fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigur
 struct Invocation {
     command: String,
     jobs: usize,
+    /// The Slurm job arrays that ran the runs (absent: local slots, `jobs` of them).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    slurm_arrays: Vec<String>,
     wall_s: f64,
     finished_utc: String,
     machine: String,
@@ -588,13 +649,18 @@ struct Invocation {
 }
 
 impl Invocation {
-    fn now(commit: &str, jobs: usize, wall_s: f64, command: &str) -> Self {
+    fn now(commit: &str, ran: &Ran, wall_s: f64, command: &str) -> Self {
+        let (jobs, slurm_arrays) = match ran {
+            Ran::Slots(n) => (*n, Vec::new()),
+            Ran::Slurm(ids) => (0, ids.clone()),
+        };
         let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())).unwrap_or_default();
         let mem_gb = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| t.lines().next().and_then(|l| l.split_whitespace().nth(1)).and_then(|kb| kb.parse::<f64>().ok())).map(|kb| kb / 1e6).unwrap_or(0.0);
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
         Self {
             command: command.to_string(),
             jobs,
+            slurm_arrays,
             wall_s,
             finished_utc: crate::manifest::utc_now(),
             machine: format!("{cores} cores ({cpu}), {mem_gb:.0} GB RAM, {}", std::fs::read_to_string("/proc/sys/kernel/osrelease").map(|r| format!("Linux {}", r.trim())).unwrap_or_default()),
@@ -871,7 +937,7 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Res
     Ok(())
 }
 
-fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, (started, commit): (Instant, &str), cmdline: &str) -> Result<()> {
+fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Instant, &str), cmdline: &str) -> Result<()> {
     let results = load_results(l)?;
     let mut md = String::new();
     let th = behaviour::Thresholds::default();
@@ -999,7 +1065,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, (started, commit): (
             .and_then(|t| serde_json::from_str::<Vec<Invocation>>(&t).ok().or_else(|| serde_json::from_str::<Invocation>(&t).ok().map(|i| vec![i])))
             .unwrap_or_default();
         if !a.report_only {
-            invs.push(Invocation::now(commit, jobs, started.elapsed().as_secs_f64(), cmdline));
+            invs.push(Invocation::now(commit, &ran, started.elapsed().as_secs_f64(), cmdline));
             std::fs::write(&record, serde_json::to_string_pretty(&invs)? + "\n").with_context(|| format!("cannot write {}", record.display()))?;
         }
         let _ = writeln!(md, "## Wall time and machine\n");
@@ -1010,10 +1076,10 @@ fn write_report(l: &Layout, a: &ReproduceArgs, jobs: usize, (started, commit): (
         for i in &invs {
             let _ = writeln!(
                 md,
-                "- `{}`: {} with --jobs {}, finished {}; machine: {}, load average at the end {}; git commit {}",
+                "- `{}`: {} {}, finished {}; machine: {}, load average at the end {}; git commit {}",
                 i.command,
                 fmt_dur(i.wall_s),
-                i.jobs,
+                if i.slurm_arrays.is_empty() { format!("with --jobs {}", i.jobs) } else { format!("as Slurm job array(s) {} (each run's host in its result's `slurm`; the machine below is the submitting one)", i.slurm_arrays.join(", ")) },
                 i.finished_utc,
                 i.machine,
                 i.load,

@@ -27,6 +27,10 @@ enum Cmd {
     /// Reproduce the paper's section IV: every cell x seed trained, evaluated and classified,
     /// runs in parallel, resumable; writes OUT/results.md with plots and OUT/results/runs/*.json.
     Reproduce(qvec_tools::reproduce::ReproduceArgs),
+    /// One task of a `qvec reproduce --launcher slurm` job array: run $SLURM_ARRAY_TASK_ID of
+    /// PLAN, exactly as a local slot runs it (the array's sbatch script calls this).
+    #[command(hide = true)]
+    SlurmTask(SlurmTaskArgs),
     /// A long recorded training run, watched: every node's resident memory each minute, the
     /// sim's step times, every message accounted for in the bag; writes OUT/soak-LABEL.json and
     /// OUT/soak.md (launch_scripts/soak.sh). Exit status 1 if a target fails.
@@ -343,6 +347,10 @@ fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Train(a) => train(a, &root, &stop),
         Cmd::Reproduce(a) => reproduce(a, &root, &stop),
+        Cmd::SlurmTask(a) => {
+            let code = qvec_tools::slurm::task(&a.plan, a.index, &root, &stop)?;
+            std::process::exit(code)
+        }
         Cmd::Eval(a) => eval(a, &root, &stop),
         Cmd::Soak(a) => soak(a, &root, &stop),
         Cmd::Classify(a) => classify(a),
@@ -363,6 +371,15 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Probe(a) => probe(a),
         Cmd::Bench(a) => bench(a),
     }
+}
+
+#[derive(clap::Args)]
+struct SlurmTaskArgs {
+    /// The array's plan (runs/slurm/TAG-...-Narms.plan.json).
+    plan: std::path::PathBuf,
+    /// The run of the plan (default $SLURM_ARRAY_TASK_ID).
+    #[arg(long)]
+    index: Option<usize>,
 }
 
 fn train(a: qvec_tools::run::TrainArgs, root: &std::path::Path, stop: &std::sync::atomic::AtomicBool) -> Result<()> {
