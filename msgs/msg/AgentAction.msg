@@ -24,3 +24,9 @@ uint32[] joint_actions
 bool explored
 float64 epsilon
 string outcome
+
+# NashConv of the choice on the exchanged Q-values of this state: the sum over agents of what each
+# could gain by deviating alone from the chosen joint action (or, for a distribution operator,
+# from the chosen distribution), 0 for an equilibrium. NaN for an independent learner (no Q
+# exchange). Bags recorded before this field decode with NaN here.
+float64 nash_conv

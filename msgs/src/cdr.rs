@@ -29,6 +29,11 @@ pub fn cdr_encode<T: Serialize>(msg: &T) -> Vec<u8> {
 /// length in the payload is checked against the bytes there are, so a corrupt one is an error,
 /// not an allocation.
 pub fn cdr_decode<T: DeserializeOwned>(data: &[u8]) -> Result<T, CdrError> {
+    cdr_decode_counted(data).map(|(v, _)| v)
+}
+
+/// [`cdr_decode`], with the payload bytes the message took (the rest is padding or trailing data).
+pub(crate) fn cdr_decode_counted<T: DeserializeOwned>(data: &[u8]) -> Result<(T, usize), CdrError> {
     if data.len() < 4 {
         return Err(CdrError(format!("CDR message of {} bytes has no encapsulation header", data.len())));
     }
@@ -38,5 +43,5 @@ pub fn cdr_decode<T: DeserializeOwned>(data: &[u8]) -> Result<T, CdrError> {
         (0x00, 0x00) => cdr_encoding::from_bytes::<T, byteorder::BigEndian>(payload),
         (a, b) => return Err(CdrError(format!("unsupported CDR encapsulation {a:02x} {b:02x} (expected 00 01, little-endian CDR)"))),
     };
-    r.map(|(v, _)| v).map_err(|e| CdrError(format!("CDR decode: {e}")))
+    r.map_err(|e| CdrError(format!("CDR decode: {e}")))
 }

@@ -40,6 +40,11 @@ pub trait RosMessage: Serialize + for<'de> Deserialize<'de> + Clone + Send + Syn
     fn dds_type_name() -> String {
         format!("{}::msg::dds_::{}_", Self::PACKAGE, Self::NAME)
     }
+    /// Decodes recorded CDR bytes (a bag's): [`cdr_decode`], or for a type that gained a field,
+    /// its older layouts too.
+    fn decode_recorded(data: &[u8]) -> Result<Self, CdrError> {
+        cdr_decode(data)
+    }
 }
 
 /// Definition of one message type, for tools that handle types by name (the recorder).
@@ -58,6 +63,17 @@ macro_rules! ros_message {
             const NAME: &'static str = $name;
             const MSG_TEXT: &'static str = include_str!($file);
             const DEPENDENCIES: &'static [&'static str] = &[$($dep),*];
+        }
+    };
+    ($ty:ty, $pkg:literal, $name:literal, $file:literal, [$($dep:literal),*], decode_recorded = $decode:path) => {
+        impl RosMessage for $ty {
+            const PACKAGE: &'static str = $pkg;
+            const NAME: &'static str = $name;
+            const MSG_TEXT: &'static str = include_str!($file);
+            const DEPENDENCIES: &'static [&'static str] = &[$($dep),*];
+            fn decode_recorded(data: &[u8]) -> Result<Self, CdrError> {
+                $decode(data)
+            }
         }
     };
 }
@@ -130,6 +146,55 @@ pub struct AgentAction {
     pub explored: bool,
     pub epsilon: f64,
     pub outcome: String,
+    /// NashConv of the choice on the exchanged Q-values (NaN: none computed).
+    pub nash_conv: f64,
+}
+
+/// AgentAction as recorded before `nash_conv` was its last field.
+#[derive(Deserialize)]
+struct AgentActionWithoutNashConv {
+    header: Header,
+    run_id: String,
+    agent_id: u32,
+    episode: u64,
+    step: u64,
+    action: u32,
+    action_label: String,
+    joint_index: u64,
+    joint_actions: Vec<u32>,
+    explored: bool,
+    epsilon: f64,
+    outcome: String,
+}
+
+impl AgentAction {
+    /// Decodes recorded CDR bytes: the message as defined now, else as recorded before its last
+    /// field (`nash_conv`, then NaN) when that older layout spans the whole message (its CDR
+    /// padding aside), so a damaged message is never taken for an old one.
+    fn from_recorded(data: &[u8]) -> Result<AgentAction, CdrError> {
+        let now = cdr_decode::<AgentAction>(data);
+        if now.is_ok() {
+            return now;
+        }
+        match cdr::cdr_decode_counted::<AgentActionWithoutNashConv>(data) {
+            Ok((o, used)) if data.len() - 4 - used < 4 => Ok(AgentAction {
+                header: o.header,
+                run_id: o.run_id,
+                agent_id: o.agent_id,
+                episode: o.episode,
+                step: o.step,
+                action: o.action,
+                action_label: o.action_label,
+                joint_index: o.joint_index,
+                joint_actions: o.joint_actions,
+                explored: o.explored,
+                epsilon: o.epsilon,
+                outcome: o.outcome,
+                nash_conv: f64::NAN,
+            }),
+            _ => now,
+        }
+    }
 }
 
 /// qvec_msgs/msg/SimState: s_t and the result of the step that led to it.
@@ -267,7 +332,7 @@ impl NodeStatus {
     }
 }
 
-ros_message!(AgentAction, "qvec_msgs", "AgentAction", "../msg/AgentAction.msg", ["std_msgs/msg/Header"]);
+ros_message!(AgentAction, "qvec_msgs", "AgentAction", "../msg/AgentAction.msg", ["std_msgs/msg/Header"], decode_recorded = AgentAction::from_recorded);
 ros_message!(SimState, "qvec_msgs", "SimState", "../msg/SimState.msg", ["std_msgs/msg/Header", "sensor_msgs/msg/JointState"]);
 ros_message!(QValues, "qvec_msgs", "QValues", "../msg/QValues.msg", ["std_msgs/msg/Header"]);
 ros_message!(EpisodeControl, "qvec_msgs", "EpisodeControl", "../msg/EpisodeControl.msg", ["std_msgs/msg/Header"]);
@@ -400,5 +465,41 @@ mod tests {
         assert_eq!(s.matches("MSG: std_msgs/Header").count(), 1);
         assert_eq!(QValues::dds_type_name(), "qvec_msgs::msg::dds_::QValues_");
         assert_eq!(type_info("qvec_msgs/QValues").unwrap().ros_name, "qvec_msgs/msg/QValues");
+    }
+
+    /// An AgentAction recorded before `nash_conv` decodes with NaN there and every other field
+    /// as recorded; bytes that are neither layout (the old one with trailing data) are refused.
+    #[test]
+    fn agent_actions_recorded_before_nash_conv_decode() {
+        #[derive(Serialize)]
+        struct Old(Header, String, u32, u64, u64, u32, String, u64, Vec<u32>, bool, f64, String);
+        let now = AgentAction {
+            run_id: "r".into(),
+            agent_id: 1,
+            episode: 7,
+            step: 9,
+            action: 2,
+            action_label: "(0, -0.1)".into(),
+            joint_index: 6,
+            joint_actions: vec![1, 2],
+            explored: true,
+            epsilon: 0.25,
+            outcome: "tie".into(),
+            nash_conv: 0.5,
+            ..Default::default()
+        };
+        assert_eq!(AgentAction::from_recorded(&cdr_encode(&now)).unwrap(), now);
+        for outcome in ["tie", "pure_nash", "ab"] {
+            let old = Old(now.header.clone(), "r".into(), 1, 7, 9, 2, "(0, -0.1)".into(), 6, vec![1, 2], true, 0.25, outcome.into());
+            let bytes = cdr_encode(&old);
+            assert!(cdr_decode::<AgentAction>(&bytes).is_err(), "{outcome}: the old layout is not the new one");
+            let got = AgentAction::from_recorded(&bytes).unwrap();
+            assert!(got.nash_conv.is_nan());
+            assert_eq!(AgentAction { nash_conv: 0.5, outcome: outcome.into(), ..got }, AgentAction { outcome: outcome.into(), ..now.clone() });
+            // Four more bytes than the old layout and its padding: neither layout.
+            let mut longer = bytes.clone();
+            longer.extend_from_slice(&[0, 0, 0, 0]);
+            assert!(AgentAction::from_recorded(&longer).is_err(), "{outcome}: {} bytes", longer.len());
+        }
     }
 }

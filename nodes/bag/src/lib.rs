@@ -450,7 +450,7 @@ impl Bag {
     pub fn decode_all<T: RosMessage>(&self, base: &str) -> Result<Vec<(u64, T)>> {
         self.on_topic(base)
             .map(|m| {
-                cdr_decode::<T>(&m.data).map(|v| (m.log_time, v)).map_err(|e| {
+                T::decode_recorded(&m.data).map(|v| (m.log_time, v)).map_err(|e| {
                     BagError::Other(format!("{}: message {} on {}: {e}", self.path.display(), m.sequence, self.channel_of(m).topic))
                 })
             })

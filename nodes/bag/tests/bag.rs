@@ -262,6 +262,7 @@ fn every_message_type_round_trips_with_every_field_set() {
         explored: true,
         epsilon: 0.375,
         outcome: "NoPureNash".into(),
+        nash_conv: 0.125,
     };
     let c = EpisodeControl {
         header: header(11),

@@ -504,6 +504,7 @@ impl AgentNode {
             explored: decision.explored,
             epsilon: decision.epsilon,
             outcome: wire_outcome(decision.outcome.kind).wire().to_string(),
+            nash_conv: decision.nash_conv,
         };
         self.action_pub
             .publish(action.clone())

@@ -17,14 +17,16 @@
 //! alone): on the learned game, the recorded acting Q-values, with the choice recomputed from
 //! them as the agents made it ([`qvec_core::dqn::choice`]); and on the true one-step game,
 //! for that same choice. Zero on the learned game for a Nash or correlated equilibrium
-//! operator (up to the Nash tolerance); Max and Maximin may leave a gain.
+//! operator (up to the Nash tolerance); Max and Maximin may leave a gain. Each agent also
+//! records the learned figure with its action (`AgentAction.nash_conv`); it must equal the
+//! recomputed one bit for bit, or the agreement fails naming the step.
 
 use crate::resim::{replay_episode, scene_of, states_by_episode, ResimReport, DEFAULT_REWARD_TOL, DEFAULT_STATE_TOL};
 use anyhow::{anyhow, bail, Result};
 use qvec_bag::{summary::sim_states, Bag};
 use qvec_core::operators::{choices, Operator};
 use qvec_core::strategies::{nash_conv, Strategy};
-use qvec_msgs::QValues;
+use qvec_msgs::{AgentAction, QValues};
 use qvec_core::{Environment, JointSpace};
 use qvec_scene::probe::one_step_game;
 use qvec_scene::PotLift;
@@ -96,6 +98,13 @@ pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Ag
             learned.entry((m.episode, m.step)).or_default().insert(m.agent_id, m.values);
         }
     }
+    // The NashConv each agent recorded with its action (NaN in bags made before the field).
+    let mut recorded: BTreeMap<(u64, u64), Vec<(u32, f64)>> = BTreeMap::new();
+    for (_, a) in bag.decode_all::<AgentAction>("agent_action")? {
+        if !a.nash_conv.is_nan() {
+            recorded.entry((a.episode, a.step)).or_default().push((a.agent_id, a.nash_conv));
+        }
+    }
     let (mut sum_learned, mut n_learned, mut sum_true) = (0.0, 0usize, 0.0);
     let mut env = PotLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
     let space = JointSpace::new(&env.spec().action_sizes).map_err(|e| anyhow!("{e}"))?;
@@ -121,6 +130,13 @@ pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Ag
                     let lq: Vec<&[f32]> = a.values().map(|v| v.as_slice()).collect();
                     let (_, st) = qvec_core::dqn::choice(cfg, &space, &lq, e, t);
                     let score = nash_conv(&space, &lq, &st.sigma);
+                    // What the agents recorded must be what their Q-values give, to the bit.
+                    for &(agent, x) in recorded.get(&(e, t)).into_iter().flatten() {
+                        anyhow::ensure!(
+                            x.to_bits() == score.to_bits(),
+                            "episode {e} step {t}: agent {agent} recorded NashConv {x:e}, its recorded Q-values give {score:e}"
+                        );
+                    }
                     (st, Some(score))
                 }
                 _ => (Strategy::pure(space.len(), j), None),

@@ -878,7 +878,11 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Res
         );
     }
     md.push('\n');
-    let runs: Vec<PathBuf> = rs.iter().map(|r| l.run_dir(&r.name)).filter(|d| d.join("returns.csv").exists()).collect();
+    // The runs whose folders are on this machine: a cell run in parts on several machines (or
+    // sessions) is plotted from what is here, and the title names those seeds.
+    let here: Vec<&RunResult> = rs.iter().copied().filter(|r| l.run_dir(&r.name).join("returns.csv").exists()).collect();
+    let runs: Vec<PathBuf> = here.iter().map(|r| l.run_dir(&r.name)).collect();
+    let seeds_here = here.iter().map(|r| r.seed.to_string()).collect::<Vec<_>>().join(", ");
     let png = l.out.join("results").join(format!("{}-{cell}-e{}.png", l.tag, l.episodes));
     let smooth = if l.episodes < 10 { 1 } else { 10 };
     let plotted = if runs.is_empty() && png.exists() {
@@ -891,7 +895,7 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Res
         let args = crate::plot::PlotArgs {
             inputs: runs.iter().map(|d| d.join("returns.csv")).collect(),
             out: png.clone(),
-            title: Some(format!("{cell}: training returns, {} seed(s), mean and band", runs.len())),
+            title: Some(format!("{cell}: training returns, {} seed(s) ({seeds_here}), mean and band", runs.len())),
             smooth,
             size: "900,520".into(),
         };

@@ -33,7 +33,7 @@
 
 use anyhow::{bail, Result};
 use qvec_bag::{cdr_decode, Bag};
-use qvec_msgs::{AgentAction, QValues, SimState};
+use qvec_msgs::{AgentAction, QValues, RosMessage, SimState};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -133,7 +133,7 @@ pub fn timeline(bag: &Bag, from_episode: u64) -> Result<Timeline> {
     }
     let mut actions: BTreeMap<(u64, u64, u32), Stamp> = BTreeMap::new();
     for m in bag.on_topic("agent_action") {
-        let a: AgentAction = cdr_decode(&m.data)?;
+        let a = AgentAction::decode_recorded(&m.data)?;
         actions.entry((a.episode, a.step, a.agent_id)).or_insert(stamp(m));
     }
     let agents = acting.keys().map(|k| k.2).max().map(|a| a as usize + 1).unwrap_or(0);
