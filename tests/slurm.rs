@@ -157,6 +157,15 @@ fn a_slurm_sweep_equals_the_same_sweep_run_locally() {
     assert!(log.contains("(4 task(s), 2 arms each"), "one array of four tasks:\n{log}");
     assert!(log.contains("4/4 runs done, 0 failed"), "{log}");
     let job = array_id(&log);
+    // The script asked for what the flags said: four tasks, one CPU each.
+    let record = std::fs::read_dir(root().join("runs/slurm")).unwrap().flatten().map(|e| e.path()).find(|p| {
+        let n = p.file_name().unwrap().to_string_lossy().to_string();
+        n.starts_with(&format!("{tag}-")) && n.ends_with(".sbatch")
+    });
+    let script = std::fs::read_to_string(record.expect("the array's sbatch script in runs/slurm")).unwrap();
+    for line in ["#SBATCH --array=0-3\n", "#SBATCH --cpus-per-task=1\n", "#SBATCH --mem=3000\n", "#SBATCH --job-name=qvec-"] {
+        assert!(script.contains(line), "{line:?} not in the script:\n{script}");
+    }
     // Slurm's own record: every task of the array completed.
     let o = cluster.slurm("scontrol", &["show", "job", "-o", &job]);
     let states = String::from_utf8_lossy(&o.stdout).to_string();

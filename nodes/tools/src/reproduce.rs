@@ -376,7 +376,13 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
     a.slurm.check()?;
     let slurm = a.slurm.launcher == crate::slurm::Launcher::Slurm;
     let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
-    anyhow::ensure!(!slurm || a.jobs.is_none(), "--jobs {jobs}: with --launcher slurm, Slurm decides how many runs run at once (sbatch's --array=...%N through --sbatch limits it)");
+    let discovery = a.discovery.as_deref().map(str::parse::<qvec_msgs::discovery::DiscoveryRange>).transpose().map_err(|e| anyhow!("--discovery: {e}"))?;
+    anyhow::ensure!(
+        !slurm || matches!(discovery, None | Some(qvec_msgs::discovery::DiscoveryRange::Localhost)),
+        "--discovery {}: with --launcher slurm every run stays on its task's host (DDS domains are unique per host only)",
+        a.discovery.as_deref().unwrap_or("")
+    );
+    anyhow::ensure!(!slurm || a.jobs.is_none(), "--jobs {jobs}: with --launcher slurm, Slurm decides how many runs run at once (--max-running N limits it)");
     anyhow::ensure!(slurm || a.domain_base as usize + jobs - 1 <= 232, "--domain-base {} + --jobs {jobs}: DDS domains end at 232", a.domain_base);
     let l = Layout::new(a, root);
     let out = l.out.clone();

@@ -62,6 +62,9 @@ pub struct SlurmArgs {
     /// --sbatch="--array-throttle" (written as an #SBATCH line; repeatable).
     #[arg(long = "sbatch", value_name = "OPTION", allow_hyphen_values = true)]
     pub sbatch: Vec<String>,
+    /// Slurm: at most this many tasks of an array running at once (sbatch's --array=0-N%M).
+    #[arg(long)]
+    pub max_running: Option<u32>,
     /// Slurm: submit and return; the same command again attaches to the arrays and reports.
     #[arg(long)]
     pub no_wait: bool,
@@ -79,6 +82,7 @@ impl SlurmArgs {
             }
             anyhow::ensure!(self.cpus_per_task != Some(0), "--cpus-per-task 0: expected at least 1");
             anyhow::ensure!(self.mem_mb != Some(0), "--mem-mb 0: expected at least 1");
+            anyhow::ensure!(self.max_running != Some(0), "--max-running 0: expected at least 1");
             return Ok(());
         }
         let given = [
@@ -88,6 +92,7 @@ impl SlurmArgs {
             ("--cpus-per-task", self.cpus_per_task.is_some()),
             ("--mem-mb", self.mem_mb.is_some()),
             ("--sbatch", !self.sbatch.is_empty()),
+            ("--max-running", self.max_running.is_some()),
             ("--no-wait", self.no_wait),
         ];
         match given.iter().find(|g| g.1) {
@@ -219,13 +224,12 @@ pub(crate) fn launch(l: &Layout, a: &ReproduceArgs, queue: Vec<(Cell, u64)>, sto
         watched.push((r, all));
     }
     let arrays: Vec<String> = watched.iter().map(|(r, _)| r.job_id.clone()).collect();
-    if a.slurm.no_wait {
-        if !arrays.is_empty() {
-            eprintln!(
-                "qvec reproduce: not waiting (--no-wait). Follow with `squeue -j {ids}`; the same command again waits for the arrays and writes the report; `scancel {ids}` cancels them.",
-                ids = arrays.join(",")
-            );
-        }
+    // With nothing on Slurm (every run has its result) there is nothing to wait for either.
+    if a.slurm.no_wait && !arrays.is_empty() {
+        eprintln!(
+            "qvec reproduce: not waiting (--no-wait). Follow with `squeue -j {ids}`; the same command again waits for the arrays and writes the report; `scancel {ids}` cancels them.",
+            ids = arrays.join(",")
+        );
         return Ok(Outcome { done: 0, failed: Vec::new(), arrays, submitted_only: true });
     }
     let (done, failed) = wait(l, a, &watched, stop)?;
@@ -281,7 +285,7 @@ fn submit(l: &Layout, a: &ReproduceArgs, arms: usize, runs: &[(Cell, u64)], doma
     s.push_str("# Written by `qvec reproduce --launcher slurm` (docs/deployment.md): task i runs run i of the plan\n");
     s.push_str(&format!("# beside this script ({}), exactly as a local slot runs it.\n", plan_path.file_name().unwrap().to_string_lossy()));
     s.push_str(&format!("#SBATCH --job-name={}\n", job_name(&l.tag)));
-    s.push_str(&format!("#SBATCH --array=0-{}\n", runs.len() - 1));
+    s.push_str(&format!("#SBATCH --array=0-{}{}\n", runs.len() - 1, a.slurm.max_running.map(|m| format!("%{m}")).unwrap_or_default()));
     s.push_str(&format!("#SBATCH --output={}/{}-%A_%a.out\n", logs_dir(l).display(), l.tag));
     s.push_str(&format!("#SBATCH --chdir={}\n", std::env::current_dir()?.display()));
     s.push_str("#SBATCH --nodes=1\n#SBATCH --ntasks=1\n");
@@ -460,6 +464,7 @@ fn wait(l: &Layout, a: &ReproduceArgs, watched: &[(Record, BTreeSet<usize>)], st
 
 /// A DDS domain held by this process alone among the processes on this host that claim theirs
 /// the same way: an exclusive flock on /tmp/qvec-dds-domains/D.lock, kept until it is dropped.
+#[derive(Debug)]
 pub struct DomainClaim {
     pub domain: u16,
     _file: std::fs::File,
@@ -538,5 +543,45 @@ pub fn task(plan_path: &Path, index: Option<usize>, root: &Path, stop: &AtomicBo
             say!("qvec slurm-task {job}: {} failed: {e:#}", run.name);
             Ok(1)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_resources_follow_the_run() {
+        let a = SlurmArgs { launcher: Launcher::Slurm, ..Default::default() };
+        let r = a.resources(2, 150);
+        assert_eq!((r.cpus, r.mem_mb, r.time.as_str()), (2, 2048, "0-01:20:00"));
+        let r = a.resources(3, 1000);
+        assert_eq!((r.cpus, r.mem_mb, r.time.as_str()), (3, 2560, "0-08:50:00"));
+        let given = SlurmArgs { cpus_per_task: Some(8), mem_mb: Some(100), time_limit: Some("2:00:00".into()), ..a };
+        let r = given.resources(2, 150);
+        assert_eq!((r.cpus, r.mem_mb, r.time.as_str()), (8, 100, "2:00:00"));
+    }
+
+    #[test]
+    fn slurm_options_without_the_slurm_launcher_are_refused() {
+        let local = SlurmArgs { partition: Some("short".into()), ..Default::default() };
+        assert!(local.check().unwrap_err().to_string().contains("--partition is an option of --launcher slurm"));
+        let bad = SlurmArgs { launcher: Launcher::Slurm, time_limit: Some("1 hour".into()), ..Default::default() };
+        assert!(bad.check().unwrap_err().to_string().contains("--time-limit \"1 hour\""));
+        let bad = SlurmArgs { launcher: Launcher::Slurm, sbatch: vec!["qos=short".into()], ..Default::default() };
+        assert!(bad.check().unwrap_err().to_string().contains("--sbatch \"qos=short\""));
+        assert!(SlurmArgs { launcher: Launcher::Slurm, sbatch: vec!["--qos=short".into()], ..Default::default() }.check().is_ok());
+    }
+
+    #[test]
+    fn a_claimed_domain_is_not_claimed_twice() {
+        // Domains 232 and below are claimed from the top: this test's own corner.
+        let first = claim_domain(231, 232).unwrap();
+        assert_eq!(first.domain, 232);
+        let second = claim_domain(231, 232).unwrap();
+        assert_eq!(second.domain, 231, "232 is held: the search wraps to the base");
+        assert!(claim_domain(231, 232).unwrap_err().to_string().contains("every DDS domain 231-232 is held"));
+        drop(first);
+        assert_eq!(claim_domain(231, 232).unwrap().domain, 232);
     }
 }
