@@ -9,8 +9,8 @@
 #
 # Clients (sbatch, squeue, scontrol, qvec reproduce --launcher slurm) reach this cluster through
 # SLURM_CONF=DIR/slurm.conf; the munge socket is named in its AuthInfo, so nothing else is
-# needed. Ports: SlurmctldPort and SlurmdPort from QVEC_SLURM_PORT (default: 20000 + a number of
-# DIR's name), so that two clusters on one host do not meet. Needs root (munged and slurmd run as
+# needed. Ports: SlurmctldPort and SlurmdPort from QVEC_SLURM_PORT (default: 6100-7299, from a
+# checksum of DIR's name), so that two clusters on one host do not meet and no DDS port is taken. Needs root (munged and slurmd run as
 # root here) and Debian's slurmctld slurmd slurm-client munge (launch_scripts/setup.sh installs them).
 set -euo pipefail
 cmd="${1:-}"
@@ -57,7 +57,8 @@ start)
     command -v "$b" >/dev/null || [[ -x "/usr/sbin/$b" ]] || { echo "slurm_cluster.sh: $b is missing (launch_scripts/setup.sh installs slurmctld slurmd slurm-client munge)" >&2; exit 1; }
   done
   PATH="$PATH:/usr/sbin"
-  port="${QVEC_SLURM_PORT:-$((20000 + $(cksum <<<"$dir" | cut -d' ' -f1) % 20000 * 2))}"
+  # Below RTPS's ports (7400 + 250 * domain + ...) and the ephemeral range, above X11's.
+  port="${QVEC_SLURM_PORT:-$((6100 + $(cksum <<<"$dir" | cut -d' ' -f1) % 600 * 2))}"
   host="$(hostname -s)"
   cpus="$(nproc)"
   mem_mb="$(awk '/MemTotal/ { print int($2 / 1024) - 1024 }' /proc/meminfo)"
