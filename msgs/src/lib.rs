@@ -124,9 +124,65 @@ pub struct JointState {
     pub effort: Vec<f64>,
 }
 
+/// std_msgs/msg/String (the robot model's URDF on `/robot_description`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RosString {
+    pub data: String,
+}
+
+/// geometry_msgs/msg/Vector3.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+/// geometry_msgs/msg/Quaternion (x, y, z, w; the identity is w = 1).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    fn default() -> Self {
+        Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+    }
+}
+
+/// geometry_msgs/msg/Transform: child frame in its parent's.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+/// geometry_msgs/msg/TransformStamped: `header.frame_id` is the parent frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub transform: Transform,
+}
+
+/// tf2_msgs/msg/TFMessage: what `/tf` and `/tf_static` carry.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TFMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+
 ros_message!(Time, "builtin_interfaces", "Time", "../std/builtin_interfaces__Time.msg", []);
 ros_message!(Header, "std_msgs", "Header", "../std/std_msgs__Header.msg", ["builtin_interfaces/msg/Time"]);
 ros_message!(JointState, "sensor_msgs", "JointState", "../std/sensor_msgs__JointState.msg", ["std_msgs/msg/Header"]);
+ros_message!(RosString, "std_msgs", "String", "../std/std_msgs__String.msg", []);
+ros_message!(Vector3, "geometry_msgs", "Vector3", "../std/geometry_msgs__Vector3.msg", []);
+ros_message!(Quaternion, "geometry_msgs", "Quaternion", "../std/geometry_msgs__Quaternion.msg", []);
+ros_message!(Transform, "geometry_msgs", "Transform", "../std/geometry_msgs__Transform.msg", ["geometry_msgs/msg/Vector3", "geometry_msgs/msg/Quaternion"]);
+ros_message!(TransformStamped, "geometry_msgs", "TransformStamped", "../std/geometry_msgs__TransformStamped.msg", ["std_msgs/msg/Header", "geometry_msgs/msg/Transform"]);
+ros_message!(TFMessage, "tf2_msgs", "TFMessage", "../std/tf2_msgs__TFMessage.msg", ["geometry_msgs/msg/TransformStamped"]);
 
 // ---------------------------------------------------------------------------------------------
 // qvec_msgs
@@ -354,6 +410,12 @@ pub fn all_types() -> Vec<TypeInfo> {
         info::<Time>("builtin_interfaces/msg/Time"),
         info::<Header>("std_msgs/msg/Header"),
         info::<JointState>("sensor_msgs/msg/JointState"),
+        info::<RosString>("std_msgs/msg/String"),
+        info::<Vector3>("geometry_msgs/msg/Vector3"),
+        info::<Quaternion>("geometry_msgs/msg/Quaternion"),
+        info::<Transform>("geometry_msgs/msg/Transform"),
+        info::<TransformStamped>("geometry_msgs/msg/TransformStamped"),
+        info::<TFMessage>("tf2_msgs/msg/TFMessage"),
     ]
 }
 
@@ -433,11 +495,16 @@ mod tests {
     }
 
     fn check<T: RosMessage + Default>() {
+        check_named::<T>(T::NAME)
+    }
+
+    /// [`check`] for a type whose Rust name is not its ROS name (std_msgs/String).
+    fn check_named<T: RosMessage + Default>(rust_name: &str) {
         let json = serde_json::to_value(T::default()).unwrap();
         let mut serde_names: Vec<String> = json.as_object().unwrap().keys().cloned().collect();
         let msg = msg_fields(T::MSG_TEXT);
         // CDR order is declaration order: the struct must declare the .msg fields in .msg order.
-        assert_eq!(struct_fields(T::NAME), msg, "{} field order differs from its .msg", T::ros_name());
+        assert_eq!(struct_fields(rust_name), msg, "{} field order differs from its .msg", T::ros_name());
         let mut sorted = msg.clone();
         sorted.sort();
         serde_names.sort();
@@ -454,6 +521,12 @@ mod tests {
         check::<Time>();
         check::<Header>();
         check::<JointState>();
+        check_named::<RosString>("RosString");
+        check::<Vector3>();
+        check::<Quaternion>();
+        check::<Transform>();
+        check::<TransformStamped>();
+        check::<TFMessage>();
     }
 
     #[test]

@@ -89,7 +89,7 @@ fn chain(e: &dyn std::error::Error) -> String {
 // ---------------------------------------------------------------------------------------------
 // CDR and QoS: the messages crate's, re-exported for the bag's readers and writers.
 
-pub use qvec_msgs::topics::{qos_depth, qos_yaml};
+pub use qvec_msgs::topics::{qos_depth, qos_yaml, Qos};
 pub use qvec_msgs::{cdr_encode, CDR_LE_HEADER};
 
 /// Decode a bag message's CDR bytes (see [`qvec_msgs::cdr_decode`]).
@@ -154,8 +154,8 @@ impl BagWriter {
     }
 
     /// The channel of `topic` with type `ros_type` ("pkg/msg/Type"), created on first use with
-    /// the type's `ros2msg` schema. `qos_depth` goes into `offered_qos_profiles`.
-    pub fn channel(&mut self, topic: &str, ros_type: &str, qos_depth: usize) -> Result<u16> {
+    /// the type's `ros2msg` schema. `qos` goes into `offered_qos_profiles`.
+    pub fn channel(&mut self, topic: &str, ros_type: &str, qos: Qos) -> Result<u16> {
         if let Some(&id) = self.channels.get(topic) {
             return Ok(id);
         }
@@ -163,7 +163,7 @@ impl BagWriter {
             .ok_or_else(|| BagError::Other(format!("no message definition for type {ros_type:?} (topic {topic})")))?;
         self.channel_with_schema(topic, ros_type, SCHEMA_ENCODING, schema.as_bytes(), MESSAGE_ENCODING, &{
             let mut m = BTreeMap::new();
-            m.insert("offered_qos_profiles".to_string(), qos_yaml(qos_depth));
+            m.insert("offered_qos_profiles".to_string(), qos_yaml(qos));
             m
         })
     }
@@ -200,7 +200,7 @@ impl BagWriter {
 
     /// Serialise and write a typed message on `topic` (channel created on first use).
     pub fn write_message<T: RosMessage>(&mut self, topic: &str, msg: &T, log_time: u64, publish_time: u64) -> Result<()> {
-        let ch = self.channel(topic, &T::ros_name(), 16)?;
+        let ch = self.channel(topic, &T::ros_name(), Qos::volatile(16))?;
         self.write_raw(ch, log_time, publish_time, &cdr_encode(msg))
     }
 

@@ -13,12 +13,13 @@ pub enum RecordProfile {
     /// Every message of every run topic.
     All,
     /// All but the training Q-values: the states, every agent's acting Q-values and actions,
-    /// episode control and node status. Replay, re-simulation, classification, rendering, the
-    /// plots and the step timeline (acting path) need nothing more.
+    /// episode control and node status, and the robot topics (joint states, tf, the model).
+    /// Replay, re-simulation, classification, rendering, the plots, the step timeline (acting
+    /// path) and Foxglove's 3D panel need nothing more.
     #[default]
     Default,
-    /// The states, episode control and node status only: re-simulation, classification,
-    /// rendering and the plots.
+    /// The states, episode control and node status, and the robot model (URDF and fixed
+    /// frames, one message each): re-simulation, classification, rendering and the plots.
     Minimal,
 }
 
@@ -30,7 +31,7 @@ impl RecordProfile {
     pub fn keeps(self, base: &str, data: &[u8]) -> bool {
         match (self, base) {
             (RecordProfile::All, _) => true,
-            (RecordProfile::Minimal, "q_values" | "agent_action") => false,
+            (RecordProfile::Minimal, "q_values" | "agent_action" | "joint_states" | "tf") => false,
             (RecordProfile::Default, "q_values") => !crate::cdr_decode::<QValues>(data).is_ok_and(|q| q.kind == QValues::KIND_TRAINING),
             _ => true,
         }

@@ -69,6 +69,36 @@ impl EnvError {
     }
 }
 
+/// A frame's pose in its parent frame: one tf transform.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FramePose {
+    pub parent: String,
+    pub child: String,
+    /// m.
+    pub translation: [f64; 3],
+    /// Unit quaternion (w, x, y, z), MuJoCo's order.
+    pub rotation: [f64; 4],
+}
+
+/// The robot model of an environment with a body, for the standard robot topics: the URDF
+/// (`/robot_description`) and the frames that never move relative to their parent
+/// (`/tf_static`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobotModel {
+    pub urdf: String,
+    pub fixed_frames: Vec<FramePose>,
+}
+
+/// The robot's state now: every moving joint (`/joint_states`: rad or m, rad/s or m/s) and every
+/// moving frame in its parent (`/tf`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RobotState {
+    pub joint_names: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub frames: Vec<FramePose>,
+}
+
 /// A multi-agent environment with discrete per-agent actions. Deterministic given the seed it
 /// was built with and the episode number passed to `reset`.
 pub trait Environment {
@@ -80,6 +110,14 @@ pub trait Environment {
     /// Diagnostics of the current state (the same names as `StepResult::diagnostics`).
     fn diagnostics(&self) -> Vec<f64> {
         Vec::new()
+    }
+    /// The robot model, for an environment with a body (None: a matrix game).
+    fn robot_model(&self) -> Result<Option<RobotModel>, EnvError> {
+        Ok(None)
+    }
+    /// The robot's state now, for an environment with a body.
+    fn robot_state(&self) -> Option<RobotState> {
+        None
     }
 }
 

@@ -29,13 +29,14 @@ use std::time::{Duration, Instant};
 
 pub use qvec_msgs::topics::{Topic, DEFAULT_NAMESPACE};
 
-/// The QoS of a run topic ([`qvec_msgs::topics`]), for writers and readers alike: Reliable,
-/// KeepLast(depth), Volatile.
+/// The QoS of a topic ([`qvec_msgs::topics`]), for writers and readers alike: Reliable,
+/// KeepLast(depth), Volatile or (the latched robot topics) Transient Local.
 pub fn qos(topic: Topic) -> QosProfile {
+    let q = topic.qos();
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::Wait(Duration::from_millis(100)))
-        .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: topic.depth() })
+        .durability(if q.latched { Durability::TransientLocal } else { Durability::Volatile })
+        .history(History::KeepLast { depth: q.depth })
 }
 
 /// Every topic of a run as (full topic name, ROS 2 type name): what a recorder subscribes to.
@@ -137,7 +138,7 @@ impl DdsNode {
     }
 
     fn ros_topic<T: RosMessage>(&mut self, topic: Topic) -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
-        let name = Name::new(&self.namespace, topic.base_name())
+        let name = Name::new(topic.namespace(&self.namespace), topic.base_name())
             .map_err(|e| anyhow::anyhow!("bad topic name {}: {e:?}", topic.base_name()))?;
         let node = self.node.as_mut().expect("node alive");
         node.create_topic(&name, MessageTypeName::new(T::PACKAGE, T::NAME), &qos(topic))

@@ -100,10 +100,23 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
     let written = |e: qvec_bag::BagError| anyhow::anyhow!("cannot write the bag {}: {e}", output.display());
     let mut bag = BagWriter::create(&output, &opts).map_err(written)?;
     bag.write_metadata(RUN_METADATA, meta).map_err(written)?;
+    // The run's topics get their channels at once; the robot topics on their first message,
+    // so that a bag of a sim without a robot model (the matrix games) has none of them.
     let mut channels = Vec::new();
     for t in &topics {
-        channels.push(bag.channel(&t.name, &t.ros_type, t.depth).map_err(written)?);
+        let robot = qvec_msgs::Topic::of_name(&t.name).is_some_and(|k| k.is_robot());
+        channels.push(if robot { None } else { Some(bag.channel(&t.name, &t.ros_type, t.record_qos()).map_err(written)?) });
     }
+    let mut channel = |bag: &mut BagWriter, i: usize| -> anyhow::Result<u16> {
+        match channels[i] {
+            Some(c) => Ok(c),
+            None => {
+                let c = bag.channel(&topics[i].name, &topics[i].ros_type, topics[i].record_qos()).map_err(written)?;
+                channels[i] = Some(c);
+                Ok(c)
+            }
+        }
+    };
     bag.flush().map_err(written)?;
     let readers = RawReaders::new(&dds, topics.clone())?;
     // Announce this recorder on the run's status topic (a sim started with --wait-for-recorder
@@ -159,7 +172,8 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
             }
             Ok(s) => {
                 last_msg = Instant::now();
-                bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data).map_err(written)?;
+                let ch = channel(&mut bag, s.topic)?;
+                bag.write_raw(ch, s.log_time, s.publish_time, &s.data).map_err(written)?;
                 report.messages += 1;
                 *report.per_topic.entry(topics[s.topic].name.clone()).or_default() += 1;
                 dirty = true;
@@ -216,7 +230,8 @@ pub fn run(args: RecordArgs, stop: Arc<AtomicBool>) -> anyhow::Result<RecordRepo
             *report.skipped.entry(topics[s.topic].name.clone()).or_default() += 1;
             continue;
         }
-        bag.write_raw(channels[s.topic], s.log_time, s.publish_time, &s.data).map_err(written)?;
+        let ch = channel(&mut bag, s.topic)?;
+        bag.write_raw(ch, s.log_time, s.publish_time, &s.data).map_err(written)?;
         report.messages += 1;
         *report.per_topic.entry(topics[s.topic].name.clone()).or_default() += 1;
     }

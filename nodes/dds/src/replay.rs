@@ -35,14 +35,16 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
             continue;
         }
         anyhow::ensure!(c.message_encoding == qvec_bag::MESSAGE_ENCODING, "{}: channel {} is {:?}, not cdr", args.bag.display(), c.topic, c.message_encoding);
+        let base = c.topic.rsplit('/').next().unwrap_or("");
+        let known = crate::dds::Topic::ALL.into_iter().find(|t| t.base_name() == base && t.ros_type() == c.schema_name);
         let name = match &args.namespace {
-            Some(ns) => format!("{}/{}", ns.trim_end_matches('/'), c.topic.rsplit('/').next().unwrap_or(&c.topic)),
-            None => c.topic.clone(),
+            // The robot topics keep their global names under any namespace.
+            Some(ns) if !known.is_some_and(|t| t.is_robot()) => format!("{}/{}", ns.trim_end_matches('/'), base),
+            _ => c.topic.clone(),
         };
         let depth = c.metadata.get("offered_qos_profiles").and_then(|y| qos_depth(y)).unwrap_or(64);
-        let base = c.topic.rsplit('/').next().unwrap_or("");
-        let spec = match crate::dds::Topic::ALL.iter().find(|t| t.base_name() == base && t.ros_type() == c.schema_name) {
-            Some(t) => TopicSpec { name, ros_type: c.schema_name.clone(), qos: crate::dds::qos(*t), depth: t.depth() },
+        let spec = match known {
+            Some(t) => TopicSpec::of(t, name),
             None => TopicSpec::other(&name, &c.schema_name, depth),
         };
         index.insert(c.id, specs.len());

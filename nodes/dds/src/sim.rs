@@ -12,9 +12,12 @@
 use crate::inbox::{validate_action, Shape};
 use crate::session::{PeerId, Session, WaitError};
 use crate::{Incoming, Topic};
-use qvec_core::env::{EnvSpec, Environment};
+use qvec_core::env::{EnvSpec, Environment, FramePose, RobotState};
 use qvec_core::space::JointSpace;
-use qvec_msgs::{AgentAction, EpisodeControl, Header, JointState, NodeStatus, Role, SimState, StopReason};
+use qvec_msgs::{
+    AgentAction, EpisodeControl, Header, JointState, NodeStatus, Quaternion, Role, RosString, SimState, StopReason, TFMessage, Transform,
+    TransformStamped, Vector3,
+};
 use ros2_client::Publisher;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -45,6 +48,8 @@ pub struct SimNode<'a> {
     env_step_times: Durations,
     /// The per-step latency log (`--step-latency-csv`), written as the run goes.
     latency_log: Option<std::fs::File>,
+    /// The standard robot topics, for an environment with a robot model.
+    robot: Option<RobotTopics>,
     // Last: dropped after the publishers above.
     s: Session,
 }
@@ -72,6 +77,7 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
     let joint_header = (0..n).map(|i| format!("a_{i}")).chain((0..n).map(|i| format!("r_{i}"))).collect::<Vec<_>>().join(",");
     let joint_log = open(&args.joint_log, &format!("episode,step,joint,{joint_header}"))?;
     let latency_log = open(&args.step_latency_csv, "episode,step,step_us")?;
+    let robot = RobotTopics::start(&mut s, &*env)?;
     let mut node = SimNode {
         floor: (args.start_episode, 0),
         args,
@@ -91,6 +97,7 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
         step_times: Durations::default(),
         env_step_times: Durations::default(),
         latency_log,
+        robot,
     };
     let result = node.main();
     node.finish(result)
@@ -238,6 +245,7 @@ impl<'a> SimNode<'a> {
             self.s.status.step = step;
             let published = Instant::now();
             self.publish_state(msg.clone())?;
+            self.publish_robot(&msg.header)?;
             if msg.done {
                 break;
             }
@@ -323,6 +331,14 @@ impl<'a> SimNode<'a> {
         self.state_pub
             .publish(msg)
             .map_err(|e| WaitError::Fatal(format!("cannot publish on {}: {e:?}", self.s.dds.topic_name(Topic::SimState))))
+    }
+
+    /// The robot's joints and moving frames in the state just published, with its stamp.
+    fn publish_robot(&mut self, header: &Header) -> Result<(), WaitError> {
+        let (Some(robot), Some(state)) = (&self.robot, self.env.robot_state()) else {
+            return Ok(());
+        };
+        robot.publish_state(header, state).map_err(|e| WaitError::Fatal(format!("{}: {e}", self.s.name())))
     }
 
     fn wait_actions(&mut self, e: u64, t: u64, state: &SimState) -> Result<Vec<AgentAction>, WaitError> {
@@ -476,6 +492,62 @@ impl<'a> SimNode<'a> {
             crate::agent::write_file(p, text.as_bytes()).map_err(|e| format!("cannot write {e}"))?;
         }
         Ok(())
+    }
+}
+
+/// The standard robot topics of a sim whose environment has a robot model: the URDF and the
+/// fixed frames once at the start (latched, so that a late reader gets them too), the joint
+/// states and moving frames with every state, stamped as the state's SimState.
+struct RobotTopics {
+    joints: Publisher<JointState>,
+    tf: Publisher<TFMessage>,
+    // Kept alive for the run: a latched topic's writer serves late readers.
+    _tf_static: Publisher<TFMessage>,
+    _description: Publisher<RosString>,
+}
+
+fn transform(header: &Header, f: FramePose) -> TransformStamped {
+    let [w, x, y, z] = f.rotation;
+    let [tx, ty, tz] = f.translation;
+    TransformStamped {
+        header: Header { stamp: header.stamp, frame_id: f.parent },
+        child_frame_id: f.child,
+        transform: Transform { translation: Vector3 { x: tx, y: ty, z: tz }, rotation: Quaternion { x, y, z, w } },
+    }
+}
+
+impl RobotTopics {
+    fn start(s: &mut Session, env: &dyn Environment) -> anyhow::Result<Option<RobotTopics>> {
+        let Some(model) = env.robot_model().map_err(|e| anyhow::anyhow!("the robot model of {}: {e}", env.spec().name))? else {
+            return Ok(None);
+        };
+        let description = s.dds.publisher::<RosString>(Topic::RobotDescription)?;
+        let tf_static = s.dds.publisher::<TFMessage>(Topic::TfStatic)?;
+        let header = Header::now();
+        description
+            .publish(RosString { data: model.urdf })
+            .map_err(|e| anyhow::anyhow!("cannot publish on {}: {e:?}", s.dds.topic_name(Topic::RobotDescription)))?;
+        let fixed = TFMessage { transforms: model.fixed_frames.into_iter().map(|f| transform(&header, f)).collect() };
+        tf_static.publish(fixed).map_err(|e| anyhow::anyhow!("cannot publish on {}: {e:?}", s.dds.topic_name(Topic::TfStatic)))?;
+        Ok(Some(RobotTopics {
+            joints: s.dds.publisher::<JointState>(Topic::JointStates)?,
+            tf: s.dds.publisher::<TFMessage>(Topic::Tf)?,
+            _tf_static: tf_static,
+            _description: description,
+        }))
+    }
+
+    fn publish_state(&self, header: &Header, state: RobotState) -> Result<(), String> {
+        let joints = JointState {
+            header: Header { stamp: header.stamp, frame_id: String::new() },
+            name: state.joint_names,
+            position: state.position,
+            velocity: state.velocity,
+            effort: Vec::new(),
+        };
+        self.joints.publish(joints).map_err(|e| format!("cannot publish on /joint_states: {e:?}"))?;
+        let tf = TFMessage { transforms: state.frames.into_iter().map(|f| transform(header, f)).collect() };
+        self.tf.publish(tf).map_err(|e| format!("cannot publish on /tf: {e:?}"))
     }
 }
 

@@ -98,6 +98,8 @@ pub struct TopicSpec {
     pub ros_type: String,
     pub qos: QosProfile,
     pub depth: usize,
+    /// Transient Local (what the bag's QoS record says).
+    pub latched: bool,
 }
 
 impl TopicSpec {
@@ -105,8 +107,18 @@ impl TopicSpec {
     pub fn run_topics(namespace: &str) -> Vec<TopicSpec> {
         crate::dds::Topic::ALL
             .iter()
-            .map(|t| TopicSpec { name: t.full_name(namespace), ros_type: t.ros_type(), qos: crate::dds::qos(*t), depth: t.depth() })
+            .map(|t| TopicSpec::of(*t, t.full_name(namespace)))
             .collect()
+    }
+
+    /// Topic `t` of the table under the name `name`.
+    pub fn of(t: crate::dds::Topic, name: String) -> TopicSpec {
+        TopicSpec { name, ros_type: t.ros_type(), qos: crate::dds::qos(t), depth: t.depth(), latched: t.qos().latched }
+    }
+
+    /// The QoS the bag records for this topic.
+    pub fn record_qos(&self) -> qvec_bag::Qos {
+        qvec_bag::Qos { depth: self.depth, latched: self.latched }
     }
 
     /// A topic outside the run table: Reliable, KeepLast(depth), Volatile like the run's.
@@ -116,7 +128,7 @@ impl TopicSpec {
             .reliability_reliable(WhenFull::Wait(std::time::Duration::from_millis(100)))
             .durability(Durability::Volatile)
             .history(History::KeepLast { depth });
-        TopicSpec { name: name.to_string(), ros_type: ros_type.to_string(), qos, depth }
+        TopicSpec { name: name.to_string(), ros_type: ros_type.to_string(), qos, depth, latched: false }
     }
 }
 

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
 use qvec_core::draw::{DrawKey, Purpose};
-use qvec_core::env::{check_joint_action, EnvError, EnvSpec, Environment, StepResult};
+use qvec_core::env::{check_joint_action, EnvError, EnvSpec, Environment, RobotModel, RobotState, StepResult};
 
 use crate::config::{HeightOf, RewardForm, SceneConfig};
 use crate::mjcf::{arm_names, scene_name};
@@ -125,6 +125,10 @@ pub struct PotLift {
     grasp_pose: Vec<[f64; 6]>,
     /// Half sizes (x, y) of the `table_top` geom the pot rests on, m.
     table_half: [f64; 2],
+    /// Scratch data for [`Environment::robot_state`]: MuJoCo's kinematics of the state's joint
+    /// angles, computed aside so that the simulation's own data stays untouched (a run with the
+    /// robot topics is bit for bit a run without).
+    kin: std::sync::Mutex<MjData<Arc<MjModel>>>,
 }
 
 fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, EnvError> {
@@ -201,7 +205,8 @@ impl PotLift {
             }
         }
         let model = Arc::new(model);
-        let data = MjData::new(model);
+        let data = MjData::new(model.clone());
+        let kin = std::sync::Mutex::new(MjData::new(model));
         let labels: Vec<String> = ARM_ACTIONS.iter().map(|(a, b)| format!("({a}, {b})")).collect();
         let state_names =
             names.iter().flat_map(|arm| ARM_JOINTS.iter().map(move |j| format!("{arm}_{j}"))).collect();
@@ -231,6 +236,7 @@ impl PotLift {
             grasp_key,
             grasp_pose,
             table_half,
+            kin,
         })
     }
 
@@ -477,6 +483,19 @@ impl Environment for PotLift {
 
     fn diagnostics(&self) -> Vec<f64> {
         Self::diagnostics_of(&self.reading())
+    }
+
+    fn robot_model(&self) -> Result<Option<RobotModel>, EnvError> {
+        let model = self.model();
+        Ok(Some(RobotModel { urdf: crate::robot::urdf(model, &self.spec.name)?, fixed_frames: crate::robot::fixed_frames(model)? }))
+    }
+
+    fn robot_state(&self) -> Option<RobotState> {
+        let mut kin = self.kin.lock().unwrap_or_else(|e| e.into_inner());
+        kin.qpos_mut().copy_from_slice(self.data.qpos());
+        kin.qvel_mut().copy_from_slice(self.data.qvel());
+        kin.kinematics();
+        Some(crate::robot::state(&kin))
     }
 }
 

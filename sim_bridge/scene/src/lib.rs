@@ -18,6 +18,7 @@ pub mod env;
 pub mod grasp;
 pub mod mjcf;
 pub mod probe;
+pub mod robot;
 pub mod root;
 pub mod viewer;
 

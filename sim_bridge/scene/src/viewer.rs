@@ -9,7 +9,7 @@
 use crate::env::PotLift;
 use mujoco_rs::prelude::*;
 use mujoco_rs::viewer::MjViewer;
-use qvec_core::env::{EnvError, EnvSpec, Environment, StepResult};
+use qvec_core::env::{EnvError, EnvSpec, Environment, RobotModel, RobotState, StepResult};
 use std::sync::Arc;
 
 pub struct LiveViewer {
@@ -99,5 +99,13 @@ impl Environment for Viewed {
 
     fn diagnostics(&self) -> Vec<f64> {
         self.env.diagnostics()
+    }
+
+    fn robot_model(&self) -> Result<Option<RobotModel>, EnvError> {
+        self.env.robot_model()
+    }
+
+    fn robot_state(&self) -> Option<RobotState> {
+        self.env.robot_state()
     }
 }
