@@ -6,6 +6,7 @@
 # under a second). Prints the folder to put on PYTHONPATH.
 #   PYTHONPATH="$(launch_scripts/setup_pytools.sh)" python3 launch_scripts/check_bag.py bags/x.mcap
 #   PYTHONPATH="$(launch_scripts/setup_pytools.sh --cyclone)" python3 launch_scripts/cyclone_peer.py --run-id R
+#   PYTHONPATH="$(launch_scripts/setup_pytools.sh --tensorboard)" python3 launch_scripts/read_tensorboard.py runs/NAME/tensorboard
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 dest="$root/.deps/pytools"
@@ -22,6 +23,13 @@ if [[ ! -f "$stamp" ]]; then
   "$py" -m pip install --quiet --disable-pip-version-check --upgrade --target "$dest" \
     "mcap>=1.1,<2" "mcap-ros2-support>=0.5,<1" >&2
   touch "$stamp"
+fi
+# --tensorboard: TensorBoard's own event reader (tensorboard.backend.event_processing), to read
+# back the event files training writes.
+if [[ "${1:-}" == --tensorboard && ! -f "$dest/.installed-tensorboard-2" ]]; then
+  echo "setup_pytools.sh: installing tensorboard into $dest" >&2
+  "$py" -m pip install --quiet --disable-pip-version-check --upgrade --target "$dest" "tensorboard>=2.14,<3" >&2
+  touch "$dest/.installed-tensorboard-2"
 fi
 if [[ "${1:-}" == --cyclone && ! -f "$dest/.installed-cyclonedds-11.0.1" ]]; then
   echo "setup_pytools.sh: installing cyclonedds==11.0.1 into $dest" >&2

@@ -32,9 +32,13 @@ pub struct AgentArgs {
     /// Greedy evaluation: no exploration, no learning (use with --resume).
     #[arg(long)]
     pub eval: bool,
-    /// Per-episode CSV of returns (all agents and total), epsilon, updates, loss.
+    /// Per-episode CSV of returns (all agents and total), epsilon, updates, loss, mean Q,
+    /// the operator's outcome counts.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Write the per-episode figures as TensorBoard scalars into this folder too.
+    #[arg(long)]
+    pub tensorboard: Option<PathBuf>,
     /// Write Agent::weights_bytes() here at exit (bitwise comparisons).
     #[arg(long)]
     pub weights_out: Option<PathBuf>,
@@ -100,6 +104,7 @@ mod tests {
             resume: Some("-weird.ckpt".into()),
             eval: true,
             csv: Some("a.csv".into()),
+            tensorboard: Some("tb dir".into()),
             weights_out: Some("w.bin".into()),
             latency_csv: Some("l.csv".into()),
             training_part_floats: 7,

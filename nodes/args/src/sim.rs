@@ -28,6 +28,13 @@ pub struct SimArgs {
     /// Per-episode CSV of returns (per agent and total).
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Per-episode CSV of each agent's reward terms, summed over the episode
+    /// (`episode,agent0_TERM,...`).
+    #[arg(long)]
+    pub reward_terms_csv: Option<PathBuf>,
+    /// Write the per-episode returns and reward terms as TensorBoard scalars into this folder.
+    #[arg(long)]
+    pub tensorboard: Option<PathBuf>,
     /// Per-step latency at the sim (state published -> every action held), microseconds, CSV.
     #[arg(long)]
     pub step_latency_csv: Option<PathBuf>,
@@ -232,6 +239,8 @@ mod tests {
             resend_ms: 9,
             joint_log: Some("j.csv".into()),
             csv: Some("r.csv".into()),
+            reward_terms_csv: Some("t.csv".into()),
+            tensorboard: Some("tb".into()),
             step_latency_csv: Some("s.csv".into()),
             report: Some("rep.json".into()),
             progress_every: 0,

@@ -172,6 +172,10 @@ pub enum OutcomeKind {
     Mixed,
 }
 
+impl OutcomeKind {
+    pub const ALL: [OutcomeKind; 4] = [OutcomeKind::Unique, OutcomeKind::Tie, OutcomeKind::NoPureNash, OutcomeKind::Mixed];
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Outcome {
     /// The selected joint action (index into the joint space).

@@ -94,11 +94,15 @@ pub struct EpisodeRecord {
     /// Mean over the episode's steps of [`crate::dqn::Decision::nash_conv`] (NaN for the
     /// independent learner).
     pub mean_nash_conv: f64,
+    /// Mean over the episode's updates of the batch's mean predicted Q (0 without updates).
+    pub mean_q: f64,
+    /// Steps whose greedy choice had each outcome, in [`OutcomeKind::ALL`] order.
+    pub outcomes: [u64; 4],
 }
 
 impl EpisodeRecord {
     fn new(episode: u64, n: usize) -> Self {
-        Self { episode, steps: 0, returns: vec![0.0; n], joints: Vec::new(), explored: 0, no_pure_nash: 0, epsilon: 0.0, updates: 0, mean_loss: 0.0, mean_nash_conv: 0.0 }
+        Self { episode, steps: 0, returns: vec![0.0; n], joints: Vec::new(), explored: 0, no_pure_nash: 0, epsilon: 0.0, updates: 0, mean_loss: 0.0, mean_nash_conv: 0.0, mean_q: 0.0, outcomes: [0; 4] }
     }
 
     pub fn total_return(&self) -> f64 {
@@ -281,6 +285,8 @@ impl AgentStep {
         rec.joints.push(applied_joint);
         rec.explored += decision.explored as u64;
         rec.no_pure_nash += (decision.outcome.kind == OutcomeKind::NoPureNash) as u64;
+        let kind = OutcomeKind::ALL.iter().position(|k| *k == decision.outcome.kind).expect("every kind is listed");
+        rec.outcomes[kind] += 1;
         // A running mean, so that the record is whole at every step.
         rec.mean_nash_conv += (decision.nash_conv - rec.mean_nash_conv) / rec.steps as f64;
         rec.epsilon = decision.epsilon;
@@ -323,6 +329,7 @@ impl AgentStep {
         let stats = self.agent.learn(batch, all_q_next);
         let rec = self.record.as_mut().expect("an episode is in progress");
         rec.updates += 1;
+        rec.mean_q += (stats.mean_q - rec.mean_q) / rec.updates as f64;
         self.loss_sum += stats.loss;
         match then {
             AfterUpdate::Act { episode, step, state, done } => self.after_learning(episode, step, state, done, None),

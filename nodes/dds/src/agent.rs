@@ -51,6 +51,8 @@ struct AgentNode {
     /// When the episode in progress started (the CSV's wall time).
     episode_started: Instant,
     csv: Option<std::fs::File>,
+    /// TensorBoard event file (`--tensorboard`), opened with the CSV.
+    tensorboard: Option<qvec_tensorboard::EventWriter>,
     latency: Option<std::fs::File>,
     finished: bool,
     /// The sim said "finished" at this episode count before this agent got there.
@@ -89,6 +91,7 @@ pub fn run(args: AgentArgs) -> anyhow::Result<AgentExit> {
         last_sim: None,
         episode_started: Instant::now(),
         csv: None,
+        tensorboard: None,
         latency,
         finished: false,
         stop_at: None,
@@ -157,7 +160,8 @@ fn drop_torn_line(p: &std::path::Path) -> std::io::Result<()> {
 /// Column names of the agent's per-episode CSV for n agents.
 pub fn csv_header(n: usize) -> String {
     let r: Vec<String> = (0..n).map(|i| format!("return_{i}")).collect();
-    format!("episode,steps,{},total,epsilon,explored,no_pure_nash,updates,mean_loss,wall_s,mean_nash_conv", r.join(","))
+    let outcomes: Vec<String> = qvec_core::OutcomeKind::ALL.iter().map(|k| format!("outcome_{}", wire_outcome(*k).wire())).collect();
+    format!("episode,steps,{},total,epsilon,explored,no_pure_nash,updates,mean_loss,wall_s,mean_nash_conv,mean_q,{}", r.join(","), outcomes.join(","))
 }
 
 impl AgentNode {
@@ -274,6 +278,9 @@ impl AgentNode {
         );
         self.csv = open_csv(self.args.csv.as_ref(), &csv_header(spec.n_agents()))
             .map_err(|e| WaitError::Fatal(format!("per-episode CSV: {e}")))?;
+        if let Some(dir) = &self.args.tensorboard {
+            self.tensorboard = Some(qvec_tensorboard::EventWriter::create(dir, c.episode).map_err(|e| WaitError::Fatal(format!("TensorBoard: {e}")))?);
+        }
         self.store = Some(QStore::new(Shape::new(&spec.action_sizes, spec.state_dim), self.cfg.batch_size));
         self.episodes = c.episode;
         self.spec = Some(spec);
@@ -534,7 +541,7 @@ impl AgentNode {
             csv_line(
                 f,
                 format_args!(
-                    "{e},{},{},{},{},{},{},{},{},{:.3},{}",
+                    "{e},{},{},{},{},{},{},{},{},{:.3},{},{},{}",
                     rec.steps,
                     returns.join(","),
                     rec.total_return(),
@@ -544,11 +551,30 @@ impl AgentNode {
                     rec.updates,
                     rec.mean_loss,
                     self.episode_started.elapsed().as_secs_f64(),
-                    rec.mean_nash_conv
+                    rec.mean_nash_conv,
+                    rec.mean_q,
+                    rec.outcomes.map(|c| c.to_string()).join(",")
                 ),
             )
             .and_then(|()| f.flush())
             .map_err(|e| WaitError::Fatal(format!("cannot write {}: {e}", p.display())))?;
+        }
+        if let Some(tb) = self.tensorboard.as_mut() {
+            let i = self.args.agent_id;
+            let mut scalars = vec![
+                ("episode/return", rec.returns[i]),
+                ("episode/total_return", rec.total_return()),
+                ("episode/steps", rec.steps as f64),
+                ("train/loss", rec.mean_loss),
+                ("train/updates", rec.updates as f64),
+                ("train/mean_q", rec.mean_q),
+                ("explore/epsilon", rec.epsilon),
+                ("explore/explored_steps", rec.explored as f64),
+                ("operator/mean_nash_conv", rec.mean_nash_conv),
+            ];
+            let tags: Vec<String> = qvec_core::OutcomeKind::ALL.iter().map(|k| format!("operator/outcome_{}", wire_outcome(*k).wire())).collect();
+            scalars.extend(tags.iter().map(String::as_str).zip(rec.outcomes.map(|c| c as f64)));
+            tb.scalars(e, &scalars).map_err(|err| WaitError::Fatal(format!("agent {i}: {err}")))?;
         }
         tracing::debug!("agent {}: episode {e} returns {:?} total {}", self.id(), rec.returns, rec.total_return());
         if !self.args.eval && self.args.checkpoint_every > 0 && (e + 1) % self.args.checkpoint_every == 0 {

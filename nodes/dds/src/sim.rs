@@ -36,6 +36,8 @@ pub struct SimNode<'a> {
     control_pub: Publisher<EpisodeControl>,
     joint_log: Option<std::fs::File>,
     csv: Option<std::fs::File>,
+    reward_terms_csv: Option<std::fs::File>,
+    tensorboard: Option<qvec_tensorboard::EventWriter>,
     /// Actions received for (episode, step), by agent.
     actions: BTreeMap<(u64, u64), Vec<Option<AgentAction>>>,
     floor: (u64, u64),
@@ -77,6 +79,9 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
     let joint_header = (0..n).map(|i| format!("a_{i}")).chain((0..n).map(|i| format!("r_{i}"))).collect::<Vec<_>>().join(",");
     let joint_log = open(&args.joint_log, &format!("episode,step,joint,{joint_header}"))?;
     let latency_log = open(&args.step_latency_csv, "episode,step,step_us")?;
+    let terms_header: Vec<String> = (0..n).flat_map(|i| spec.reward_terms.iter().map(move |t| format!("agent{i}_{t}"))).collect();
+    let reward_terms_csv = open(&args.reward_terms_csv, &std::iter::once("episode".to_string()).chain(terms_header).collect::<Vec<_>>().join(","))?;
+    let tensorboard = args.tensorboard.as_deref().map(|d| qvec_tensorboard::EventWriter::create(d, args.start_episode)).transpose()?;
     let robot = RobotTopics::start(&mut s, &*env)?;
     let mut node = SimNode {
         floor: (args.start_episode, 0),
@@ -90,6 +95,8 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
         control_pub,
         joint_log,
         csv,
+        reward_terms_csv,
+        tensorboard,
         actions: BTreeMap::new(),
         resends: 0,
         steps_total: 0,
@@ -227,6 +234,8 @@ impl<'a> SimNode<'a> {
         let t_start = Instant::now();
         let n = self.shape.n_agents;
         let mut returns = vec![0.0f64; n];
+        // Each agent's reward terms summed over the episode, row-major [agent, term].
+        let mut terms = vec![0.0f64; n * self.spec.reward_terms.len()];
         let mut msg = SimState {
             header: Header::now(),
             run_id: self.s.args.run_id.clone(),
@@ -272,6 +281,9 @@ impl<'a> SimNode<'a> {
             for i in 0..n {
                 returns[i] += result.rewards[i] as f64;
             }
+            for (sum, t) in terms.iter_mut().zip(result.reward_terms.iter().flatten()) {
+                *sum += *t as f64;
+            }
             if let (Some(f), Some(p)) = (self.joint_log.as_mut(), &self.args.joint_log) {
                 let a: Vec<String> = joint.iter().map(|x| x.to_string()).chain(result.rewards.iter().map(|r| r.to_string())).collect();
                 crate::agent::csv_line(f, format_args!("{e},{},{index},{}", step - 1, a.join(",")))
@@ -312,6 +324,23 @@ impl<'a> SimNode<'a> {
             crate::agent::csv_line(f, format_args!("{e},{step},{},{total},{:.3}", r.join(","), t_start.elapsed().as_secs_f64()))
                 .and_then(|()| f.flush())
                 .map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
+        }
+        if let (Some(f), Some(p)) = (self.reward_terms_csv.as_mut(), &self.args.reward_terms_csv) {
+            let t: Vec<String> = std::iter::once(e.to_string()).chain(terms.iter().map(|x| x.to_string())).collect();
+            crate::agent::csv_line(f, format_args!("{}", t.join(",")))
+                .and_then(|()| f.flush())
+                .map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
+        }
+        if let Some(tb) = self.tensorboard.as_mut() {
+            let mut tags: Vec<(String, f64)> = returns.iter().enumerate().map(|(i, r)| (format!("episode/return_agent{i}"), *r)).collect();
+            tags.push(("episode/total_return".into(), total));
+            tags.push(("episode/steps".into(), step as f64));
+            let k = self.spec.reward_terms.len();
+            for (j, sum) in terms.iter().enumerate() {
+                tags.push((format!("reward_terms/agent{}/{}", j / k.max(1), self.spec.reward_terms[j % k.max(1)]), *sum));
+            }
+            let scalars: Vec<(&str, f64)> = tags.iter().map(|(t, v)| (t.as_str(), *v)).collect();
+            tb.scalars(e, &scalars).map_err(|err| WaitError::Fatal(err.to_string()))?;
         }
         if self.args.progress_every > 0 && (e + 1) % self.args.progress_every == 0 {
             let el = self.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0).max(1e-9);
@@ -481,7 +510,12 @@ impl<'a> SimNode<'a> {
 
     /// Flushes the CSVs and writes the latency log and the report; the error names the file.
     fn save(&mut self, report: &SimReport) -> Result<(), String> {
-        let logs = [(self.csv.as_mut(), &self.args.csv), (self.joint_log.as_mut(), &self.args.joint_log), (self.latency_log.as_mut(), &self.args.step_latency_csv)];
+        let logs = [
+            (self.csv.as_mut(), &self.args.csv),
+            (self.reward_terms_csv.as_mut(), &self.args.reward_terms_csv),
+            (self.joint_log.as_mut(), &self.args.joint_log),
+            (self.latency_log.as_mut(), &self.args.step_latency_csv),
+        ];
         for (f, p) in logs {
             if let (Some(f), Some(p)) = (f, p) {
                 f.flush().and_then(|()| f.sync_all()).map_err(|e| format!("cannot write {}: {e}", p.display()))?;

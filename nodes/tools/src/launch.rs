@@ -219,6 +219,8 @@ pub fn node_commands(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> R
         start_episode: m.start_episode,
         progress_every: 0,
         csv: Some(paths.file("returns.csv")),
+        reward_terms_csv: Some(paths.file("reward_terms.csv")),
+        tensorboard: Some(paths.file(&format!("{TENSORBOARD_DIR}/sim"))),
         joint_log: Some(paths.file("joints.csv")),
         report: Some(paths.file(SIM_REPORT)),
         wait_for_recorder: paths.bag.is_some(),
@@ -247,6 +249,7 @@ pub fn node_commands(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> R
     for i in 0..m.agents {
         let a = AgentArgs {
             csv: Some(paths.file(&format!("agent{i}.csv"))),
+            tensorboard: Some(paths.file(&format!("{TENSORBOARD_DIR}/agent{i}"))),
             eval: opts.eval,
             checkpoint_dir: (!opts.eval).then(|| paths.checkpoints()),
             checkpoint_every: opts.checkpoint_every,
@@ -262,6 +265,10 @@ pub fn node_commands(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> R
 pub fn node_args(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> Result<Vec<NodeSpec>> {
     Ok(node_commands(m, paths, opts)?.iter().map(|(name, c)| NodeSpec::node(name, c)).collect())
 }
+
+/// The TensorBoard log folder of a run folder: one subfolder (a TensorBoard run) per node,
+/// `sim` (returns, reward terms) and `agentI` (its learning figures).
+pub const TENSORBOARD_DIR: &str = "tensorboard";
 
 /// The sim's summary of a run in its run folder ([`qvec_args::SimReport`]).
 pub const SIM_REPORT: &str = "sim_report.json";

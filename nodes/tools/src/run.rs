@@ -403,6 +403,11 @@ impl EpisodeProgress {
 }
 
 /// Run `qvec train` to the end.
+/// The per-episode CSVs of a run folder, which a resume cuts back to the checkpoint.
+fn run_csvs(agents: usize) -> impl Iterator<Item = String> {
+    ["returns.csv", "joints.csv", "reward_terms.csv"].into_iter().map(String::from).chain((0..agents).map(|i| format!("agent{i}.csv")))
+}
+
 pub fn train(a: &TrainArgs, root: &Path, stop: &AtomicBool) -> Result<(TrainPlan, Ended)> {
     let plan = plan_train(a, root)?;
     let dir = &plan.paths.dir;
@@ -413,15 +418,16 @@ pub fn train(a: &TrainArgs, root: &Path, stop: &AtomicBool) -> Result<(TrainPlan
     match plan.resumed_from {
         Some(e) => {
             eprintln!("qvec train: resuming {} from episode {e}", plan.manifest.name);
-            for f in ["returns.csv", "joints.csv"].iter().map(|f| f.to_string()).chain((0..plan.manifest.agents).map(|i| format!("agent{i}.csv"))) {
+            for f in run_csvs(plan.manifest.agents) {
                 truncate_csv(&dir.join(f), e)?;
             }
         }
         None => {
             // A folder left by a failed start: begin afresh.
-            for f in ["returns.csv", "joints.csv"].iter().map(|f| f.to_string()).chain((0..plan.manifest.agents).map(|i| format!("agent{i}.csv"))) {
+            for f in run_csvs(plan.manifest.agents) {
                 let _ = std::fs::remove_file(dir.join(f));
             }
+            let _ = std::fs::remove_dir_all(dir.join(crate::launch::TENSORBOARD_DIR));
         }
     }
     if a.viewer && a.mock.is_some() {
