@@ -48,9 +48,12 @@
 
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
-    <!-- Cameras draw only. front: as the two-arm scene's; top: straight down from 2.6 m, every arm
-         in view (arm0 at the bottom of the image); side: from a corner, shows the tilt. -->
+    <!-- Cameras draw only. front: as the two-arm scene's; close: the pot and the grippers from 1 m,
+         as the two-arm scene's close camera but from between arm0 and arm1, where no arm is in
+         the way; top: straight down from 2.6 m, every arm in view (arm0 at the bottom of the
+         image); side: from a corner, shows the tilt. -->
     <camera name="front" pos="2.1 0 1.75" xyaxes="0 1 0 -0.45 0 1"/>
+    <camera name="close" pos="0.707107 -0.707107 1.22" xyaxes="0.707107 0.707107 0 -0.176777 0.176777 1"/>
     <camera name="top" pos="0 0 2.6" xyaxes="1 0 0 0 1 0"/>
     <camera name="side" pos="1.1 -1.3 1.4" xyaxes="0.76 0.65 0 -0.3 0.35 1"/>
     <geom name="floor" type="plane" size="3 3 0.1" material="floor" contype="1" conaffinity="0"/>

@@ -55,8 +55,11 @@
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
     <!-- Cameras draw only (no sensor reads them): the physics is the same with any. front: facing
          the arms from 2.1 m, as the paper's Figures 2-3 (the left arm on the left of the image);
-         side: from the left front corner, shows the tilt. -->
+         close: the pot and both grippers from 0.78 m in front, aimed at z = 0.98 m, so that
+         the image spans the table top to 0.25 m above the handles (a full lift) and both
+         wrists (the left arm on the left); side: from the left front corner, shows the tilt. -->
     <camera name="front" pos="2.1 0 1.75" xyaxes="0 1 0 -0.45 0 1"/>
+    <camera name="close" pos="1.0 0 1.22" xyaxes="0 1 0 -0.25 0 1"/>
     <camera name="side" pos="1.1 -1.3 1.4" xyaxes="0.76 0.65 0 -0.3 0.35 1"/>
     <!-- The floor and the pot walls collide too (bit 1), so that a dropped pot lands somewhere
          instead of falling through the world; they cost nothing while the pot is held. -->

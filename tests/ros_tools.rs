@@ -301,6 +301,28 @@ fn mujoco_bag_holds_the_robot_model_and_frames_that_agree_with_it() {
     }
     assert_eq!(compared, world.len());
 
+    // The shipped Foxglove layout's 3D panel resolves against this bag: its topics are channels
+    // of the types the panel draws, the URDF layer reads /robot_description, and the frames it
+    // follows and draws the grid in are in the tf tree.
+    let layout: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root().join("docs/foxglove/qvec-layout.json")).unwrap()).unwrap();
+    let panel = &layout["configById"]["3D!arms"];
+    assert!(layout.to_string().contains("\"3D!arms\""), "the 3D panel is not placed in the layout");
+    let schema_of = |topic: &str| bag.channels.values().find(|c| c.topic == topic).map(|c| c.schema_name.clone());
+    let mut resolved = 0;
+    for (topic, _) in panel["topics"].as_object().unwrap() {
+        let want = if topic.starts_with("/tf") { "tf2_msgs/msg/TFMessage" } else { "std_msgs/msg/String" };
+        assert_eq!(schema_of(topic).as_deref(), Some(want), "3D panel topic {topic}");
+        resolved += 1;
+    }
+    let urdf_layers: Vec<&serde_json::Value> = panel["layers"].as_object().unwrap().values().filter(|l| l["layerId"] == "foxglove.Urdf").collect();
+    assert_eq!(urdf_layers.len(), 1);
+    assert_eq!((urdf_layers[0]["sourceType"].as_str(), schema_of(urdf_layers[0]["topic"].as_str().unwrap()).as_deref()), (Some("topic"), Some("std_msgs/msg/String")));
+    let all_frames: BTreeSet<String> = fixed.keys().cloned().chain(fixed.values().map(|(p, _)| p.clone())).collect();
+    for frame in [panel["followTf"].as_str().unwrap(), panel["layers"]["grid"]["frameId"].as_str().unwrap()] {
+        assert!(all_frames.contains(frame), "the 3D panel's frame {frame:?} is not in the tf tree");
+    }
+    assert_eq!(resolved, 3);
+
     // The standard Python readers decode every message of the new topics.
     let out = Command::new("python3")
         .arg(root().join("launch_scripts/check_bag.py"))

@@ -3,7 +3,8 @@
 //! MuJoCo draws the scene through an OpenGL context that mujoco-rs opens on EGL; without a GPU,
 //! Mesa's software EGL (Debian `libegl1 libegl-mesa0 libgl1-mesa-dri`, installed by
 //! `launch_scripts/setup.sh`, with `EGL_PLATFORM=surfaceless`) renders on the CPU. The cameras
-//! are the MJCF's (`front`, as the paper's Figures 2-3; `side`, which shows the tilt).
+//! are the MJCF's (`front`, as the paper's Figures 2-3; `close`, on the pot and the grippers,
+//! where a lift shows; `side`, which shows the tilt).
 //!
 //! A recorded episode is re-created exactly by re-simulating its applied joint actions from its
 //! reset ([`crate::resim::replay_episode`]): the bag holds the arms' joints but not the pot's pose
@@ -23,7 +24,7 @@ use std::sync::Arc;
 /// The cameras of a scene of `arms` arms: `assets/two_arm_lift.xml`'s, or the generated
 /// scenes' ([`qvec_scene::mjcf`]: `top` looks straight down on every arm).
 pub fn cameras(arms: usize) -> &'static [&'static str] {
-    if arms == 2 { &["front", "side"] } else { &["front", "top", "side"] }
+    if arms == 2 { &["front", "close", "side"] } else { &["front", "close", "top", "side"] }
 }
 
 /// Pixel box (x0, y0, x1, y1), inclusive, clipped to the image.

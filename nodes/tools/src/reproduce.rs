@@ -591,21 +591,27 @@ struct EpisodeFigures {
     frames: PathBuf,
     animation: PathBuf,
     sheet: PathBuf,
+    /// The wide view's last frame (the `front` camera: the arms whole).
+    wide_last: PathBuf,
     side_last: PathBuf,
     /// The camera of `side_last`.
     view: &'static str,
     course: PathBuf,
 }
 
-/// Renders the first evaluation episode of run `r` (front camera: animation, key frames, first
-/// and last frame side by side; side camera: last frame) and plots the course of its
-/// evaluation episodes, into OUT/results/frames/TAG-CELL/.
+/// The camera of the results page's frames and animations: the pot and the grippers, where a
+/// lift shows at a glance (the MJCF's `close`).
+const PAGE_CAMERA: &str = "close";
+
+/// Renders the first evaluation episode of run `r` (close camera: animation, key frames, first
+/// and last frame side by side; the front and the side camera: last frame) and plots the course
+/// of its evaluation episodes, into OUT/results/frames/TAG-CELL/.
 fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigures> {
     let bag = qvec_bag::Bag::open(&l.root.join(&r.source))?;
     let dir = l.out.join("results/frames").join(format!("{}-{cell}", l.tag));
     let o = crate::render::RenderOptions {
         episode: None,
-        cameras: vec!["front".into()],
+        cameras: vec![PAGE_CAMERA.into()],
         width: 320,
         height: 240,
         every: 2,
@@ -613,10 +619,10 @@ fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigur
         out: dir.clone(),
         png_frames: false,
     };
-    // One re-simulation serves the front camera's frames and the side view's last frame.
+    // One re-simulation serves the close camera's frames and the other views' last frames.
     let (cfg, episode, qpos) = crate::render::episode_qpos(&bag, None)?;
     let front = crate::render::render_episode(&cfg, episode, &qpos, &o, &crate::progress::Progress::hidden())?.remove(0);
-    let frames = dir.join(format!("ep{episode}-front-first-last.png"));
+    let frames = dir.join(format!("ep{episode}-{PAGE_CAMERA}-first-last.png"));
     crate::render::side_by_side(&image::open(&front.first)?.to_rgb8(), &image::open(&front.last)?.to_rgb8()).save(&frames)?;
     // The last frame from a second camera: the side for two arms, from above for more (where
     // the side camera hides an arm behind the pot).
@@ -624,6 +630,8 @@ fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigur
     let side_last = dir.join(format!("ep{episode}-{view}-last.png"));
     let last = &qpos.last().ok_or_else(|| anyhow!("{}: an empty episode", r.source))?.1;
     crate::render::SceneRenderer::new(&cfg, view, o.width, o.height)?.render(last)?.save(&side_last)?;
+    let wide_last = dir.join(format!("ep{episode}-front-last.png"));
+    crate::render::SceneRenderer::new(&cfg, "front", o.width, o.height)?.render(last)?.save(&wide_last)?;
     let courses = crate::plot::courses_of_bag(&bag)?;
     let course = dir.join("episodes.png");
     crate::plot::plot_episodes(&courses, &format!("{cell} seed {}: {} evaluation episodes", r.seed, courses.len()), &course, (800, 600))?;
@@ -633,6 +641,7 @@ fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigur
         frames,
         animation: front.animation,
         sheet: front.sheet,
+        wide_last,
         side_last,
         view,
         course,
@@ -925,13 +934,14 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Res
                 let rel = |p: &Path| p.strip_prefix(&l.out).unwrap_or(p).display().to_string();
                 let _ = writeln!(
                     md,
-                    "Seed {}, evaluation episode {} (`{}`, class {}): first and last frame from the front camera ([animation]({}), [key frames]({}), [{} view, last frame]({})), and the course of its {} evaluation episodes.\n",
+                    "Seed {}, evaluation episode {} (`{}`, class {}): first and last frame from the close camera on the pot and the grippers ([animation]({}), [key frames]({}), [wide view, last frame]({}), [{} view, last frame]({})), and the course of its {} evaluation episodes.\n",
                     r.seed,
                     f.episode,
                     r.source,
                     r.report.per_episode.first().map(String::as_str).unwrap_or("?"),
                     rel(&f.animation),
                     rel(&f.sheet),
+                    rel(&f.wide_last),
                     f.view,
                     rel(&f.side_last),
                     f.episodes

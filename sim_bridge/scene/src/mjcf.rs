@@ -24,6 +24,8 @@ pub const ARM_COUNTS: std::ops::RangeInclusive<usize> = 3..=6;
 
 /// The arm bases' distance from the pot's axis, m (two-arm scene: y = -/+0.56).
 pub const ARM_RADIUS: f64 = 0.56;
+/// The close camera's distance from the pot's axis, m (the two-arm scene's `close`).
+pub const CLOSE_CAMERA_DISTANCE: f64 = 1.0;
 /// Height of the arm bases, m.
 pub const ARM_BASE_Z: f64 = 0.912;
 /// The gripped bars' distance from the pot's axis, m (two-arm scene: y = -/+0.16).
@@ -185,9 +187,23 @@ pub fn scene(n: usize) -> Result<String, EnvError> {
     let _ = writeln!(w, "");
     let _ = writeln!(w, "  <worldbody>");
     let _ = writeln!(w, "    <light pos=\"0 0 3\" dir=\"0 0 -1\" directional=\"true\"/>");
-    let _ = writeln!(w, "    <!-- Cameras draw only. front: as the two-arm scene's; top: straight down from 2.6 m, every arm");
-    let _ = writeln!(w, "         in view (arm0 at the bottom of the image); side: from a corner, shows the tilt. -->");
+    let _ = writeln!(w, "    <!-- Cameras draw only. front: as the two-arm scene's; close: the pot and the grippers from 1 m,");
+    let _ = writeln!(w, "         as the two-arm scene's close camera but from between arm0 and arm1, where no arm is in");
+    let _ = writeln!(w, "         the way; top: straight down from 2.6 m, every arm in view (arm0 at the bottom of the");
+    let _ = writeln!(w, "         image); side: from a corner, shows the tilt. -->");
     let _ = writeln!(w, "    <camera name=\"front\" pos=\"2.1 0 1.75\" xyaxes=\"0 1 0 -0.45 0 1\"/>");
+    let theta = arm_angle(n, 0) + PI / n as f64;
+    let (st, ct) = theta.sin_cos();
+    let _ = writeln!(
+        w,
+        "    <camera name=\"close\" pos=\"{:.6} {:.6} 1.22\" xyaxes=\"{:.6} {:.6} 0 {:.6} {:.6} 1\"/>",
+        CLOSE_CAMERA_DISTANCE * ct,
+        CLOSE_CAMERA_DISTANCE * st,
+        -st,
+        ct,
+        -0.25 * ct,
+        -0.25 * st
+    );
     let _ = writeln!(w, "    <camera name=\"top\" pos=\"0 0 2.6\" xyaxes=\"1 0 0 0 1 0\"/>");
     let _ = writeln!(w, "    <camera name=\"side\" pos=\"1.1 -1.3 1.4\" xyaxes=\"0.76 0.65 0 -0.3 0.35 1\"/>");
     let _ = writeln!(w, "    <geom name=\"floor\" type=\"plane\" size=\"3 3 0.1\" material=\"floor\" contype=\"1\" conaffinity=\"0\"/>");

@@ -144,7 +144,7 @@ struct RenderArgs {
     /// Episode (default: the bag's first).
     #[arg(long)]
     episode: Option<u64>,
-    /// Camera: front, side (repeatable; default front).
+    /// Camera: front, close (the pot and the grippers), side; more arms also top (repeatable; default front).
     #[arg(long = "camera")]
     cameras: Vec<String>,
     #[arg(long, default_value_t = 480)]
