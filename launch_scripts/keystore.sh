@@ -13,12 +13,16 @@
 # Roles and what each may do (DDS topic names are ROS 2's "rt/" + the topic's full name):
 #   agent_<i>  publishes q_values, agent_action, node_status; subscribes sim_state, q_values,
 #              episode_control, node_status
-#   sim        publishes sim_state, episode_control, node_status; subscribes agent_action,
-#              episode_control, node_status (the mock sim and the MuJoCo bridge alike)
+#   sim        publishes sim_state, episode_control, node_status and the robot topics;
+#              subscribes agent_action, episode_control, node_status (the mock sim and the
+#              MuJoCo bridge alike)
 #   recorder   subscribes every run topic; publishes only node_status (its own: the sim waits for
 #              the recorder's "ready" before the first state, so that the bag misses nothing)
 #   replay     publishes every run topic (it plays a bag back); subscribes none
 #   observer   subscribes every run topic; publishes none (a dashboard, a monitoring script)
+# The run topics are the five under the namespace and the standard robot topics the MuJoCo
+# bridge publishes under their global names (rt/joint_states, rt/tf, rt/tf_static,
+# rt/robot_description).
 # Every role also has the ROS 2 plumbing a node makes: ros_discovery_info (both ways),
 # rt/parameter_events (both ways), rt/rosout (publish), rt/clock (subscribe), and the parameter
 # services of its own node names (requests rq<ns>/<node>/*, replies rr<ns>/<node>/*: agent_<i>;
@@ -135,12 +139,16 @@ topics() { # base names -> <topic> lines
   local t
   for t in "$@"; do printf '            <topic>%s</topic>\n' "$t"; done
 }
-run_topics=(sim_state agent_action q_values episode_control node_status)
+robot_topics=(/joint_states /tf /tf_static /robot_description)
+run_topics=(sim_state agent_action q_values episode_control node_status "${robot_topics[@]}")
+dds_topic() { # a base name under the namespace, or a global name (/tf) -> the DDS topic name
+  case "$1" in /*) echo "rt$1" ;; *) echo "rt$ns/$1" ;; esac
+}
 enclave() { # role "publish topics" "subscribe topics" "node names"
   # The subject is SROS2's: CN = the enclave's name (openssl's -subj wants its slashes escaped).
   local role="$1" e="$dir/enclaves/qvec/$1" subject="/CN=\\/qvec\\/$1" pub=() sub=() t
-  for t in $2; do pub+=("rt$ns/$t"); done
-  for t in $3; do sub+=("rt$ns/$t"); done
+  for t in $2; do pub+=("$(dds_topic "$t")"); done
+  for t in $3; do sub+=("$(dds_topic "$t")"); done
   for t in $4; do pub+=("rr$ns/$t/*"); sub+=("rq$ns/$t/*"); done
   mkdir -p "$e"
   new_key "$e/key.pem"
@@ -189,7 +197,7 @@ EOF
 for ((i = 0; i < agents; i++)); do
   enclave "agent_$i" "q_values agent_action node_status" "sim_state q_values episode_control node_status" "agent_$i"
 done
-enclave sim "sim_state episode_control node_status" "agent_action episode_control node_status" "mock_sim sim_bridge"
+enclave sim "sim_state episode_control node_status ${robot_topics[*]}" "agent_action episode_control node_status" "mock_sim sim_bridge"
 enclave recorder node_status "${run_topics[*]}" recorder
 enclave replay "${run_topics[*]}" "" replay
 enclave observer "" "${run_topics[*]}" observer

@@ -424,3 +424,66 @@ fn training_writes_tensorboard_scalars_equal_to_its_csvs() {
         }
     }
 }
+
+/// Every scene's URDF, for every arm count with a committed scene: forward kinematics of the
+/// joint angles through the parsed URDF puts every body where MuJoCo has it (its `xpos`, `xquat`),
+/// along an episode of random joint actions, in process (no DDS).
+#[test]
+fn every_scenes_urdf_moves_as_mujoco_does() {
+    for arms in [2, 3, 4] {
+        let cfg = qvec_scene::SceneConfig::for_arms(arms);
+        let mut env = qvec_scene::PotLift::new(cfg, 11).unwrap();
+        let model = env.robot_model().unwrap().expect("the scene has a robot model");
+        let robot = urdf_rs::read_from_string(&model.urdf).unwrap_or_else(|e| panic!("{arms} arms: the URDF does not parse: {e}"));
+        assert_eq!(robot.links.len(), env.model().ffi().nbody as usize, "{arms} arms: one link per body");
+        env.reset(0).unwrap();
+        let mut worst: f64 = 0.0;
+        for step in 0..12u64 {
+            if step > 0 {
+                let joint: Vec<usize> = (0..arms).map(|a| ((step as usize * 7 + a * 3) % 4)).collect();
+                env.step(&joint).unwrap();
+            }
+            let state = env.robot_state().unwrap();
+            let q: BTreeMap<String, f64> = state.joint_names.iter().cloned().zip(state.position.iter().copied()).collect();
+            let floating: BTreeMap<String, Pose> = state
+                .frames
+                .iter()
+                .filter(|f| robot.joints.iter().any(|j| j.child.link == f.child && matches!(j.joint_type, urdf_rs::JointType::Floating)))
+                .map(|f| {
+                    let [w, x, y, z] = f.rotation;
+                    let t = TransformStamped {
+                        transform: qvec_msgs::Transform {
+                            translation: qvec_msgs::Vector3 { x: f.translation[0], y: f.translation[1], z: f.translation[2] },
+                            rotation: qvec_msgs::Quaternion { x, y, z, w },
+                        },
+                        ..Default::default()
+                    };
+                    (f.child.clone(), Pose::of_tf(&t))
+                })
+                .collect();
+            assert_eq!(floating.len(), 1, "{arms} arms: the pot floats");
+            let fk = urdf_poses(&robot, &q, &floating);
+            // MuJoCo's own poses of this state: its kinematics on a copy (the simulation's data
+            // holds the poses of the last physics step's start).
+            let mut kin = env.data().clone();
+            kin.kinematics();
+            let m = env.model();
+            for b in 1..m.ffi().nbody as usize {
+                let name = m.id_to_name(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, b).unwrap();
+                let [w, x, y, z] = kin.xquat()[b];
+                let t = TransformStamped {
+                    transform: qvec_msgs::Transform {
+                        translation: qvec_msgs::Vector3 { x: kin.xpos()[b][0], y: kin.xpos()[b][1], z: kin.xpos()[b][2] },
+                        rotation: qvec_msgs::Quaternion { x, y, z, w },
+                    },
+                    ..Default::default()
+                };
+                let mj = Pose::of_tf(&t);
+                let (d, a) = (fk[name].distance(&mj), fk[name].angle_to(&mj));
+                assert!(d < 1e-6 && a < 1e-6, "{arms} arms, step {step}: body {name} is {d:.2e} m and {a:.2e} rad from MuJoCo's pose");
+                worst = worst.max(d);
+            }
+        }
+        eprintln!("{arms} arms: URDF forward kinematics within {worst:.1e} m of MuJoCo's body positions");
+    }
+}

@@ -22,9 +22,10 @@ def parse(path):
         line = raw.split("#", 1)[0].strip()
         if not line or "=" in line:  # comments, constants (not types on the wire)
             continue
-        m = re.fullmatch(r"([A-Za-z0-9_/]+)(\[\])?\s+([a-z][a-z0-9_]*)", line)
+        # A default value after the name ("float64 w 1") does not change the wire type.
+        m = re.fullmatch(r"([A-Za-z0-9_/]+)(\[\])?\s+([a-z][a-z0-9_]*)(?:\s+\S.*)?", line)
         if not m:
-            sys.exit(f"{path}:{n}: cannot read field {raw!r} (expected 'type name' or 'type[] name')")
+            sys.exit(f"{path}:{n}: cannot read field {raw!r} (expected 'type name', 'type[] name' or 'type name default')")
         fields.append(m.groups())
     return fields
 
