@@ -39,6 +39,17 @@ pub fn qos(topic: Topic) -> QosProfile {
         .history(History::KeepLast { depth: q.depth })
 }
 
+/// What to do when DDS Security refused a robot topic: keystores made before the robot topics
+/// existed do not grant them.
+pub fn permission_hint(topic: &str, error: &str) -> &'static str {
+    let robot = Topic::of_name(topic).is_some_and(|t| t.is_robot() && t.full_name("/") == topic);
+    if robot && error.contains("not allowed by security") {
+        "; the keystore's permissions do not grant the robot topics (a keystore made before them): make it again with launch_scripts/keystore.sh"
+    } else {
+        ""
+    }
+}
+
 /// Every topic of a run as (full topic name, ROS 2 type name): what a recorder subscribes to.
 pub fn run_topics(namespace: &str) -> Vec<(String, String)> {
     Topic::ALL.iter().map(|t| (t.full_name(namespace), t.ros_type())).collect()
@@ -141,8 +152,10 @@ impl DdsNode {
         let name = Name::new(topic.namespace(&self.namespace), topic.base_name())
             .map_err(|e| anyhow::anyhow!("bad topic name {}: {e:?}", topic.base_name()))?;
         let node = self.node.as_mut().expect("node alive");
-        node.create_topic(&name, MessageTypeName::new(T::PACKAGE, T::NAME), &qos(topic))
-            .map_err(|e| anyhow::anyhow!("cannot create topic {}: {e:?}", topic.full_name(&self.namespace)))
+        node.create_topic(&name, MessageTypeName::new(T::PACKAGE, T::NAME), &qos(topic)).map_err(|e| {
+            let full = topic.full_name(&self.namespace);
+            anyhow::anyhow!("cannot create topic {full}: {e:?}{}", permission_hint(&full, &format!("{e:?}")))
+        })
     }
 
     /// A publisher on `topic` with the topic's QoS.

@@ -147,7 +147,7 @@ pub struct RawSample {
 fn dds_topic(ctx: &Context, t: &TopicSpec) -> anyhow::Result<rustdds::Topic> {
     anyhow::ensure!(t.name.starts_with('/'), "topic {:?} must be absolute", t.name);
     ctx.create_topic(format!("rt{}", t.name), message_type_name(&t.ros_type)?, &t.qos)
-        .map_err(|e| anyhow::anyhow!("cannot create topic {}: {e:?}", t.name))
+        .map_err(|e| anyhow::anyhow!("cannot create topic {}: {e:?}{}", t.name, crate::dds::permission_hint(&t.name, &format!("{e:?}"))))
 }
 
 /// Raw readers on a set of topics; samples arrive on one channel in arrival order.
