@@ -12,7 +12,9 @@
 //! (nodes/config/arms.toml) in each step order (`learn_before_acting`, `learn_during_physics`),
 //! each in-process and over DDS side by side, and writes
 //! `docs/bench/nodes.json` (steps/s of each, their ratio, latency percentiles, machine load,
-//! commit).
+//! commit). Before the cases it measures the yardstick of one delivery: the round trip of an
+//! acting exchange's sample through our DDS path (`dds_pingpong`) beside Cyclone DDS's own
+//! `ddsperf` ping/pong of the same size on loopback (`round_trip` in the JSON).
 
 use clap::Parser;
 use qvec_core::dqn::{Config, StepOrder};
@@ -65,6 +67,10 @@ struct Args {
     /// actions) for n = 2, 3, 4, 6 and every operator, in-process and over DDS.
     #[arg(long)]
     scaling: bool,
+    /// Only the yardstick of one delivery (also part of --suite): our round trip beside
+    /// ddsperf's, same sample sizes; writes --json (default docs/bench/round_trip.json).
+    #[arg(long)]
+    round_trip: bool,
     /// DDS Security keystore the single case's nodes join from (launch_scripts/keystore.sh).
     #[arg(long)]
     keystore: Option<PathBuf>,
@@ -317,6 +323,22 @@ fn main() -> anyhow::Result<()> {
         }]
     };
     let load_before = qvec_tools::manifest::load_average();
+    // The yardstick first, on an idle machine (the cases below load both cores).
+    let round_trip = if args.suite || args.round_trip { round_trips(&bin_dir, args.domain_id + 2, &out)? } else { Vec::new() };
+    if args.round_trip {
+        let p = args.json.clone().unwrap_or_else(|| root.join("docs/bench/round_trip.json"));
+        let doc = serde_json::json!({
+            "generated_by": std::env::args().collect::<Vec<_>>().join(" "),
+            "generated_at": qvec_tools::manifest::utc_now(),
+            "commit": qvec_tools::manifest::Versions::current(&root).git_commit,
+            "build": if cfg!(debug_assertions) { "dev profile (RustDDS and the other dependencies at opt-level 3)" } else { "release profile" },
+            "machine": { "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1), "load_average_before": load_before, "load_average_after": qvec_tools::manifest::load_average() },
+            "round_trip": round_trip,
+        });
+        std::fs::write(&p, serde_json::to_string_pretty(&doc)? + "\n")?;
+        println!("wrote {}", p.display());
+        return Ok(());
+    }
     let mut results = Vec::new();
     for (k, case) in cases.iter().enumerate() {
         let dir = out.join(format!("case{k}"));
@@ -342,6 +364,10 @@ fn main() -> anyhow::Result<()> {
             "machine": { "cores": cores, "load_average_before": load_before, "load_average_after": qvec_tools::manifest::load_average() },
             "cases": results,
         });
+        let mut doc = doc;
+        if args.suite {
+            doc["round_trip"] = serde_json::to_value(&round_trip)?;
+        }
         if let Some(d) = p.parent() {
             std::fs::create_dir_all(d)?;
         }
@@ -349,6 +375,119 @@ fn main() -> anyhow::Result<()> {
         println!("wrote {}", p.display());
     }
     Ok(())
+}
+
+/// One round-trip measurement of a sample size (us).
+#[derive(Clone, Debug, Serialize)]
+struct RoundTrip {
+    /// "ddsperf" (Cyclone DDS's own ping/pong) or "rustdds" (ours: dds_pingpong).
+    implementation: String,
+    sample_bytes: usize,
+    samples: u64,
+    p50_us: f64,
+    p99_us: f64,
+    max_us: f64,
+    /// How the figures were formed.
+    note: String,
+}
+
+/// Cyclone DDS confined to loopback (unicast to 127.0.0.1; no multicast on `lo`).
+const CYCLONE_LOOPBACK: &str = "<CycloneDDS><Domain><General><Interfaces><NetworkInterface name=\"lo\"/></Interfaces>\
+<AllowMulticast>false</AllowMulticast></General><Discovery><ParticipantIndex>auto</ParticipantIndex>\
+<MaxAutoParticipantIndex>20</MaxAutoParticipantIndex><Peers><Peer address=\"127.0.0.1\"/></Peers></Discovery></Domain></CycloneDDS>";
+
+/// `ddsperf ping` against `ddsperf pong` on loopback for `seconds`, payload `bytes`: the
+/// per-second lines' p50 (median over the seconds), p99 and max (the largest), the count
+/// summed; the first second (discovery, warm-up) left out.
+fn ddsperf(domain: u16, bytes: usize, seconds: u32) -> anyhow::Result<RoundTrip> {
+    let exe = "ddsperf";
+    let spawn = |args: &[String]| {
+        std::process::Command::new(exe)
+            .args(args)
+            .env("CYCLONEDDS_URI", CYCLONE_LOOPBACK)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .map_err(|e| anyhow::anyhow!("cannot start {exe} (Debian's cyclonedds-tools; launch_scripts/setup.sh installs it): {e}"))
+    };
+    let d = domain.to_string();
+    let mut pong = spawn(&["-i".into(), d.clone(), "-D".into(), (seconds + 8).to_string(), "pong".into()])?;
+    let ping = spawn(&["-i".into(), d, "-D".into(), (seconds + 1).to_string(), "-Qminmatch:1".into(), "-Qinitwait:5".into(), "ping".into(), "size".into(), bytes.to_string()])?;
+    let out = ping.wait_with_output()?;
+    let _ = pong.kill();
+    let _ = pong.wait();
+    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    anyhow::ensure!(out.status.success(), "ddsperf ping (size {bytes}, domain {domain}) failed: {}", text.lines().rev().take(5).collect::<Vec<_>>().join(" | "));
+    // "[pid] 2.000  host:pid size 160 mean 72.6us min 21.9us 50% 29.1us 90% 37.4us 99% 1764.0us max 5618.5us cnt 6853"
+    let field = |line: &str, key: &str| -> Option<f64> {
+        let mut w = line.split_whitespace();
+        w.position(|x| x == key)?;
+        w.next()?.trim_end_matches("us").parse().ok()
+    };
+    let lines: Vec<&str> = text.lines().filter(|l| l.contains(" 50% ") && l.contains(" cnt ")).skip(1).collect();
+    anyhow::ensure!(!lines.is_empty(), "ddsperf ping printed no round-trip statistics: {}", text.lines().take(5).collect::<Vec<_>>().join(" | "));
+    let mut p50: Vec<f64> = lines.iter().filter_map(|l| field(l, "50%")).collect();
+    p50.sort_by(f64::total_cmp);
+    let largest = |key: &str| lines.iter().filter_map(|l| field(l, key)).fold(0.0, f64::max);
+    Ok(RoundTrip {
+        implementation: "ddsperf".into(),
+        sample_bytes: bytes,
+        samples: lines.iter().filter_map(|l| field(l, "cnt")).sum::<f64>() as u64,
+        p50_us: p50[p50.len() / 2],
+        p99_us: largest("99%"),
+        max_us: largest("max"),
+        note: format!("Cyclone DDS 0.10 ddsperf ping/pong, reliable keep-last-1, loopback; {} one-second windows after the first: median of their p50, largest p99 and max", lines.len()),
+    })
+}
+
+/// Our round trip (`dds_pingpong`: two agent-like DdsNodes on the run's q_values topic).
+fn rustdds_pingpong(bin_dir: &Path, domain: u16, floats: usize, samples: u64, out: &Path) -> anyhow::Result<RoundTrip> {
+    let exe = bin_dir.join("dds_pingpong");
+    let common = |role: &str| {
+        let mut c = std::process::Command::new(&exe);
+        c.args(["--role", role, "--domain-id", &domain.to_string(), "--floats", &floats.to_string(), "--samples", &samples.to_string()]);
+        for k in qvec_tools::launch::DDS_ENV {
+            c.env_remove(k);
+        }
+        c
+    };
+    let log = std::fs::File::create(out.join(format!("pong-{floats}.log")))?;
+    let mut pong = common("pong").stdout(log.try_clone()?).stderr(log).spawn().map_err(|e| anyhow::anyhow!("cannot start {}: {e}", exe.display()))?;
+    let o = common("ping").output()?;
+    let _ = pong.kill();
+    let _ = pong.wait();
+    anyhow::ensure!(o.status.success(), "dds_pingpong --role ping failed: {}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).map_err(|e| anyhow::anyhow!("dds_pingpong printed {:?}: {e}", String::from_utf8_lossy(&o.stdout)))?;
+    let num = |k: &str| v[k].as_f64().ok_or_else(|| anyhow::anyhow!("dds_pingpong: no {k} in {v}"));
+    Ok(RoundTrip {
+        implementation: "rustdds".into(),
+        sample_bytes: num("sample_bytes")? as usize,
+        samples: num("samples")? as u64,
+        p50_us: num("p50_us")?,
+        p99_us: num("p99_us")?,
+        max_us: num("max_us")?,
+        note: format!("RustDDS (vendored) through qvec_nodes::dds::DdsNode, the agents' QoS and wait loop, an acting QValues of {floats} floats each way; every round trip of {samples} after 200 unmeasured"),
+    })
+}
+
+/// The yardstick of our delivery: ddsperf's and our round trip, side by side, for the acting
+/// exchange's sample sizes (two arms: 16 Q-values; three arms: 64).
+fn round_trips(bin_dir: &Path, domain: u16, out: &Path) -> anyhow::Result<Vec<RoundTrip>> {
+    let mut v = Vec::new();
+    for floats in [16usize, 64] {
+        let ours = rustdds_pingpong(bin_dir, domain, floats, 5000, out)?;
+        let theirs = ddsperf(domain + 1, ours.sample_bytes, 10)?;
+        for r in [&theirs, &ours] {
+            println!(
+                "round trip {:<8} {:>5} B  p50 {:>8.1} us  p99 {:>8.1} us  max {:>9.1} us  (n={})",
+                r.implementation, r.sample_bytes, r.p50_us, r.p99_us, r.max_us, r.samples
+            );
+        }
+        println!("  rustdds / ddsperf p50: {:.1}x", ours.p50_us / theirs.p50_us);
+        v.push(theirs);
+        v.push(ours);
+    }
+    Ok(v)
 }
 
 fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::Result<CaseResult> {
