@@ -440,7 +440,7 @@ fn every_scenes_urdf_moves_as_mujoco_does() {
         let mut worst: f64 = 0.0;
         for step in 0..12u64 {
             if step > 0 {
-                let joint: Vec<usize> = (0..arms).map(|a| ((step as usize * 7 + a * 3) % 4)).collect();
+                let joint: Vec<usize> = (0..arms).map(|a| (step as usize * 7 + a * 3) % 4).collect();
                 env.step(&joint).unwrap();
             }
             let state = env.robot_state().unwrap();

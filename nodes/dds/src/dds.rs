@@ -17,10 +17,38 @@ use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
 
-/// The first of two futures to finish.
-async fn futures_lite_or<T>(a: impl Future<Output = T>, b: impl Future<Output = T>) -> T {
-    use smol::future::FutureExt;
-    a.or(b).await
+/// Wakes the thread that waits in [`block_on_until`].
+struct ThreadWaker(std::thread::Thread);
+
+impl std::task::Wake for ThreadWaker {
+    fn wake(self: Arc<Self>) {
+        self.0.unpark();
+    }
+    fn wake_by_ref(self: &Arc<Self>) {
+        self.0.unpark();
+    }
+}
+
+/// Runs `fut` on this thread until it finishes or `deadline` passes (None). The thread sleeps
+/// between polls and the future's waker (RustDDS's event loop, when a sample arrives) unparks
+/// it. Unlike a reactor's timer this costs no other thread a wake-up and no timer syscall per
+/// wait: the node's receive path is the hot path of the lock-step exchange.
+fn block_on_until<F: Future>(fut: F, deadline: Instant) -> Option<F::Output> {
+    let waker = std::task::Waker::from(Arc::new(ThreadWaker(std::thread::current())));
+    let mut cx = std::task::Context::from_waker(&waker);
+    let mut fut = std::pin::pin!(fut);
+    loop {
+        if let std::task::Poll::Ready(v) = fut.as_mut().poll(&mut cx) {
+            return Some(v);
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return None;
+        }
+        // A wake before this park makes it return at once (the thread's token), so no wake
+        // is lost; a spurious return only polls again.
+        std::thread::park_timeout(deadline - now);
+    }
 }
 use std::pin::Pin;
 use std::sync::Arc;
@@ -212,16 +240,8 @@ impl DdsNode {
             }
             return None;
         }
-        let subs = &self.subs;
-        smol::block_on(async {
-            let any = futures::future::select_all(subs.iter().map(|s| s.take_async()));
-            let any = async move { Some(any.await.0) };
-            let timeout = async {
-                smol::Timer::at(deadline).await;
-                None
-            };
-            futures_lite_or(any, timeout).await
-        })
+        let any = futures::future::select_all(self.subs.iter().map(|s| s.take_async()));
+        block_on_until(any, deadline).map(|(m, _, _)| m)
     }
 
     /// Number of matched subscriptions seen on a topic (discovery; best effort).

@@ -471,12 +471,13 @@ fn rustdds_pingpong(bin_dir: &Path, domain: u16, floats: usize, samples: u64, ou
 }
 
 /// The yardstick of our delivery: ddsperf's and our round trip, side by side, for the acting
-/// exchange's sample sizes (two arms: 16 Q-values; three arms: 64).
+/// exchange's sample sizes (two arms: 16 Q-values; three arms: 64), in three alternating rounds
+/// (a round trip's p50 on this shared machine varies by a third from one minute to the next).
 fn round_trips(bin_dir: &Path, domain: u16, out: &Path) -> anyhow::Result<Vec<RoundTrip>> {
     let mut v = Vec::new();
-    for floats in [16usize, 64] {
+    for (floats, _round) in [16usize, 64].into_iter().flat_map(|f| (0..3).map(move |r| (f, r))) {
         let ours = rustdds_pingpong(bin_dir, domain, floats, 5000, out)?;
-        let theirs = ddsperf(domain + 1, ours.sample_bytes, 10)?;
+        let theirs = ddsperf(domain + 1, ours.sample_bytes, 5)?;
         for r in [&theirs, &ours] {
             println!(
                 "round trip {:<8} {:>5} B  p50 {:>8.1} us  p99 {:>8.1} us  max {:>9.1} us  (n={})",
