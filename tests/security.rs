@@ -65,10 +65,17 @@ type Reference = (Vec<Vec<u8>>, Vec<usize>);
 /// The run's nodes (mock sim, two agents) with `--keystore ks`, checked against the in-process
 /// runner once they end: bitwise equal weights and joint actions, no foreign sample counted,
 /// every node secured from its role's enclave.
-fn secure_run(run: &mut Run, ks: &Path, (weights, joints): &Reference) {
+fn secure_run(run: &mut Run, ks: &Path, reference: &Reference) {
+    secure_run_after_sim(run, ks, reference, |_| {})
+}
+
+/// [`secure_run`], calling `after_sim` once the sim is started and before the agents are (the
+/// run's states begin only when both agents are ready).
+fn secure_run_after_sim(run: &mut Run, ks: &Path, (weights, joints): &Reference, after_sim: impl FnOnce(&Run)) {
     let config = run.write_config(TEST_CONFIG);
     let k = Some(ks.to_path_buf());
     run.start_sim("table1", EPISODES, 10_000, |s| s.sim.run.dds.keystore = k.clone());
+    after_sim(run);
     for i in 0..2 {
         run.start_agent(i, &config, 10_000, |a| a.run.dds.keystore = k.clone());
     }
@@ -148,6 +155,15 @@ fn a_secure_run_is_bitwise_equal_and_peers_without_a_certificate_get_nothing() {
     assert!(got["participants_seen"].as_u64().unwrap_or(0) >= 5, "the Cyclone peer saw too few participants to have been there: {got}");
 }
 
+/// Until `p`'s output holds `needle` (or [`HANG`] passes: a failure naming what was awaited).
+fn wait_for_line(p: &Proc, needle: &str) {
+    let deadline = std::time::Instant::now() + HANG;
+    while !p.output().contains(needle) {
+        assert!(std::time::Instant::now() < deadline, "{} never said {needle:?}:\n{}", p.name, tail(&p.output(), 10));
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 /// The Cyclone DDS C peer (tests/cyclone/build.sh), built once per test binary.
 fn cyclone_secure_peer() -> PathBuf {
     static BUILT: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
@@ -197,7 +213,9 @@ fn a_secured_cyclone_dds_observer_decodes_every_state_and_cyclone_without_a_cert
     let reference = table1_reference(EPISODES);
     let mut observer = cyclone(&run, "cyclone_observer", Some(&enclave(&ks, "observer")));
     let mut nocert = cyclone(&run, "cyclone_nocert", None);
-    secure_run(&mut run, &ks, &reference);
+    // The run starts once the observer's reader is matched to the sim's states: a run waits for
+    // no observer, and a fast one could otherwise end within the observer's handshakes.
+    secure_run_after_sim(&mut run, &ks, &reference, |_| wait_for_line(&observer, "secure_peer: matched a writer of"));
     let (o, n) = (cyclone_report(&mut observer), cyclone_report(&mut nocert));
 
     // Every state from the first it decoded to the last (table1: 10 steps, states 0-10).

@@ -134,6 +134,7 @@ int main(int argc, char **argv) {
   dds_sample_info_t infos[MAXS];
   dds_guid_t seen[MAXP];
   long n_states = 0, n_seen = 0, other_runs = 0;
+  int matched = 0;
   unsigned long long first_e = 0, first_s = 0, last_e = 0, last_s = 0;
   double t0 = now_s();
   while (!stop && n_states < want && now_s() - t0 < seconds) {
@@ -147,6 +148,16 @@ int main(int argc, char **argv) {
       } else other_runs++;
     }
     if (got > 0) dds_return_loan(states, samples, got);
+    /* Said once, so that a test can start the run only when this reader is matched (a secured
+       match comes after the handshakes and the crypto tokens). */
+    if (!matched) {
+      dds_subscription_matched_status_t ms;
+      if (dds_get_subscription_matched_status(states, &ms) == DDS_RETCODE_OK && ms.current_count > 0) {
+        matched = 1;
+        fprintf(stderr, "secure_peer: matched a writer of %s\n", topic_name);
+        fflush(stderr);
+      }
+    }
     void *ps[MAXS] = {0};
     dds_sample_info_t pi[MAXS];
     int gp = dds_take(parts, ps, pi, MAXS, MAXS);
