@@ -78,15 +78,18 @@ impl Pose {
 
     /// A tf transform (quaternion x, y, z, w).
     fn of_tf(t: &TransformStamped) -> Pose {
-        let q = t.transform.rotation;
-        let (w, x, y, z) = (q.w, q.x, q.y, q.z);
+        let (q, v) = (t.transform.rotation, t.transform.translation);
+        Pose::of_parts([v.x, v.y, v.z], [q.w, q.x, q.y, q.z])
+    }
+
+    /// A translation and a unit quaternion (w, x, y, z), MuJoCo's order.
+    fn of_parts(t: [f64; 3], [w, x, y, z]: [f64; 4]) -> Pose {
         let r = [
             [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
             [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
             [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
         ];
-        let v = t.transform.translation;
-        Pose { r, t: [v.x, v.y, v.z] }
+        Pose { r, t }
     }
 
     fn then(&self, o: &Pose) -> Pose {
@@ -449,17 +452,7 @@ fn every_scenes_urdf_moves_as_mujoco_does() {
                 .frames
                 .iter()
                 .filter(|f| robot.joints.iter().any(|j| j.child.link == f.child && matches!(j.joint_type, urdf_rs::JointType::Floating)))
-                .map(|f| {
-                    let [w, x, y, z] = f.rotation;
-                    let t = TransformStamped {
-                        transform: qvec_msgs::Transform {
-                            translation: qvec_msgs::Vector3 { x: f.translation[0], y: f.translation[1], z: f.translation[2] },
-                            rotation: qvec_msgs::Quaternion { x, y, z, w },
-                        },
-                        ..Default::default()
-                    };
-                    (f.child.clone(), Pose::of_tf(&t))
-                })
+                .map(|f| (f.child.clone(), Pose::of_parts(f.translation, f.rotation)))
                 .collect();
             assert_eq!(floating.len(), 1, "{arms} arms: the pot floats");
             let fk = urdf_poses(&robot, &q, &floating);
@@ -470,15 +463,7 @@ fn every_scenes_urdf_moves_as_mujoco_does() {
             let m = env.model();
             for b in 1..m.ffi().nbody as usize {
                 let name = m.id_to_name(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, b).unwrap();
-                let [w, x, y, z] = kin.xquat()[b];
-                let t = TransformStamped {
-                    transform: qvec_msgs::Transform {
-                        translation: qvec_msgs::Vector3 { x: kin.xpos()[b][0], y: kin.xpos()[b][1], z: kin.xpos()[b][2] },
-                        rotation: qvec_msgs::Quaternion { x, y, z, w },
-                    },
-                    ..Default::default()
-                };
-                let mj = Pose::of_tf(&t);
+                let mj = Pose::of_parts(kin.xpos()[b], kin.xquat()[b]);
                 let (d, a) = (fk[name].distance(&mj), fk[name].angle_to(&mj));
                 assert!(d < 1e-6 && a < 1e-6, "{arms} arms, step {step}: body {name} is {d:.2e} m and {a:.2e} rad from MuJoCo's pose");
                 worst = worst.max(d);

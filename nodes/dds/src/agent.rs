@@ -160,7 +160,7 @@ fn drop_torn_line(p: &std::path::Path) -> std::io::Result<()> {
 /// Column names of the agent's per-episode CSV for n agents.
 pub fn csv_header(n: usize) -> String {
     let r: Vec<String> = (0..n).map(|i| format!("return_{i}")).collect();
-    let outcomes: Vec<String> = qvec_core::OutcomeKind::ALL.iter().map(|k| format!("outcome_{}", wire_outcome(*k).wire())).collect();
+    let outcomes: Vec<String> = outcome_words().map(|w| format!("outcome_{w}")).collect();
     format!("episode,steps,{},total,epsilon,explored,no_pure_nash,updates,mean_loss,wall_s,mean_nash_conv,mean_q,{}", r.join(","), outcomes.join(","))
 }
 
@@ -572,7 +572,7 @@ impl AgentNode {
                 ("explore/explored_steps", rec.explored as f64),
                 ("operator/mean_nash_conv", rec.mean_nash_conv),
             ];
-            let tags: Vec<String> = qvec_core::OutcomeKind::ALL.iter().map(|k| format!("operator/outcome_{}", wire_outcome(*k).wire())).collect();
+            let tags: Vec<String> = outcome_words().map(|w| format!("operator/outcome_{w}")).collect();
             scalars.extend(tags.iter().map(String::as_str).zip(rec.outcomes.map(|c| c as f64)));
             tb.scalars(e, &scalars).map_err(|err| WaitError::Fatal(format!("agent {i}: {err}")))?;
         }
@@ -647,6 +647,12 @@ impl AgentNode {
         }
         Ok(())
     }
+}
+
+/// The wire names of the outcome kinds in [`qvec_core::OutcomeKind::ALL`] order: the order of
+/// an [`EpisodeRecord`]'s outcome counts, as the CSV columns and TensorBoard tags name them.
+fn outcome_words() -> impl Iterator<Item = &'static str> {
+    qvec_core::OutcomeKind::ALL.into_iter().map(|k| wire_outcome(k).wire())
 }
 
 /// The wire name of the operator's outcome ([`qvec_msgs::OutcomeKind`]'s table).

@@ -335,9 +335,11 @@ impl<'a> SimNode<'a> {
             let mut tags: Vec<(String, f64)> = returns.iter().enumerate().map(|(i, r)| (format!("episode/return_agent{i}"), *r)).collect();
             tags.push(("episode/total_return".into(), total));
             tags.push(("episode/steps".into(), step as f64));
-            let k = self.spec.reward_terms.len();
-            for (j, sum) in terms.iter().enumerate() {
-                tags.push((format!("reward_terms/agent{}/{}", j / k.max(1), self.spec.reward_terms[j % k.max(1)]), *sum));
+            let names = &self.spec.reward_terms;
+            for i in 0..n {
+                for (t, name) in names.iter().enumerate() {
+                    tags.push((format!("reward_terms/agent{i}/{name}"), terms[i * names.len() + t]));
+                }
             }
             let scalars: Vec<(&str, f64)> = tags.iter().map(|(t, v)| (t.as_str(), *v)).collect();
             tb.scalars(e, &scalars).map_err(|err| WaitError::Fatal(err.to_string()))?;
