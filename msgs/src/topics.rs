@@ -121,11 +121,13 @@ impl Topic {
     }
 
     /// History depth (KeepLast): deep enough that a reader that takes at once never loses a
-    /// sample of a lock-step run (per step: 1 sim state, n actions, n acting and n training
-    /// Q-value messages).
+    /// sample of a lock-step run (per step: 1 sim state, n actions, n acting Q-value messages
+    /// and each agent's training Q-values in ~1 KB parts).
     pub fn depth(self) -> usize {
         match self {
-            Topic::QValues => 64,
+            // Four arms, batch 64: 256 joint actions, one batch row per part, 64 parts per
+            // agent and update (an agent refuses a run whose exchange would not fit).
+            Topic::QValues => 512,
             Topic::AgentAction => 32,
             Topic::SimState => 16,
             Topic::EpisodeControl => 16,

@@ -157,6 +157,12 @@ fn drop_torn_line(p: &std::path::Path) -> std::io::Result<()> {
     std::fs::OpenOptions::new().write(true).open(p)?.set_len(keep as u64)
 }
 
+/// Batch rows per training Q-values message: `part_floats` Q-values (about 1 KB by default: one
+/// datagram on any link, docs/performance.md), whole rows, at least one.
+fn rows_per_part(n_joint: usize, part_floats: u32) -> usize {
+    (part_floats as usize / n_joint).max(1)
+}
+
 /// Column names of the agent's per-episode CSV for n agents.
 pub fn csv_header(n: usize) -> String {
     let r: Vec<String> = (0..n).map(|i| format!("return_{i}")).collect();
@@ -256,6 +262,21 @@ impl AgentNode {
             Some(p) => Agent::load_checkpoint(p, self.id(), &spec, &self.cfg).map_err(|e| WaitError::Fatal(e.to_string()))?,
             None => Agent::new(self.id(), &spec, &self.cfg).map_err(|e| WaitError::Fatal(e.to_string()))?,
         };
+        // A reader keeps the topic's last `depth` samples: every agent's training parts and
+        // acting Q-values around one step must fit, or the oldest are lost before they are taken.
+        let n_joint: usize = spec.action_sizes.iter().product();
+        let parts = self.cfg.batch_size.div_ceil(rows_per_part(n_joint, self.args.training_part_floats));
+        let in_flight = spec.n_agents() * (parts + 2);
+        if in_flight > Topic::QValues.depth() {
+            return Err(WaitError::Fatal(format!(
+                "{} agents x ({parts} training parts (batch {} x {n_joint} joint actions at --training-part-floats {}) + 2 acting \
+                 messages) = {in_flight} q_values messages in flight, more than the topic's history depth {}; raise --training-part-floats",
+                spec.n_agents(),
+                self.cfg.batch_size,
+                self.args.training_part_floats,
+                Topic::QValues.depth()
+            )));
+        }
         let done = agent.counters().episodes;
         if !self.args.eval && c.episode != done {
             return Err(WaitError::Fatal(format!(
@@ -426,8 +447,7 @@ impl AgentNode {
         let id = self.id();
         let n_joint = self.routine().agent().q_space().len();
         let b = values.len() / n_joint;
-        // About 1 KB per message by default: one datagram on any link (docs/performance.md).
-        let rows_per_msg = (self.args.training_part_floats as usize / n_joint).max(1);
+        let rows_per_msg = rows_per_part(n_joint, self.args.training_part_floats);
         for first in (0..b).step_by(rows_per_msg) {
             let rows = rows_per_msg.min(b - first);
             self.publish_q(QValues {

@@ -15,6 +15,9 @@
 //! commit). Before the cases it measures the yardstick of one delivery: the round trip of an
 //! acting exchange's sample through our DDS path (`dds_pingpong`) beside Cyclone DDS's own
 //! `ddsperf` ping/pong of the same size on loopback (`round_trip` in the JSON).
+//!
+//! `bench_nodes --arms-scaling` runs the MuJoCo scene with 2, 3 and 4 arms the same way
+//! (`docs/bench/arms_scaling.json`); `--scaling` the n-player matrix game for n = 2..6.
 
 use clap::Parser;
 use qvec_core::dqn::{Config, StepOrder};
@@ -67,6 +70,12 @@ struct Args {
     /// actions) for n = 2, 3, 4, 6 and every operator, in-process and over DDS.
     #[arg(long)]
     scaling: bool,
+    /// The cost of scale on the physics: MuJoCo with 2, 3 and 4 arms around the pot (every
+    /// arm's elevation cost -5, case 1's generalisation; 16, 64 and 256 joint actions),
+    /// --mujoco-episodes each, in-process and over DDS; writes --json (default
+    /// docs/bench/arms_scaling.json).
+    #[arg(long)]
+    arms_scaling: bool,
     /// Only the yardstick of one delivery (also part of --suite): our round trip beside
     /// ddsperf's, same sample sizes; writes --json (default docs/bench/round_trip.json).
     #[arg(long)]
@@ -146,8 +155,8 @@ struct Case {
     name: String,
     /// Matrix game preset or file, or None for the MuJoCo scene.
     game: Option<String>,
-    /// The MuJoCo scene's preset.
-    preset: String,
+    /// The MuJoCo scene (with `game` None).
+    scene: Option<qvec_scene::SceneConfig>,
     config: PathBuf,
     /// Overrides the config's step order.
     step_order: Option<StepOrder>,
@@ -230,7 +239,7 @@ fn main() -> anyhow::Result<()> {
     let mock = |name: String, step_order: Option<StepOrder>, inproc: bool, keystore: Option<PathBuf>| Case {
         name,
         game: Some(args.game.clone()),
-        preset: String::new(),
+        scene: None,
         config: root.join("nodes/config/mock.toml"),
         step_order,
         episodes: args.episodes,
@@ -241,7 +250,7 @@ fn main() -> anyhow::Result<()> {
     let mujoco = |name: String, step_order: Option<StepOrder>, inproc: bool, keystore: Option<PathBuf>| Case {
         name,
         game: None,
-        preset: "case1".into(),
+        scene: Some(qvec_scene::SceneConfig::preset("case1").expect("case1 is a preset")),
         config: root.join("nodes/config/arms.toml"),
         step_order,
         episodes: args.mujoco_episodes,
@@ -274,6 +283,13 @@ fn main() -> anyhow::Result<()> {
             }
         }
         v
+    } else if args.arms_scaling {
+        (2..=4usize)
+            .map(|n| {
+                let scene = qvec_scene::SceneConfig { costs: vec![-5.0; n], ..qvec_scene::SceneConfig::for_arms(n) };
+                Case { name: format!("mujoco {n} arms, costs -5 each"), scene: Some(scene), agents: n, ..mujoco(String::new(), None, true, None) }
+            })
+            .collect()
     } else if args.scaling {
         let base = Config::from_toml_str(&std::fs::read_to_string(root.join("nodes/config/mock.toml"))?)?;
         let mut v = Vec::new();
@@ -286,7 +302,7 @@ fn main() -> anyhow::Result<()> {
                 v.push(Case {
                     name: format!("public_goods_{n} {}", op.name()),
                     game: Some(game.display().to_string()),
-                    preset: String::new(),
+                    scene: None,
                     config,
                     step_order: None,
                     episodes: args.episodes,
@@ -305,7 +321,7 @@ fn main() -> anyhow::Result<()> {
                 Some(p) => format!("mujoco {p}"),
             },
             game: mock.then(|| args.game.clone()),
-            preset: args.mujoco.clone().unwrap_or_default(),
+            scene: args.mujoco.as_deref().map(qvec_scene::SceneConfig::preset).transpose()?,
             config: args.config.clone().unwrap_or_else(|| root.join("nodes/config/mock.toml")),
             // Parsed as the config key is (`Config::set`), with its error for a bad value.
             step_order: match args.step_order.as_deref() {
@@ -351,6 +367,8 @@ fn main() -> anyhow::Result<()> {
             Some(root.join("docs/bench/nodes.json"))
         } else if args.security {
             Some(root.join("docs/bench/security.json"))
+        } else if args.arms_scaling {
+            Some(root.join("docs/bench/arms_scaling.json"))
         } else {
             args.scaling.then(|| root.join("docs/bench/scaling.json"))
         }
@@ -361,6 +379,7 @@ fn main() -> anyhow::Result<()> {
             "generated_by": std::env::args().collect::<Vec<_>>().join(" "),
             "generated_at": qvec_tools::manifest::utc_now(),
             "commit": qvec_tools::manifest::Versions::current(&root).git_commit,
+            "build": if cfg!(debug_assertions) { "dev profile (RustDDS and the other dependencies at opt-level 3)" } else { "release profile" },
             "machine": { "cores": cores, "load_average_before": load_before, "load_average_after": qvec_tools::manifest::load_average() },
             "cases": results,
         });
@@ -504,7 +523,7 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         (_, false) => (0, 1e-9, Vec::new()),
         (Some(g), true) => in_process(MockSimArgs::new(GameSource::from_arg(g), SimArgs::default()).game()?, &cfg, case.episodes)?,
         (None, true) => {
-            let scene = qvec_scene::SceneConfig::preset(&case.preset)?;
+            let scene = case.scene.clone().context("a MuJoCo case without a scene")?;
             in_process(qvec_scene::PotLift::new(scene, cfg.seed)?, &cfg, case.episodes)?
         }
     };
@@ -525,7 +544,12 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
     let sim = match &case.game {
         Some(g) => NodeCommand::MockSim(MockSimArgs::new(GameSource::from_arg(g), sim)),
         // The bridge's reset noise seed: the one the in-process scene got.
-        None => NodeCommand::SimBridge(SimBridgeArgs { preset: Some(case.preset.clone()), ..SimBridgeArgs::new(None, cfg.seed, sim) }),
+        None => {
+            // The bridge reads the very scene the in-process runner built.
+            let scene = out.join("scene.toml");
+            std::fs::write(&scene, toml::to_string(case.scene.as_ref().context("a MuJoCo case without a scene")?)?)?;
+            NodeCommand::SimBridge(SimBridgeArgs::new(Some(scene), cfg.seed, sim))
+        }
     };
     for f in ["joints.csv", "sim_report.json"] {
         let _ = std::fs::remove_file(out.join(f));
