@@ -13,6 +13,11 @@
   inside the round one rests on the table (box-box: a stable 4-point face contact) and the walls
   catch a dropped pot (bit 1); the pads touch only the gripped bars (bit 2). The table's round top
   is drawn; a square slab inside it, level with it, collides (group 3, not drawn).
+
+  Set when the scene is loaded (qvec_scene::config::SceneConfig::for_arms), not here: the joint-2 soft
+  limit (0.35 rad) and the grip force, 45 N per finger instead of the arm file's 30 N (the 2F-85's force
+  is a command setting, 20-235 N): at 30 N a lone lifter's pad left its bar for two control steps in
+  4 of 3,000 lone lifts (docs/three-arms.md). Opened directly in MuJoCo, the fingers grip with 30 N.
 -->
 <mujoco model="three_arm_lift">
   <compiler angle="radian" autolimits="true"/>

@@ -1,6 +1,7 @@
 //! One arm of n lifting alone: per step, the tilt, the pot's step move and each grasp test
 //! (where a lone lift loses a grasp, for the n-arm scene's limits).
-//! `cargo run -p qvec-scene --example lone_lift -- N TRAVEL LIFTER [SEEDS]`, e.g. `-- 3 0.35 2 63`.
+//! `cargo run -p qvec-scene --example lone_lift -- N TRAVEL LIFTER [SEEDS [MJCF]]`, e.g. `-- 3 0.35 2 63`
+//! (MJCF: a variant of the scene to try instead of the repository's).
 use qvec_core::Environment;
 use qvec_scene::{PotLift, SceneConfig, LIFT};
 
@@ -14,18 +15,21 @@ fn main() -> anyhow::Result<()> {
         Some(list) => list.split(',').map(|x| x.trim().parse()).collect::<Result<_, _>>()?,
         None => (0..6).collect(),
     };
+    let model_path = a.next().map(std::path::PathBuf::from);
     for seed in seeds {
-        let cfg = SceneConfig { max_travel: travel, ..SceneConfig::for_arms(n) };
+        let cfg = SceneConfig { max_travel: travel, model_path: model_path.clone(), ..SceneConfig::for_arms(n) };
         let mut env = PotLift::new(cfg, seed)?;
         env.reset(0)?;
         let joint: Vec<usize> = (0..n).map(|i| if i == lifter { LIFT } else { 0 }).collect();
         let mut first_loss = None;
         let mut max_tilt: f64 = 0.0;
+        let mut max_height: f64 = 0.0;
         let mut lost = String::new();
         for t in 0..100 {
             env.step(&joint)?;
             let r = env.reading();
             max_tilt = max_tilt.max(r.tilt.to_degrees());
+            max_height = max_height.max(r.height);
             if !r.grasp.iter().all(|&g| g) {
                 lost += &format!(" {t}:{:?} (grip {:?} m, tilt {:.1} deg)", r.grasp.iter().map(|&g| g as u8).collect::<Vec<_>>(), r.grip_dist.iter().map(|d| (d * 1000.0).round() / 1000.0).collect::<Vec<_>>(), r.tilt.to_degrees());
             }
@@ -33,7 +37,7 @@ fn main() -> anyhow::Result<()> {
                 first_loss = Some((t, r.tilt.to_degrees(), r.grasp.clone(), r.grip_dist.clone(), r.j2_travel[lifter]));
             }
         }
-        println!("seed {seed}: max tilt {max_tilt:.1} deg; first loss {first_loss:?}; lost at{lost}");
+        println!("seed {seed}: max tilt {max_tilt:.1} deg, max rise {:.1} mm; first loss {first_loss:?}; lost at{lost}", max_height * 1000.0);
     }
     Ok(())
 }

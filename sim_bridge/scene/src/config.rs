@@ -155,6 +155,14 @@ pub struct SceneConfig {
     pub max_travel_elbow: Option<f64>,
     /// A grasp counts as held while the grip point is within this distance of its handle, m.
     pub grasp_distance: f64,
+    /// Each finger's grip force, N: the finger servos' force limit, which they hold on the
+    /// handle since they are commanded past closed. `None` keeps the arm file's 30 N
+    /// (`assets/ur5e_2f85.xml`, the two-arm scene's). The 2F-85's grip force is a setting of
+    /// each command (20-235 N, Robotiq's 2F-85 manual), not a property of the hardware, so a
+    /// scene chooses it here rather than in a second copy of the arm file. More than two arms
+    /// use [`N_ARM_GRIP_FORCE`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub grip_force: Option<f64>,
     /// MJCF scene; defaults to the repository's scene for `arms` ([`SceneConfig::model_path`]).
     pub model_path: Option<PathBuf>,
 }
@@ -174,6 +182,7 @@ impl Default for SceneConfig {
             max_travel: 0.45,
             max_travel_elbow: Some(0.05),
             grasp_distance: 0.05,
+            grip_force: None,
             model_path: None,
         }
     }
@@ -185,6 +194,15 @@ impl Default for SceneConfig {
 /// 43 deg and lost a grasp in 3 of 6 seeds at its soft limit (`cargo run --example lone_lift
 /// -- 3 0.45`), at 0.35 rad 32 deg (the two-arm scene's lone lift: 30 deg) and none.
 pub const N_ARM_MAX_TRAVEL: f64 = 0.35;
+
+/// The grip force of the scenes of more than two arms, N per finger (two arms: the arm file's
+/// 30 N). A lone lifter tilts the pot about its own handle bar, which then turns between the
+/// flat pads. At 30 N the square bar pushed a pad off at 22-29 deg of tilt, for two control
+/// steps (a slip) in 4 of 3,000 lone lifts over 1,000 seeds and for one step in others; at 45 N
+/// every grasp held in all 3,000, and no pad left its bar at those seeds. More friction on the
+/// bars (1.5 and 2 instead of 1) did not stop it (`cargo run -p qvec-scene --example lone_lift`,
+/// docs/three-arms.md).
+pub const N_ARM_GRIP_FORCE: f64 = 45.0;
 
 /// Names accepted by [`SceneConfig::preset`]: the two-arm presets, then the three-arm ones.
 pub const PRESETS: [&str; 6] = ["case1", "case2", "table3", "tri_case1", "tri_case2", "tri_asym"];
@@ -266,10 +284,11 @@ impl SceneConfig {
     }
 
     /// Case 1's scene for `arms` arms: every arm pays -5 for a lift; more than two arms with
-    /// the joint-2 soft limit [`N_ARM_MAX_TRAVEL`].
+    /// the joint-2 soft limit [`N_ARM_MAX_TRAVEL`] and the grip force [`N_ARM_GRIP_FORCE`].
     pub fn for_arms(arms: usize) -> Self {
-        let max_travel = if arms > 2 { N_ARM_MAX_TRAVEL } else { Self::default().max_travel };
-        Self { arms, costs: vec![-5.0; arms], max_travel, ..Self::default() }
+        let d = Self::default();
+        let (max_travel, grip_force) = if arms > 2 { (N_ARM_MAX_TRAVEL, Some(N_ARM_GRIP_FORCE)) } else { (d.max_travel, d.grip_force) };
+        Self { arms, costs: vec![-5.0; arms], max_travel, grip_force, ..d }
     }
 
     /// This config with TOML lines merged over it, one level deep ("horizon = 50",
@@ -346,6 +365,11 @@ impl SceneConfig {
         for (j, &kp) in g.kp.iter().enumerate() {
             if !(kp.is_finite() && kp >= 0.0) {
                 return Err(EnvError::new(format!("scene config gains.kp for joint {} = {kp}; expected kp >= 0", j + 1)));
+            }
+        }
+        if let Some(f) = self.grip_force {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(EnvError::new(format!("scene config grip_force = {f}; expected a force > 0 N (the 2F-85 grips with 20-235 N)")));
             }
         }
         let positive = [

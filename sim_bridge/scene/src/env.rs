@@ -141,7 +141,7 @@ impl PotLift {
     pub fn new(cfg: SceneConfig, seed: u64) -> Result<Self, EnvError> {
         cfg.validate()?;
         let path = cfg.model_path()?;
-        let model = MjModel::from_xml(&path)
+        let mut model = MjModel::from_xml(&path)
             .map_err(|e| EnvError::new(format!("cannot load scene {}: {e}", path.display())))?;
         let n = cfg.arms;
         let names = arm_names(n);
@@ -180,6 +180,16 @@ impl PotLift {
                 ix.fingers[f] = id(&model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{finger}"))?;
                 let jid = id(&model, MjtObjBase::mjOBJ_JOINT, &format!("{arm}_{finger}"))?;
                 ix.finger_qpos[f] = model.jnt_qposadr()[jid] as usize;
+                if let Some(force) = cfg.grip_force {
+                    // The servo is commanded past closed, so its force limit is the grip.
+                    if !model.actuator_forcelimited()[ix.fingers[f]] {
+                        return Err(EnvError::new(format!(
+                            "scene {}: finger servo {arm}_{finger} has no forcerange; grip_force = {force} N needs a force-limited servo",
+                            path.display()
+                        )));
+                    }
+                    model.actuator_forcerange_mut()[ix.fingers[f]] = [-force, force];
+                }
             }
             arms.push(ix);
         }

@@ -18,6 +18,8 @@ use std::fmt::Write;
 
 use qvec_core::env::EnvError;
 
+use crate::config::{N_ARM_GRIP_FORCE, N_ARM_MAX_TRAVEL};
+
 /// Arm counts the generator writes (more arms leave too little rim for the handles on a pot
 /// of this size; nothing else limits n).
 pub const ARM_COUNTS: std::ops::RangeInclusive<usize> = 3..=6;
@@ -152,6 +154,11 @@ pub fn scene(n: usize) -> Result<String, EnvError> {
     let _ = writeln!(w, "  inside the round one rests on the table (box-box: a stable 4-point face contact) and the walls");
     let _ = writeln!(w, "  catch a dropped pot (bit 1); the pads touch only the gripped bars (bit 2). The table's round top");
     let _ = writeln!(w, "  is drawn; a square slab inside it, level with it, collides (group 3, not drawn).");
+    let _ = writeln!(w, "");
+    let _ = writeln!(w, "  Set when the scene is loaded (qvec_scene::config::SceneConfig::for_arms), not here: the joint-2 soft");
+    let _ = writeln!(w, "  limit ({} rad) and the grip force, {} N per finger instead of the arm file's 30 N (the 2F-85's force", f(N_ARM_MAX_TRAVEL), f(N_ARM_GRIP_FORCE));
+    let _ = writeln!(w, "  is a command setting, 20-235 N): at 30 N a lone lifter's pad left its bar for two control steps in");
+    let _ = writeln!(w, "  4 of 3,000 lone lifts (docs/three-arms.md). Opened directly in MuJoCo, the fingers grip with 30 N.");
     let _ = writeln!(w, "-->");
     let _ = writeln!(w, "<mujoco model=\"{}\">", scene_name(n));
     let _ = writeln!(w, "  <compiler angle=\"radian\" autolimits=\"true\"/>");

@@ -75,3 +75,30 @@ fn a_scene_for_an_arm_count_without_one_is_refused_by_name() {
     let e = SceneConfig { costs: vec![-5.0; 2], ..SceneConfig::for_arms(3) }.validate().unwrap_err();
     assert!(e.to_string().contains("costs") && e.to_string().contains("3 arms"), "{e}");
 }
+
+/// The fingers grip with the arm file's 30 N on two arms and with `N_ARM_GRIP_FORCE` on more
+/// (set at load, `SceneConfig::grip_force`); a run record without the field keeps 30 N, and a
+/// force that is not a positive number is refused by name.
+#[test]
+fn the_grip_force_is_the_scenes_setting() {
+    use qvec_scene::config::N_ARM_GRIP_FORCE;
+    for (n, force) in [(2, 30.0), (3, N_ARM_GRIP_FORCE), (4, N_ARM_GRIP_FORCE)] {
+        let env = PotLift::new(SceneConfig::for_arms(n), 0).unwrap();
+        let m = env.model();
+        let fingers: Vec<usize> = (0..m.ffi().nu as usize)
+            .filter(|&a| m.id_to_name(mujoco_rs::prelude::MjtObjBase::mjOBJ_ACTUATOR, a).is_some_and(|s| s.contains("finger")))
+            .collect();
+        assert_eq!(fingers.len(), 2 * n);
+        for a in fingers {
+            assert_eq!(m.actuator_forcerange()[a], [-force, force], "{n} arms, actuator {a}");
+        }
+    }
+    let old: SceneConfig = serde_json::from_str(r#"{"arms": 3, "costs": [-5, -5, -5]}"#).unwrap();
+    assert_eq!(old.grip_force, None);
+    assert!(!toml::to_string(&SceneConfig::for_arms(2)).unwrap().contains("grip_force"));
+    for bad in [0.0, -10.0, f64::NAN] {
+        let cfg = SceneConfig { grip_force: Some(bad), ..SceneConfig::for_arms(3) };
+        let e = PotLift::new(cfg, 0).err().expect("a bad grip force must be refused").to_string();
+        assert!(e.contains("grip_force") && e.contains("> 0 N"), "{e}");
+    }
+}
