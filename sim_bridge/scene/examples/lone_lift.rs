@@ -1,7 +1,8 @@
 //! One arm of n lifting alone: per step, the tilt, the pot's step move and each grasp test
 //! (where a lone lift loses a grasp, for the n-arm scene's limits).
-//! `cargo run -p qvec-scene --example lone_lift -- N TRAVEL LIFTER [SEEDS [MJCF]]`, e.g. `-- 3 0.35 2 63`
-//! (MJCF: a variant of the scene to try instead of the repository's).
+//! `cargo run -p qvec-scene --example lone_lift -- N TRAVEL LIFTER [SEEDS [GRIP [MJCF]]]`, e.g.
+//! `-- 3 0.35 2 63` (GRIP: N per finger, default the scene's; MJCF: a variant of the scene to try
+//! instead of the repository's).
 use qvec_core::Environment;
 use qvec_scene::{PotLift, SceneConfig, LIFT};
 
@@ -15,9 +16,11 @@ fn main() -> anyhow::Result<()> {
         Some(list) => list.split(',').map(|x| x.trim().parse()).collect::<Result<_, _>>()?,
         None => (0..6).collect(),
     };
+    let grip: Option<f64> = a.next().map(|g| g.parse()).transpose()?;
     let model_path = a.next().map(std::path::PathBuf::from);
     for seed in seeds {
-        let cfg = SceneConfig { max_travel: travel, model_path: model_path.clone(), ..SceneConfig::for_arms(n) };
+        let base = SceneConfig::for_arms(n);
+        let cfg = SceneConfig { max_travel: travel, grip_force: grip.or(base.grip_force), model_path: model_path.clone(), ..base };
         let mut env = PotLift::new(cfg, seed)?;
         env.reset(0)?;
         let joint: Vec<usize> = (0..n).map(|i| if i == lifter { LIFT } else { 0 }).collect();
