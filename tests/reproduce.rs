@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-fn reproduce(out: &Path, tag: &str) -> (bool, String) {
+fn reproduce(out: &Path, tag: &str, extra: &[&str]) -> (bool, String) {
     let domain = qvec_system_tests::domain(150);
     let mut cmd = Command::new(root().join("launch_scripts/reproduce.sh"));
     qvec_system_tests::outside_cargo_test(&mut cmd);
@@ -24,6 +24,7 @@ fn reproduce(out: &Path, tag: &str) -> (bool, String) {
         .args(["--cells", "case1-maximin", "--seeds", "1", "--episodes", "2", "--jobs", "1"])
         .args(["--tag", tag, "--domain-base", &domain.to_string(), "--out"])
         .arg(out)
+        .args(extra)
         .env_remove("ROS_DOMAIN_ID")
         // The binaries this suite built, not a second (release) build of everything.
         .env("QVEC_PROFILE", qvec_system_tests::cargo_profile())
@@ -57,7 +58,7 @@ fn reproduce_one_cell_then_resume() {
     let out = tempfile::tempdir().unwrap();
     let name = format!("{tag}-case1-maximin-s0-e2");
 
-    let (ok, log) = reproduce(out.path(), &tag);
+    let (ok, log) = reproduce(out.path(), &tag, &[]);
     assert!(ok, "reproduce.sh failed:\n{log}");
     assert!(log.contains("1/1 runs done, 0 failed"), "{log}");
     let md = std::fs::read_to_string(out.path().join("results.md")).expect("results.md written");
@@ -79,13 +80,25 @@ fn reproduce_one_cell_then_resume() {
 
     // Again: resumes, nothing to run.
     let t = Instant::now();
-    let (ok, log) = reproduce(out.path(), &tag);
+    let (ok, log) = reproduce(out.path(), &tag, &[]);
     assert!(ok, "second reproduce.sh failed:\n{log}");
     assert!(log.contains("1 runs (1 done before), 0 to go"), "{log}");
     assert!(!log.contains("running:"), "the second call ran something:\n{log}");
     assert_eq!(std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap(), trained);
     assert!(std::fs::read_to_string(out.path().join("results.md")).unwrap().contains("| case1-maximin |"));
     eprintln!("second call: {:.1} s", t.elapsed().as_secs_f64());
+
+    // Again with another hyper-parameter: the result is not this configuration's, so the run is
+    // named, with what differs, and made again.
+    let (ok, log) = reproduce(out.path(), &tag, &["--set", "gamma=0.6"]);
+    assert!(ok, "third reproduce.sh failed:\n{log}");
+    assert!(log.contains(&format!("{name} was made with other settings (config.gamma: 0.5 -> 0.6); it runs again")), "{log}");
+    assert!(log.contains("1 runs (0 done before), 1 to go") && log.contains("1/1 runs done, 0 failed"), "{log}");
+    assert_ne!(std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap(), trained);
+    let manifest = std::fs::read_to_string(root().join("runs").join(&name).join("run.toml")).unwrap();
+    assert!(manifest.contains("gamma = 0.6"), "{manifest}");
+    let md = std::fs::read_to_string(out.path().join("results.md")).unwrap();
+    assert!(!md.contains("**Outdated**"), "the rerun run is current:\n{md}");
 }
 
 /// Ctrl-C of a reproduction with runs still queued: the running run stops (it resumes on the

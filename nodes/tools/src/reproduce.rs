@@ -4,7 +4,9 @@
 //! behaviour against the cell's expectation, and store the typed result
 //! (OUT/results/runs/NAME.json). The report (OUT/results.md, with plots) is built from those
 //! results. An interrupted reproduction resumes: finished runs are skipped, stopped ones
-//! continue from their checkpoints.
+//! continue from their checkpoints. A finished run whose evaluation bag records other settings
+//! (scene, reward, hyper-parameters) than its cell has now is not skipped but made again; until
+//! then the report marks it outdated, with what differs.
 
 use crate::agreement::Agreement;
 use crate::run::{csv_rows, eval, train, Ended, EvalArgs, NetArgs, TrainArgs};
@@ -178,6 +180,64 @@ impl Layout {
     }
 }
 
+/// The `qvec train` options of one run.
+fn train_args(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, net: NetArgs) -> TrainArgs {
+    let name = l.name(&cell.to_string(), seed);
+    let dir = l.run_dir(&name);
+    TrainArgs {
+        mock: None,
+        costs: Some(cell.preset.into()),
+        arms: None,
+        horizon: None,
+        cfg: qvec_args::ConfigArgs { config: None, sets: a.sets.clone(), method: Some(cell.method), seed: Some(seed) },
+        episodes: Some(a.episodes),
+        agents: None,
+        name: Some(name),
+        net,
+        checkpoint_every: 10,
+        resume: dir.join(crate::manifest::FILE).exists() && csv_rows(&dir.join("returns.csv")) > 0,
+        no_record: false,
+        record_profile: qvec_bag::RecordProfile::Default,
+        quiet: true,
+        viewer: false,
+        runs_dir: l.root.join("runs"),
+        bags_dir: l.root.join("bags"),
+    }
+}
+
+/// How a finished run differs from what its cell would run now, read from the manifest its
+/// evaluation bag carries: the scene (physics, reward, costs) and the agents' hyper-parameters,
+/// each differing setting as `path: recorded -> now`. Empty when they agree, or when the bag
+/// predates manifests and cannot tell.
+pub(crate) fn outdated(l: &Layout, a: &ReproduceArgs, cell: Cell, r: &RunResult) -> Result<Vec<String>> {
+    let bag = qvec_bag::Bag::open(&l.root.join(&r.source)).with_context(|| format!("{}: its evaluation bag", r.name))?;
+    let Some(m) = crate::manifest::RunManifest::of_bag(&bag)? else { return Ok(Vec::new()) };
+    let net = NetArgs { dds: Default::default(), peer_timeout_ms: 10_000 };
+    let (sim, _, config, _) = crate::run::sim_and_config(&train_args(l, a, cell, r.seed, net), &l.root)?;
+    let mut diff = Vec::new();
+    json_diff("sim", Some(&serde_json::to_value(&m.sim)?), Some(&serde_json::to_value(&sim)?), &mut diff);
+    json_diff("config", Some(&serde_json::to_value(&m.config)?), Some(&serde_json::to_value(&config)?), &mut diff);
+    Ok(diff)
+}
+
+/// The leaves where two JSON values differ, as `path: old -> new` (`unset` for a missing key).
+fn json_diff(path: &str, old: Option<&serde_json::Value>, new: Option<&serde_json::Value>, out: &mut Vec<String>) {
+    use serde_json::Value;
+    match (old, new) {
+        (Some(Value::Object(o)), Some(Value::Object(n))) => {
+            let keys: std::collections::BTreeSet<&String> = o.keys().chain(n.keys()).collect();
+            for k in keys {
+                json_diff(&format!("{path}.{k}"), o.get(k), n.get(k), out);
+            }
+        }
+        (o, n) if o != n => {
+            let show = |v: Option<&Value>| v.map_or("unset".to_string(), Value::to_string);
+            out.push(format!("{path}: {} -> {}", show(o), show(n)));
+        }
+        _ => {}
+    }
+}
+
 /// Train (or resume), evaluate and classify one run; its result is written when it passes
 /// all three.
 fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, stop: &AtomicBool, state: &Mutex<String>) -> Result<RunResult> {
@@ -190,26 +250,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
     let trained = csv_rows(&dir.join("returns.csv")) >= a.episodes as usize && (0..cell.arms()).all(|i| dir.join(format!("checkpoints/agent{i}-last.ckpt")).exists());
     if !trained {
         *state.lock().unwrap() = "train".into();
-        let t = TrainArgs {
-            mock: None,
-            costs: Some(cell.preset.into()),
-            arms: None,
-            horizon: None,
-            cfg: qvec_args::ConfigArgs { config: None, sets: a.sets.clone(), method: Some(cell.method), seed: Some(seed) },
-            episodes: Some(a.episodes),
-            agents: None,
-            name: Some(name.clone()),
-            net: net.clone(),
-            checkpoint_every: 10,
-            resume: dir.join(crate::manifest::FILE).exists() && csv_rows(&dir.join("returns.csv")) > 0,
-            no_record: false,
-            record_profile: qvec_bag::RecordProfile::Default,
-            quiet: true,
-            viewer: false,
-            runs_dir: l.root.join("runs"),
-            bags_dir: l.root.join("bags"),
-        };
-        let (_, ended) = train(&t, &l.root, stop)?;
+        let (_, ended) = train(&train_args(l, a, cell, seed, net.clone()), &l.root, stop)?;
         match ended {
             Ended::Finished => {}
             Ended::Stopped => bail!("stopped"),
@@ -248,7 +289,9 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
     let episodes = crate::episodes_from_bag(&recorded)?;
     let report = behaviour::report(&episodes, &behaviour::Thresholds::default(), Some(&cell.to_string()))?;
     *state.lock().unwrap() = "agreement".into();
-    let agreement = if with_agreement(cell) { Some(crate::agreement::agreement(&recorded).context("operator agreement")?) } else { None };
+    // One simulated step of every joint action at every visited state, 4^n of them: for three
+    // arms about five minutes of one core per run of 5 evaluation episodes.
+    let agreement = Some(crate::agreement::agreement(&recorded).context("operator agreement")?);
     Ok(RunResult {
         name,
         seed,
@@ -263,20 +306,11 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
     })
 }
 
-/// Whether the reproduction computes a cell's operator agreement: two arms only. Its cost is one
-/// simulated step of every joint action at every visited state, 4^n of them: 16 for two arms,
-/// 64 for three (about five minutes of one core per three-arm run of 5 evaluation episodes, more
-/// than its training's evaluation); `qvec agreement BAG` computes it for any bag.
-fn with_agreement(cell: Cell) -> bool {
-    cell.arms() == 2
-}
-
 /// The operator agreement of finished runs whose results predate it, from their evaluation
 /// bags, `jobs` at a time; each result is rewritten with it.
 fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &AtomicBool) -> Result<()> {
     let todo: Vec<PathBuf> = runs
         .iter()
-        .filter(|(c, _)| with_agreement(cell_of(c)))
         .map(|(c, s)| l.result(c, *s))
         .filter(|p| {
             std::fs::read_to_string(p)
@@ -352,6 +386,11 @@ fn pooled_agreement(rs: &[&RunResult], op: &str) -> Option<(usize, usize)> {
     (!with.is_empty()).then(|| (with.iter().map(|a| a.matched.get(op).copied().unwrap_or(0)).sum(), with.iter().map(|a| a.states).sum()))
 }
 
+/// A cell's agreement with its own operator, pooled over its runs ("-" without one).
+fn own_agreement(cell: &str, rs: &[&RunResult]) -> String {
+    agreement_op(cell).and_then(|op| pooled_agreement(rs, op)).map(|(k, n)| format!("{:.2}", k as f64 / n as f64)).unwrap_or_else(|| "-".into())
+}
+
 fn fmt_dur(s: f64) -> String {
     let s = s.max(0.0) as u64;
     format!("{}h{:02}m{:02}s", s / 3600, s % 3600 / 60, s % 60)
@@ -400,7 +439,15 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         let c = &cell.to_string();
         for &s in &seeds {
             let name = l.name(c, s);
-            if a.redo {
+            // A result made under another scene or configuration is not this cell's: run it again.
+            let outdated_by = match (a.redo, l.result(c, s).exists()) {
+                (false, true) => outdated(&l, a, cell, &read_result(&l.result(c, s))?)?,
+                _ => Vec::new(),
+            };
+            if !outdated_by.is_empty() {
+                eprintln!("qvec reproduce: {name} was made with other settings ({}); it runs again", outdated_by.join("; "));
+            }
+            if a.redo || !outdated_by.is_empty() {
                 let _ = std::fs::remove_dir_all(l.run_dir(&name));
                 let _ = std::fs::remove_file(l.result(c, s));
                 for f in [format!("{name}.mcap"), format!("{name}-eval.mcap")] {
@@ -568,14 +615,18 @@ fn run_slots(l: &Layout, a: &ReproduceArgs, queue: VecDeque<(Cell, u64)>, jobs: 
     (f.0, f.1.clone())
 }
 
+fn read_result(path: &Path) -> Result<RunResult> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str::<RunResult>(&text).with_context(|| format!("{}: not a run result (from an older reproduction? rerun it)", path.display()))
+}
+
 pub(crate) fn load_results(l: &Layout) -> Result<Vec<RunResult>> {
     let mut v = Vec::new();
     let suffix = format!("-e{}.json", l.episodes);
     for e in std::fs::read_dir(l.out.join("results/runs"))?.flatten() {
         let n = e.file_name().to_string_lossy().to_string();
         if n.starts_with(&format!("{}-", l.tag)) && n.ends_with(&suffix) {
-            let text = std::fs::read_to_string(e.path())?;
-            v.push(serde_json::from_str::<RunResult>(&text).with_context(|| format!("{}: not a run result (from an older reproduction? rerun it)", e.path().display()))?);
+            v.push(read_result(&e.path())?);
         }
     }
     v.sort_by(|a, b| (a.cell(), a.seed).cmp(&(b.cell(), b.seed)));
@@ -685,33 +736,42 @@ impl Invocation {
     }
 }
 
-/// The operator agreement section: per cell, pooled over its seeds and evaluation episodes,
+/// An operator agreement section: per cell, pooled over its seeds and evaluation episodes,
 /// the share of visited states where the learned joint action was each operator's choice on
-/// the true one-step game; the cell's own operator in bold.
-fn write_agreement(md: &mut String, results: &[RunResult], extra: &[&str]) {
+/// the true one-step game; the cell's own operator in bold. The two-arm section says what is
+/// measured; a section for more arms refers to it.
+fn write_agreement(md: &mut String, results: &[RunResult], cells: &[&str], arms: usize) {
     let ops: Vec<&str> = qvec_core::Operator::ALL.iter().map(|o| o.name()).collect();
-    let _ = writeln!(
-        md,
-        "## Operator agreement\n\n`qvec_tools::agreement` (`qvec agreement BAG`): at every state a greedy evaluation episode \
-         visited, the true one-step game r^i(s, a) of all {} joint actions, simulated from that state's full MuJoCo state, and \
-         whether the joint action the agents took there is among each operator's choices on it (ties within {} reward). Pooled \
-         over a cell's seeds and evaluation episodes; the cell's own operator in bold (the independent learners apply none). The \
-         learned Q^i(s, a) = r^i + gamma V^i(s') also values the next state (gamma: see the hyper-parameters below), so an \
-         operator on the learned game may rightly differ from the one-step game where the joint actions lead to states of \
-         different value: agreement measures how much of the policy the immediate game explains, not a pass mark.\n",
-        qvec_scene::ARM_ACTIONS.len().pow(2),
-        crate::agreement::TIE_TOLERANCE,
-    );
-    let _ = writeln!(
-        md,
-        "NashConv (`qvec_core::strategies::nash_conv`): at every visited state, what the arms together could gain by each \
-         deviating alone from the cell's choice (its joint action, or a distribution operator's distribution), on the learned \
-         game (the recorded acting Q-values, the choice recomputed from them as the agents made it) and on the true one-step \
-         game; the mean over the states, in reward units. Zero on the learned game for an equilibrium operator.\n"
-    );
+    let joint_actions = qvec_scene::ARM_ACTIONS.len().pow(arms as u32);
+    if arms == 2 {
+        let _ = writeln!(
+            md,
+            "## Operator agreement\n\n`qvec_tools::agreement` (`qvec agreement BAG`): at every state a greedy evaluation episode \
+             visited, the true one-step game r^i(s, a) of all {joint_actions} joint actions, simulated from that state's full MuJoCo state, and \
+             whether the joint action the agents took there is among each operator's choices on it (ties within {} reward). Pooled \
+             over a cell's seeds and evaluation episodes; the cell's own operator in bold (the independent learners apply none). The \
+             learned Q^i(s, a) = r^i + gamma V^i(s') also values the next state (gamma: see the hyper-parameters below), so an \
+             operator on the learned game may rightly differ from the one-step game where the joint actions lead to states of \
+             different value: agreement measures how much of the policy the immediate game explains, not a pass mark.\n",
+            crate::agreement::TIE_TOLERANCE,
+        );
+        let _ = writeln!(
+            md,
+            "NashConv (`qvec_core::strategies::nash_conv`): at every visited state, what the arms together could gain by each \
+             deviating alone from the cell's choice (its joint action, or a distribution operator's distribution), on the learned \
+             game (the recorded acting Q-values, the choice recomputed from them as the agents made it) and on the true one-step \
+             game; the mean over the states, in reward units. Zero on the learned game for an equilibrium operator.\n"
+        );
+    } else {
+        let _ = writeln!(
+            md,
+            "## Operator agreement ({arms} arms)\n\nAs for two arms (Operator agreement, above), on the true one-step game of all \
+             {joint_actions} joint actions at every visited state; NashConv likewise, summed over the {arms} arms' deviations.\n"
+        );
+    }
     let _ = writeln!(md, "| cell | runs | states | {} | NashConv learned | NashConv true |", ops.join(" | "));
     let _ = writeln!(md, "|---|---|---|{}---|---|", "---|".repeat(ops.len()));
-    for cell in all_cells().into_iter().chain(extra.iter().copied()) {
+    for &cell in cells {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell && r.agreement.is_some()).collect();
         if rs.is_empty() {
             continue;
@@ -756,8 +816,28 @@ struct Summary {
     returns: Vec<f64>,
 }
 
+/// The finished runs made with other settings than their cell has now (by run name: each
+/// differing setting, [`outdated`]); the page marks them until they are rerun.
+struct Outdated(std::collections::BTreeMap<String, Vec<String>>);
+
+impl Outdated {
+    fn of(l: &Layout, a: &ReproduceArgs, results: &[RunResult]) -> Outdated {
+        let mut m = std::collections::BTreeMap::new();
+        for r in results {
+            match outdated(l, a, cell_of(r.cell()), r) {
+                Ok(d) if !d.is_empty() => {
+                    m.insert(r.name.clone(), d);
+                }
+                Ok(_) => {}
+                Err(e) => eprintln!("qvec reproduce: {}: cannot tell whether it was made with the current settings: {e:#}", r.name),
+            }
+        }
+        Outdated(m)
+    }
+}
+
 impl Summary {
-    fn of(rs: &[&RunResult], arms: usize, baseline: bool) -> Summary {
+    fn of(rs: &[&RunResult], arms: usize, baseline: bool, old: &Outdated) -> Summary {
         let passed = rs.iter().filter(|r| r.report.pass == Some(true)).count();
         let (success, interval) = if baseline {
             ("-".to_string(), "-".to_string())
@@ -773,7 +853,11 @@ impl Summary {
             None => "",
         };
         Summary {
-            observed: rs.iter().map(|r| format!("s{}: {} {}{}", r.seed, r.report.label, r.report.share, mark(r))).collect::<Vec<_>>().join(", "),
+            observed: rs
+                .iter()
+                .map(|r| format!("s{}: {} {}{}{}", r.seed, r.report.label, r.report.share, mark(r), if old.0.contains_key(&r.name) { " †" } else { "" }))
+                .collect::<Vec<_>>()
+                .join(", "),
             success,
             interval,
             dropped: rs.iter().map(|r| r.report.dropped_episodes).sum(),
@@ -807,7 +891,7 @@ fn costs_of(preset: &str) -> String {
 }
 
 /// The three-arm section (issue 26): its own summary and cells, where any was run.
-fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult]) -> Result<()> {
+fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult], old: &Outdated) -> Result<()> {
     let cells = three_arm_cells();
     if !results.iter().any(|r| cells.contains(&r.cell())) {
         return Ok(());
@@ -819,26 +903,27 @@ fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult]) -> Resul
          written there before these runs. Classes as above for n arms (`qvec_scene::behaviour`): the arms that lifted, in phases \
          (`+` joins arms that lifted together, `_then_` a later phase that started once every arm of the one before had mostly \
          finished), \"all\" for all three together with the pot high and level, \"dropped\" as above. Success rule: \
-         `qvec_scene::behaviour::THREE_ARMS`. Operator agreement is not computed for three arms (64 simulated one-step games per \
-         visited state; `qvec agreement BAG` gives it).\n"
+         `qvec_scene::behaviour::THREE_ARMS`. Operator agreement: the share of visited states where the joint action taken \
+         was the cell's operator's choice on the true one-step game (below).\n"
     );
-    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | dropped episodes | final pot height (m) | final tilt (deg) | {} |", returns_header(3));
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | operator agreement | dropped episodes | final pot height (m) | final tilt (deg) | {} |", returns_header(3));
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for cell in &cells {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == *cell).collect();
         let (exp, method) = (behaviour::expected(cell)?.0, cell_of(cell).method);
         let costs = costs_of(cell_of(cell).preset);
         if rs.is_empty() {
-            let _ = writeln!(md, "| {cell} | {costs} | {method} | {exp} | not run | - | - | - | - | - | - |");
+            let _ = writeln!(md, "| {cell} | {costs} | {method} | {exp} | not run | - | - | - | - | - | - | - |");
             continue;
         }
-        let row = Summary::of(&rs, cell_of(cell).arms(), false);
+        let row = Summary::of(&rs, cell_of(cell).arms(), false, old);
         let _ = writeln!(
             md,
-            "| {cell} | {costs} | {method} | {exp} | {} | {} | {} | {} | {:.3} | {:.1} | {} |",
+            "| {cell} | {costs} | {method} | {exp} | {} | {} | {} | {} | {} | {:.3} | {:.1} | {} |",
             row.observed,
             row.success,
             row.interval,
+            own_agreement(cell, &rs),
             row.dropped,
             row.height,
             row.tilt,
@@ -846,17 +931,20 @@ fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult]) -> Resul
         );
     }
     md.push('\n');
+    if results.iter().any(|r| cells.contains(&r.cell()) && r.agreement.is_some()) {
+        write_agreement(md, results, &cells, 3);
+    }
     for cell in &cells {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == *cell).collect();
         if !rs.is_empty() {
-            write_cell(md, l, cell, &rs)?;
+            write_cell(md, l, cell, &rs, old)?;
         }
     }
     Ok(())
 }
 
 /// A cell's section: per-seed table, training returns, one evaluation episode drawn.
-fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Result<()> {
+fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult], old: &Outdated) -> Result<()> {
     let arms = cell_of(cell).arms();
     let names = qvec_scene::arm_names(arms).join(", ");
     let _ = writeln!(md, "## {cell}\n\nExpected: {}.\n", behaviour::expected(cell)?.0);
@@ -872,8 +960,9 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Res
         let step = |s: Option<usize>| s.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {dropped} | {:.3} | {:.1} | {:.1} | {} | {} | {} | {:.0} s | {:.0} s |",
+            "| {}{} | {} | {} | {} | {} | {dropped} | {:.3} | {:.1} | {:.1} | {} | {} | {} | {:.0} s | {:.0} s |",
             r.seed,
+            if old.0.contains_key(&r.name) { " †" } else { "" },
             p.label,
             p.share,
             p.per_episode.join(" "),
@@ -893,6 +982,15 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Res
         );
     }
     md.push('\n');
+    let differ: Vec<String> = rs.iter().filter_map(|r| old.0.get(&r.name).map(|d| format!("seed {} ({})", r.seed, d.join("; ")))).collect();
+    if !differ.is_empty() {
+        let _ = writeln!(
+            md,
+            "**Outdated** (marked † above): made with other settings than the cell has now, recorded -> now; `qvec reproduce` runs \
+             them again: {}.\n",
+            differ.join(", ")
+        );
+    }
     // The runs whose folders are on this machine: a cell run in parts on several machines (or
     // sessions) is plotted from what is here, and the title names those seeds.
     let here: Vec<&RunResult> = rs.iter().copied().filter(|r| l.run_dir(&r.name).join("returns.csv").exists()).collect();
@@ -959,6 +1057,7 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult]) -> Res
 
 fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Instant, &str), cmdline: &str) -> Result<()> {
     let results = load_results(l)?;
+    let old = Outdated::of(l, a, &results);
     let mut md = String::new();
     let th = behaviour::Thresholds::default();
     let _ = writeln!(md, "# Reproduction of the paper's section IV\n");
@@ -1020,7 +1119,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Ins
             let _ = writeln!(md, "| {cell} | {costs} | {} | {exp} | not run | - | - | - | - | - | - | - | - |", cell_of(cell).method);
             continue;
         }
-        let row = Summary::of(&rs, cell_of(cell).arms(), baseline);
+        let row = Summary::of(&rs, cell_of(cell).arms(), baseline, &old);
         let _ = writeln!(
             md,
             "| {cell} | {costs} | {} | {exp} | {} | {} | {} | {} | {} | {:.3} | {:.1} | {} |",
@@ -1028,7 +1127,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Ins
             row.observed,
             row.success,
             row.interval,
-            agreement_op(cell).and_then(|op| pooled_agreement(&rs, op)).map(|(k, n)| format!("{:.2}", k as f64 / n as f64)).unwrap_or_else(|| "-".into()),
+            own_agreement(cell, &rs),
             row.dropped,
             row.height,
             row.tilt,
@@ -1036,14 +1135,15 @@ fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Ins
         );
     }
     md.push('\n');
-    write_agreement(&mut md, &results, &extra);
+    let two_arm_cells: Vec<&str> = all_cells().into_iter().chain(extra.iter().copied()).collect();
+    write_agreement(&mut md, &results, &two_arm_cells, 2);
     for cell in all_cells().into_iter().chain(extra.iter().copied()) {
         let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell).collect();
         if !rs.is_empty() {
-            write_cell(&mut md, l, cell, &rs)?;
+            write_cell(&mut md, l, cell, &rs, &old)?;
         }
     }
-    write_three_arms(&mut md, l, &results)?;
+    write_three_arms(&mut md, l, &results, &old)?;
     if let Some(first) = results.first() {
         let _ = writeln!(md, "## Hyper-parameters\n");
         let _ = writeln!(
@@ -1121,7 +1221,19 @@ fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Ins
 
 #[cfg(test)]
 mod tests {
-    use super::wilson;
+    use super::{json_diff, wilson};
+
+    #[test]
+    fn json_diff_names_every_differing_leaf() {
+        let old = serde_json::json!({"scene": {"arms": 3, "costs": [0, -5], "friction": 1.0}, "gamma": 0.5});
+        let new = serde_json::json!({"scene": {"arms": 3, "costs": [0, -4], "grip_force": 45.0}, "gamma": 0.5});
+        let mut d = Vec::new();
+        json_diff("sim", Some(&old), Some(&new), &mut d);
+        assert_eq!(d, ["sim.scene.costs: [0,-5] -> [0,-4]", "sim.scene.friction: 1.0 -> unset", "sim.scene.grip_force: unset -> 45.0"]);
+        d.clear();
+        json_diff("sim", Some(&old), Some(&old), &mut d);
+        assert!(d.is_empty(), "{d:?}");
+    }
 
     #[test]
     fn wilson_intervals_match_the_formula() {

@@ -243,7 +243,9 @@ pub struct TrainPlan {
     pub resumed_from: Option<u64>,
 }
 
-pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
+/// What `qvec train` with these options plays and learns with: the sim, its number of agents,
+/// the agents' hyper-parameters, and the default episode count.
+pub fn sim_and_config(a: &TrainArgs, root: &Path) -> Result<(Sim, usize, Config, u64)> {
     let (sim, game_agents, default_config, default_episodes) = match &a.mock {
         Some(g) => {
             let (sim, n) = mock_sim(g, a.costs.as_deref(), a.horizon)?;
@@ -256,6 +258,12 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
             (Sim::Mujoco { scene }, n, "nodes/config/arms.toml", 1000)
         }
     };
+    let config = a.cfg.load_or(&root.join(default_config))?;
+    Ok((sim, game_agents, config, default_episodes))
+}
+
+pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
+    let (sim, game_agents, config, default_episodes) = sim_and_config(a, root)?;
     anyhow::ensure!(a.arms.is_none() || a.mock.is_none(), "--arms is for the MuJoCo scene; a matrix game's agents are --agents");
     if let Some(n) = a.agents {
         anyhow::ensure!(n >= 1, "--agents {n}: expected at least 1");
@@ -264,7 +272,6 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
     let episodes = a.episodes.unwrap_or(default_episodes);
     anyhow::ensure!(episodes >= 1, "--episodes {episodes}: expected at least 1");
     anyhow::ensure!(a.checkpoint_every >= 1, "--checkpoint-every {}: expected at least 1", a.checkpoint_every);
-    let config = a.cfg.load_or(&root.join(default_config))?;
     let name = a.name.clone().unwrap_or_else(|| format!("{}-{}-s{}", sim.label(), config.method, config.seed));
     check_name(&name)?;
     let dds = a.net.resolve()?;

@@ -25,7 +25,8 @@ enum Cmd {
     /// also get their behaviour class (runs/NAME/eval/behaviour.json).
     Eval(qvec_tools::run::EvalArgs),
     /// Reproduce the paper's section IV: every cell x seed trained, evaluated and classified,
-    /// runs in parallel, resumable; writes OUT/results.md with plots and OUT/results/runs/*.json.
+    /// runs in parallel, resumable (a run made with other settings than its cell has now runs
+    /// again); writes OUT/results.md with plots and OUT/results/runs/*.json.
     Reproduce(qvec_tools::reproduce::ReproduceArgs),
     /// One task of a `qvec reproduce --launcher slurm` job array: run $SLURM_ARRAY_TASK_ID of
     /// PLAN, exactly as a local slot runs it (the array's sbatch script calls this).
