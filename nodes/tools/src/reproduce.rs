@@ -243,6 +243,9 @@ fn json_diff(path: &str, old: Option<&serde_json::Value>, new: Option<&serde_jso
 fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, stop: &AtomicBool, state: &Mutex<String>) -> Result<RunResult> {
     let name = l.name(&cell.to_string(), seed);
     let dir = l.run_dir(&name);
+    // An outdated result (queued to be made again) goes before its evaluation bag is replaced,
+    // so that no result ever stands beside another run's bag.
+    let _ = std::fs::remove_file(l.result(&cell.to_string(), seed));
     let discovery = a.discovery.as_deref().map(str::parse).transpose().map_err(|e: String| anyhow!("--discovery: {e}"))?;
     let dds = qvec_args::DdsArgs { domain_id: Some(domain), discovery, keystore: a.keystore.clone(), enclave: None };
     let net = NetArgs { dds, peer_timeout_ms: 10_000 };
@@ -439,24 +442,27 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         let c = &cell.to_string();
         for &s in &seeds {
             let name = l.name(c, s);
-            // A result made under another scene or configuration is not this cell's: run it again.
-            let outdated_by = match (a.redo, l.result(c, s).exists()) {
-                (false, true) => outdated(&l, a, cell, &read_result(&l.result(c, s))?)?,
-                _ => Vec::new(),
-            };
-            if !outdated_by.is_empty() {
-                eprintln!("qvec reproduce: {name} was made with other settings ({}); it runs again", outdated_by.join("; "));
-            }
-            if a.redo || !outdated_by.is_empty() {
+            if a.redo {
                 let _ = std::fs::remove_dir_all(l.run_dir(&name));
                 let _ = std::fs::remove_file(l.result(c, s));
                 for f in [format!("{name}.mcap"), format!("{name}-eval.mcap")] {
                     let _ = std::fs::remove_file(root.join("bags").join(f));
                 }
             }
-            if l.result(c, s).exists() {
+            if !l.result(c, s).exists() {
+                queue.push_back((cell, s));
+                continue;
+            }
+            // A result made under another scene or configuration is not this cell's: it is made
+            // again from scratch. Its result and evaluation bag stay (the page marks them
+            // outdated) until the new run starts.
+            let outdated_by = if a.redo { Vec::new() } else { outdated(&l, a, cell, &read_result(&l.result(c, s))?)? };
+            if outdated_by.is_empty() {
                 done_before += 1;
             } else {
+                eprintln!("qvec reproduce: {name} was made with other settings ({}); it runs again", outdated_by.join("; "));
+                let _ = std::fs::remove_dir_all(l.run_dir(&name));
+                let _ = std::fs::remove_file(root.join("bags").join(format!("{name}.mcap")));
                 queue.push_back((cell, s));
             }
         }
