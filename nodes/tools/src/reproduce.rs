@@ -389,9 +389,12 @@ fn pooled_agreement(rs: &[&RunResult], op: &str) -> Option<(usize, usize)> {
     (!with.is_empty()).then(|| (with.iter().map(|a| a.matched.get(op).copied().unwrap_or(0)).sum(), with.iter().map(|a| a.states).sum()))
 }
 
-/// A cell's agreement with its own operator, pooled over its runs ("-" without one).
+/// A cell's agreement with its own operator, pooled over its runs ("-" without one), and over
+/// how many of them where not every run has it.
 fn own_agreement(cell: &str, rs: &[&RunResult]) -> String {
-    agreement_op(cell).and_then(|op| pooled_agreement(rs, op)).map(|(k, n)| format!("{:.2}", k as f64 / n as f64)).unwrap_or_else(|| "-".into())
+    let with = rs.iter().filter(|r| r.agreement.is_some()).count();
+    let part = if with < rs.len() { format!(" ({with} of {} runs)", rs.len()) } else { String::new() };
+    agreement_op(cell).and_then(|op| pooled_agreement(rs, op)).map(|(k, n)| format!("{:.2}{part}", k as f64 / n as f64)).unwrap_or_else(|| "-".into())
 }
 
 fn fmt_dur(s: f64) -> String {
