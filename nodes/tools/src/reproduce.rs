@@ -459,7 +459,13 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
             // A result made under another scene or configuration is not this cell's: it is made
             // again from scratch. Its result and evaluation bag stay (the page marks them
             // outdated) until the new run starts.
-            let outdated_by = if a.redo { Vec::new() } else { outdated(&l, a, cell, &read_result(&l.result(c, s))?)? };
+            let outdated_by = match outdated(&l, a, cell, &read_result(&l.result(c, s))?) {
+                Ok(d) => d,
+                Err(e) => {
+                    eprintln!("qvec reproduce: {name} is kept, though whether it was made with the current settings cannot be told: {e:#}");
+                    Vec::new()
+                }
+            };
             if outdated_by.is_empty() {
                 done_before += 1;
             } else {
