@@ -243,9 +243,10 @@ fn json_diff(path: &str, old: Option<&serde_json::Value>, new: Option<&serde_jso
 fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, stop: &AtomicBool, state: &Mutex<String>) -> Result<RunResult> {
     let name = l.name(&cell.to_string(), seed);
     let dir = l.run_dir(&name);
-    // An outdated result (queued to be made again) goes before its evaluation bag is replaced,
-    // so that no result ever stands beside another run's bag.
+    // An outdated result (queued to be made again) goes with its evaluation bag when the new run
+    // starts, so that no result ever stands beside another run's bag, nor a bag without its result.
     let _ = std::fs::remove_file(l.result(&cell.to_string(), seed));
+    let _ = std::fs::remove_file(l.root.join("bags").join(format!("{name}-eval.mcap")));
     let discovery = a.discovery.as_deref().map(str::parse).transpose().map_err(|e: String| anyhow!("--discovery: {e}"))?;
     let dds = qvec_args::DdsArgs { domain_id: Some(domain), discovery, keystore: a.keystore.clone(), enclave: None };
     let net = NetArgs { dds, peer_timeout_ms: 10_000 };
