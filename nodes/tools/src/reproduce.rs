@@ -294,7 +294,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
     let report = behaviour::report(&episodes, &behaviour::Thresholds::default(), Some(&cell.to_string()))?;
     *state.lock().unwrap() = "agreement".into();
     // One simulated step of every joint action at every visited state, 4^n of them: for three
-    // arms about five minutes of one core per run of 5 evaluation episodes.
+    // arms about three minutes of one core per run of 5 evaluation episodes.
     let agreement = Some(crate::agreement::agreement(&recorded).context("operator agreement")?);
     Ok(RunResult {
         name,
