@@ -20,6 +20,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// How long a run's nodes wait for a peer before they stop and name it.
+const PEER_TIMEOUT_MS: u64 = 10_000;
+
 /// The cells of the paper's section IV, in the report's order.
 pub fn all_cells() -> Vec<&'static str> {
     behaviour::EXPECTED.iter().map(|e| e.0).collect()
@@ -212,7 +215,8 @@ fn train_args(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, net: NetArgs
 pub(crate) fn outdated(l: &Layout, a: &ReproduceArgs, cell: Cell, r: &RunResult) -> Result<Vec<String>> {
     let bag = qvec_bag::Bag::open(&l.root.join(&r.source)).with_context(|| format!("{}: its evaluation bag", r.name))?;
     let Some(m) = crate::manifest::RunManifest::of_bag(&bag)? else { return Ok(Vec::new()) };
-    let net = NetArgs { dds: Default::default(), peer_timeout_ms: 10_000 };
+    // Only the sim and the config are compared; the network settings do not make a run.
+    let net = NetArgs { dds: Default::default(), peer_timeout_ms: PEER_TIMEOUT_MS };
     let (sim, _, config, _) = crate::run::sim_and_config(&train_args(l, a, cell, r.seed, net), &l.root)?;
     let mut diff = Vec::new();
     json_diff("sim", Some(&serde_json::to_value(&m.sim)?), Some(&serde_json::to_value(&sim)?), &mut diff);
@@ -249,7 +253,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
     let _ = std::fs::remove_file(l.root.join("bags").join(format!("{name}-eval.mcap")));
     let discovery = a.discovery.as_deref().map(str::parse).transpose().map_err(|e: String| anyhow!("--discovery: {e}"))?;
     let dds = qvec_args::DdsArgs { domain_id: Some(domain), discovery, keystore: a.keystore.clone(), enclave: None };
-    let net = NetArgs { dds, peer_timeout_ms: 10_000 };
+    let net = NetArgs { dds, peer_timeout_ms: PEER_TIMEOUT_MS };
     let t0 = Instant::now();
     let trained = csv_rows(&dir.join("returns.csv")) >= a.episodes as usize && (0..cell.arms()).all(|i| dir.join(format!("checkpoints/agent{i}-last.ckpt")).exists());
     if !trained {
