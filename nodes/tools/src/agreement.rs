@@ -12,6 +12,12 @@
 //! between joint actions. Agreement is therefore the share of states where the learned choice
 //! is also the immediate game's, a direct measure beside the behaviour class, not a pass mark.
 //!
+//! **Which arms lift.** The joint action counts whole, elbow components included. With three
+//! arms most of a holding arm's elbow moves change its reward by more than the tie tolerance,
+//! so the whole-action agreement mostly measures the holding arms' elbow habit. Beside it, the
+//! agreement on the lift components alone ([`qvec_scene::lifts`]): whether the arms that
+//! elevated joint 2 are exactly those of one of the operator's choices.
+//!
 //! **Exploitability.** At every state also the NashConv of the operator's choice
 //! ([`qvec_core::strategies::nash_conv`]: what the arms together could gain by each deviating
 //! alone): on the learned game, the recorded acting Q-values, with the choice recomputed from
@@ -29,7 +35,7 @@ use qvec_core::strategies::{nash_conv, Strategy};
 use qvec_msgs::{AgentAction, QValues};
 use qvec_core::{Environment, JointSpace};
 use qvec_scene::probe::one_step_game;
-use qvec_scene::PotLift;
+use qvec_scene::{lifts, PotLift};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -46,6 +52,10 @@ pub struct Agreement {
     /// Per operator ("max", "nash", "maximin", "welfare"): states where the learned joint action
     /// was among its choices.
     pub matched: BTreeMap<String, usize>,
+    /// Per operator: states where the arms that lifted were those of one of its choices, the
+    /// elbow components aside (absent in results computed before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lift_matched: Option<BTreeMap<String, usize>>,
     /// Mean NashConv of the run's choice over the states, on the learned Q-game (absent where
     /// the bag holds no acting Q-values or no manifest) and on the true one-step game (absent
     /// in results computed before it).
@@ -59,6 +69,13 @@ impl Agreement {
     /// The share of states where the learned joint action was `op`'s choice.
     pub fn rate(&self, op: &str) -> Option<f64> {
         (self.states > 0).then(|| self.matched.get(op).copied().unwrap_or(0) as f64 / self.states as f64)
+    }
+
+    /// The share of states where the arms that lifted were those of one of `op`'s choices
+    /// (None where not computed).
+    pub fn lift_rate(&self, op: &str) -> Option<f64> {
+        let m = self.lift_matched.as_ref()?;
+        (self.states > 0).then(|| m.get(op).copied().unwrap_or(0) as f64 / self.states as f64)
     }
 }
 
@@ -109,9 +126,12 @@ pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Ag
     let mut env = PotLift::new(cfg, seed).map_err(|e| anyhow!("{e}"))?;
     let space = JointSpace::new(&env.spec().action_sizes).map_err(|e| anyhow!("{e}"))?;
     let mut out = Agreement { tie_tolerance: TIE_TOLERANCE, ..Default::default() };
+    let mut lift_matched = BTreeMap::new();
     for op in Operator::ALL {
         out.matched.insert(op.to_string(), 0);
+        lift_matched.insert(op.to_string(), 0);
     }
+    let lifting = |actions: &[usize]| -> Vec<bool> { actions.iter().map(|&a| lifts(a)).collect() };
     let mut rep = ResimReport::default();
     for (&e, steps) in &by_ep {
         replay_episode(&mut env, e, steps, DEFAULT_STATE_TOL, DEFAULT_REWARD_TOL, &mut rep, &mut |t, env| {
@@ -147,13 +167,18 @@ pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Ag
                 sum_learned += x;
                 n_learned += 1;
             }
+            let taken_lifts = lifting(&taken);
             let mut check = StateCheck { episode: e, step: t, taken, choices: BTreeMap::new(), game: Vec::new(), nash_conv_learned, nash_conv_true };
             for op in Operator::ALL {
                 let set = choices(op, &space, &tables, TIE_TOLERANCE);
                 if set.contains(&j) {
                     *out.matched.get_mut(op.name()).expect("every operator has a count") += 1;
                 }
-                check.choices.insert(op.to_string(), set.iter().map(|&c| space.decode(c)).collect());
+                let decoded: Vec<Vec<usize>> = set.iter().map(|&c| space.decode(c)).collect();
+                if decoded.iter().any(|c| lifting(c) == taken_lifts) {
+                    *lift_matched.get_mut(op.name()).expect("every operator has a count") += 1;
+                }
+                check.choices.insert(op.to_string(), decoded);
             }
             check.game = q;
             visit(check);
@@ -163,6 +188,7 @@ pub fn agreement_with(bag: &Bag, visit: &mut dyn FnMut(StateCheck)) -> Result<Ag
             bail!("{}: the re-simulation left the recording, so its states are not the visited ones: {d}", bag.path.display());
         }
     }
+    out.lift_matched = Some(lift_matched);
     if out.states > 0 {
         out.nash_conv_true = Some(sum_true / out.states as f64);
         // Only where every visited state had its Q-values: a mean over some states is not the run's.

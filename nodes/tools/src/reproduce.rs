@@ -314,8 +314,9 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
     })
 }
 
-/// The operator agreement of finished runs whose results predate it, from their evaluation
-/// bags, `jobs` at a time; each result is rewritten with it.
+/// The operator agreement of finished runs whose results predate it (or its NashConv, or its
+/// lift components), from their evaluation bags, `jobs` at a time; each result is rewritten
+/// with it.
 fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &AtomicBool) -> Result<()> {
     let todo: Vec<PathBuf> = runs
         .iter()
@@ -324,13 +325,13 @@ fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &Atomic
             std::fs::read_to_string(p)
                 .ok()
                 .and_then(|t| serde_json::from_str::<RunResult>(&t).ok())
-                .is_some_and(|r| r.agreement.as_ref().is_none_or(|a| a.nash_conv_true.is_none()))
+                .is_some_and(|r| r.agreement.as_ref().is_none_or(|a| a.nash_conv_true.is_none() || a.lift_matched.is_none()))
         })
         .collect();
     if todo.is_empty() {
         return Ok(());
     }
-    eprintln!("qvec reproduce: operator agreement (or its NashConv) of {} finished run(s) made before it", todo.len());
+    eprintln!("qvec reproduce: operator agreement (or its NashConv or lift components) of {} finished run(s) made before it", todo.len());
     let queue = Mutex::new(VecDeque::from(todo));
     let failed = Mutex::new(Vec::new());
     std::thread::scope(|scope| {
@@ -344,7 +345,8 @@ fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &Atomic
                     let mut r: RunResult = serde_json::from_str(&std::fs::read_to_string(&path)?)?;
                     let a = crate::agreement::agreement(&qvec_bag::Bag::open(&l.root.join(&r.source))?)?;
                     if let Some(old) = &r.agreement {
-                        // Only NashConv is new: the agreement itself must come out as recorded.
+                        // Only NashConv and the lift components are new: the agreement itself
+                        // must come out as recorded, and NashConv where it was.
                         anyhow::ensure!(
                             (old.states, &old.matched) == (a.states, &a.matched),
                             "{}: the agreement recomputed from its bag ({} states, {:?}) is not the recorded one ({} states, {:?})",
@@ -354,8 +356,18 @@ fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &Atomic
                             old.states,
                             old.matched
                         );
+                        if let Some(x) = old.nash_conv_true {
+                            anyhow::ensure!(
+                                a.nash_conv_true.map(f64::to_bits) == Some(x.to_bits()),
+                                "{}: NashConv on the true game recomputed from its bag ({:?}) is not the recorded one ({x:e})",
+                                r.name,
+                                a.nash_conv_true
+                            );
+                        }
                     }
-                    let own = agreement_op(r.cell()).and_then(|op| a.rate(op)).map(|x| format!("{:.2}", x)).unwrap_or_else(|| "-".into());
+                    let own = agreement_op(r.cell())
+                        .and_then(|op| Some(format!("{:.2}, on which arms lift {:.2}", a.rate(op)?, a.lift_rate(op)?)))
+                        .unwrap_or_else(|| "-".into());
                     r.agreement = Some(a);
                     std::fs::write(&path, serde_json::to_string_pretty(&r)? + "\n")?;
                     Ok(format!("{}: agreement with its operator {own}", r.name))
@@ -394,12 +406,23 @@ fn pooled_agreement(rs: &[&RunResult], op: &str) -> Option<(usize, usize)> {
     (!with.is_empty()).then(|| (with.iter().map(|a| a.matched.get(op).copied().unwrap_or(0)).sum(), with.iter().map(|a| a.states).sum()))
 }
 
+/// [`pooled_agreement`] on the lift components: None unless every run with an agreement has them
+/// (a share over some runs' states is not the cell's).
+fn pooled_lift_agreement(rs: &[&RunResult], op: &str) -> Option<(usize, usize)> {
+    let with: Vec<&Agreement> = rs.iter().filter_map(|r| r.agreement.as_ref()).collect();
+    let lifted: Option<Vec<(usize, usize)>> = with.iter().map(|a| Some((a.lift_matched.as_ref()?.get(op).copied().unwrap_or(0), a.states))).collect();
+    lifted.filter(|v| !v.is_empty()).map(|v| (v.iter().map(|x| x.0).sum(), v.iter().map(|x| x.1).sum()))
+}
+
 /// A cell's agreement with its own operator, pooled over its runs ("-" without one), and over
-/// how many of them where not every run has it.
+/// how many of them where not every run has it; then on which arms lift, where every run has it.
 fn own_agreement(cell: &str, rs: &[&RunResult]) -> String {
     let with = rs.iter().filter(|r| r.agreement.is_some()).count();
     let part = if with < rs.len() { format!(" ({with} of {} runs)", rs.len()) } else { String::new() };
-    agreement_op(cell).and_then(|op| pooled_agreement(rs, op)).map(|(k, n)| format!("{:.2}{part}", k as f64 / n as f64)).unwrap_or_else(|| "-".into())
+    let Some(op) = agreement_op(cell) else { return "-".into() };
+    let Some((k, n)) = pooled_agreement(rs, op) else { return "-".into() };
+    let lift = pooled_lift_agreement(rs, op).map(|(k, n)| format!("; lifts {:.2}", k as f64 / n.max(1) as f64)).unwrap_or_default();
+    format!("{:.2}{lift}{part}", k as f64 / n.max(1) as f64)
 }
 
 fn fmt_dur(s: f64) -> String {
@@ -820,6 +843,41 @@ fn write_agreement(md: &mut String, results: &[RunResult], cells: &[&str], arms:
         );
     }
     md.push('\n');
+    write_lift_agreement(md, results, cells, &ops);
+}
+
+/// The agreement on the lift components alone, for the cells whose every run has it.
+fn write_lift_agreement(md: &mut String, results: &[RunResult], cells: &[&str], ops: &[&str]) {
+    let rows: Vec<(&str, Vec<&RunResult>)> = cells
+        .iter()
+        .map(|&cell| (cell, results.iter().filter(|r| r.cell() == cell && r.agreement.is_some()).collect::<Vec<_>>()))
+        .filter(|(_, rs)| !rs.is_empty() && ops.iter().all(|op| pooled_lift_agreement(rs, op).is_some()))
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "On which arms lift (`qvec_scene::lifts`): the same states, a match where the arms that elevated joint 2 are exactly \
+         those of one of the operator's choices, whatever the elbows did. A holding arm's elbow move changes its reward by more \
+         than the tie tolerance, so the whole joint action above also asks whether the holding arms moved their elbows as the \
+         one-step game prefers; this asks only whether the arms the operator would lift lifted.\n"
+    );
+    let _ = writeln!(md, "| cell | runs | states | {} |", ops.iter().map(|op| format!("{op} (lifts)")).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(md, "|---|---|---|{}", "---|".repeat(ops.len()));
+    for (cell, rs) in rows {
+        let rates: Vec<String> = ops
+            .iter()
+            .map(|op| {
+                let (k, n) = pooled_lift_agreement(&rs, op).expect("filtered on it");
+                let x = format!("{:.2}", k as f64 / n.max(1) as f64);
+                if agreement_op(cell) == Some(*op) { format!("**{x}**") } else { x }
+            })
+            .collect();
+        let states: usize = rs.iter().filter_map(|r| r.agreement.as_ref()).map(|a| a.states).sum();
+        let _ = writeln!(md, "| {cell} | {} | {states} | {} |", rs.len(), rates.join(" | "));
+    }
+    md.push('\n');
 }
 
 /// A cell's summary over its runs, as the results tables show it.
@@ -924,7 +982,8 @@ fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult], old: &Ou
          (`+` joins arms that lifted together, `_then_` a later phase that started once every arm of the one before had mostly \
          finished), \"all\" for all three together with the pot high and level, \"dropped\" as above. Success rule: \
          `qvec_scene::behaviour::THREE_ARMS`. Operator agreement: the share of visited states where the joint action taken \
-         was the cell's operator's choice on the true one-step game (below).\n"
+         was the cell's operator's choice on the true one-step game, and after \"lifts\" where the arms that lifted were those \
+         of one of its choices (both below).\n"
     );
     let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | operator agreement | dropped episodes | final pot height (m) | final tilt (deg) | {} |", returns_header(3));
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");

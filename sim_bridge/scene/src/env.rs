@@ -20,6 +20,12 @@ pub const ARM_ACTIONS: [(f64, f64); 4] = [(0.0, 0.0), (0.0, -0.1), (-0.1, 0.0), 
 /// (joint 2 alone: < 3 cm), which two arms holding one rigid pot cannot both do.
 pub const LIFT: usize = 2;
 
+/// Whether a per-arm action elevates joint 2 (shoulder lift), whatever it does with the elbow:
+/// the component that pays the arm's action cost and lifts the pot.
+pub fn lifts(action: usize) -> bool {
+    ARM_ACTIONS[action].0 != 0.0
+}
+
 /// -0.1 means elevation: at the grasp pose both joints raise the grip point when their angle
 /// *decreases* (measured: joint 2 at -0.05 rad/s lifts the grip 0.25 m in 12.5 s). So the
 /// joint-velocity target is `action / 0.1 * action_speed` with this sign kept.
@@ -472,8 +478,7 @@ impl PotLift {
                 [height, angle, now[2] - was[2]]
             }
         };
-        let lifts_joint2 = ARM_ACTIONS[action].0 != 0.0;
-        let act = if lifts_joint2 { self.cfg.costs[agent] } else { 0.0 };
+        let act = if lifts(action) { self.cfg.costs[agent] } else { 0.0 };
         [shaped[0], shaped[1], shaped[2], act]
     }
 }
@@ -650,5 +655,18 @@ impl PotLift {
             self.data.ctrl_mut().copy_from_slice(c);
             self.data.step();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `lifts` reads the joint-2 component of ARM_ACTIONS: actions 2 and 3 elevate the
+    /// shoulder, 0 and 1 hold it, and LIFT is one that does.
+    #[test]
+    fn lifts_is_the_joint2_component() {
+        assert_eq!((0..ARM_ACTIONS.len()).map(lifts).collect::<Vec<_>>(), [false, false, true, true]);
+        assert!(lifts(LIFT));
     }
 }

@@ -23,5 +23,5 @@ pub mod root;
 pub mod viewer;
 
 pub use config::{ControllerGains, RewardWeights, SceneConfig, PRESETS};
-pub use env::{diagnostics, PotLift, PotReading, Snapshot, ARM_ACTIONS, ARM_DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS};
+pub use env::{diagnostics, PotLift, PotReading, Snapshot, ARM_ACTIONS, ARM_DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS, lifts};
 pub use mjcf::arm_names;

@@ -51,7 +51,8 @@ enum Cmd {
     Resim(ResimArgs),
     /// Operator agreement of a recorded MuJoCo evaluation: at every visited state, the true
     /// one-step game by simulation from that state, and whether the joint action taken was each
-    /// operator's choice on it (qvec_tools::agreement). Prints one JSON line.
+    /// operator's choice on it, whole and on which arms lift (qvec_tools::agreement). Prints one
+    /// JSON line.
     Agreement(AgreementArgs),
     /// Classify the behaviour of an evaluation (qvec_scene::behaviour: no_arm, left, right, both,
     /// left_then_right, right_then_left, uneven, dropped; more arms: arm0, arm0+arm1,
@@ -199,7 +200,8 @@ struct ResimArgs {
 
 /// Operator agreement of a recorded MuJoCo evaluation: at every visited state, the true
 /// one-step game by simulation from that state, and whether the joint action taken was each
-/// operator's choice on it (qvec_tools::agreement). Prints one JSON line.
+/// operator's choice on it, whole and on which arms lift (qvec_tools::agreement). Prints one
+/// JSON line.
 #[derive(clap::Args)]
 struct AgreementArgs {
     bag: std::path::PathBuf,
@@ -663,9 +665,10 @@ fn agreement(AgreementArgs { bag, states }: AgreementArgs) -> Result<()> {
         }
     })?;
     let rates: std::collections::BTreeMap<&str, f64> = a.matched.keys().map(|k| (k.as_str(), a.rate(k).unwrap_or(0.0))).collect();
+    let lift_rates: std::collections::BTreeMap<&str, f64> = a.matched.keys().filter_map(|k| Some((k.as_str(), a.lift_rate(k)?))).collect();
     println!(
         "{}",
-        serde_json::json!({ "bag": bag.display().to_string(), "states": a.states, "tie_tolerance": a.tie_tolerance, "matched": a.matched, "rate": rates, "nash_conv_learned": a.nash_conv_learned, "nash_conv_true": a.nash_conv_true })
+        serde_json::json!({ "bag": bag.display().to_string(), "states": a.states, "tie_tolerance": a.tie_tolerance, "matched": a.matched, "rate": rates, "lift_matched": a.lift_matched, "lift_rate": lift_rates, "nash_conv_learned": a.nash_conv_learned, "nash_conv_true": a.nash_conv_true })
     );
     Ok(())
 }
