@@ -357,8 +357,10 @@ fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, stop: &Atomic
                             old.matched
                         );
                         if let Some(x) = old.nash_conv_true {
+                            // Equal up to the last printed digit: serde_json's default parser can
+                            // read a shortest-round-trip number back one ulp off.
                             anyhow::ensure!(
-                                a.nash_conv_true.map(f64::to_bits) == Some(x.to_bits()),
+                                a.nash_conv_true.is_some_and(|y| (y - x).abs() <= 1e-12 * x.abs().max(1.0)),
                                 "{}: NashConv on the true game recomputed from its bag ({:?}) is not the recorded one ({x:e})",
                                 r.name,
                                 a.nash_conv_true
@@ -409,7 +411,11 @@ fn pooled_agreement(rs: &[&RunResult], op: &str) -> Option<(usize, usize)> {
 /// [`pooled_agreement`] on the lift components: None unless every run with an agreement has them
 /// (a share over some runs' states is not the cell's).
 fn pooled_lift_agreement(rs: &[&RunResult], op: &str) -> Option<(usize, usize)> {
-    let with: Vec<&Agreement> = rs.iter().filter_map(|r| r.agreement.as_ref()).collect();
+    pool_lifts(&rs.iter().filter_map(|r| r.agreement.as_ref()).collect::<Vec<_>>(), op)
+}
+
+/// (lift matches, states) summed over `with`; None where it is empty or one lacks the lift counts.
+fn pool_lifts(with: &[&Agreement], op: &str) -> Option<(usize, usize)> {
     let lifted: Option<Vec<(usize, usize)>> = with.iter().map(|a| Some((a.lift_matched.as_ref()?.get(op).copied().unwrap_or(0), a.states))).collect();
     lifted.filter(|v| !v.is_empty()).map(|v| (v.iter().map(|x| x.0).sum(), v.iter().map(|x| x.1).sum()))
 }
@@ -1300,7 +1306,22 @@ fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Ins
 
 #[cfg(test)]
 mod tests {
-    use super::{json_diff, wilson};
+    use super::{json_diff, pool_lifts, wilson, Agreement};
+
+    #[test]
+    fn lift_agreement_pools_only_where_every_run_has_it() {
+        let run = |states: usize, lift: Option<usize>| Agreement {
+            states,
+            lift_matched: lift.map(|k| [("maximin".to_string(), k)].into_iter().collect()),
+            ..Default::default()
+        };
+        let (a, b, old) = (run(100, Some(40)), run(300, Some(30)), run(200, None));
+        assert_eq!(pool_lifts(&[&a, &b], "maximin"), Some((70, 400)));
+        // An operator without a count matched in none of the states.
+        assert_eq!(pool_lifts(&[&a, &b], "nash"), Some((0, 400)));
+        assert_eq!(pool_lifts(&[&a, &old], "maximin"), None, "a run without lift counts leaves the cell without a pooled share");
+        assert_eq!(pool_lifts(&[], "maximin"), None);
+    }
 
     #[test]
     fn json_diff_names_every_differing_leaf() {
