@@ -420,15 +420,27 @@ fn pool_lifts(with: &[&Agreement], op: &str) -> Option<(usize, usize)> {
     lifted.filter(|v| !v.is_empty()).map(|v| (v.iter().map(|x| x.0).sum(), v.iter().map(|x| x.1).sum()))
 }
 
+/// A pooled (matches, states) as the tables print it.
+fn share((k, n): (usize, usize)) -> String {
+    format!("{:.2}", k as f64 / n.max(1) as f64)
+}
+
+/// An agreement table's rate columns, one per operator of `ops` (`pooled` in the same order),
+/// the cell's own operator in bold.
+fn rate_cells(cell: &str, ops: &[&str], pooled: &[(usize, usize)]) -> String {
+    let own = agreement_op(cell);
+    ops.iter().zip(pooled).map(|(op, &p)| if own == Some(*op) { format!("**{}**", share(p)) } else { share(p) }).collect::<Vec<_>>().join(" | ")
+}
+
 /// A cell's agreement with its own operator, pooled over its runs ("-" without one), and over
 /// how many of them where not every run has it; then on which arms lift, where every run has it.
 fn own_agreement(cell: &str, rs: &[&RunResult]) -> String {
     let with = rs.iter().filter(|r| r.agreement.is_some()).count();
     let part = if with < rs.len() { format!(" ({with} of {} runs)", rs.len()) } else { String::new() };
     let Some(op) = agreement_op(cell) else { return "-".into() };
-    let Some((k, n)) = pooled_agreement(rs, op) else { return "-".into() };
-    let lift = pooled_lift_agreement(rs, op).map(|(k, n)| format!("; lifts {:.2}", k as f64 / n.max(1) as f64)).unwrap_or_default();
-    format!("{:.2}{lift}{part}", k as f64 / n.max(1) as f64)
+    let Some(whole) = pooled_agreement(rs, op) else { return "-".into() };
+    let lift = pooled_lift_agreement(rs, op).map(|p| format!("; lifts {}", share(p))).unwrap_or_default();
+    format!("{}{lift}{part}", share(whole))
 }
 
 fn fmt_dur(s: f64) -> String {
@@ -825,14 +837,8 @@ fn write_agreement(md: &mut String, results: &[RunResult], cells: &[&str], arms:
         if rs.is_empty() {
             continue;
         }
-        let rates: Vec<String> = ops
-            .iter()
-            .map(|op| {
-                let (k, n) = pooled_agreement(&rs, op).expect("runs with agreement");
-                let x = format!("{:.2}", k as f64 / n.max(1) as f64);
-                if agreement_op(cell) == Some(*op) { format!("**{x}**") } else { x }
-            })
-            .collect();
+        let whole: Vec<(usize, usize)> = ops.iter().map(|op| pooled_agreement(&rs, op).expect("runs with agreement")).collect();
+        let rates = rate_cells(cell, &ops, &whole);
         let states: usize = rs.iter().filter_map(|r| r.agreement.as_ref()).map(|a| a.states).sum();
         // State-weighted over the runs, where every run has it.
         let pooled = |f: fn(&Agreement) -> Option<f64>| -> String {
@@ -843,7 +849,7 @@ fn write_agreement(md: &mut String, results: &[RunResult], cells: &[&str], arms:
             md,
             "| {cell} | {} | {states} | {} | {} | {} |",
             rs.len(),
-            rates.join(" | "),
+            rates,
             pooled(|a| a.nash_conv_learned),
             pooled(|a| a.nash_conv_true)
         );
@@ -854,10 +860,13 @@ fn write_agreement(md: &mut String, results: &[RunResult], cells: &[&str], arms:
 
 /// The agreement on the lift components alone, for the cells whose every run has it.
 fn write_lift_agreement(md: &mut String, results: &[RunResult], cells: &[&str], ops: &[&str]) {
-    let rows: Vec<(&str, Vec<&RunResult>)> = cells
+    let rows: Vec<(&str, Vec<&RunResult>, Vec<(usize, usize)>)> = cells
         .iter()
-        .map(|&cell| (cell, results.iter().filter(|r| r.cell() == cell && r.agreement.is_some()).collect::<Vec<_>>()))
-        .filter(|(_, rs)| !rs.is_empty() && ops.iter().all(|op| pooled_lift_agreement(rs, op).is_some()))
+        .filter_map(|&cell| {
+            let rs: Vec<&RunResult> = results.iter().filter(|r| r.cell() == cell && r.agreement.is_some()).collect();
+            let pooled = ops.iter().map(|op| pooled_lift_agreement(&rs, op)).collect::<Option<Vec<_>>>()?;
+            Some((cell, rs, pooled))
+        })
         .collect();
     if rows.is_empty() {
         return;
@@ -871,17 +880,9 @@ fn write_lift_agreement(md: &mut String, results: &[RunResult], cells: &[&str], 
     );
     let _ = writeln!(md, "| cell | runs | states | {} |", ops.iter().map(|op| format!("{op} (lifts)")).collect::<Vec<_>>().join(" | "));
     let _ = writeln!(md, "|---|---|---|{}", "---|".repeat(ops.len()));
-    for (cell, rs) in rows {
-        let rates: Vec<String> = ops
-            .iter()
-            .map(|op| {
-                let (k, n) = pooled_lift_agreement(&rs, op).expect("filtered on it");
-                let x = format!("{:.2}", k as f64 / n.max(1) as f64);
-                if agreement_op(cell) == Some(*op) { format!("**{x}**") } else { x }
-            })
-            .collect();
+    for (cell, rs, pooled) in rows {
         let states: usize = rs.iter().filter_map(|r| r.agreement.as_ref()).map(|a| a.states).sum();
-        let _ = writeln!(md, "| {cell} | {} | {states} | {} |", rs.len(), rates.join(" | "));
+        let _ = writeln!(md, "| {cell} | {} | {states} | {} |", rs.len(), rate_cells(cell, ops, &pooled));
     }
     md.push('\n');
 }
