@@ -1,6 +1,7 @@
 //! The launcher's command line as a user meets it (the built `qvec` binary): bad input refused
 //! before any node starts, naming the value or file; the seed from `--set`, a config file and
-//! `--seed` reaching the manifest and the agents; Ctrl-C during `qvec eval`.
+//! `--seed` reaching the manifest and the agents; Ctrl-C during `qvec eval`; a node stuck in DDS
+//! ended on SIGTERM by its watchdog or the launcher.
 
 use qvec_system_tests::{bin, domain, tail, DDS_ENV};
 use std::path::PathBuf;
@@ -181,4 +182,55 @@ fn ctrl_c_during_eval_stops_every_node_and_presents_no_result() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(!stdout.contains("Greedy evaluation"), "an interrupted evaluation printed a result:\n{stdout}");
     assert!(!home.run_dir("c").join("eval/behaviour.json").exists());
+}
+
+/// `qvec train` with agent 1 blocked for good where it writes to DDS (`--agent-fault`), stopped
+/// by SIGTERM once the fault is in place; returns the launcher's output and how long it took to
+/// end after the signal.
+fn stop_a_stuck_run(home: &Home, fault: &str, name: &str, dom: u16) -> (Output, Duration) {
+    let mut train = home
+        .command("train", &["--mock", "table1", "--episodes", "5", "--agent-fault", fault, "--name", name, "--quiet"], dom)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let log = home.run_dir(name).join("logs/agent1.log");
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    while !std::fs::read_to_string(&log).unwrap_or_default().contains("fault injected") {
+        assert!(std::time::Instant::now() < deadline, "agent 1 did not reach its fault within 120 s:\n{}", tail(&std::fs::read_to_string(&log).unwrap_or_default(), 10));
+        assert!(train.try_wait().unwrap().is_none(), "qvec train ended before agent 1 reached its fault");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let signalled = std::time::Instant::now();
+    // SAFETY: kill(2) on our own child.
+    unsafe {
+        libc::kill(train.id() as i32, libc::SIGTERM);
+    }
+    let out = train.wait_with_output().unwrap();
+    (out, signalled.elapsed())
+}
+
+/// A node whose thread never comes back from DDS still ends on SIGTERM: its watchdog exits it
+/// non-zero within its grace, naming what it was stuck in, and the launcher passes that on. A
+/// node deaf to signals is killed by the launcher, which names it. Either way the launcher ends
+/// within 5 s of its own signal with every node gone.
+#[test]
+fn a_node_stuck_in_dds_ends_on_sigterm_and_the_launcher_names_it() {
+    let home = Home::new("stuck");
+    let dom = domain(60);
+    let (out, took) = stop_a_stuck_run(&home, "hang-in-dds", "stuck", dom);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(130), "qvec train after SIGTERM: {}\n{err}", out.status);
+    assert!(err.contains("agent1: error: agent_1 did not stop within 1.5 s of SIGTERM: stuck writing to DDS on q_values"), "the launcher did not pass on what agent 1 was stuck in:\n{err}");
+    let agent_log = std::fs::read_to_string(home.run_dir("stuck").join("logs/agent1.log")).unwrap();
+    assert!(agent_log.contains("exiting without a clean shutdown"), "agent 1's own log has no word of its watchdog:\n{}", tail(&agent_log, 10));
+    assert!(took < Duration::from_secs(5), "qvec train took {took:?} to end after SIGTERM:\n{err}");
+    assert!(processes_with("--run-id=stuck ").is_empty(), "nodes of the run still run: {:?}", processes_with("--run-id=stuck "));
+
+    let (out, took) = stop_a_stuck_run(&home, "hang-deaf", "deaf", dom);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(130), "qvec train after SIGTERM: {}\n{err}", out.status);
+    assert!(err.contains("qvec: agent1 did not end within 3 s of SIGTERM; killed"), "the launcher did not name the node it killed:\n{err}");
+    assert!(took < Duration::from_secs(5), "qvec train took {took:?} to end after SIGTERM:\n{err}");
+    assert!(processes_with("--run-id=deaf ").is_empty(), "nodes of the run still run: {:?}", processes_with("--run-id=deaf "));
 }

@@ -154,24 +154,45 @@ fn ctrl_c_ends_a_reproduction_with_runs_queued() {
     assert!(!root().join("runs").join(format!("{tag}-case1-maximin-s1-e50")).exists(), "the queued run started:\n{log}");
 }
 
+/// The files of folder `dir` as committed at HEAD, copied out of git into `into` (their names
+/// kept): what a reproduction running beside the test adds, rewrites or removes in the working
+/// tree is not what this test checks.
+fn committed(dir: &str, into: &Path) -> Vec<PathBuf> {
+    let git = |args: &[&str]| {
+        let o = Command::new("git").arg("-C").arg(root()).args(args).output().expect("run git");
+        assert!(o.status.success(), "git {} failed (this test reads the committed results from git): {}", args.join(" "), String::from_utf8_lossy(&o.stderr));
+        o.stdout
+    };
+    let names = git(&["ls-tree", "-z", "--name-only", "HEAD", &format!("{dir}/")]);
+    names
+        .split(|b| *b == 0)
+        .filter(|n| !n.is_empty())
+        .map(|n| {
+            let path = String::from_utf8_lossy(n).to_string();
+            let to = into.join(Path::new(&path).file_name().unwrap());
+            std::fs::write(&to, git(&["show", &format!("HEAD:{path}")])).unwrap();
+            to
+        })
+        .collect()
+}
+
 /// The committed evaluation bags of docs/results.md (`bags/repro-CELL-sSEED-eEPISODES-eval.mcap`,
 /// one per result in docs/results/runs: the paper's cells and the baselines), classified again
 /// with the rule of their cell: the class of every episode, the run's class, its expectation and
 /// pass (none for a baseline) equal what the reproduction recorded; and one run's operator
-/// agreement, computed again, is the recorded one.
+/// agreement, computed again, is the recorded one. Bags and results are read as committed at
+/// HEAD, so a reproduction running beside the test changes nothing it reads.
 #[test]
 fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
-    let bags: Vec<PathBuf> = std::fs::read_dir(root().join("bags"))
-        .expect("bags/")
-        .flatten()
-        .map(|e| e.path())
+    let tmp = tempfile::Builder::new().prefix("qvec-committed-").tempdir().expect("tempdir");
+    let (bag_dir, run_dir) = (tmp.path().join("bags"), tmp.path().join("runs"));
+    std::fs::create_dir_all(&bag_dir).unwrap();
+    std::fs::create_dir_all(&run_dir).unwrap();
+    let bags: Vec<PathBuf> = committed("bags", &bag_dir)
+        .into_iter()
         .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("repro-") && p.to_string_lossy().ends_with("-e150-eval.mcap"))
         .collect();
-    let results = std::fs::read_dir(root().join("docs/results/runs"))
-        .expect("docs/results/runs/")
-        .flatten()
-        .filter(|e| e.file_name().to_string_lossy().ends_with("-e150.json"))
-        .count();
+    let results = committed("docs/results/runs", &run_dir).iter().filter(|p| p.to_string_lossy().ends_with("-e150.json")).count();
     assert!(results >= 36, "expected at least the 36 results of 6 cells x 6 seeds in docs/results/runs, found {results}");
     assert_eq!(bags.len(), results, "one committed evaluation bag per result in docs/results/runs");
     let qvec = qvec_system_tests::bin("qvec");
@@ -184,11 +205,11 @@ fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
         let o = Command::new(&qvec).arg("classify").arg(bag).args(["--expect", &cell]).output().expect("run qvec classify");
         assert!(o.status.success(), "qvec classify {file} failed: {}", String::from_utf8_lossy(&o.stderr));
         let got: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{file}: not JSON ({e})"));
-        let marker = root().join("docs/results/runs").join(format!("{name}.json"));
-        let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&marker).unwrap_or_else(|e| panic!("{}: {e}", marker.display()))).unwrap();
+        let marker = run_dir.join(format!("{name}.json"));
+        let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&marker).unwrap_or_else(|e| panic!("docs/results/runs/{name}.json: {e}"))).unwrap();
         for key in ["behaviour", "per_episode", "share", "dropped_episodes", "expected", "pass"] {
             if got[key] != want[key] {
-                failures.push(format!("{file}: {key} = {} now, {} in {}", got[key], want[key], marker.display()));
+                failures.push(format!("{file}: {key} = {} now, {} in docs/results/runs/{name}.json", got[key], want[key]));
             }
         }
         let baseline = qvec_scene::behaviour::is_baseline(&cell);
@@ -200,7 +221,7 @@ fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
     // The agreement of one committed run, computed again from its bag, is the recorded one.
     let first = bags.iter().min().expect("at least one bag");
     let name = first.file_name().unwrap().to_string_lossy().trim_end_matches("-eval.mcap").to_string();
-    let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root().join("docs/results/runs").join(format!("{name}.json"))).unwrap()).unwrap();
+    let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join(format!("{name}.json"))).unwrap()).unwrap();
     let o = Command::new(&qvec).arg("agreement").arg(first).output().expect("run qvec agreement");
     assert!(o.status.success(), "qvec agreement {name} failed: {}", String::from_utf8_lossy(&o.stderr));
     let got: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

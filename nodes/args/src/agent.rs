@@ -64,6 +64,12 @@ pub enum Fault {
     /// Before each acting Q-value message of episode 0, also send one whose values include a
     /// NaN: rejected by content too.
     NanActingQ,
+    /// At episode 1, block for ever in the write of the acting Q-values, as a DDS call that never
+    /// returns would: on SIGINT or SIGTERM the node's watchdog must end it, naming the write.
+    HangInDds,
+    /// [`Fault::HangInDds`] with SIGINT and SIGTERM ignored, as a process no signal reaches: only
+    /// its launcher's SIGKILL ends it.
+    HangDeaf,
 }
 
 impl AgentArgs {

@@ -19,7 +19,7 @@ use qvec_core::dqn::{Agent, Config, Decision};
 use qvec_core::env::EnvSpec;
 use qvec_core::step::{AgentStep, EpisodeRecord, Need, Observation};
 use qvec_msgs::{AgentAction, EpisodeControl, Header, NodeStatus, QValues, Role, SimState, StopReason};
-use ros2_client::Publisher;
+use crate::dds::Pub;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -38,8 +38,8 @@ struct Sent {
 struct AgentNode {
     args: AgentArgs,
     cfg: Config,
-    q_pub: Publisher<QValues>,
-    action_pub: Publisher<AgentAction>,
+    q_pub: Pub<QValues>,
+    action_pub: Pub<AgentAction>,
     /// The step routine (it owns the agent's networks), from the sim's START on.
     step: Option<AgentStep>,
     spec: Option<EnvSpec>,
@@ -491,16 +491,18 @@ impl AgentNode {
         let id = self.id();
         let msg = QValues::acting(&self.s.args.run_id, id as u32, m.episode, m.step, values);
         let t0 = Instant::now();
-        if let (Some(fault), 0) = (self.args.fault, m.episode) {
-            // A test's fault: a bad message from this agent's own (pinned) participant first.
-            let mut bad = msg.clone();
-            match fault {
-                Fault::ShortActingQ => {
-                    bad.values.pop();
+        match (self.args.fault, m.episode) {
+            (Some(f @ (Fault::ShortActingQ | Fault::NanActingQ)), 0) => {
+                // A test's fault: a bad message from this agent's own (pinned) participant first.
+                let mut bad = msg.clone();
+                match f {
+                    Fault::ShortActingQ => drop(bad.values.pop()),
+                    _ => bad.values[0] = f32::NAN,
                 }
-                Fault::NanActingQ => bad.values[0] = f32::NAN,
+                self.q_pub.publish(bad).map_err(|e| WaitError::Fatal(format!("cannot publish Q-values: {e:?}")))?;
             }
-            self.q_pub.publish(bad).map_err(|e| WaitError::Fatal(format!("cannot publish Q-values: {e:?}")))?;
+            (Some(f @ (Fault::HangInDds | Fault::HangDeaf)), 1) => hang_in_dds(f == Fault::HangDeaf),
+            _ => {}
         }
         self.publish_q(msg)?;
         let timeout = self.s.args.peer_timeout();
@@ -717,5 +719,22 @@ mod tests {
         let q = dir.path().join("new.csv");
         drop(open_csv(Some(&q), "a,b").unwrap());
         assert_eq!(std::fs::read_to_string(&q).unwrap(), "a,b\n");
+    }
+}
+
+/// A test's fault: the node's thread stops for good where a write of the acting Q-values would
+/// be in DDS, deaf to SIGINT and SIGTERM too if `deaf`.
+fn hang_in_dds(deaf: bool) -> ! {
+    if deaf {
+        // SAFETY: replaces the process's dispositions of two signals; nothing else runs here.
+        unsafe {
+            libc::signal(libc::SIGINT, libc::SIG_IGN);
+            libc::signal(libc::SIGTERM, libc::SIG_IGN);
+        }
+    }
+    tracing::warn!("agent: fault injected: blocking for ever in a DDS write{}", if deaf { ", signals ignored" } else { "" });
+    let _doing = crate::stop::doing("writing to DDS on", Topic::QValues.base_name());
+    loop {
+        std::thread::park();
     }
 }

@@ -9,6 +9,7 @@
 
 use qvec_args::DdsSettings;
 use crate::pins::{participant_of, Participant};
+use crate::stop;
 use crate::Incoming;
 use futures::Future;
 use qvec_msgs::RosMessage;
@@ -83,6 +84,24 @@ pub fn run_topics(namespace: &str) -> Vec<(String, String)> {
     Topic::ALL.iter().map(|t| (t.full_name(namespace), t.ros_type())).collect()
 }
 
+/// A writer on one of the run's topics: ros2-client's publisher, with what the node is doing
+/// marked while a write is in DDS ([`stop::doing`]).
+pub struct Pub<T: RosMessage> {
+    inner: Publisher<T>,
+    topic: Topic,
+}
+
+impl<T: RosMessage> Pub<T> {
+    pub fn publish(&self, message: T) -> ros2_client::WriteResult<(), T> {
+        let _doing = stop::doing("writing to DDS on", self.topic.base_name());
+        self.inner.publish(message)
+    }
+
+    pub fn gid(&self) -> ros2_client::Gid {
+        self.inner.gid()
+    }
+}
+
 /// A ROS 2 node with an executor thread for its spinner (discovery); its subscriptions are read
 /// on the caller's thread by [`DdsNode::recv_until`].
 pub struct DdsNode {
@@ -137,6 +156,7 @@ impl DdsNode {
     pub fn new(dds: &DdsSettings, namespace: &str, name: &str) -> anyhow::Result<Self> {
         anyhow::ensure!(namespace.starts_with('/'), "namespace {namespace:?} must start with '/'");
         let domain_id = dds.domain_id;
+        let _doing = stop::doing("creating its DDS participant", "");
         let context = crate::discovery::context(dds, name)?;
         let node_name = NodeName::new(namespace, name)
             .map_err(|e| anyhow::anyhow!("bad node name {namespace:?}/{name:?}: {e:?}"))?;
@@ -187,16 +207,20 @@ impl DdsNode {
     }
 
     /// A publisher on `topic` with the topic's QoS.
-    pub fn publisher<T: RosMessage>(&mut self, topic: Topic) -> anyhow::Result<Publisher<T>> {
+    pub fn publisher<T: RosMessage>(&mut self, topic: Topic) -> anyhow::Result<Pub<T>> {
         let t = self.ros_topic::<T>(topic)?;
+        let _doing = stop::doing("creating a DDS writer on", topic.base_name());
         let node = self.node.as_mut().expect("node alive");
-        node.create_publisher::<T>(&t, Some(qos(topic)))
-            .map_err(|e| anyhow::anyhow!("cannot create publisher on {}: {e:?}", topic.full_name(&self.namespace)))
+        let inner = node
+            .create_publisher::<T>(&t, Some(qos(topic)))
+            .map_err(|e| anyhow::anyhow!("cannot create publisher on {}: {e:?}", topic.full_name(&self.namespace)))?;
+        Ok(Pub { inner, topic })
     }
 
     /// Subscribe to `topic`; every sample comes out of [`DdsNode::recv_until`] through `wrap`.
     pub fn subscribe<T: RosMessage>(&mut self, topic: Topic, wrap: fn(T) -> Incoming) -> anyhow::Result<()> {
         let t = self.ros_topic::<T>(topic)?;
+        let _doing = stop::doing("creating a DDS reader on", topic.base_name());
         let node = self.node.as_mut().expect("node alive");
         let sub = node
             .create_subscription::<T>(&t, Some(qos(topic)))
@@ -217,6 +241,7 @@ impl DdsNode {
         if let Some(m) = self.ready.pop_front() {
             return Some(m);
         }
+        let _doing = stop::doing("taking DDS samples", "");
         for s in &self.subs {
             // Bounded: a reader that keeps failing must not hold the loop.
             for _ in 0..1024 {
@@ -258,6 +283,7 @@ impl Drop for DdsNode {
     /// Stop the executor (dropping the spinner and subscriptions), then the node, then the
     /// context, so that the participant says goodbye and peers notice at once.
     fn drop(&mut self) {
+        let _doing = stop::doing("closing its DDS participant", "");
         // The node first, while its spinner still runs to hear the stop; then the executor
         // (spinner, subscriptions); then the context and its participant.
         self.subs.clear();

@@ -5,6 +5,7 @@
 //!   every DDS participant is built.
 //! - [`inbox`]: message validation, counts of ignored messages, the Q-value store and its ordering.
 //! - [`pins`]: which DDS participant may speak for which node of a run (pinned at the start).
+//! - [`stop`]: SIGINT/SIGTERM, and the watchdog that ends a node stuck past its grace.
 //! - [`session`]: a node of a run: status/heartbeats, peers, shutdown on SIGINT/SIGTERM, and the
 //!   "gather every agent's Q-values for (run, episode, step, round)" wait with its timeout.
 //! - [`agent`], [`sim`]: the two sides of the lock-step protocol (see `docs/` and each module).
@@ -21,6 +22,7 @@ pub mod replay;
 pub mod security;
 pub mod session;
 pub mod sim;
+pub mod stop;
 pub mod wire;
 
 pub use dds::{run_topics, DdsNode, Topic};

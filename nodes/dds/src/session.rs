@@ -1,12 +1,12 @@
 //! A node taking part in one run: its DDS node, status and heartbeats, what it knows of its
-//! peers, the counters of ignored messages, and clean shutdown on SIGINT/SIGTERM.
+//! peers, the counters of ignored messages, and shutdown on SIGINT/SIGTERM ([`crate::stop`]).
 
 use crate::dds::{DdsNode, Topic};
 use crate::inbox::{IgnoredCounts, Filed, QKey, QStore};
 use crate::pins::{participant_of, Claim, Participant, Pins};
 use crate::Incoming;
 use qvec_msgs::{Header, NodeStatus, QValues, Role, StopReason};
-use ros2_client::Publisher;
+use crate::dds::Pub;
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -64,20 +64,11 @@ pub struct PeerInfo {
     pub last_seen: Instant,
 }
 
-/// Installs SIGINT/SIGTERM handlers that set the returned flag.
-pub fn shutdown_flag() -> Arc<AtomicBool> {
-    let flag = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        let _ = signal_hook::flag::register(sig, flag.clone());
-    }
-    flag
-}
-
 pub struct Session {
     pub args: RunArgs,
     /// Who this node is.
     pub me: PeerId,
-    pub status_pub: Publisher<NodeStatus>,
+    pub status_pub: Pub<NodeStatus>,
     /// Template of the node's status: progress fields are kept up to date by the caller.
     pub status: NodeStatus,
     pub counters: IgnoredCounts,
@@ -97,7 +88,7 @@ impl Session {
         let node_name = me.role.node_name(me.agent);
         let node_name = node_name.as_str();
         let agent_id = me.agent.map_or(-1, |i| i as i32);
-        let shutdown = shutdown_flag();
+        let shutdown = crate::stop::on_signals(node_name).map_err(|e| anyhow::anyhow!("{node_name}: cannot install the SIGINT/SIGTERM handlers: {e}"))?;
         let settings = args.dds.resolve()?;
         let domain = settings.domain_id;
         let mut dds = DdsNode::new(&settings, &args.namespace, node_name)?;

@@ -18,7 +18,7 @@ use qvec_msgs::{
     AgentAction, EpisodeControl, Header, JointState, NodeStatus, Quaternion, Role, RosString, SimState, StopReason, TFMessage, Transform,
     TransformStamped, Vector3,
 };
-use ros2_client::Publisher;
+use crate::dds::Pub;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
@@ -32,8 +32,8 @@ pub struct SimNode<'a> {
     spec: EnvSpec,
     space: JointSpace,
     shape: Shape,
-    state_pub: Publisher<SimState>,
-    control_pub: Publisher<EpisodeControl>,
+    state_pub: Pub<SimState>,
+    control_pub: Pub<EpisodeControl>,
     joint_log: Option<std::fs::File>,
     csv: Option<std::fs::File>,
     reward_terms_csv: Option<std::fs::File>,
@@ -472,8 +472,11 @@ impl<'a> SimNode<'a> {
         };
         let mut stop = self.control(EpisodeControl::STOP, last, &reason.wire());
         stop.header.frame_id = SIM_FRAME.into();
-        // Repeat STOP until every agent has said it stopped (or a short grace period ends).
-        let deadline = Instant::now() + Duration::from_millis(if out.is_ok() { 5000 } else { 1000 });
+        // Repeat STOP until every agent has said it stopped, or a grace period ends: short after a
+        // failure, and after a signal, which every node of the run has had too and must obey
+        // within its own grace (crate::stop).
+        let finished = result.is_ok() && out.is_ok();
+        let deadline = Instant::now() + Duration::from_millis(if finished { 5000 } else { 1000 });
         let mut last_sent = Instant::now() - Duration::from_secs(1);
         self.s.shutdown.store(false, std::sync::atomic::Ordering::Relaxed);
         while Instant::now() < deadline {
@@ -535,11 +538,11 @@ impl<'a> SimNode<'a> {
 /// fixed frames once at the start (latched, so that a late reader gets them too), the joint
 /// states and moving frames with every state, stamped as the state's SimState.
 struct RobotTopics {
-    joints: Publisher<JointState>,
-    tf: Publisher<TFMessage>,
+    joints: Pub<JointState>,
+    tf: Pub<TFMessage>,
     // Kept alive for the run: a latched topic's writer serves late readers.
-    _tf_static: Publisher<TFMessage>,
-    _description: Publisher<RosString>,
+    _tf_static: Pub<TFMessage>,
+    _description: Pub<RosString>,
 }
 
 fn transform(header: &Header, f: FramePose) -> TransformStamped {

@@ -136,6 +136,16 @@ impl NodeProc {
         }
     }
 
+    /// SIGKILL, and wait for the process to be gone.
+    pub fn kill(&mut self) {
+        if self.try_status().is_none() {
+            let _ = self.child.kill();
+            if let Ok(s) = self.child.wait() {
+                self.status = Some(s);
+            }
+        }
+    }
+
     pub fn output(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
@@ -148,10 +158,7 @@ impl NodeProc {
 
 impl Drop for NodeProc {
     fn drop(&mut self) {
-        if self.try_status().is_none() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
+        self.kill();
     }
 }
 
@@ -187,6 +194,8 @@ pub struct NodeOptions {
     pub dds: crate::run::NodeDds,
     /// Open MuJoCo's viewer on the sim's scene (MuJoCo runs).
     pub viewer: bool,
+    /// A test's fault for the last agent (never in a real run).
+    pub agent_fault: Option<qvec_args::Fault>,
 }
 
 /// The run's nodes, in start order: the recorder (when `paths.bag` is set; the sim then waits
@@ -254,6 +263,7 @@ pub fn node_commands(m: &RunManifest, paths: &RunPaths, opts: &NodeOptions) -> R
             checkpoint_dir: (!opts.eval).then(|| paths.checkpoints()),
             checkpoint_every: opts.checkpoint_every,
             resume: opts.resume.get(i).cloned(),
+            fault: opts.agent_fault.filter(|_| i + 1 == m.agents),
             ..AgentArgs::new(i, run.clone(), ConfigArgs::file(&config))
         };
         nodes.push((format!("agent{i}"), NodeCommand::Agent(a)));

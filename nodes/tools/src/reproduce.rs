@@ -205,6 +205,7 @@ fn train_args(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, net: NetArgs
         viewer: false,
         runs_dir: l.root.join("runs"),
         bags_dir: l.root.join("bags"),
+        agent_fault: None,
     }
 }
 

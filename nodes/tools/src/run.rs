@@ -75,6 +75,9 @@ pub struct TrainArgs {
     /// Folder of run folders.
     #[arg(long, default_value = "runs", hide = true)]
     pub runs_dir: PathBuf,
+    /// A test's fault for the last agent (`agent --fault`; never in a real run).
+    #[arg(long, hide = true)]
+    pub agent_fault: Option<qvec_args::Fault>,
     /// Folder of bags.
     #[arg(long, default_value = "bags", hide = true)]
     pub bags_dir: PathBuf,
@@ -320,20 +323,34 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
     Ok(TrainPlan {
         manifest,
         paths: RunPaths { dir, bag },
-        opts: NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: a.checkpoint_every, resume, eval: false, dds: node_dds, viewer: a.viewer },
+        opts: NodeOptions {
+            peer_timeout_ms: a.net.peer_timeout_ms,
+            checkpoint_every: a.checkpoint_every,
+            resume,
+            eval: false,
+            dds: node_dds,
+            viewer: a.viewer,
+            agent_fault: a.agent_fault,
+        },
         resumed_from: a.resume.then_some(start_episode),
     })
 }
 
+/// How long the launcher waits, after it sent SIGTERM, for a node to end before it kills it:
+/// a node ends by itself within its own grace (`qvec_nodes::stop::GRACE`), so only one that
+/// ignores signals altogether is killed, and the launcher has ended within 5 s of its own signal.
+pub const STOP_GRACE: Duration = Duration::from_secs(3);
+
 /// Start a run's nodes and supervise them to the end: a node that fails stops the others, a
-/// signal (`stop`) stops them all cleanly. `progress` is called about once a second with the
-/// node processes.
+/// signal (`stop`) stops them all cleanly. A node still running [`STOP_GRACE`] after it was told
+/// to stop is killed, and every node that had to be ended so is named on stderr. `progress` is
+/// called about once a second with the node processes.
 pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progress: &mut dyn FnMut(&[NodeProc])) -> Result<Ended> {
     let mut procs = Vec::new();
     for s in specs {
         procs.push(NodeProc::spawn(s, &paths.log(&s.name), &SpawnOptions::default())?);
     }
-    let mut stopping = false;
+    let mut stopping: Option<Instant> = None;
     let mut failed: Option<String> = None;
     let mut last_progress = Instant::now();
     loop {
@@ -341,7 +358,7 @@ pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progre
         for p in procs.iter_mut() {
             match p.try_status() {
                 None => running += 1,
-                Some(s) if !s.success() && !stopping && failed.is_none() => {
+                Some(s) if !s.success() && stopping.is_none() && failed.is_none() => {
                     failed = Some(format!("{} exited with {s}: {}", p.name, p.error_line().unwrap_or_else(|| "no error line".into())));
                 }
                 Some(_) => {}
@@ -350,17 +367,37 @@ pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progre
         if running == 0 {
             break;
         }
-        if (failed.is_some() || stop.load(Ordering::Relaxed)) && !stopping {
-            stopping = true;
-            for p in &procs {
-                p.signal(libc::SIGTERM);
+        match stopping {
+            None if failed.is_some() || stop.load(Ordering::Relaxed) => {
+                stopping = Some(Instant::now());
+                for p in &procs {
+                    p.signal(libc::SIGTERM);
+                }
             }
+            Some(since) if since.elapsed() >= STOP_GRACE => {
+                for p in procs.iter_mut() {
+                    if p.try_status().is_some() {
+                        continue;
+                    }
+                    eprintln!("qvec: {} did not end within {:.0} s of SIGTERM; killed (its log: {})", p.name, STOP_GRACE.as_secs_f64(), p.log.display());
+                    p.kill();
+                }
+                continue;
+            }
+            _ => {}
         }
         if last_progress.elapsed() >= Duration::from_secs(1) {
             progress(&procs);
             last_progress = Instant::now();
         }
         std::thread::sleep(Duration::from_millis(100));
+    }
+    if stopping.is_some() {
+        for p in &procs {
+            if let Some(l) = p.error_line().filter(|l| l.contains("exiting without a clean shutdown")) {
+                eprintln!("qvec: {}: {l}", p.name);
+            }
+        }
     }
     progress(&procs);
     if let Some(f) = failed {
@@ -537,7 +574,7 @@ pub fn eval(a: &EvalArgs, root: &Path, stop: &AtomicBool) -> Result<(RunManifest
         ..trained
     };
     let paths = RunPaths { dir, bag };
-    let opts = NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true, dds: node_dds, viewer: false };
+    let opts = NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true, dds: node_dds, viewer: false, agent_fault: None };
     let specs = node_args(&manifest, &paths, &opts)?;
     let mut progress = EpisodeProgress::new("eval", paths.dir.join("returns.csv"), 0, a.episodes, a.quiet);
     let ended = supervise(&specs, &paths, stop, &mut |_| progress.show())?;

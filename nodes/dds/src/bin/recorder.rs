@@ -1,18 +1,16 @@
 //! `recorder --output bags/RUN.mcap`: record every topic of a run (see `qvec_nodes::recorder`).
 use clap::Parser;
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 
 fn main() -> std::process::ExitCode {
     qvec_nodes::init_logging("recorder");
     let args = qvec_nodes::recorder::RecordArgs::parse();
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
-            qvec_nodes::report!("error: cannot install the signal handler: {e}");
+    let stop = match qvec_nodes::stop::on_signals("recorder") {
+        Ok(s) => s,
+        Err(e) => {
+            qvec_nodes::report!("error: cannot install the SIGINT/SIGTERM handlers: {e}");
             return std::process::ExitCode::FAILURE;
         }
-    }
+    };
     match qvec_nodes::recorder::run(args, stop) {
         Ok(r) => {
             let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();

@@ -2,8 +2,6 @@
 //! recorded timing. `replay resim BAG ...`: re-simulate its episodes in MuJoCo (runs
 //! `sim_bridge resim`, which lives with the MuJoCo scene).
 use clap::{Parser, Subcommand};
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(name = "replay", about = "Replay a qvec-arms bag: republish it on DDS, or re-simulate it in MuJoCo.")]
@@ -29,10 +27,13 @@ fn main() -> std::process::ExitCode {
     qvec_nodes::init_logging("replay");
     match Cli::parse().cmd {
         Cmd::Republish(a) => {
-            let stop = Arc::new(AtomicBool::new(false));
-            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-                let _ = signal_hook::flag::register(sig, stop.clone());
-            }
+            let stop = match qvec_nodes::stop::on_signals("replay") {
+                Ok(s) => s,
+                Err(e) => {
+                    qvec_nodes::report!("error: cannot install the SIGINT/SIGTERM handlers: {e}");
+                    return std::process::ExitCode::FAILURE;
+                }
+            };
             match qvec_nodes::replay::republish(&a, stop) {
                 Ok(r) => {
                     let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();
