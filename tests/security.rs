@@ -240,42 +240,36 @@ fn a_secured_cyclone_dds_observer_decodes_every_state_and_cyclone_without_a_cert
     }
 }
 
-/// A Cyclone DDS participant with a certificate of another CA, beside the secured sim: whichever
-/// side answers the handshake request checks the other's certificate, so the refusal is in the
-/// sim's log (it answered) or in Cyclone's trace, naming the sim's certificate (Cyclone
-/// answered); either way the peer decodes nothing. (Without the run's agents: a participant
-/// failing its handshakes again and again beside a secured run can stall the run's own
-/// authentication, docs/security.md.)
+/// A Cyclone DDS participant with a certificate of another CA, there before a whole secured run
+/// starts and until it ends, fails its handshake with every node: whichever side answers a
+/// handshake request checks the other's certificate, so each node's refusal is in its own log
+/// (it answered) or in Cyclone's trace, naming the node's certificate (Cyclone answered). The
+/// run is bitwise the in-process runner's, the peer decodes nothing, and its refused handshakes
+/// and unprotected messages are logged once per node, then only counted.
 #[test]
-fn a_cyclone_dds_participant_of_another_ca_is_refused() {
+fn a_cyclone_dds_participant_of_another_ca_beside_a_secured_run_is_refused_and_changes_nothing() {
     let mut run = Run::new(domain(11), "otherca");
     let ks = keystore(&run.path("ks"));
     let other = keystore(&run.path("other"));
-    let k = Some(ks.clone());
-    run.start_sim("table1", EPISODES, 10_000, |s| s.sim.run.dds.keystore = k.clone());
+    let reference = table1_reference(EPISODES);
     let mut peer = cyclone(&run, "cyclone_otherca", Some(&enclave(&other, "observer")));
-    let trace_path = run.path("cyclone_otherca.trace");
-    let sim_refused = |out: &str| out.lines().any(|l| l.contains("Replying to a handshake request failed") && l.contains("Certificate signature verification failure"));
-    let cyclone_refused = |trace: &str| trace.lines().any(|l| l.contains("Begin handshake reply failed: Certificate not valid") && l.contains("CN=\\/qvec\\/sim("));
-    let deadline = std::time::Instant::now() + HANG;
-    loop {
-        let (out, trace) = (run.procs[0].output(), std::fs::read_to_string(&trace_path).unwrap_or_default());
-        if sim_refused(&out) || cyclone_refused(&trace) {
-            break;
-        }
-        assert!(std::time::Instant::now() < deadline, "no refusal of the certificate of another CA within {HANG:?}, neither in the sim's log:\n{}\nnor in Cyclone's trace:\n{}", tail(&out, 20), tail(&trace, 20));
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    secure_run(&mut run, &ks, &reference);
     let x = cyclone_report(&mut peer);
     assert_eq!(x["sim_states"].as_u64(), Some(0), "a Cyclone peer of another CA decoded sim states: {x}");
-    assert!(x["participants_seen"].as_u64().unwrap_or(0) >= 1, "the Cyclone peer of another CA never saw the sim: {x}");
-    let out = run.procs[0].output();
-    if sim_refused(&out) {
-        let prefix = x["guid_prefix"].as_str().unwrap();
-        assert!(out.lines().any(|l| l.contains("Certificate signature verification failure") && l.contains(prefix)), "the sim refused another participant than the Cyclone peer {prefix}:\n{}", tail(&out, 20));
+    assert!(x["participants_seen"].as_u64().unwrap_or(0) >= 3, "the Cyclone peer of another CA saw too few of the run's participants to have been there: {x}");
+    let prefix = x["guid_prefix"].as_str().unwrap();
+    let trace = std::fs::read_to_string(run.path("cyclone_otherca.trace")).unwrap_or_default();
+    for (p, enclave) in run.procs.iter().zip(["/qvec/sim", "/qvec/agent_0", "/qvec/agent_1"]) {
+        let out = p.output();
+        let refusals = out.lines().filter(|l| l.contains("Replying to a handshake request failed") && l.contains("Certificate signature verification failure")).count();
+        let by_node = out.lines().any(|l| l.contains("Certificate signature verification failure") && l.contains(prefix));
+        let cn = format!("CN={}(", enclave.replace('/', "\\/"));
+        let by_cyclone = trace.lines().any(|l| l.contains("Begin handshake reply failed: Certificate not valid") && l.contains(&cn));
+        assert!(by_node || by_cyclone, "{} was not refused by the Cyclone peer {prefix} of another CA, nor refused it:\n{}\nCyclone's trace:\n{}", p.name, tail(&out, 20), tail(&trace, 20));
+        assert!(refusals <= 1, "{} logged {refusals} refused handshakes of one stranger in full, not once:\n{}", p.name, tail(&out, 20));
+        let unprotected = out.lines().filter(|l| l.contains("Received an unprotected message from participant")).count();
+        assert!(unprotected <= 1, "{} logged {unprotected} unprotected messages of one stranger in full, not once:\n{}", p.name, tail(&out, 20));
     }
-    run.procs[0].signal(libc::SIGTERM);
-    run.procs[0].wait_timeout(Duration::from_secs(60)).expect("the sim did not end after SIGTERM");
 }
 
 /// As fast as it can, secured: the replay starts once the recorder's readers answered it (so
