@@ -1,0 +1,144 @@
+#!/usr/bin/env bash
+# Usage: launch_scripts/strangers.sh [--runs N] [--alone K] [--episodes E] [--domain D] [--out DIR]
+#
+# A secured run beside strangers on its domain, N times (default 50), each time beside another
+# mix of them, after K runs alone (default 3) that give the reference (bitwise) and the spread of
+# steps/s. Every run is `qvec train --mock table1 --keystore` (E episodes, default 300) on domain
+# D (default 200). The strangers, in a mix that rotates with the run's index i:
+#   - 1 to 3 Cyclone DDS participants (Debian's libddsc, DDS Security on) of another CA: the
+#     observer enclave of a second, independent keystore (tests/cyclone/secure_peer);
+#   - a RustDDS participant of another CA (tests/bin/rogue_peer with that enclave), every run;
+#   - a participant of our CA whose permissions grant other topics (/other instead of /qvec), so
+#     it authenticates but may read and write nothing of the run (every other run);
+#   - a stream of handshake requests: a RustDDS participant of another CA started anew every
+#     0.3 s (each new participant sends its requests to every node), every third run.
+# A run passes if it finishes, its joint actions (joints.csv), returns (returns.csv without the
+# wall time) and the agents' final checkpoints equal the reference byte for byte, and its
+# steps/s lies within the run-alone spread (min-max, widened by 10 %: the strangers cost the
+# nodes a little CPU). One line per run; a summary and exit status 1 if any run failed.
+# Not in the test suite: 50 runs take about 20 minutes on 2 cores.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+runs=50 alone=3 episodes=300 domain=200 out=""
+usage() { sed -n '/^# Usage:/,/^set /p' "$0" | sed '$d; s/^# \{0,1\}//' >&2; exit 2; }
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --runs) runs="$2"; shift 2 ;;
+    --alone) alone="$2"; shift 2 ;;
+    --episodes) episodes="$2"; shift 2 ;;
+    --domain) domain="$2"; shift 2 ;;
+    --out) out="$2"; shift 2 ;;
+    -h|--help) usage ;;
+    *) echo "strangers.sh: unknown argument $1" >&2; usage ;;
+  esac
+done
+for v in runs alone episodes domain; do
+  [[ "${!v}" =~ ^[0-9]+$ ]] || { echo "strangers.sh: --$v ${!v}: expected a whole number" >&2; exit 2; }
+done
+[[ $alone -ge 1 ]] || { echo "strangers.sh: --alone $alone: the reference needs at least 1 run alone" >&2; exit 2; }
+[[ $domain -le 230 ]] || { echo "strangers.sh: --domain $domain: expected 0-230 (the keystore's domains)" >&2; exit 2; }
+out="${out:-$(mktemp -d -t qvec-strangers-XXXXXX)}"
+mkdir -p "$out"
+profile="${QVEC_PROFILE:-release}"
+bin="$root/target/$([[ $profile == dev ]] && echo debug || echo "$profile")"
+echo "strangers.sh: $runs runs beside strangers after $alone alone, table1 x $episodes episodes, domain $domain, in $out" >&2
+"$root/launch_scripts/setup.sh"
+(cd "$root" && cargo build --quiet --profile "$profile" -p qvec-nodes -p qvec-sim-bridge -p qvec-tools -p qvec-system-tests --bins)
+peer="$("$root/tests/cyclone/build.sh" "$out/cyclone")"
+
+# Our keystore, another CA's, and an enclave of ours with permissions for other topics.
+[[ -d "$out/ks" ]] || "$root/launch_scripts/keystore.sh" "$out/ks" >/dev/null
+[[ -d "$out/other" ]] || "$root/launch_scripts/keystore.sh" "$out/other" >/dev/null
+narrow="$out/narrow"
+rm -rf "$narrow" && cp -r "$out/ks/enclaves/qvec/observer" "$narrow"
+sed -i 's#rt/qvec/#rt/other/#g' "$narrow/permissions.xml"
+openssl smime -sign -text -in "$narrow/permissions.xml" -out "$narrow/permissions.p7s" \
+  -signer "$out/ks/public/permissions_ca.cert.pem" -inkey "$out/ks/private/permissions_ca.key.pem"
+
+pids=()
+stop_strangers() {
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
+  pids=()
+}
+trap stop_strangers EXIT
+rogue() { # name enclave-dir seconds (exec: run in the background, its pid is the peer's)
+  exec "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds "$3" --keystore "$(dirname "$(dirname "$(dirname "$2")")")" \
+    --enclave "/qvec/$(basename "$2")" --node-name observer >>"$out/$1.log" 2>&1
+}
+start_strangers() { # run index; sets pids and mix (not to be called in a subshell)
+  local i=$1 n=$(( i % 3 + 1 ))
+  for c in $(seq 1 $n); do
+    "$peer" --domain-id "$domain" --run-id stranger --seconds 3600 --want 100000000 \
+      --enclave "$out/other/enclaves/qvec/observer" >>"$out/cyclone$c.log" 2>&1 </dev/null &
+    pids+=($!)
+  done
+  mix="cyclone-other-ca x$n"
+  rogue rustdds-other-ca "$out/other/enclaves/qvec/observer" 3600 </dev/null &
+  pids+=($!); mix="$mix, rustdds-other-ca"
+  if (( i % 2 == 0 )); then
+    # Our CA's identity (the observer's certificate), permissions for other topics.
+    local ks="$out/narrow-ks"
+    rm -rf "$ks" && mkdir -p "$ks/enclaves/qvec" && cp -r "$narrow" "$ks/enclaves/qvec/observer"
+    rogue narrow-permissions "$ks/enclaves/qvec/observer" 3600 </dev/null &
+    pids+=($!); mix="$mix, our-ca-other-topics"
+  fi
+  if (( i % 3 == 0 )); then
+    ( while true; do rogue handshake-stream "$out/other/enclaves/qvec/observer" 1 </dev/null & sleep 0.3; done ) >/dev/null 2>&1 </dev/null &
+    pids+=($!); mix="$mix, handshake-stream"
+  fi
+}
+
+one_run() { # name -> "steps/s" or a failure line
+  local name=$1 dir="$out/runs/$1"
+  rm -rf "$dir"
+  if ! "$bin/qvec" train --mock table1 --episodes "$episodes" --keystore "$out/ks" --domain-id "$domain" \
+      --name "$name" --quiet --runs-dir "$out/runs" --bags-dir "$out/bags" >"$out/$name.train.log" 2>&1; then
+    echo "FAILED: $(tail -n 2 "$out/$name.train.log" | head -n 1)"
+    return
+  fi
+  python3 -c 'import json,sys; print("%.1f" % json.load(open(sys.argv[1]))["steps_per_s"])' "$dir/sim_report.json"
+}
+same_as_reference() { # name -> "" or what differs
+  local d="$out/runs/$1" r="$out/runs/alone-1" diff=""
+  cmp -s "$d/joints.csv" "$r/joints.csv" || diff="$diff joints.csv"
+  cmp -s <(cut -d, -f1-5 "$d/returns.csv") <(cut -d, -f1-5 "$r/returns.csv") || diff="$diff returns.csv"
+  for a in 0 1; do
+    local f="checkpoints/agent$a-ep$(printf %06d "$episodes").ckpt"
+    cmp -s "$d/$f" "$r/$f" || diff="$diff $f"
+  done
+  echo "$diff"
+}
+
+lo="" hi=""
+for k in $(seq 1 "$alone"); do
+  r=$(one_run "alone-$k")
+  [[ $r == FAILED* ]] && { echo "strangers.sh: run alone-$k $r" >&2; exit 1; }
+  d=$(same_as_reference "alone-$k")
+  [[ -z $d ]] || { echo "strangers.sh: run alone-$k differs from alone-1 in$d: the runs alone are not deterministic" >&2; exit 1; }
+  lo=$(python3 -c "print(min(float('$r'), float('${lo:-$r}')))"); hi=$(python3 -c "print(max(float('$r'), float('${hi:-$r}')))")
+  echo "alone-$k: $r steps/s" >&2
+done
+low=$(python3 -c "print('%.1f' % ($lo * 0.9))"); high=$(python3 -c "print('%.1f' % ($hi * 1.1))")
+echo "strangers.sh: alone $lo-$hi steps/s; a run beside strangers passes within $low-$high (load $(cut -d' ' -f1-3 /proc/loadavg))" >&2
+
+passed=0 failed=0
+for i in $(seq 1 "$runs"); do
+  start_strangers "$i"
+  sleep 1 # the strangers are up and announcing before the run's nodes start
+  r=$(one_run "with-$i")
+  stop_strangers
+  why=()
+  if [[ $r == FAILED* ]]; then
+    why+=("$r")
+  else
+    d=$(same_as_reference "with-$i")
+    [[ -z $d ]] || why+=("differs from the run alone in$d")
+    python3 -c "import sys; sys.exit(0 if $low <= $r <= $high else 1)" || why+=("steps/s outside $low-$high")
+  fi
+  verdict=ok
+  if [[ ${#why[@]} -eq 0 ]]; then passed=$((passed + 1)); else failed=$((failed + 1)); verdict="FAILED: $(IFS=';'; echo "${why[*]}")"; fi
+  echo "with-$i [$mix]: ${r} steps/s: $verdict (load $(cut -d' ' -f1 /proc/loadavg))"
+done
+echo "strangers.sh: $passed passed, $failed failed (of $runs runs beside strangers; alone $lo-$hi steps/s)"
+[[ $failed -eq 0 ]]
