@@ -5,6 +5,7 @@
 
 pub mod launch;
 pub mod agreement;
+pub mod fingerprint;
 pub mod manifest;
 pub mod plot;
 pub mod progress;

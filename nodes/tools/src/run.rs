@@ -157,7 +157,7 @@ fn mock_sim(game: &str, costs: Option<&str>, horizon: Option<u64>) -> Result<(Si
 }
 
 /// The MuJoCo scene of `--arms` and `--costs`.
-fn scene_of(arms: Option<usize>, costs: Option<&str>) -> Result<SceneConfig> {
+pub(crate) fn scene_of(arms: Option<usize>, costs: Option<&str>) -> Result<SceneConfig> {
     let scene = match arms {
         None => SceneConfig::resolve(None, None, costs),
         Some(n) => match costs.filter(|c| qvec_scene::PRESETS.contains(c)) {

@@ -67,6 +67,11 @@ enum Cmd {
     /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
     /// per line: CELL<TAB>description<TAB>accepted codes.
     Expect(ExpectArgs),
+    /// The numerics fingerprint of this build (qvec_tools::fingerprint): a hash of what the
+    /// draws, operators, networks, Adam, replay buffer, step routine and MuJoCo scenes compute on
+    /// fixed inputs, whole and per part, in the form of docs/results/fingerprint.txt. Every run
+    /// records it; `qvec reproduce` runs again the results made by other numerics.
+    Fingerprint(FingerprintArgs),
     /// How often a training schedule samples each deviation cell the operators read (one agent
     /// off the greedy joint action), replayed from the keyed exploration draws
     /// (qvec_core::exploration), for both exploration kinds and each arm count; prints Markdown.
@@ -275,6 +280,14 @@ struct AuditArgs {
 /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
 /// per line: CELL<TAB>description<TAB>accepted codes.
 #[derive(clap::Args)]
+struct FingerprintArgs {
+    /// Also write it, with the file's explanation, to docs/results/fingerprint.txt: the
+    /// fingerprint of the code that made the committed results (after rerunning them).
+    #[arg(long)]
+    write_golden: bool,
+}
+
+#[derive(clap::Args)]
 struct ExpectArgs {
     cell: Option<String>,
 }
@@ -359,6 +372,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Classify(a) => classify(a),
         Cmd::Audit(a) => audit(a),
         Cmd::Expect(a) => expect(a),
+        Cmd::Fingerprint(a) => fingerprint(a, &root),
         Cmd::Exploration(a) => exploration(a),
         Cmd::SceneConfig(a) => scene_config(a),
         Cmd::SceneMjcf(SceneMjcfArgs { arms, out }) => {
@@ -610,6 +624,19 @@ fn exploration(a: ExplorationArgs) -> Result<()> {
                 100.0 * multi as f64 / steps as f64
             );
         }
+    }
+    Ok(())
+}
+
+fn fingerprint(a: FingerprintArgs, root: &std::path::Path) -> Result<()> {
+    let t = Instant::now();
+    let fp = qvec_tools::fingerprint::compute(root)?;
+    eprintln!("qvec fingerprint: computed in {:.2} s (load average {})", t.elapsed().as_secs_f64(), qvec_tools::manifest::load_average());
+    print!("{}", fp.to_text());
+    if a.write_golden {
+        let path = root.join(qvec_tools::fingerprint::GOLDEN);
+        std::fs::write(&path, qvec_tools::fingerprint::golden_text(&fp)).with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("qvec fingerprint: wrote {}", path.display());
     }
     Ok(())
 }
