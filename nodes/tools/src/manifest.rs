@@ -114,6 +114,10 @@ pub struct RunManifest {
     #[serde(default = "all_profile")]
     pub record_profile: qvec_bag::RecordProfile,
     pub created_at: String,
+    /// The numerics fingerprint of the build that ran it ([`crate::fingerprint`]); absent in
+    /// manifests written before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fingerprint: Option<String>,
     pub versions: Versions,
     /// The agents' effective hyper-parameters (seed and operator included).
     pub config: Config,

@@ -4,9 +4,10 @@
 //! behaviour against the cell's expectation, and store the typed result
 //! (OUT/results/runs/NAME.json). The report (OUT/results.md, with plots) is built from those
 //! results. An interrupted reproduction resumes: finished runs are skipped, stopped ones
-//! continue from their checkpoints. A finished run whose evaluation bag records other settings
-//! (scene, reward, hyper-parameters) than its cell has now is not skipped but made again; until
-//! then the report marks it outdated, with what differs.
+//! continue from their checkpoints. A finished run made by other numerics (its result records
+//! another numerics fingerprint than this build's, [`crate::fingerprint`], or none) or whose
+//! evaluation bag records other settings (scene, reward, hyper-parameters) than its cell has now
+//! is not skipped but made again; until then the report marks it outdated, with what differs.
 
 use crate::agreement::Agreement;
 use crate::run::{csv_rows, eval, train, Ended, EvalArgs, NetArgs, TrainArgs};
@@ -124,6 +125,10 @@ pub struct RunResult {
     pub domain: u16,
     /// The evaluation bag, relative to the repository.
     pub source: String,
+    /// The numerics fingerprint of the build that made the run ([`crate::fingerprint`]);
+    /// absent in results made before it, which are outdated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fingerprint: Option<String>,
     #[serde(flatten)]
     pub report: Report,
     /// Operator agreement of the evaluation episodes ([`crate::agreement`]); absent in results
@@ -208,11 +213,58 @@ fn train_args(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, net: NetArgs
     }
 }
 
-/// How a finished run differs from what its cell would run now, read from the manifest its
-/// evaluation bag carries: the scene (physics, reward, costs) and the agents' hyper-parameters,
-/// each differing setting as `path: recorded -> now`. Empty when they agree, or when the bag
-/// predates manifests and cannot tell.
-pub(crate) fn outdated(l: &Layout, a: &ReproduceArgs, cell: Cell, r: &RunResult) -> Result<Vec<String>> {
+/// Why a finished run is not what this build makes of its cell now.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub(crate) struct Stale {
+    /// `numerics fingerprint: recorded -> now` where the result records another fingerprint
+    /// than `current`, or none.
+    pub(crate) numerics: Option<String>,
+    /// Each differing setting, [`settings_diff`].
+    pub(crate) settings: Vec<String>,
+}
+
+impl Stale {
+    pub(crate) fn is_current(&self) -> bool {
+        self.numerics.is_none() && self.settings.is_empty()
+    }
+    /// Every reason, the numerics first.
+    pub(crate) fn reasons(&self) -> Vec<String> {
+        self.numerics.iter().chain(&self.settings).cloned().collect()
+    }
+    /// "by other numerics", "with other settings" or both, for log lines.
+    pub(crate) fn made(&self) -> &'static str {
+        match (self.numerics.is_some(), !self.settings.is_empty()) {
+            (true, true) => "by other numerics and with other settings",
+            (true, false) => "by other numerics",
+            _ => "with other settings",
+        }
+    }
+}
+
+/// The numerics part of [`Stale`]: None when the result records `current`.
+pub(crate) fn numerics_diff(recorded: Option<&str>, current: &str) -> Option<String> {
+    (recorded != Some(current)).then(|| format!("numerics fingerprint: {} -> {}", recorded.map_or("none", crate::fingerprint::short), crate::fingerprint::short(current)))
+}
+
+/// How a finished run differs from what its cell would make now with the build of fingerprint
+/// `current`: its numerics ([`numerics_diff`]), then its settings ([`settings_diff`]). A result
+/// made by other numerics is outdated whatever its bag says, so only then does a bag that cannot
+/// be read not make this an error.
+pub(crate) fn outdated(l: &Layout, a: &ReproduceArgs, cell: Cell, r: &RunResult, current: &str) -> Result<Stale> {
+    let numerics = numerics_diff(r.fingerprint.as_deref(), current);
+    let settings = match settings_diff(l, a, cell, r) {
+        Ok(d) => d,
+        Err(_) if numerics.is_some() => Vec::new(),
+        Err(e) => return Err(e),
+    };
+    Ok(Stale { numerics, settings })
+}
+
+/// How a finished run's settings differ from what its cell would run now, read from the
+/// manifest its evaluation bag carries: the scene (physics, reward, costs) and the agents'
+/// hyper-parameters, each differing setting as `path: recorded -> now`. Empty when they agree,
+/// or when the bag predates manifests and cannot tell.
+fn settings_diff(l: &Layout, a: &ReproduceArgs, cell: Cell, r: &RunResult) -> Result<Vec<String>> {
     let bag = qvec_bag::Bag::open(&l.root.join(&r.source)).with_context(|| format!("{}: its evaluation bag", r.name))?;
     let Some(m) = crate::manifest::RunManifest::of_bag(&bag)? else { return Ok(Vec::new()) };
     // Only the sim and the config are compared; the network settings do not make a run.
@@ -251,6 +303,7 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
     // starts, so that no result ever stands beside another run's bag, nor a bag without its result.
     let _ = std::fs::remove_file(l.result(&cell.to_string(), seed));
     let _ = std::fs::remove_file(l.root.join("bags").join(format!("{name}-eval.mcap")));
+    let fingerprint = crate::fingerprint::current()?.digest.clone();
     let discovery = a.discovery.as_deref().map(str::parse).transpose().map_err(|e: String| anyhow!("--discovery: {e}"))?;
     let dds = qvec_args::DdsArgs { domain_id: Some(domain), discovery, keystore: a.keystore.clone(), enclave: None };
     let net = NetArgs { dds, peer_timeout_ms: PEER_TIMEOUT_MS };
@@ -308,10 +361,24 @@ fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, domain: u16, st
         eval_wall_s: (t1.elapsed().as_secs_f64() * 10.0).round() / 10.0,
         domain,
         source: bag.strip_prefix(&l.root).unwrap_or(&bag).display().to_string(),
+        fingerprint: Some(fingerprint),
         report,
         agreement,
         slurm: None,
     })
+}
+
+/// A run folder (a stopped or a trained run) started by a build of other numerics than
+/// `current`, or before fingerprints, is removed with its training bag: continued by this build
+/// it would be neither build's run, so it starts afresh.
+fn discard_other_numerics(l: &Layout, name: &str, current: &str) {
+    let dir = l.run_dir(name);
+    let Ok(m) = crate::manifest::RunManifest::read(&dir.join(crate::manifest::FILE)) else { return };
+    if let Some(why) = numerics_diff(m.fingerprint.as_deref(), current) {
+        eprintln!("qvec reproduce: {name} was started by other numerics ({why}); it starts afresh");
+        let _ = std::fs::remove_dir_all(&dir);
+        let _ = std::fs::remove_file(l.root.join("bags").join(format!("{name}.mcap")));
+    }
 }
 
 /// The operator agreement of finished runs whose results predate it (or its NashConv, or its
@@ -481,51 +548,16 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
     let started = Instant::now();
     // The checkout that built the runs, taken now: a commit made while they run is not theirs.
     let commit = crate::manifest::Versions::current(root).git_commit;
+    let fingerprint = crate::fingerprint::current()?;
     if a.report_only {
         write_report(&l, a, Ran::Slots(jobs), (started, &commit), cmdline)?;
         return Ok(0);
     }
-    let mut queue = VecDeque::new();
-    let mut done_before = 0;
-    for &cell in &cells {
-        let c = &cell.to_string();
-        for &s in &seeds {
-            let name = l.name(c, s);
-            if a.redo {
-                let _ = std::fs::remove_dir_all(l.run_dir(&name));
-                let _ = std::fs::remove_file(l.result(c, s));
-                for f in [format!("{name}.mcap"), format!("{name}-eval.mcap")] {
-                    let _ = std::fs::remove_file(root.join("bags").join(f));
-                }
-            }
-            if !l.result(c, s).exists() {
-                queue.push_back((cell, s));
-                continue;
-            }
-            // A result made under another scene or configuration is not this cell's: it is made
-            // again from scratch. Its result and evaluation bag stay (the page marks them
-            // outdated) until the new run starts.
-            let outdated_by = match outdated(&l, a, cell, &read_result(&l.result(c, s))?) {
-                Ok(d) => d,
-                Err(e) => {
-                    eprintln!("qvec reproduce: {name} is kept, though whether it was made with the current settings cannot be told: {e:#}");
-                    Vec::new()
-                }
-            };
-            if outdated_by.is_empty() {
-                done_before += 1;
-            } else {
-                eprintln!("qvec reproduce: {name} was made with other settings ({}); it runs again", outdated_by.join("; "));
-                let _ = std::fs::remove_dir_all(l.run_dir(&name));
-                let _ = std::fs::remove_file(root.join("bags").join(format!("{name}.mcap")));
-                queue.push_back((cell, s));
-            }
-        }
-    }
+    let (queue, done_before, outdated) = queue_runs(&l, a, &cells, &seeds, &fingerprint.digest)?;
     let total = cells.len() * seeds.len();
     let (done, failed, ran) = if slurm {
         eprintln!(
-            "qvec reproduce: {total} runs ({done_before} done before), {} to go on Slurm, {} episodes each; results in {}",
+            "qvec reproduce: {total} runs ({done_before} done before), {} to go ({outdated} of them outdated) on Slurm, {} episodes each; results in {}",
             queue.len(),
             a.episodes,
             out.join("results.md").display()
@@ -538,7 +570,7 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         (o.done, o.failed, Ran::Slurm(o.arrays))
     } else {
         eprintln!(
-            "qvec reproduce: {total} runs ({done_before} done before), {} to go, {jobs} in parallel, {} episodes each; results in {}",
+            "qvec reproduce: {total} runs ({done_before} done before), {} to go ({outdated} of them outdated), {jobs} in parallel, {} episodes each; results in {}",
             queue.len(),
             a.episodes,
             out.join("results.md").display()
@@ -565,6 +597,50 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         out.join("results.md").display()
     );
     Ok(failed.len())
+}
+
+/// The runs of `cells` x `seeds` to make, in order, the runs done before, and how many of the
+/// queued ones were outdated ([`outdated`] against the build of fingerprint `current`). A run
+/// without a result is queued (a stopped one resumes unless other numerics started it); an
+/// outdated one is queued from scratch, its result and evaluation bag kept (the page marks them)
+/// until the new run starts; `--redo` queues every one from scratch.
+fn queue_runs(l: &Layout, a: &ReproduceArgs, cells: &[Cell], seeds: &[u64], current: &str) -> Result<(VecDeque<(Cell, u64)>, usize, usize)> {
+    let (mut queue, mut done_before, mut outdated_runs) = (VecDeque::new(), 0, 0);
+    let bag = |name: &str, suffix: &str| l.root.join("bags").join(format!("{name}{suffix}.mcap"));
+    for &cell in cells {
+        let c = &cell.to_string();
+        for &s in seeds {
+            let name = l.name(c, s);
+            if a.redo {
+                let _ = std::fs::remove_dir_all(l.run_dir(&name));
+                let _ = std::fs::remove_file(l.result(c, s));
+                let _ = std::fs::remove_file(bag(&name, ""));
+                let _ = std::fs::remove_file(bag(&name, "-eval"));
+            }
+            if !l.result(c, s).exists() {
+                discard_other_numerics(l, &name, current);
+                queue.push_back((cell, s));
+                continue;
+            }
+            let stale = match outdated(l, a, cell, &read_result(&l.result(c, s))?, current) {
+                Ok(d) => d,
+                Err(e) => {
+                    eprintln!("qvec reproduce: {name} is kept, though whether it was made with the current settings cannot be told: {e:#}");
+                    Stale::default()
+                }
+            };
+            if stale.is_current() {
+                done_before += 1;
+            } else {
+                eprintln!("qvec reproduce: {name} was made {} ({}); it runs again", stale.made(), stale.reasons().join("; "));
+                let _ = std::fs::remove_dir_all(l.run_dir(&name));
+                let _ = std::fs::remove_file(bag(&name, ""));
+                queue.push_back((cell, s));
+                outdated_runs += 1;
+            }
+        }
+    }
+    Ok((queue, done_before, outdated_runs))
 }
 
 /// How the runs of an invocation ran: in local slots, or as Slurm job arrays (their ids).
@@ -901,16 +977,16 @@ struct Summary {
     returns: Vec<f64>,
 }
 
-/// The finished runs made with other settings than their cell has now (by run name: each
-/// differing setting, [`outdated`]); the page marks them until they are rerun.
-struct Outdated(std::collections::BTreeMap<String, Vec<String>>);
+/// The finished runs that are outdated ([`outdated`]: made by other numerics, or with other
+/// settings than their cell has now), by run name; the page marks them until they are rerun.
+struct Outdated(std::collections::BTreeMap<String, Stale>);
 
 impl Outdated {
-    fn of(l: &Layout, a: &ReproduceArgs, results: &[RunResult]) -> Outdated {
+    fn of(l: &Layout, a: &ReproduceArgs, results: &[RunResult], current: &str) -> Outdated {
         let mut m = std::collections::BTreeMap::new();
         for r in results {
-            match outdated(l, a, cell_of(r.cell()), r) {
-                Ok(d) if !d.is_empty() => {
+            match outdated(l, a, cell_of(r.cell()), r, current) {
+                Ok(d) if !d.is_current() => {
                     m.insert(r.name.clone(), d);
                 }
                 Ok(_) => {}
@@ -918,6 +994,12 @@ impl Outdated {
             }
         }
         Outdated(m)
+    }
+
+    /// The page's and the log's count: "N of M results are outdated (K made by other numerics)".
+    fn summary(&self, results: usize) -> String {
+        let numerics = self.0.values().filter(|s| s.numerics.is_some()).count();
+        format!("{} of {results} results are outdated ({numerics} made by other numerics)", self.0.len())
     }
 }
 
@@ -1068,12 +1150,12 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult], old: &
         );
     }
     md.push('\n');
-    let differ: Vec<String> = rs.iter().filter_map(|r| old.0.get(&r.name).map(|d| format!("seed {} ({})", r.seed, d.join("; ")))).collect();
+    let differ: Vec<String> = rs.iter().filter_map(|r| old.0.get(&r.name).map(|d| format!("seed {} ({})", r.seed, d.reasons().join("; ")))).collect();
     if !differ.is_empty() {
         let _ = writeln!(
             md,
-            "**Outdated** (marked † above): made with other settings than the cell has now, recorded -> now; `qvec reproduce` runs \
-             them again: {}.\n",
+            "**Outdated** (marked † above): made by other numerics (another numerics fingerprint than this code's, or none) or \
+             with other settings than the cell has now, recorded -> now; `qvec reproduce` runs them again: {}.\n",
             differ.join(", ")
         );
     }
@@ -1143,7 +1225,8 @@ fn write_cell(md: &mut String, l: &Layout, cell: &str, rs: &[&RunResult], old: &
 
 fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Instant, &str), cmdline: &str) -> Result<()> {
     let results = load_results(l)?;
-    let old = Outdated::of(l, a, &results);
+    let fingerprint = crate::fingerprint::current()?;
+    let old = Outdated::of(l, a, &results, &fingerprint.digest);
     let mut md = String::new();
     let th = behaviour::Thresholds::default();
     let _ = writeln!(md, "# Reproduction of the paper's section IV\n");
@@ -1182,6 +1265,14 @@ fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Ins
         toml::to_string(&th).map(|s| s.lines().map(|l| format!("`{l}`")).collect::<Vec<_>>().join(", ")).unwrap_or_default(),
         tag = l.tag,
         e = l.episodes
+    );
+    let _ = writeln!(
+        md,
+        "**{}**, marked † in the tables. This code's numerics fingerprint (`qvec fingerprint`) is `{}`: a result that records \
+         another (made by code that computes other numbers) or none (made before fingerprints), or whose evaluation bag records \
+         other settings than its cell has now, is outdated, and `qvec reproduce` of its cells runs it again.\n",
+        old.summary(results.len()),
+        fingerprint.short()
     );
     let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | operator agreement | dropped episodes | final pot height (m) | final tilt (deg) | return left | return right |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
@@ -1301,13 +1392,108 @@ fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Ins
     }
     let path = l.out.join("results.md");
     std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
-    eprintln!("qvec reproduce: wrote {}", path.display());
+    eprintln!("qvec reproduce: wrote {}; {}", path.display(), old.summary(results.len()));
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{json_diff, pool_lifts, wilson, Agreement};
+    use super::{json_diff, numerics_diff, outdated, pool_lifts, queue_runs, read_result, wilson, write_result, Agreement, Layout, Outdated, ReproduceArgs, RunResult, Stale};
+    use clap::Parser;
+
+    fn args(extra: &[&str]) -> ReproduceArgs {
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            a: ReproduceArgs,
+        }
+        Cli::parse_from(std::iter::once("reproduce").chain(extra.iter().copied())).a
+    }
+
+    /// A fingerprint for these tests (none is computed: only the comparison is under test).
+    fn fp(c: char) -> String {
+        c.to_string().repeat(64)
+    }
+
+    /// A committed result, its evaluation bag replaced by one in `dir` whose manifest holds the
+    /// settings its cell has now (the repository's nodes/config/arms.toml and scene presets).
+    fn current_result(l: &Layout, dir: &std::path::Path) -> RunResult {
+        let mut r = read_result(&l.root.join("docs/results/runs/repro-case1-maximin-s0-e150.json")).unwrap();
+        let mut m = crate::manifest::RunManifest::of_bag(&qvec_bag::Bag::open(&l.root.join(&r.source)).unwrap()).unwrap().unwrap();
+        let net = super::NetArgs { dds: Default::default(), peer_timeout_ms: super::PEER_TIMEOUT_MS };
+        (m.sim, _, m.config, _) = crate::run::sim_and_config(&super::train_args(l, &args(&[]), super::cell_of(r.cell()), r.seed, net), &l.root).unwrap();
+        let bag = dir.join(format!("{}-eval.mcap", r.name));
+        let mut w = qvec_bag::BagWriter::create(&bag, &Default::default()).unwrap();
+        w.write_metadata(qvec_bag::RUN_METADATA, [(crate::manifest::BAG_KEY.to_string(), m.to_toml())].into()).unwrap();
+        w.finish().unwrap();
+        r.source = bag.display().to_string();
+        r
+    }
+
+    fn layout(out: &std::path::Path, tag: &str) -> Layout {
+        Layout { root: crate::launch::repo_root().unwrap(), out: out.to_path_buf(), tag: tag.into(), episodes: 150 }
+    }
+
+    #[test]
+    fn a_result_of_other_numerics_or_of_none_is_outdated() {
+        assert_eq!(numerics_diff(Some(&fp('a')), &fp('a')), None);
+        assert_eq!(numerics_diff(None, &fp('b')).as_deref(), Some("numerics fingerprint: none -> bbbbbbbbbbbb"));
+        assert_eq!(numerics_diff(Some(&fp('a')), &fp('b')).as_deref(), Some("numerics fingerprint: aaaaaaaaaaaa -> bbbbbbbbbbbb"));
+    }
+
+    #[test]
+    fn outdated_compares_the_numerics_and_the_settings() {
+        let dir = tempfile::tempdir().unwrap();
+        let l = layout(dir.path(), "repro");
+        let r = current_result(&l, dir.path());
+        let cell = super::cell_of(r.cell());
+        let (a, other) = (args(&[]), args(&["--set", "gamma=0.6"]));
+        let made = |fingerprint: Option<String>| RunResult { fingerprint, ..r.clone() };
+        let now = fp('c');
+        assert!(outdated(&l, &a, cell, &made(Some(now.clone())), &now).unwrap().is_current());
+        let s = outdated(&l, &a, cell, &made(None), &now).unwrap();
+        assert_eq!(s, Stale { numerics: Some("numerics fingerprint: none -> cccccccccccc".into()), settings: vec![] });
+        assert_eq!(s.made(), "by other numerics");
+        let s = outdated(&l, &a, cell, &made(Some(fp('d'))), &now).unwrap();
+        assert_eq!(s.reasons(), ["numerics fingerprint: dddddddddddd -> cccccccccccc"]);
+        // Settings changes stay outdated as they were, alone or beside the numerics.
+        let s = outdated(&l, &other, cell, &made(Some(now.clone())), &now).unwrap();
+        assert_eq!((s.numerics.as_deref(), s.settings.as_slice(), s.made()), (None, &["config.gamma: 0.5 -> 0.6".to_string()][..], "with other settings"));
+        let s = outdated(&l, &other, cell, &made(None), &now).unwrap();
+        assert_eq!(s.reasons().len(), 2, "{s:?}");
+        assert_eq!(s.made(), "by other numerics and with other settings");
+        // Without its bag the settings cannot be told: an error, unless the numerics already
+        // make it outdated.
+        let lost = RunResult { source: dir.path().join("gone.mcap").display().to_string(), ..made(Some(now.clone())) };
+        assert!(outdated(&l, &a, cell, &lost, &now).is_err());
+        let lost = RunResult { fingerprint: None, ..lost };
+        assert_eq!(outdated(&l, &a, cell, &lost, &now).unwrap().reasons(), ["numerics fingerprint: none -> cccccccccccc"]);
+    }
+
+    #[test]
+    fn the_page_counts_the_outdated_and_reproduce_runs_them_again() {
+        let dir = tempfile::tempdir().unwrap();
+        // A tag of its own: queue_runs removes the run folders and training bags of what it reruns.
+        let tag = format!("fptest{}", std::process::id());
+        let l = layout(dir.path(), &tag);
+        std::fs::create_dir_all(dir.path().join("results/runs")).unwrap();
+        let r = current_result(&l, dir.path());
+        let cell = super::cell_of(r.cell());
+        let now = fp('c');
+        // Seed 0 current, seed 1 made before fingerprints, seed 2 not run.
+        for (seed, fingerprint) in [(0, Some(now.clone())), (1, None)] {
+            write_result(&l, cell, seed, &RunResult { seed, name: l.name(r.cell(), seed), fingerprint, ..r.clone() }).unwrap();
+        }
+        let a = args(&[]);
+        let (queue, done_before, outdated_runs) = queue_runs(&l, &a, &[cell], &[0, 1, 2], &now).unwrap();
+        assert_eq!((Vec::from(queue), done_before, outdated_runs), (vec![(cell, 1), (cell, 2)], 1, 1));
+        let results = super::load_results(&l).unwrap();
+        let old = Outdated::of(&l, &a, &results, &now);
+        assert_eq!(old.0.keys().collect::<Vec<_>>(), [&l.name(r.cell(), 1)]);
+        assert_eq!(old.summary(results.len()), "1 of 2 results are outdated (1 made by other numerics)");
+        let old = Outdated::of(&l, &args(&["--set", "gamma=0.6"]), &results, &now);
+        assert_eq!(old.summary(results.len()), "2 of 2 results are outdated (1 made by other numerics)");
+    }
 
     #[test]
     fn lift_agreement_pools_only_where_every_run_has_it() {

@@ -288,6 +288,16 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
             "--resume {name}: the run was started with another configuration or sim; continue it with the same options (see {})",
             dir.join(crate::manifest::FILE).display()
         );
+        let now = crate::fingerprint::current()?;
+        anyhow::ensure!(
+            old.fingerprint.as_deref() == Some(now.digest.as_str()),
+            "--resume {name}: the run was started by a build of other numerics (fingerprint {}, this build's {}), so its episodes \
+             from here on would not be the same run's; continue it with the build that started it, or start it afresh without --resume \
+             after removing {}",
+            old.fingerprint.as_deref().map_or("none", crate::fingerprint::short),
+            now.short(),
+            dir.display()
+        );
         if let Some((e, files)) = newest_common_checkpoint(&dir.join("checkpoints"), game_agents) {
             check_checkpoints(&sim, &config, e, &files).with_context(|| format!("--resume {name}"))?;
             start_episode = e;
@@ -313,6 +323,7 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
         record: bag.is_some(),
         record_profile: a.record_profile,
         created_at: utc_now(),
+        fingerprint: Some(crate::fingerprint::current()?.digest.clone()),
         versions: Versions::current(root),
         config,
         sim,
@@ -533,6 +544,8 @@ pub fn eval(a: &EvalArgs, root: &Path, stop: &AtomicBool) -> Result<(RunManifest
         discovery,
         record: bag.is_some(),
         created_at: utc_now(),
+        // The numerics of the evaluation, which may be another build's than the training's.
+        fingerprint: Some(crate::fingerprint::current()?.digest.clone()),
         versions: Versions::current(root),
         ..trained
     };
