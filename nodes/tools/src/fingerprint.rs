@@ -19,8 +19,8 @@
 //!   two-agent game and (the methods defined for three) a three-agent game, under four
 //!   configurations that together take every value of `tie_break`, `exploration`,
 //!   `step_order`, `loss` and `head`;
-//! - `scenes`: a few control steps of each MuJoCo scene (the two-arm presets, three arms, four
-//!   arms) under fixed actions: states, rewards, reward terms and diagnostics;
+//! - `scenes`: a few control steps of each MuJoCo scene (every preset, of two and three arms,
+//!   and four arms) under fixed actions: states, rewards, reward terms and diagnostics;
 //! - `arms`: one training episode of the runner on the two-arm scene with `arms.toml`.
 //!
 //! The hash reads only bit patterns, lengths and counts, in a fixed order, so it is the same in
@@ -297,9 +297,6 @@ fn scene(preset: Option<&str>, arms: Option<usize>) -> Result<qvec_scene::PotLif
     qvec_scene::PotLift::new(cfg, 3).map_err(|e| anyhow!("{e}"))
 }
 
-/// The scenes of the fingerprint: the two-arm presets, three arms, four arms.
-const SCENES: [(Option<&str>, Option<usize>); 6] =
-    [(Some("case1"), None), (Some("case2"), None), (Some("table3"), None), (Some("tri_case1"), None), (Some("tri_asym"), None), (None, Some(4))];
 
 fn network(h: &mut Bits, arms_config: &Config) -> Result<()> {
     for arms in 2..=4 {
@@ -402,7 +399,9 @@ fn mock(h: &mut Bits) -> Result<()> {
 const SCENE_STEPS: usize = 6;
 
 fn scenes(h: &mut Bits) -> Result<()> {
-    for (preset, arms) in SCENES {
+    // Every preset (two and three arms), then four arms, which has none.
+    let presets = qvec_scene::PRESETS.map(|p| (Some(p), None));
+    for (preset, arms) in presets.into_iter().chain([(None, Some(4))]) {
         let mut env = scene(preset, arms)?;
         let n = env.arms();
         h.f32s(&env.reset(1).map_err(|e| anyhow!("{e}"))?);
