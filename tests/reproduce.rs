@@ -21,7 +21,7 @@ fn reproduce(out: &Path, tag: &str, extra: &[&str]) -> (bool, String) {
     let mut cmd = Command::new(root().join("launch_scripts/reproduce.sh"));
     qvec_system_tests::outside_cargo_test(&mut cmd);
     let o = cmd
-        .args(["--cells", "case1-maximin", "--seeds", "1", "--episodes", "2", "--jobs", "1"])
+        .args(["--cells", "case1-maximin", "--seeds", "0-0", "--episodes", "2", "--jobs", "1"])
         .args(["--tag", tag, "--domain-base", &domain.to_string(), "--out"])
         .arg(out)
         .args(extra)
@@ -113,7 +113,7 @@ fn ctrl_c_ends_a_reproduction_with_runs_queued() {
     let mut cmd = Command::new(root().join("launch_scripts/reproduce.sh"));
     qvec_system_tests::outside_cargo_test(&mut cmd);
     let mut child = cmd
-        .args(["--cells", "case1-maximin", "--seeds", "2", "--episodes", "50", "--jobs", "1", "--quiet"])
+        .args(["--cells", "case1-maximin", "--seeds", "0-1", "--episodes", "50", "--jobs", "1", "--quiet"])
         .args(["--tag", &tag, "--domain-base", &domain.to_string(), "--out"])
         .arg(out.path())
         .env_remove("ROS_DOMAIN_ID")

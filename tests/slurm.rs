@@ -147,7 +147,7 @@ fn a_slurm_sweep_equals_the_same_sweep_run_locally() {
     let _cleanup = (Cleanup(tag.clone()), Cleanup(local_tag.clone()));
     let (out, local_out) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let cluster = Cluster::start();
-    let (cells, seeds, episodes) = ("case1-nash,case2-max", "2", 2);
+    let (cells, seeds, episodes) = ("case1-nash,case2-max", "0-1", 2);
 
     let t = Instant::now();
     let (code, log) = qvec_reproduce(&slurm_args(sweep_args(&tag, out.path(), cells, seeds, episodes, qvec_system_tests::domain(160))), Some(&cluster.conf()));
@@ -211,7 +211,7 @@ fn a_cancelled_task_fails_and_is_the_only_run_submitted_again() {
     let out = tempfile::tempdir().unwrap();
     let cluster = Cluster::start();
     let episodes = 30;
-    let args = slurm_args(sweep_args(&tag, out.path(), "case1-nash", "2", episodes, qvec_system_tests::domain(170)));
+    let args = slurm_args(sweep_args(&tag, out.path(), "case1-nash", "0-1", episodes, qvec_system_tests::domain(170)));
     let name = |s: u64| format!("{tag}-case1-nash-s{s}-e{episodes}");
 
     let mut no_wait = args.clone();

@@ -69,8 +69,9 @@ pub struct ReproduceArgs {
     /// Cells, comma-separated (default all six).
     #[arg(long)]
     pub cells: Option<String>,
-    /// Seeds: "0,1,4", a range "2-5", or a count N for 0..N-1.
-    #[arg(long, default_value = "6")]
+    /// Seeds: a range "A-B" (0-5: seeds 0 to 5) or a comma list "0,1,4"; one seed alone is
+    /// "N-N". A single number is refused (seed N, or N seeds?).
+    #[arg(long, default_value = "0-5")]
     pub seeds: String,
     /// Training episodes per run.
     #[arg(long, default_value_t = 150)]
@@ -146,18 +147,36 @@ impl RunResult {
     }
 }
 
+/// The seeds of `--seeds`: a range "A-B" (seeds A to B) or a comma list "0,4,7", each seed once.
+/// A single number is refused, naming both spellings: it reads as seed N alone or as N seeds
+/// (seeds 0 to N-1, what it once meant), and either reading starts runs nobody asked for.
 fn parse_seeds(s: &str) -> Result<Vec<u64>> {
-    let bad = || anyhow!("--seeds {s:?}: expected N, A-B or a comma list");
-    if let Ok(n) = s.parse::<u64>() {
-        anyhow::ensure!(n >= 1, "--seeds {s}: expected at least one seed");
-        return Ok((0..n).collect());
+    let bad = || anyhow!("--seeds {s:?}: expected a range A-B (0-5: seeds 0 to 5) or a comma list (0,4,7)");
+    if let Ok(n) = s.trim().parse::<u64>() {
+        let count = match n {
+            0 => String::new(),
+            n => format!("--seeds 0-{} for the {n} seeds 0 to {}, or ", n - 1, n - 1),
+        };
+        bail!("--seeds {n}: a single number is refused, as it could mean seed {n} or {n} seeds; write {count}--seeds {n}-{n} for seed {n} alone");
     }
     if let Some((a, b)) = s.split_once('-') {
         let (a, b): (u64, u64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
-        anyhow::ensure!(a <= b, "--seeds {s}: the range is empty");
+        anyhow::ensure!(a <= b, "--seeds {s}: the range is empty; expected A-B with A <= B");
         return Ok((a..=b).collect());
     }
-    s.split(',').map(|x| x.trim().parse::<u64>().map_err(|_| bad())).collect()
+    let seeds: Vec<u64> = s.split(',').map(|x| x.trim().parse::<u64>().map_err(|_| bad())).collect::<Result<_>>()?;
+    if let Some(twice) = seeds.iter().enumerate().find_map(|(i, x)| seeds[..i].contains(x).then_some(x)) {
+        bail!("--seeds {s}: seed {twice} is listed twice; expected each seed once");
+    }
+    Ok(seeds)
+}
+
+/// Seeds as the log shows them: "A-B" for several consecutive ones, else the list.
+fn spell_seeds(seeds: &[u64]) -> String {
+    match (seeds.first(), seeds.last()) {
+        (Some(&a), Some(&b)) if seeds.len() > 1 && seeds.windows(2).all(|w| w[1] == w[0] + 1) => format!("{a}-{b}"),
+        _ => seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(","),
+    }
 }
 
 /// A cell of this crate's tables, typed (they are checked by the tables' own test).
@@ -555,9 +574,10 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
     }
     let (queue, done_before, outdated) = queue_runs(&l, a, &cells, &seeds, &fingerprint.digest)?;
     let total = cells.len() * seeds.len();
+    let runs = format!("{} cell(s) x {} seed(s) ({}): {total} runs", cells.len(), seeds.len(), spell_seeds(&seeds));
     let (done, failed, ran) = if slurm {
         eprintln!(
-            "qvec reproduce: {total} runs ({done_before} done before), {} to go ({outdated} of them outdated) on Slurm, {} episodes each; results in {}",
+            "qvec reproduce: {runs} ({done_before} done before), {} to go on Slurm, {outdated} of them outdated, {} episodes each; results in {}",
             queue.len(),
             a.episodes,
             out.join("results.md").display()
@@ -570,7 +590,7 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         (o.done, o.failed, Ran::Slurm(o.arrays))
     } else {
         eprintln!(
-            "qvec reproduce: {total} runs ({done_before} done before), {} to go ({outdated} of them outdated), {jobs} in parallel, {} episodes each; results in {}",
+            "qvec reproduce: {runs} ({done_before} done before), {} to go, {outdated} of them outdated, {jobs} in parallel, {} episodes each; results in {}",
             queue.len(),
             a.episodes,
             out.join("results.md").display()
@@ -1432,6 +1452,23 @@ mod tests {
 
     fn layout(out: &std::path::Path, tag: &str) -> Layout {
         Layout { root: crate::launch::repo_root().unwrap(), out: out.to_path_buf(), tag: tag.into(), episodes: 150 }
+    }
+
+    #[test]
+    fn seeds_are_a_range_or_a_list_and_a_single_number_is_refused() {
+        use super::{parse_seeds, spell_seeds};
+        assert_eq!(parse_seeds("0-13").unwrap(), (0..14).collect::<Vec<u64>>());
+        assert_eq!(parse_seeds("14-14").unwrap(), [14]);
+        assert_eq!(parse_seeds("0, 4,7").unwrap(), [0, 4, 7]);
+        let e = parse_seeds("14").unwrap_err().to_string();
+        assert!(e.contains("--seeds 14: a single number is refused") && e.contains("--seeds 0-13 for the 14 seeds 0 to 13") && e.contains("--seeds 14-14 for seed 14 alone"), "{e}");
+        let e = parse_seeds("0").unwrap_err().to_string();
+        assert!(e.contains("write --seeds 0-0 for seed 0 alone"), "{e}");
+        for (bad, says) in [("5-2", "the range is empty"), ("1,1", "seed 1 is listed twice"), ("a-b", "expected a range A-B"), ("1,x", "expected a range A-B")] {
+            let e = parse_seeds(bad).unwrap_err().to_string();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+        assert_eq!((spell_seeds(&[0, 1, 2]), spell_seeds(&[3]), spell_seeds(&[0, 4, 7])), ("0-2".into(), "3".into(), "0,4,7".into()));
     }
 
     #[test]
