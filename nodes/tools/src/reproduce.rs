@@ -572,12 +572,12 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         write_report(&l, a, Ran::Slots(jobs), (started, &commit), cmdline)?;
         return Ok(0);
     }
-    let (queue, done_before, outdated) = queue_runs(&l, a, &cells, &seeds, &fingerprint.digest)?;
+    let (queue, done_before, outdated_runs) = queue_runs(&l, a, &cells, &seeds, &fingerprint.digest)?;
     let total = cells.len() * seeds.len();
     let runs = format!("{} cell(s) x {} seed(s) ({}): {total} runs", cells.len(), seeds.len(), spell_seeds(&seeds));
     let (done, failed, ran) = if slurm {
         eprintln!(
-            "qvec reproduce: {runs} ({done_before} done before), {} to go on Slurm, {outdated} of them outdated, {} episodes each; results in {}",
+            "qvec reproduce: {runs} ({done_before} done before), {} to go on Slurm, {outdated_runs} of them outdated, {} episodes each; results in {}",
             queue.len(),
             a.episodes,
             out.join("results.md").display()
@@ -590,7 +590,7 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         (o.done, o.failed, Ran::Slurm(o.arrays))
     } else {
         eprintln!(
-            "qvec reproduce: {runs} ({done_before} done before), {} to go, {outdated} of them outdated, {jobs} in parallel, {} episodes each; results in {}",
+            "qvec reproduce: {runs} ({done_before} done before), {} to go, {outdated_runs} of them outdated, {jobs} in parallel, {} episodes each; results in {}",
             queue.len(),
             a.episodes,
             out.join("results.md").display()
@@ -1438,6 +1438,11 @@ mod tests {
     /// A committed result, its evaluation bag replaced by one in `dir` whose manifest holds the
     /// settings its cell has now (the repository's nodes/config/arms.toml and scene presets).
     fn current_result(l: &Layout, dir: &std::path::Path) -> RunResult {
+        current_result_and_manifest(l, dir).0
+    }
+
+    /// [`current_result`] and the manifest its bag holds.
+    fn current_result_and_manifest(l: &Layout, dir: &std::path::Path) -> (RunResult, crate::manifest::RunManifest) {
         let mut r = read_result(&l.root.join("docs/results/runs/repro-case1-maximin-s0-e150.json")).unwrap();
         let mut m = crate::manifest::RunManifest::of_bag(&qvec_bag::Bag::open(&l.root.join(&r.source)).unwrap()).unwrap().unwrap();
         let net = super::NetArgs { dds: Default::default(), peer_timeout_ms: super::PEER_TIMEOUT_MS };
@@ -1447,7 +1452,15 @@ mod tests {
         w.write_metadata(qvec_bag::RUN_METADATA, [(crate::manifest::BAG_KEY.to_string(), m.to_toml())].into()).unwrap();
         w.finish().unwrap();
         r.source = bag.display().to_string();
-        r
+        (r, m)
+    }
+
+    /// Removes run folders under the repository's runs/ when dropped.
+    struct RunDirs(Vec<std::path::PathBuf>);
+    impl Drop for RunDirs {
+        fn drop(&mut self) {
+            self.0.iter().for_each(|d| drop(std::fs::remove_dir_all(d)));
+        }
     }
 
     fn layout(out: &std::path::Path, tag: &str) -> Layout {
@@ -1514,16 +1527,23 @@ mod tests {
         let tag = format!("fptest{}", std::process::id());
         let l = layout(dir.path(), &tag);
         std::fs::create_dir_all(dir.path().join("results/runs")).unwrap();
-        let r = current_result(&l, dir.path());
+        let (r, m) = current_result_and_manifest(&l, dir.path());
         let cell = super::cell_of(r.cell());
         let now = fp('c');
-        // Seed 0 current, seed 1 made before fingerprints, seed 2 not run.
+        // Seed 0 current, seed 1 made before fingerprints; seeds 2 and 3 stopped, 2 started by
+        // other numerics, 3 by this build's.
         for (seed, fingerprint) in [(0, Some(now.clone())), (1, None)] {
             write_result(&l, cell, seed, &RunResult { seed, name: l.name(r.cell(), seed), fingerprint, ..r.clone() }).unwrap();
         }
+        let stopped = RunDirs([2, 3].map(|s| l.run_dir(&l.name(r.cell(), s))).to_vec());
+        for (d, fingerprint) in stopped.0.iter().zip([fp('d'), now.clone()]) {
+            std::fs::create_dir_all(d).unwrap();
+            crate::manifest::RunManifest { fingerprint: Some(fingerprint), ..m.clone() }.write(&d.join(crate::manifest::FILE)).unwrap();
+        }
         let a = args(&[]);
-        let (queue, done_before, outdated_runs) = queue_runs(&l, &a, &[cell], &[0, 1, 2], &now).unwrap();
-        assert_eq!((Vec::from(queue), done_before, outdated_runs), (vec![(cell, 1), (cell, 2)], 1, 1));
+        let (queue, done_before, outdated_runs) = queue_runs(&l, &a, &[cell], &[0, 1, 2, 3], &now).unwrap();
+        assert_eq!((Vec::from(queue), done_before, outdated_runs), (vec![(cell, 1), (cell, 2), (cell, 3)], 1, 1));
+        assert_eq!(stopped.0.iter().map(|d| d.exists()).collect::<Vec<_>>(), [false, true], "only the run of other numerics starts afresh");
         let results = super::load_results(&l).unwrap();
         let old = Outdated::of(&l, &a, &results, &now);
         assert_eq!(old.0.keys().collect::<Vec<_>>(), [&l.name(r.cell(), 1)]);

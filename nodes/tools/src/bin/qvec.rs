@@ -25,8 +25,8 @@ enum Cmd {
     /// also get their behaviour class (runs/NAME/eval/behaviour.json).
     Eval(qvec_tools::run::EvalArgs),
     /// Reproduce the paper's section IV: every cell x seed trained, evaluated and classified,
-    /// runs in parallel, resumable (a run made with other settings than its cell has now runs
-    /// again); writes OUT/results.md with plots and OUT/results/runs/*.json.
+    /// runs in parallel, resumable (a run made by other numerics, or with other settings than
+    /// its cell has now, runs again); writes OUT/results.md with plots and OUT/results/runs/*.json.
     Reproduce(qvec_tools::reproduce::ReproduceArgs),
     /// One task of a `qvec reproduce --launcher slurm` job array: run $SLURM_ARRAY_TASK_ID of
     /// PLAN, exactly as a local slot runs it (the array's sbatch script calls this).
@@ -277,8 +277,7 @@ struct AuditArgs {
     policies: Vec<String>,
 }
 
-/// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
-/// per line: CELL<TAB>description<TAB>accepted codes.
+/// The numerics fingerprint of this build, in the form of docs/results/fingerprint.txt.
 #[derive(clap::Args)]
 struct FingerprintArgs {
     /// Also write it, with the file's explanation, to docs/results/fingerprint.txt: the
@@ -287,6 +286,8 @@ struct FingerprintArgs {
     write_golden: bool,
 }
 
+/// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
+/// per line: CELL<TAB>description<TAB>accepted codes.
 #[derive(clap::Args)]
 struct ExpectArgs {
     cell: Option<String>,
