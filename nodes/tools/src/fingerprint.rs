@@ -114,8 +114,8 @@ pub fn short(digest: &str) -> &str {
     &digest[..digest.len().min(12)]
 }
 
-/// This build's fingerprint, computed once per process (the first call pays for it, about a
-/// second in the release build) and then shared.
+/// This build's fingerprint, computed once per process (the first call pays for it: 1.6-1.9 s
+/// on the 2-core development machine, dev and release build alike) and then shared.
 pub fn current() -> Result<&'static Fingerprint> {
     static CURRENT: OnceLock<Result<Fingerprint, String>> = OnceLock::new();
     CURRENT

@@ -572,7 +572,7 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         write_report(&l, a, Ran::Slots(jobs), (started, &commit), cmdline)?;
         return Ok(0);
     }
-    let (queue, done_before, outdated_runs) = queue_runs(&l, a, &cells, &seeds, &fingerprint.digest)?;
+    let Queued { runs: queue, done_before, outdated: outdated_runs } = queue_runs(&l, a, &cells, &seeds, &fingerprint.digest)?;
     let total = cells.len() * seeds.len();
     let runs = format!("{} cell(s) x {} seed(s) ({}): {total} runs", cells.len(), seeds.len(), spell_seeds(&seeds));
     let (done, failed, ran) = if slurm {
@@ -619,12 +619,20 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
     Ok(failed.len())
 }
 
-/// The runs of `cells` x `seeds` to make, in order, the runs done before, and how many of the
-/// queued ones were outdated ([`outdated`] against the build of fingerprint `current`). A run
-/// without a result is queued (a stopped one resumes unless other numerics started it); an
-/// outdated one is queued from scratch, its result and evaluation bag kept (the page marks them)
-/// until the new run starts; `--redo` queues every one from scratch.
-fn queue_runs(l: &Layout, a: &ReproduceArgs, cells: &[Cell], seeds: &[u64], current: &str) -> Result<(VecDeque<(Cell, u64)>, usize, usize)> {
+/// What [`queue_runs`] found: the runs to make, in order, the runs done before, and how many
+/// of the queued ones were outdated.
+#[derive(Debug, PartialEq)]
+struct Queued {
+    runs: VecDeque<(Cell, u64)>,
+    done_before: usize,
+    outdated: usize,
+}
+
+/// The runs of `cells` x `seeds` to make ([`outdated`] against the build of fingerprint
+/// `current`). A run without a result is queued (a stopped one resumes unless other numerics
+/// started it); an outdated one is queued from scratch, its result and evaluation bag kept (the
+/// page marks them) until the new run starts; `--redo` queues every one from scratch.
+fn queue_runs(l: &Layout, a: &ReproduceArgs, cells: &[Cell], seeds: &[u64], current: &str) -> Result<Queued> {
     let (mut queue, mut done_before, mut outdated_runs) = (VecDeque::new(), 0, 0);
     let bag = |name: &str, suffix: &str| l.root.join("bags").join(format!("{name}{suffix}.mcap"));
     for &cell in cells {
@@ -660,7 +668,7 @@ fn queue_runs(l: &Layout, a: &ReproduceArgs, cells: &[Cell], seeds: &[u64], curr
             }
         }
     }
-    Ok((queue, done_before, outdated_runs))
+    Ok(Queued { runs: queue, done_before, outdated: outdated_runs })
 }
 
 /// How the runs of an invocation ran: in local slots, or as Slurm job arrays (their ids).
@@ -1418,7 +1426,7 @@ fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Ins
 
 #[cfg(test)]
 mod tests {
-    use super::{json_diff, numerics_diff, outdated, pool_lifts, queue_runs, read_result, wilson, write_result, Agreement, Layout, Outdated, ReproduceArgs, RunResult, Stale};
+    use super::{json_diff, numerics_diff, outdated, pool_lifts, queue_runs, read_result, wilson, write_result, Agreement, Layout, Outdated, Queued, ReproduceArgs, RunResult, Stale};
     use clap::Parser;
 
     fn args(extra: &[&str]) -> ReproduceArgs {
@@ -1541,8 +1549,8 @@ mod tests {
             crate::manifest::RunManifest { fingerprint: Some(fingerprint), ..m.clone() }.write(&d.join(crate::manifest::FILE)).unwrap();
         }
         let a = args(&[]);
-        let (queue, done_before, outdated_runs) = queue_runs(&l, &a, &[cell], &[0, 1, 2, 3], &now).unwrap();
-        assert_eq!((Vec::from(queue), done_before, outdated_runs), (vec![(cell, 1), (cell, 2), (cell, 3)], 1, 1));
+        let queued = queue_runs(&l, &a, &[cell], &[0, 1, 2, 3], &now).unwrap();
+        assert_eq!(queued, Queued { runs: [(cell, 1), (cell, 2), (cell, 3)].into(), done_before: 1, outdated: 1 });
         assert_eq!(stopped.0.iter().map(|d| d.exists()).collect::<Vec<_>>(), [false, true], "only the run of other numerics starts afresh");
         let results = super::load_results(&l).unwrap();
         let old = Outdated::of(&l, &a, &results, &now);
