@@ -25,8 +25,8 @@ enum Cmd {
     /// also get their behaviour class (runs/NAME/eval/behaviour.json).
     Eval(qvec_tools::run::EvalArgs),
     /// Reproduce the paper's section IV: every cell x seed trained, evaluated and classified,
-    /// runs in parallel, resumable (a run made with other settings than its cell has now runs
-    /// again); writes OUT/results.md with plots and OUT/results/runs/*.json.
+    /// runs in parallel, resumable (a run made by other numerics, or with other settings than
+    /// its cell has now, runs again); writes OUT/results.md with plots and OUT/results/runs/*.json.
     Reproduce(qvec_tools::reproduce::ReproduceArgs),
     /// One task of a `qvec reproduce --launcher slurm` job array: run $SLURM_ARRAY_TASK_ID of
     /// PLAN, exactly as a local slot runs it (the array's sbatch script calls this).
@@ -67,6 +67,11 @@ enum Cmd {
     /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
     /// per line: CELL<TAB>description<TAB>accepted codes.
     Expect(ExpectArgs),
+    /// The numerics fingerprint of this build (qvec_tools::fingerprint): a hash of what the
+    /// draws, operators, networks, Adam, replay buffer, step routine and MuJoCo scenes compute on
+    /// fixed inputs, whole and per part, in the form of docs/results/fingerprint.txt. Every run
+    /// records it; `qvec reproduce` runs again the results made by other numerics.
+    Fingerprint(FingerprintArgs),
     /// How often a training schedule samples each deviation cell the operators read (one agent
     /// off the greedy joint action), replayed from the keyed exploration draws
     /// (qvec_core::exploration), for both exploration kinds and each arm count; prints Markdown.
@@ -272,6 +277,15 @@ struct AuditArgs {
     policies: Vec<String>,
 }
 
+/// The numerics fingerprint of this build, in the form of docs/results/fingerprint.txt.
+#[derive(clap::Args)]
+struct FingerprintArgs {
+    /// Also write it, with the file's explanation, to docs/results/fingerprint.txt: the
+    /// fingerprint of the code that made the committed results (after rerunning them).
+    #[arg(long)]
+    write_golden: bool,
+}
+
 /// The expected behaviour of a cell (the success rule), or with no cell every cell's, one
 /// per line: CELL<TAB>description<TAB>accepted codes.
 #[derive(clap::Args)]
@@ -359,6 +373,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Classify(a) => classify(a),
         Cmd::Audit(a) => audit(a),
         Cmd::Expect(a) => expect(a),
+        Cmd::Fingerprint(a) => fingerprint(a, &root),
         Cmd::Exploration(a) => exploration(a),
         Cmd::SceneConfig(a) => scene_config(a),
         Cmd::SceneMjcf(SceneMjcfArgs { arms, out }) => {
@@ -610,6 +625,19 @@ fn exploration(a: ExplorationArgs) -> Result<()> {
                 100.0 * multi as f64 / steps as f64
             );
         }
+    }
+    Ok(())
+}
+
+fn fingerprint(a: FingerprintArgs, root: &std::path::Path) -> Result<()> {
+    let t = Instant::now();
+    let fp = qvec_tools::fingerprint::compute(root)?;
+    eprintln!("qvec fingerprint: computed in {:.2} s (load average {})", t.elapsed().as_secs_f64(), qvec_tools::manifest::load_average());
+    print!("{}", fp.to_text());
+    if a.write_golden {
+        let path = root.join(qvec_tools::fingerprint::GOLDEN);
+        std::fs::write(&path, qvec_tools::fingerprint::golden_text(&fp)).with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("qvec fingerprint: wrote {}", path.display());
     }
     Ok(())
 }
