@@ -88,14 +88,18 @@ fn processes_of(what: &str) -> Vec<String> {
         .collect()
 }
 
-fn qvec_reproduce(args: &[String], slurm_conf: Option<&Path>) -> (Option<i32>, String) {
+fn qvec_reproduce_command(args: &[String], slurm_conf: Option<&Path>) -> Command {
     let mut cmd = Command::new(qvec_system_tests::bin("qvec"));
     qvec_system_tests::outside_cargo_test(&mut cmd);
     cmd.arg("reproduce").args(args).env_remove("ROS_DOMAIN_ID").env("QVEC_PROGRESS_SECS", "5").current_dir(root());
     if let Some(c) = slurm_conf {
         cmd.env("SLURM_CONF", c);
     }
-    let o = cmd.output().expect("run qvec reproduce");
+    cmd
+}
+
+fn qvec_reproduce(args: &[String], slurm_conf: Option<&Path>) -> (Option<i32>, String) {
+    let o = qvec_reproduce_command(args, slurm_conf).output().expect("run qvec reproduce");
     (o.status.code(), format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
 }
 
@@ -227,11 +231,25 @@ fn a_cancelled_task_fails_and_is_the_only_run_submitted_again() {
         assert!(Instant::now() < deadline, "task {job}_1 played no episode within 600 s");
         std::thread::sleep(Duration::from_millis(200));
     }
+    // The same command attaches to the array and waits; once it has attached, seed 1's task is
+    // cancelled, and the command reports that run as failed. (Cancelled first, the task could
+    // be gone before the command looks, and its run would be submitted again instead.)
+    let log_path = out.path().join("attach.log");
+    let mut attach = qvec_reproduce_command(&args, Some(&cluster.conf()))
+        .stdout(std::fs::File::create(&log_path).unwrap())
+        .stderr(std::fs::File::create(out.path().join("attach.err")).unwrap())
+        .spawn()
+        .expect("run qvec reproduce");
+    let attached = format!("attached to Slurm array {job}");
+    while !std::fs::read_to_string(out.path().join("attach.err")).unwrap_or_default().contains(&attached) {
+        assert!(Instant::now() < deadline, "qvec reproduce did not attach to array {job} within 600 s:\n{}", std::fs::read_to_string(out.path().join("attach.err")).unwrap_or_default());
+        assert!(attach.try_wait().unwrap().is_none(), "qvec reproduce ended before it attached:\n{}", std::fs::read_to_string(out.path().join("attach.err")).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let o = cluster.slurm("scancel", &[&format!("{job}_1")]);
     assert!(o.status.success(), "scancel: {}", String::from_utf8_lossy(&o.stderr));
-
-    // The same command attaches to the array, waits, and reports the cancelled run as failed.
-    let (code, log) = qvec_reproduce(&args, Some(&cluster.conf()));
+    let code = attach.wait().unwrap().code();
+    let log = format!("{}{}", std::fs::read_to_string(&log_path).unwrap(), std::fs::read_to_string(out.path().join("attach.err")).unwrap());
     assert_eq!(code, Some(1), "a cancelled run must fail the reproduction:\n{log}");
     assert!(log.contains(&format!("attached to Slurm array {job}")), "{log}");
     assert!(!log.contains("submitted Slurm array"), "it submitted again instead of waiting:\n{log}");
