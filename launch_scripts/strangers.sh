@@ -16,6 +16,8 @@
 # wall time) and the agents' final checkpoints equal the reference byte for byte, and its
 # steps/s lies within the run-alone spread (min-max, widened by 10 %: the strangers cost the
 # nodes a little CPU). One line per run; a summary and exit status 1 if any run failed.
+# The strangers run at nice 19, standing in for processes on other hosts: their traffic reaches
+# the run's nodes, their own CPU (a process started every 0.3 s) does not come out of the run's.
 # Not in the test suite: 50 runs take about 20 minutes on 2 cores.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -63,13 +65,13 @@ stop_strangers() {
 }
 trap stop_strangers EXIT
 rogue() { # name enclave-dir seconds (exec: run in the background, its pid is the peer's)
-  exec "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds "$3" --keystore "$(dirname "$(dirname "$(dirname "$2")")")" \
+  exec nice -n 19 "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds "$3" --keystore "$(dirname "$(dirname "$(dirname "$2")")")" \
     --enclave "/qvec/$(basename "$2")" --node-name observer >>"$out/$1.log" 2>&1
 }
 start_strangers() { # run index; sets pids and mix (not to be called in a subshell)
   local i=$1 n=$(( i % 3 + 1 ))
   for c in $(seq 1 $n); do
-    "$peer" --domain-id "$domain" --run-id stranger --seconds 3600 --want 100000000 \
+    nice -n 19 "$peer" --domain-id "$domain" --run-id stranger --seconds 3600 --want 100000000 \
       --enclave "$out/other/enclaves/qvec/observer" >>"$out/cyclone$c.log" 2>&1 </dev/null &
     pids+=($!)
   done
