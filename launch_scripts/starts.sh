@@ -34,7 +34,10 @@ secure=()
 [[ -z $keystore ]] || secure=(--keystore "$keystore")
 train() { "$bin/qvec" train --mock table1 --quiet --no-record --runs-dir "$out/runs" --bags-dir "$out/bags" "${secure[@]}" "$@"; }
 
-train --episodes 1000000 --domain-id $((domain + 1)) --name load >"$out/load.log" 2>&1 &
+# Not through train(): a function in the background is a subshell, and $! would be its pid, not
+# the launcher's, which the trap must stop.
+"$bin/qvec" train --mock table1 --quiet --no-record --runs-dir "$out/runs" --bags-dir "$out/bags" "${secure[@]}" \
+  --episodes 1000000 --domain-id $((domain + 1)) --name load >"$out/load.log" 2>&1 &
 load=$!
 trap 'kill -TERM $load 2>/dev/null; wait $load 2>/dev/null || true' EXIT
 echo "starts.sh: $starts starts on domain $domain beside a load run on domain $((domain + 1)), in $out" >&2
