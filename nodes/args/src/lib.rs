@@ -21,6 +21,10 @@ pub mod replay;
 pub mod sim;
 
 pub use agent::{AgentArgs, Fault};
+
+/// The exit status of a node that did not stop within its grace after SIGINT or SIGTERM and was
+/// ended by its own watchdog (`qvec_nodes::stop`); its last error line says what it was stuck in.
+pub const EXIT_STUCK: i32 = 3;
 pub use config::ConfigArgs;
 pub use dds::{DdsArgs, DdsSettings, RunArgs};
 pub use recorder::RecorderArgs;

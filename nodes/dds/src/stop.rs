@@ -15,8 +15,7 @@ use std::time::Duration;
 
 /// How long a node has, after SIGINT or SIGTERM, to end by itself.
 pub const GRACE: Duration = Duration::from_millis(1500);
-/// The exit status of a node the watchdog ended: it did not stop within [`GRACE`].
-pub const EXIT_STUCK: i32 = 3;
+pub use qvec_args::EXIT_STUCK;
 
 /// (activity, object) of the node's main thread.
 static DOING: Mutex<(&str, &str)> = Mutex::new(("starting", ""));

@@ -404,9 +404,9 @@ pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progre
         std::thread::sleep(Duration::from_millis(100));
     }
     if stopping.is_some() {
-        for p in &procs {
-            if let Some(l) = p.error_line().filter(|l| l.contains("exiting without a clean shutdown")) {
-                eprintln!("qvec: {}: {l}", p.name);
+        for p in procs.iter_mut() {
+            if p.try_status().and_then(|s| s.code()) == Some(qvec_args::EXIT_STUCK) {
+                eprintln!("qvec: {}: {}", p.name, p.error_line().unwrap_or_else(|| "ended by its watchdog, no error line".into()));
             }
         }
     }
