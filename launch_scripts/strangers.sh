@@ -10,14 +10,18 @@
 #   - a RustDDS participant of another CA (tests/bin/rogue_peer with that enclave), every run;
 #   - a participant of our CA whose permissions grant other topics (/other instead of /qvec), so
 #     it authenticates but may read and write nothing of the run (every other run);
-#   - a stream of handshake requests: a RustDDS participant of another CA started anew every
-#     0.3 s (each new participant sends its requests to every node), every third run.
+#   - a stream of handshake requests: one process that makes a new RustDDS participant of
+#     another CA every 0.3 s, each living 1 s (each new GUID sends its requests to every node
+#     and is refused by each), every third run.
 # A run passes if it finishes, its joint actions (joints.csv), returns (returns.csv without the
 # wall time) and the agents' final checkpoints equal the reference byte for byte, and its
 # steps/s lies within the run-alone spread (min-max, widened by 10 %: the strangers cost the
 # nodes a little CPU). One line per run; a summary and exit status 1 if any run failed.
 # The strangers run at nice 19, standing in for processes on other hosts: their traffic reaches
-# the run's nodes, their own CPU (a process started every 0.3 s) does not come out of the run's.
+# the run's nodes, their own CPU comes out of the run's as little as this host allows. The
+# stream is one process rather than a process started every 0.3 s: that cost the 2-core host
+# 0.77 of a core in process starts and slowed the run to 65 % of its speed alone while the
+# run's own CPU grew 11 % (docs/security.md).
 # Not in the test suite: 50 runs take about 20 minutes on 2 cores.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -86,7 +90,8 @@ start_strangers() { # run index; sets pids and mix (not to be called in a subshe
     pids+=($!); mix="$mix, our-ca-other-topics"
   fi
   if (( i % 3 == 0 )); then
-    ( while true; do rogue handshake-stream "$out/other/enclaves/qvec/observer" 1 </dev/null & sleep 0.3; done ) >/dev/null 2>&1 </dev/null &
+    nice -n 19 "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds 3600 --keystore "$out/other" \
+      --enclave /qvec/observer --node-name observer --stream-every-ms 300 >>"$out/handshake-stream.log" 2>&1 </dev/null &
     pids+=($!); mix="$mix, handshake-stream"
   fi
 }

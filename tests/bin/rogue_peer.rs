@@ -9,6 +9,12 @@
 //! ends (at `--seconds`, or at SIGTERM: a test stops it once the run it watched is over) with
 //! one line counting what it received and sent: "rogue_peer: received N sim states, sent M
 //! messages".
+//!
+//! With `--stream-every-ms N` it is instead a stream of handshakes: every N ms it makes a new
+//! participant (a new GUID, so every secured node of the run gets new handshake requests and
+//! must refuse them again), keeps each for `--stream-keep-ms`, and ends with "rogue_peer: N
+//! participants in a handshake stream". One process, so the stream costs the host little CPU
+//! beside the participants' own work.
 
 use clap::Parser;
 use qvec_msgs::{AgentAction, Header, NodeStatus, QValues};
@@ -46,6 +52,12 @@ struct Args {
     /// name: the observer's enclave needs "observer").
     #[arg(long, default_value = "rogue_peer")]
     node_name: String,
+    /// A new participant every this many ms, instead of one peer (a handshake stream).
+    #[arg(long)]
+    stream_every_ms: Option<u64>,
+    /// How long each participant of the stream lives, ms.
+    #[arg(long, default_value_t = 1000)]
+    stream_keep_ms: u64,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -54,7 +66,31 @@ fn main() -> anyhow::Result<()> {
     unsafe {
         libc::signal(libc::SIGTERM, on_term as extern "C" fn(libc::c_int) as libc::sighandler_t);
     }
-    let mut node = DdsNode::new(&a.dds.resolve()?, &a.namespace, &a.node_name)?;
+    let dds = a.dds.resolve()?;
+    let end = Instant::now() + Duration::from_secs(a.seconds);
+    if let Some(every) = a.stream_every_ms {
+        let (every, keep) = (Duration::from_millis(every.max(1)), Duration::from_millis(a.stream_keep_ms));
+        let mut alive: std::collections::VecDeque<(Instant, DdsNode)> = Default::default();
+        let mut made = 0u64;
+        let mut next = Instant::now();
+        while Instant::now() < end && !TERM.load(Ordering::Relaxed) {
+            while alive.front().is_some_and(|(t, _)| t.elapsed() >= keep) {
+                alive.pop_front();
+            }
+            if Instant::now() >= next {
+                let mut n = DdsNode::new(&dds, &a.namespace, &a.node_name)?;
+                n.subscribe::<qvec_msgs::SimState>(Topic::SimState, Incoming::Sim)?;
+                alive.push_back((Instant::now(), n));
+                made += 1;
+                next += every;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        drop(alive);
+        eprintln!("rogue_peer: {made} participants in a handshake stream");
+        return Ok(());
+    }
+    let mut node = DdsNode::new(&dds, &a.namespace, &a.node_name)?;
     fn allowed<T>(topic: Topic, p: anyhow::Result<T>) -> Option<T> {
         p.map_err(|e| eprintln!("rogue_peer: denied publisher on {}: {e:#}", topic.full_name("/qvec"))).ok()
     }
@@ -62,7 +98,6 @@ fn main() -> anyhow::Result<()> {
     let action_pub = allowed(Topic::AgentAction, node.publisher::<AgentAction>(Topic::AgentAction));
     let status_pub = allowed(Topic::NodeStatus, node.publisher::<NodeStatus>(Topic::NodeStatus));
     node.subscribe::<qvec_msgs::SimState>(Topic::SimState, Incoming::Sim)?;
-    let end = Instant::now() + Duration::from_secs(a.seconds);
     let (mut sent, mut states) = (0u64, 0u64);
     while Instant::now() < end && !TERM.load(Ordering::Relaxed) {
         let Some(Incoming::Sim(s)) = node.recv_until(Instant::now() + Duration::from_millis(200)) else { continue };
