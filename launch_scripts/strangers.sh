@@ -17,10 +17,11 @@
 # wall time) and the agents' final checkpoints equal the reference byte for byte, and its
 # steps/s lies within the run-alone spread (min-max, widened by 10 %: the strangers cost the
 # nodes a little CPU). One line per run; a summary and exit status 1 if any run failed.
-# The strangers run at nice 19, standing in for processes on other hosts: their traffic reaches
-# the run's nodes, their own CPU comes out of the run's as little as this host allows. The
+# The strangers run under SCHED_IDLE (chrt --idle), standing in for processes on other hosts:
+# their traffic reaches the run's nodes, their own CPU comes out of the run's as little as one
+# host allows (a node that wakes preempts them at once; nice 19 does not promise that). The
 # stream is one process rather than a process started every 0.3 s: that cost the 2-core host
-# 0.77 of a core in process starts and slowed the run to 65 % of its speed alone while the
+# 0.77 of a core in process starts and slowed the run to 65 % of its speed alone, while the
 # run's own CPU grew 11 % (docs/security.md).
 # Not in the test suite: 50 runs take about 20 minutes on 2 cores.
 set -euo pipefail
@@ -69,13 +70,13 @@ stop_strangers() {
 }
 trap stop_strangers EXIT
 rogue() { # name enclave-dir seconds (exec: run in the background, its pid is the peer's)
-  exec nice -n 19 "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds "$3" --keystore "$(dirname "$(dirname "$(dirname "$2")")")" \
+  exec chrt --idle 0 "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds "$3" --keystore "$(dirname "$(dirname "$(dirname "$2")")")" \
     --enclave "/qvec/$(basename "$2")" --node-name observer >>"$out/$1.log" 2>&1
 }
 start_strangers() { # run index; sets pids and mix (not to be called in a subshell)
   local i=$1 n=$(( i % 3 + 1 ))
   for c in $(seq 1 $n); do
-    nice -n 19 "$peer" --domain-id "$domain" --run-id stranger --seconds 3600 --want 100000000 \
+    chrt --idle 0 "$peer" --domain-id "$domain" --run-id stranger --seconds 3600 --want 100000000 \
       --enclave "$out/other/enclaves/qvec/observer" >>"$out/cyclone$c.log" 2>&1 </dev/null &
     pids+=($!)
   done
@@ -90,7 +91,7 @@ start_strangers() { # run index; sets pids and mix (not to be called in a subshe
     pids+=($!); mix="$mix, our-ca-other-topics"
   fi
   if (( i % 3 == 0 )); then
-    nice -n 19 "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds 3600 --keystore "$out/other" \
+    chrt --idle 0 "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds 3600 --keystore "$out/other" \
       --enclave /qvec/observer --node-name observer --stream-every-ms 300 >>"$out/handshake-stream.log" 2>&1 </dev/null &
     pids+=($!); mix="$mix, handshake-stream"
   fi
