@@ -26,6 +26,7 @@
 use crate::draw::{DrawKey, Purpose};
 use crate::space::JointSpace;
 use crate::strategies::{self, Strategy, Welfare};
+pub use crate::strategies::max_regret;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -359,25 +360,6 @@ fn select_welfare(q: &[&[f32]], key: DrawKey) -> Outcome {
     argmax_all((0..q[0].len()).map(|j| q.iter().map(|t| t[j]).sum::<f32>()), &mut best);
     let kind = if best.len() > 1 { OutcomeKind::Tie } else { OutcomeKind::Unique };
     Outcome { joint: pick(&best, key, 0), kind, candidates: best.len() }
-}
-
-/// Regret of each joint action: max_i [best response value of i against a_-i - Q^i(a)].
-pub fn max_regret(space: &JointSpace, q: &[&[f32]]) -> Vec<f32> {
-    let m = space.len();
-    let mut regret = vec![0.0f32; m];
-    for (i, table) in q.iter().enumerate() {
-        let k = space.sizes()[i];
-        let stride = space.stride(i);
-        // Visit each line {a : a_-i fixed} once, from its member with a_i = 0.
-        for base in (0..m).filter(|&j| space.component(j, i) == 0) {
-            let best = (0..k).map(|a| table[base + a * stride]).fold(f32::NEG_INFINITY, f32::max);
-            for a in 0..k {
-                let j = base + a * stride;
-                regret[j] = regret[j].max(best - table[j]);
-            }
-        }
-    }
-    regret
 }
 
 fn select_nash(space: &JointSpace, q: &[&[f32]], key: DrawKey, tolerance: f32, leader: Option<usize>) -> Outcome {

@@ -9,6 +9,9 @@
 //!   values, solved as a linear program ([`microlp`], pure Rust).
 //! - **Mixed Nash equilibrium of two players**: support enumeration of the bimatrix stage game,
 //!   the equilibrium of the largest summed value chosen.
+//! - **Regret** of each pure joint action ([`max_regret`]): P_nash's pure equilibria are those
+//!   of regret within its tolerance, and where there is none, P_nash and the mixed Nash both
+//!   fall back to the profile of least regret.
 //!
 //! **Agreement between processes.** The solvers are deterministic functions of their inputs,
 //! so identical Q-values give identical distributions in every process. Where several
@@ -305,9 +308,28 @@ pub fn mixed_nash(space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Strategy {
 
 /// The pure profile of least maximum regret (ties: the shared priority), marked as a fallback.
 fn least_regret(space: &JointSpace, q: &[&[f32]], key: DrawKey) -> Strategy {
-    let regret = crate::operators::max_regret(space, q);
+    let regret = max_regret(space, q);
     let least = (0..regret.len()).min_by(|&a, &b| regret[a].total_cmp(&regret[b]).then(priority(key, b).total_cmp(&priority(key, a))));
     Strategy { fallback: true, ..Strategy::pure(space.len(), least.expect("a game has a joint action")) }
+}
+
+/// Regret of each joint action: max_i [best response value of i against a_-i - Q^i(a)].
+pub fn max_regret(space: &JointSpace, q: &[&[f32]]) -> Vec<f32> {
+    let m = space.len();
+    let mut regret = vec![0.0f32; m];
+    for (i, table) in q.iter().enumerate() {
+        let k = space.sizes()[i];
+        let stride = space.stride(i);
+        // Visit each line {a : a_-i fixed} once, from its member with a_i = 0.
+        for base in (0..m).filter(|&j| space.component(j, i) == 0) {
+            let best = (0..k).map(|a| table[base + a * stride]).fold(f32::NEG_INFINITY, f32::max);
+            for a in 0..k {
+                let j = base + a * stride;
+                regret[j] = regret[j].max(best - table[j]);
+            }
+        }
+    }
+    regret
 }
 
 /// NashConv of a distribution on the stage game `q`: sum over agents of the most each gains
