@@ -13,7 +13,8 @@
 //! an older one is ignored and counted.
 
 use crate::inbox::{validate_sim, QKey, QStore, Shape};
-use crate::session::{PeerId, Session, WaitError};
+use crate::peer::PeerId;
+use crate::session::{Session, WaitError};
 use crate::{digest_hex, Incoming, Topic};
 use qvec_core::dqn::{Agent, Config, Decision};
 use qvec_core::env::EnvSpec;

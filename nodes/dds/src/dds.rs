@@ -8,7 +8,7 @@
 //! node's executor thread); dropping the node and context on exit tells peers at once.
 
 use qvec_args::DdsSettings;
-use crate::pins::{participant_of, Participant};
+use crate::peer::{participant_of, Participant};
 use crate::stop;
 use crate::Incoming;
 use futures::Future;

@@ -16,6 +16,7 @@ pub mod agent;
 pub mod dds;
 pub mod discovery;
 pub mod inbox;
+pub mod peer;
 pub mod pins;
 pub mod recorder;
 pub mod replay;

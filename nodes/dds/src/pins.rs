@@ -16,26 +16,10 @@
 //! that is heard before the real node takes its place (and the real node's messages are then
 //! the foreign ones); the keystore's authentication closes that.
 
-use crate::session::PeerId;
+use crate::peer::{hex, Participant, PeerId};
 use crate::Incoming;
 use qvec_msgs::{NodeStatus, Role};
 use std::collections::BTreeMap;
-
-/// A DDS participant: the GUID prefix of its writers.
-pub type Participant = [u8; 12];
-
-/// The participant of a writer GID (ros2-client's `Gid`, 16 or 24 bytes, GUID first).
-pub fn participant_of(gid: &[u8]) -> Participant {
-    let mut p = [0u8; 12];
-    let n = gid.len().min(12);
-    p[..n].copy_from_slice(&gid[..n]);
-    p
-}
-
-/// Hex digits of a participant, as in logs.
-pub fn hex(p: &Participant) -> String {
-    p.iter().map(|b| format!("{b:02x}")).collect()
-}
 
 /// The node a message claims to come from.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -219,12 +203,5 @@ mod tests {
         pins.lock();
         assert_eq!(pins.admit(&Incoming::Control(Default::default()), ROGUE), Ok(()));
         assert!(pins.admit(&q(0), ROGUE).is_err());
-    }
-
-    #[test]
-    fn a_participant_is_the_guid_prefix() {
-        let gid: Vec<u8> = (0u8..16).collect();
-        assert_eq!(participant_of(&gid), [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]);
-        assert_eq!(hex(&participant_of(&gid)), "000102030405060708090a0b");
     }
 }

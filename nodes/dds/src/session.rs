@@ -3,7 +3,8 @@
 
 use crate::dds::{DdsNode, Topic};
 use crate::inbox::{IgnoredCounts, Filed, QKey, QStore};
-use crate::pins::{participant_of, Claim, Participant, Pins};
+use crate::peer::{participant_of, Participant, PeerId};
+use crate::pins::{Claim, Pins};
 use crate::Incoming;
 use qvec_msgs::{Header, NodeStatus, QValues, Role, StopReason};
 use crate::dds::Pub;
@@ -25,36 +26,6 @@ pub enum WaitError {
     PeerFailed(String),
     #[error("{0}")]
     Fatal(String),
-}
-
-/// A peer of this node in its run: its role and, for an agent, its index.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct PeerId {
-    pub role: Role,
-    pub agent: Option<usize>,
-}
-
-impl PeerId {
-    pub fn agent(i: usize) -> Self {
-        Self { role: Role::Agent, agent: Some(i) }
-    }
-    pub fn node(role: Role) -> Self {
-        Self { role, agent: None }
-    }
-    /// The peer a status describes; `None` for a role that is not one of ours.
-    pub fn of_status(s: &NodeStatus) -> Option<Self> {
-        let role = Role::from_wire(&s.role)?;
-        Some(Self { role, agent: (role == Role::Agent && s.agent_id >= 0).then_some(s.agent_id as usize) })
-    }
-}
-
-impl std::fmt::Display for PeerId {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.agent {
-            Some(i) => write!(f, "agent {i}"),
-            None => write!(f, "{}", self.role),
-        }
-    }
 }
 
 /// The last status heard from a peer.

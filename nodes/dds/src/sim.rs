@@ -10,7 +10,8 @@
 //! Any failure: STOP with the reason, so that the agents stop too.
 
 use crate::inbox::{validate_action, Shape};
-use crate::session::{PeerId, Session, WaitError};
+use crate::peer::PeerId;
+use crate::session::{Session, WaitError};
 use crate::{Incoming, Topic};
 use qvec_core::env::{EnvSpec, Environment, FramePose, RobotState};
 use qvec_core::space::JointSpace;
