@@ -2,7 +2,7 @@
 //! topic, by kind. Most of a training bag is the training exchange (every update sends each
 //! agent's Q-values on the batch's next states, 64 x 16 floats), which nothing downstream reads.
 
-use qvec_msgs::QValues;
+use qvec_msgs::{QValues, Topic};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -26,13 +26,13 @@ pub enum RecordProfile {
 pub const PROFILES: [&str; 3] = ["all", "default", "minimal"];
 
 impl RecordProfile {
-    /// Whether a message received on the topic whose last name part is `base` is kept. A
-    /// Q-value message that does not decode is kept (the bag stays what was on the wire).
-    pub fn keeps(self, base: &str, data: &[u8]) -> bool {
-        match (self, base) {
+    /// Whether a message received on `topic` is kept. A Q-value message that does not decode
+    /// is kept (the bag stays what was on the wire).
+    pub fn keeps(self, topic: Topic, data: &[u8]) -> bool {
+        match (self, topic) {
             (RecordProfile::All, _) => true,
-            (RecordProfile::Minimal, "q_values" | "agent_action" | "joint_states" | "tf") => false,
-            (RecordProfile::Default, "q_values") => !crate::cdr_decode::<QValues>(data).is_ok_and(|q| q.kind == QValues::KIND_TRAINING),
+            (RecordProfile::Minimal, Topic::QValues | Topic::AgentAction | Topic::JointStates | Topic::Tf) => false,
+            (RecordProfile::Default, Topic::QValues) => !crate::cdr_decode::<QValues>(data).is_ok_and(|q| q.kind == QValues::KIND_TRAINING),
             _ => true,
         }
     }
@@ -69,14 +69,14 @@ mod tests {
     fn profiles_keep_what_they_say() {
         let q = |kind| cdr_encode(&QValues { kind, values: vec![1.0; 16], ..Default::default() });
         let (acting, training) = (q(QValues::KIND_ACTING), q(QValues::KIND_TRAINING));
-        assert!(RecordProfile::All.keeps("q_values", &training));
-        assert!(RecordProfile::Default.keeps("q_values", &acting));
-        assert!(!RecordProfile::Default.keeps("q_values", &training));
-        assert!(RecordProfile::Default.keeps("q_values", b"not cdr"), "undecodable messages are kept");
-        assert!(RecordProfile::Default.keeps("agent_action", b""));
-        assert!(!RecordProfile::Minimal.keeps("q_values", &acting));
-        assert!(!RecordProfile::Minimal.keeps("agent_action", b""));
-        assert!(RecordProfile::Minimal.keeps("sim_state", b""));
+        assert!(RecordProfile::All.keeps(Topic::QValues, &training));
+        assert!(RecordProfile::Default.keeps(Topic::QValues, &acting));
+        assert!(!RecordProfile::Default.keeps(Topic::QValues, &training));
+        assert!(RecordProfile::Default.keeps(Topic::QValues, b"not cdr"), "undecodable messages are kept");
+        assert!(RecordProfile::Default.keeps(Topic::AgentAction, b""));
+        assert!(!RecordProfile::Minimal.keeps(Topic::QValues, &acting));
+        assert!(!RecordProfile::Minimal.keeps(Topic::AgentAction, b""));
+        assert!(RecordProfile::Minimal.keeps(Topic::SimState, b""));
         for p in PROFILES {
             assert_eq!(p.parse::<RecordProfile>().unwrap().to_string(), p);
         }

@@ -3,7 +3,7 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     qvec_nodes::init_logging("recorder");
-    let args = qvec_nodes::recorder::RecordArgs::parse();
+    let args = qvec_nodes::recorder::RecorderArgs::parse();
     let stop = match qvec_nodes::stop::on_signals("recorder") {
         Ok(s) => s,
         Err(e) => {
