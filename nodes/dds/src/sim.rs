@@ -35,10 +35,8 @@ pub struct SimNode<'a> {
     shape: Shape,
     state_pub: Pub<SimState>,
     control_pub: Pub<EpisodeControl>,
-    joint_log: Option<std::fs::File>,
-    csv: Option<std::fs::File>,
-    reward_terms_csv: Option<std::fs::File>,
-    tensorboard: Option<qvec_tensorboard::EventWriter>,
+    /// The logs beside DDS: per step and per episode.
+    sinks: SimSinks,
     /// Actions received for (episode, step), by agent.
     actions: BTreeMap<(u64, u64), Vec<Option<AgentAction>>>,
     floor: (u64, u64),
@@ -49,16 +47,10 @@ pub struct SimNode<'a> {
     /// `step` (the report's figures).
     step_times: Durations,
     env_step_times: Durations,
-    /// The per-step latency log (`--step-latency-csv`), written as the run goes.
-    latency_log: Option<std::fs::File>,
     /// The standard robot topics, for an environment with a robot model.
     robot: Option<RobotTopics>,
     // Last: dropped after the publishers above.
     s: Session,
-}
-
-fn open(p: &Option<PathBuf>, header: &str) -> anyhow::Result<Option<std::fs::File>> {
-    crate::agent::open_csv(p.as_ref(), header)
 }
 
 /// Run a sim node over `env` until the run ends. `Ok(None)` means interrupted by a signal.
@@ -74,15 +66,7 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
     let control_pub = s.dds.publisher::<EpisodeControl>(Topic::EpisodeControl)?;
     s.dds.subscribe::<AgentAction>(Topic::AgentAction, Incoming::Action)?;
     s.dds.subscribe::<EpisodeControl>(Topic::EpisodeControl, Incoming::Control)?;
-    let n = spec.n_agents();
-    let returns_header = (0..n).map(|i| format!("return_{i}")).collect::<Vec<_>>().join(",");
-    let csv = open(&args.csv, &format!("episode,steps,{returns_header},total,wall_s"))?;
-    let joint_header = (0..n).map(|i| format!("a_{i}")).chain((0..n).map(|i| format!("r_{i}"))).collect::<Vec<_>>().join(",");
-    let joint_log = open(&args.joint_log, &format!("episode,step,joint,{joint_header}"))?;
-    let latency_log = open(&args.step_latency_csv, "episode,step,step_us")?;
-    let terms_header: Vec<String> = (0..n).flat_map(|i| spec.reward_terms.iter().map(move |t| format!("agent{i}_{t}"))).collect();
-    let reward_terms_csv = open(&args.reward_terms_csv, &std::iter::once("episode".to_string()).chain(terms_header).collect::<Vec<_>>().join(","))?;
-    let tensorboard = args.tensorboard.as_deref().map(|d| qvec_tensorboard::EventWriter::create(d, args.start_episode)).transpose()?;
+    let sinks = SimSinks::open(&args, &spec)?;
     let robot = RobotTopics::start(&mut s, &*env)?;
     let mut node = SimNode {
         floor: (args.start_episode, 0),
@@ -94,17 +78,13 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
         s,
         state_pub,
         control_pub,
-        joint_log,
-        csv,
-        reward_terms_csv,
-        tensorboard,
+        sinks,
         actions: BTreeMap::new(),
         resends: 0,
         steps_total: 0,
         started: None,
         step_times: Durations::default(),
         env_step_times: Durations::default(),
-        latency_log,
         robot,
     };
     let result = node.main();
@@ -228,15 +208,13 @@ impl<'a> SimNode<'a> {
         }
     }
 
+    /// Episode `e` of the protocol: RESET, then a state per step until it is done, each step's
+    /// joint action gathered from the agents and applied.
     fn episode(&mut self, e: u64) -> Result<(), WaitError> {
         let c = self.control(EpisodeControl::RESET, e, "");
         self.publish_control(c)?;
         let obs = self.env.reset(e).map_err(|err| WaitError::Fatal(format!("reset of episode {e}: {err}")))?;
-        let t_start = Instant::now();
-        let n = self.shape.n_agents;
-        let mut returns = vec![0.0f64; n];
-        // Each agent's reward terms summed over the episode, row-major [agent, term].
-        let mut terms = vec![0.0f64; n * self.spec.reward_terms.len()];
+        let mut sums = EpisodeSums::new(self.shape.n_agents, self.spec.reward_terms.len());
         let mut msg = SimState {
             header: Header::now(),
             run_id: self.s.args.run_id.clone(),
@@ -262,9 +240,7 @@ impl<'a> SimNode<'a> {
             let actions = self.wait_actions(e, step, &msg)?;
             let step_us = published.elapsed().as_micros() as u64;
             self.step_times.add(step_us);
-            if let (Some(f), Some(p)) = (self.latency_log.as_mut(), &self.args.step_latency_csv) {
-                crate::agent::csv_line(f, format_args!("{e},{step},{step_us}")).map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
-            }
+            self.sinks.step_latency(e, step, step_us)?;
             let joint: Vec<usize> = actions.iter().map(|a| a.action as usize).collect();
             let index = self.space.encode(&joint).ok_or_else(|| WaitError::Fatal(format!("joint action {joint:?} outside the joint space")))?;
             let disagreeing: Vec<String> = actions
@@ -279,36 +255,9 @@ impl<'a> SimNode<'a> {
             step += 1;
             self.steps_total += 1;
             self.s.status.steps_total = self.steps_total;
-            for i in 0..n {
-                returns[i] += result.rewards[i] as f64;
-            }
-            for (sum, t) in terms.iter_mut().zip(result.reward_terms.iter().flatten()) {
-                *sum += *t as f64;
-            }
-            if let (Some(f), Some(p)) = (self.joint_log.as_mut(), &self.args.joint_log) {
-                let a: Vec<String> = joint.iter().map(|x| x.to_string()).chain(result.rewards.iter().map(|r| r.to_string())).collect();
-                crate::agent::csv_line(f, format_args!("{e},{},{index},{}", step - 1, a.join(",")))
-                    .map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
-            }
-            let done = result.done() || step >= self.spec.horizon;
-            msg = SimState {
-                header: Header::now(),
-                run_id: self.s.args.run_id.clone(),
-                episode: e,
-                step,
-                joint_state: self.joint_state(&result.state),
-                observation: result.state,
-                applied_actions: joint.iter().map(|&a| a as u32).collect(),
-                applied_joint_index: index as u64,
-                rewards: result.rewards,
-                reward_term_names: self.spec.reward_terms.clone(),
-                reward_terms: result.reward_terms.into_iter().flatten().collect(),
-                done,
-                terminal: result.terminal,
-                truncated: done && !result.terminal,
-                diagnostic_names: self.spec.diagnostics.clone(),
-                diagnostics: result.diagnostics,
-            };
+            sums.add(&result);
+            self.sinks.joint(e, step - 1, index, &joint, &result.rewards)?;
+            msg = self.next_state(e, step, &joint, index, result);
             if !disagreeing.is_empty() {
                 // Let the agents see what was applied (they stop on it), then stop the run.
                 self.publish_state(msg)?;
@@ -319,44 +268,30 @@ impl<'a> SimNode<'a> {
                 )));
             }
         }
-        let total: f64 = returns.iter().sum();
-        if let (Some(f), Some(p)) = (self.csv.as_mut(), &self.args.csv) {
-            let r: Vec<String> = returns.iter().map(|x| x.to_string()).collect();
-            crate::agent::csv_line(f, format_args!("{e},{step},{},{total},{:.3}", r.join(","), t_start.elapsed().as_secs_f64()))
-                .and_then(|()| f.flush())
-                .map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
+        self.sinks.episode_end(e, step, &sums, self.steps_total, self.started)
+    }
+
+    /// SimState(e, step) after `joint` (number `index`) was applied with `result`.
+    fn next_state(&self, e: u64, step: u64, joint: &[usize], index: usize, result: qvec_core::env::StepResult) -> SimState {
+        let done = result.done() || step >= self.spec.horizon;
+        SimState {
+            header: Header::now(),
+            run_id: self.s.args.run_id.clone(),
+            episode: e,
+            step,
+            joint_state: self.joint_state(&result.state),
+            observation: result.state,
+            applied_actions: joint.iter().map(|&a| a as u32).collect(),
+            applied_joint_index: index as u64,
+            rewards: result.rewards,
+            reward_term_names: self.spec.reward_terms.clone(),
+            reward_terms: result.reward_terms.into_iter().flatten().collect(),
+            done,
+            terminal: result.terminal,
+            truncated: done && !result.terminal,
+            diagnostic_names: self.spec.diagnostics.clone(),
+            diagnostics: result.diagnostics,
         }
-        if let (Some(f), Some(p)) = (self.reward_terms_csv.as_mut(), &self.args.reward_terms_csv) {
-            let t: Vec<String> = std::iter::once(e.to_string()).chain(terms.iter().map(|x| x.to_string())).collect();
-            crate::agent::csv_line(f, format_args!("{}", t.join(",")))
-                .and_then(|()| f.flush())
-                .map_err(|err| WaitError::Fatal(format!("cannot write {}: {err}", p.display())))?;
-        }
-        if let Some(tb) = self.tensorboard.as_mut() {
-            let mut tags: Vec<(String, f64)> = returns.iter().enumerate().map(|(i, r)| (format!("episode/return_agent{i}"), *r)).collect();
-            tags.push(("episode/total_return".into(), total));
-            tags.push(("episode/steps".into(), step as f64));
-            let names = &self.spec.reward_terms;
-            for i in 0..n {
-                for (t, name) in names.iter().enumerate() {
-                    tags.push((format!("reward_terms/agent{i}/{name}"), terms[i * names.len() + t]));
-                }
-            }
-            let scalars: Vec<(&str, f64)> = tags.iter().map(|(t, v)| (t.as_str(), *v)).collect();
-            tb.scalars(e, &scalars).map_err(|err| WaitError::Fatal(err.to_string()))?;
-        }
-        if self.args.progress_every > 0 && (e + 1) % self.args.progress_every == 0 {
-            let el = self.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0).max(1e-9);
-            let r: Vec<String> = returns.iter().map(|x| format!("{x:.2}")).collect();
-            crate::say!(
-                "episode {}/{} returns [{}] total {total:.2} steps {step} | {:.0} steps/s",
-                e + 1,
-                self.args.episodes,
-                r.join(", "),
-                self.steps_total as f64 / el
-            );
-        }
-        Ok(())
     }
 
     fn publish_state(&mut self, msg: SimState) -> Result<(), WaitError> {
@@ -374,7 +309,6 @@ impl<'a> SimNode<'a> {
     }
 
     fn wait_actions(&mut self, e: u64, t: u64, state: &SimState) -> Result<Vec<AgentAction>, WaitError> {
-        let n = self.shape.n_agents;
         self.floor = (e, t);
         self.actions = self.actions.split_off(&(e, t));
         let start = Instant::now();
@@ -414,7 +348,6 @@ impl<'a> SimNode<'a> {
                 }
                 None => {}
             }
-            let _ = n;
         }
     }
 
@@ -516,20 +449,165 @@ impl<'a> SimNode<'a> {
 
     /// Flushes the CSVs and writes the latency log and the report; the error names the file.
     fn save(&mut self, report: &SimReport) -> Result<(), String> {
-        let logs = [
-            (self.csv.as_mut(), &self.args.csv),
-            (self.reward_terms_csv.as_mut(), &self.args.reward_terms_csv),
-            (self.joint_log.as_mut(), &self.args.joint_log),
-            (self.latency_log.as_mut(), &self.args.step_latency_csv),
-        ];
-        for (f, p) in logs {
-            if let (Some(f), Some(p)) = (f, p) {
-                f.flush().and_then(|()| f.sync_all()).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
-            }
-        }
+        self.sinks.save()?;
         if let Some(p) = &self.args.report {
             let text = serde_json::to_string(report).expect("the report serialises") + "\n";
             crate::agent::write_file(p, text.as_bytes()).map_err(|e| format!("cannot write {e}"))?;
+        }
+        Ok(())
+    }
+}
+
+/// What one episode adds up to: each agent's return and reward terms, and its wall time.
+struct EpisodeSums {
+    returns: Vec<f64>,
+    /// Each agent's reward terms summed over the episode, row-major [agent, term].
+    terms: Vec<f64>,
+    started: Instant,
+}
+
+impl EpisodeSums {
+    fn new(n_agents: usize, n_terms: usize) -> Self {
+        EpisodeSums { returns: vec![0.0; n_agents], terms: vec![0.0; n_agents * n_terms], started: Instant::now() }
+    }
+
+    fn add(&mut self, result: &qvec_core::env::StepResult) {
+        for i in 0..self.returns.len() {
+            self.returns[i] += result.rewards[i] as f64;
+        }
+        for (sum, t) in self.terms.iter_mut().zip(result.reward_terms.iter().flatten()) {
+            *sum += *t as f64;
+        }
+    }
+}
+
+/// One CSV log the sim writes as the run goes; a line that cannot be written fails the run,
+/// naming the file.
+struct CsvLog {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl CsvLog {
+    fn open(path: &Option<PathBuf>, header: &str) -> anyhow::Result<Option<CsvLog>> {
+        let file = crate::agent::open_csv(path.as_ref(), header)?;
+        Ok(file.zip(path.clone()).map(|(file, path)| CsvLog { file, path }))
+    }
+
+    fn failed(&self, err: std::io::Error) -> String {
+        format!("cannot write {}: {err}", self.path.display())
+    }
+
+    fn line(&mut self, line: std::fmt::Arguments) -> Result<(), WaitError> {
+        crate::agent::csv_line(&mut self.file, line).map_err(|err| WaitError::Fatal(self.failed(err)))
+    }
+
+    /// A line, flushed at once (a per-episode log: whole episodes on disk).
+    fn flushed_line(&mut self, line: std::fmt::Arguments) -> Result<(), WaitError> {
+        crate::agent::csv_line(&mut self.file, line).and_then(|()| self.file.flush()).map_err(|err| WaitError::Fatal(self.failed(err)))
+    }
+
+    fn sync(&mut self) -> Result<(), String> {
+        self.file.flush().and_then(|()| self.file.sync_all()).map_err(|err| self.failed(err))
+    }
+}
+
+/// Where a sim's run goes besides DDS, each optional: per step the latency log
+/// (`--step-latency-csv`) and the joint actions (`--joint-log`); per episode the returns
+/// (`--csv`), the reward terms (`--reward-terms-csv`), TensorBoard and the progress line.
+struct SimSinks {
+    returns: Option<CsvLog>,
+    joints: Option<CsvLog>,
+    latency: Option<CsvLog>,
+    terms: Option<CsvLog>,
+    tensorboard: Option<qvec_tensorboard::EventWriter>,
+    reward_terms: Vec<String>,
+    progress_every: u64,
+    episodes: u64,
+}
+
+impl SimSinks {
+    fn open(args: &SimArgs, spec: &EnvSpec) -> anyhow::Result<SimSinks> {
+        let n = spec.n_agents();
+        let returns_header = (0..n).map(|i| format!("return_{i}")).collect::<Vec<_>>().join(",");
+        let returns = CsvLog::open(&args.csv, &format!("episode,steps,{returns_header},total,wall_s"))?;
+        let joint_header = (0..n).map(|i| format!("a_{i}")).chain((0..n).map(|i| format!("r_{i}"))).collect::<Vec<_>>().join(",");
+        let joints = CsvLog::open(&args.joint_log, &format!("episode,step,joint,{joint_header}"))?;
+        let latency = CsvLog::open(&args.step_latency_csv, "episode,step,step_us")?;
+        let terms_header: Vec<String> = (0..n).flat_map(|i| spec.reward_terms.iter().map(move |t| format!("agent{i}_{t}"))).collect();
+        let terms = CsvLog::open(&args.reward_terms_csv, &std::iter::once("episode".to_string()).chain(terms_header).collect::<Vec<_>>().join(","))?;
+        let tensorboard = args.tensorboard.as_deref().map(|d| qvec_tensorboard::EventWriter::create(d, args.start_episode)).transpose()?;
+        Ok(SimSinks {
+            returns,
+            joints,
+            latency,
+            terms,
+            tensorboard,
+            reward_terms: spec.reward_terms.clone(),
+            progress_every: args.progress_every,
+            episodes: args.episodes,
+        })
+    }
+
+    /// Step `step` of episode `e` took `step_us` from its state to every action.
+    fn step_latency(&mut self, e: u64, step: u64, step_us: u64) -> Result<(), WaitError> {
+        match self.latency.as_mut() {
+            Some(log) => log.line(format_args!("{e},{step},{step_us}")),
+            None => Ok(()),
+        }
+    }
+
+    /// The joint action applied at step `step` of episode `e`, and the rewards it got.
+    fn joint(&mut self, e: u64, step: u64, index: usize, joint: &[usize], rewards: &[f32]) -> Result<(), WaitError> {
+        let Some(log) = self.joints.as_mut() else { return Ok(()) };
+        let a: Vec<String> = joint.iter().map(|x| x.to_string()).chain(rewards.iter().map(|r| r.to_string())).collect();
+        log.line(format_args!("{e},{step},{index},{}", a.join(",")))
+    }
+
+    /// Episode `e` ended after `steps` steps; the run, started at `run_started`, has made
+    /// `steps_total`.
+    fn episode_end(&mut self, e: u64, steps: u64, sums: &EpisodeSums, steps_total: u64, run_started: Option<Instant>) -> Result<(), WaitError> {
+        let total: f64 = sums.returns.iter().sum();
+        if let Some(log) = self.returns.as_mut() {
+            let r: Vec<String> = sums.returns.iter().map(|x| x.to_string()).collect();
+            log.flushed_line(format_args!("{e},{steps},{},{total},{:.3}", r.join(","), sums.started.elapsed().as_secs_f64()))?;
+        }
+        if let Some(log) = self.terms.as_mut() {
+            let t: Vec<String> = std::iter::once(e.to_string()).chain(sums.terms.iter().map(|x| x.to_string())).collect();
+            log.flushed_line(format_args!("{}", t.join(",")))?;
+        }
+        if let Some(tb) = self.tensorboard.as_mut() {
+            let mut tags: Vec<(String, f64)> = sums.returns.iter().enumerate().map(|(i, r)| (format!("episode/return_agent{i}"), *r)).collect();
+            tags.push(("episode/total_return".into(), total));
+            tags.push(("episode/steps".into(), steps as f64));
+            let names = &self.reward_terms;
+            for i in 0..sums.returns.len() {
+                for (t, name) in names.iter().enumerate() {
+                    tags.push((format!("reward_terms/agent{i}/{name}"), sums.terms[i * names.len() + t]));
+                }
+            }
+            let scalars: Vec<(&str, f64)> = tags.iter().map(|(t, v)| (t.as_str(), *v)).collect();
+            tb.scalars(e, &scalars).map_err(|err| WaitError::Fatal(err.to_string()))?;
+        }
+        if self.progress_every > 0 && (e + 1) % self.progress_every == 0 {
+            let el = run_started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0).max(1e-9);
+            let r: Vec<String> = sums.returns.iter().map(|x| format!("{x:.2}")).collect();
+            crate::say!(
+                "episode {}/{} returns [{}] total {total:.2} steps {steps} | {:.0} steps/s",
+                e + 1,
+                self.episodes,
+                r.join(", "),
+                steps_total as f64 / el
+            );
+        }
+        Ok(())
+    }
+
+    /// Flushes the CSV logs to disk (the returns, the reward terms, the joint actions, the
+    /// latency, in that order); the error names the file.
+    fn save(&mut self) -> Result<(), String> {
+        for log in [self.returns.as_mut(), self.terms.as_mut(), self.joints.as_mut(), self.latency.as_mut()].into_iter().flatten() {
+            log.sync()?;
         }
         Ok(())
     }
