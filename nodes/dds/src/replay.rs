@@ -24,63 +24,12 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
     anyhow::ensure!(args.fast || (speed.is_finite() && speed > 0.0), "--speed {speed}: expected a positive number");
     let bag = if args.lenient { Bag::open_lenient(&args.bag)? } else { Bag::open(&args.bag)? };
     let dds = args.dds.resolve()?;
-    // Channels to publish, and their topic names on the wire.
-    let wanted = |topic: &str| {
-        args.topics.is_empty() || args.topics.iter().any(|t| t == topic || topic.rsplit('/').next() == Some(t.trim_start_matches('/')))
-    };
-    let mut specs = Vec::new();
-    let mut index: BTreeMap<u16, usize> = BTreeMap::new();
-    for c in bag.channels.values() {
-        if !wanted(&c.topic) {
-            continue;
-        }
-        anyhow::ensure!(c.message_encoding == qvec_bag::MESSAGE_ENCODING, "{}: channel {} is {:?}, not cdr", args.bag.display(), c.topic, c.message_encoding);
-        let base = c.topic.rsplit('/').next().unwrap_or("");
-        let known = crate::dds::Topic::ALL.into_iter().find(|t| t.base_name() == base && t.ros_type() == c.schema_name);
-        let name = match &args.namespace {
-            // The robot topics keep their global names under any namespace.
-            Some(ns) if !known.is_some_and(|t| t.is_robot()) => format!("{}/{}", ns.trim_end_matches('/'), base),
-            _ => c.topic.clone(),
-        };
-        let depth = c.metadata.get("offered_qos_profiles").and_then(|y| qos_depth(y)).unwrap_or(64);
-        let spec = match known {
-            Some(t) => TopicSpec::of(t, name),
-            None => TopicSpec::other(&name, &c.schema_name, depth),
-        };
-        index.insert(c.id, specs.len());
-        specs.push(spec);
-    }
-    anyhow::ensure!(!specs.is_empty(), "{}: no channel to publish", args.bag.display());
+    let (specs, index) = channels(args, &bag)?;
     let mut msgs: Vec<_> = bag.messages.iter().filter(|m| index.contains_key(&m.channel)).collect();
     msgs.sort_by_key(|m| m.log_time); // stable: file order within one time
     let writers = RawWriters::new(&dds, specs.clone())?;
-    let t_wait = Instant::now();
-    let wait = Duration::from_millis(args.wait_ms);
-    loop {
-        if stop.load(Ordering::Relaxed) {
-            return Ok(RepublishReport::default());
-        }
-        // Matched both ways: a reader we discovered may not have discovered us yet, and would
-        // drop the first samples (the STOP that ends a recorder among them).
-        let short: Vec<String> = (0..specs.len())
-            .filter(|&i| writers.answered(i) < args.subscribers)
-            .map(|i| format!("{} ({} discovered, {} answered, of {})", specs[i].name, writers.matched(i), writers.answered(i), args.subscribers))
-            .collect();
-        if args.subscribers > 0 && short.is_empty() {
-            break;
-        }
-        if t_wait.elapsed() >= wait {
-            anyhow::ensure!(
-                args.subscribers == 0,
-                "timed out after {:.1} s waiting for {} reader(s) of every topic on domain {}: {}",
-                wait.as_secs_f64(),
-                args.subscribers,
-                dds.domain_id,
-                short.join(", ")
-            );
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(10));
+    if !wait_for_readers(args, &writers, dds.domain_id, &stop)? {
+        return Ok(RepublishReport::default());
     }
     let mut report = RepublishReport::default();
     let (Some(first), Some(last)) = (msgs.first(), msgs.last()) else {
@@ -127,4 +76,71 @@ pub fn republish(args: &RepublishArgs, stop: Arc<AtomicBool>) -> anyhow::Result<
         }
     }
     Ok(report)
+}
+
+/// The bag's channels to publish (`--topics`), each as a topic on the wire (under
+/// `--namespace`), and the index of each channel id among them.
+fn channels(args: &RepublishArgs, bag: &Bag) -> anyhow::Result<(Vec<TopicSpec>, BTreeMap<u16, usize>)> {
+    let wanted = |topic: &str| {
+        args.topics.is_empty() || args.topics.iter().any(|t| t == topic || topic.rsplit('/').next() == Some(t.trim_start_matches('/')))
+    };
+    let mut specs = Vec::new();
+    let mut index: BTreeMap<u16, usize> = BTreeMap::new();
+    for c in bag.channels.values() {
+        if !wanted(&c.topic) {
+            continue;
+        }
+        anyhow::ensure!(c.message_encoding == qvec_bag::MESSAGE_ENCODING, "{}: channel {} is {:?}, not cdr", args.bag.display(), c.topic, c.message_encoding);
+        let base = c.topic.rsplit('/').next().unwrap_or("");
+        let known = crate::dds::Topic::ALL.into_iter().find(|t| t.base_name() == base && t.ros_type() == c.schema_name);
+        let name = match &args.namespace {
+            // The robot topics keep their global names under any namespace.
+            Some(ns) if !known.is_some_and(|t| t.is_robot()) => format!("{}/{}", ns.trim_end_matches('/'), base),
+            _ => c.topic.clone(),
+        };
+        let depth = c.metadata.get("offered_qos_profiles").and_then(|y| qos_depth(y)).unwrap_or(64);
+        let spec = match known {
+            Some(t) => TopicSpec::of(t, name),
+            None => TopicSpec::other(&name, &c.schema_name, depth),
+        };
+        index.insert(c.id, specs.len());
+        specs.push(spec);
+    }
+    anyhow::ensure!(!specs.is_empty(), "{}: no channel to publish", args.bag.display());
+    Ok((specs, index))
+}
+
+/// Waits until every topic has `--subscribers` readers matched both ways, at most `--wait-ms`
+/// (an error when they are not there by then); false when `stop` ends the wait.
+fn wait_for_readers(args: &RepublishArgs, writers: &RawWriters, domain_id: u16, stop: &AtomicBool) -> anyhow::Result<bool> {
+    let specs = &writers.topics;
+    let t_wait = Instant::now();
+    let wait = Duration::from_millis(args.wait_ms);
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(false);
+        }
+        // Matched both ways: a reader we discovered may not have discovered us yet, and would
+        // drop the first samples (the STOP that ends a recorder among them).
+        let short: Vec<String> = (0..specs.len())
+            .filter(|&i| writers.answered(i) < args.subscribers)
+            .map(|i| format!("{} ({} discovered, {} answered, of {})", specs[i].name, writers.matched(i), writers.answered(i), args.subscribers))
+            .collect();
+        if args.subscribers > 0 && short.is_empty() {
+            break;
+        }
+        if t_wait.elapsed() >= wait {
+            anyhow::ensure!(
+                args.subscribers == 0,
+                "timed out after {:.1} s waiting for {} reader(s) of every topic on domain {}: {}",
+                wait.as_secs_f64(),
+                args.subscribers,
+                domain_id,
+                short.join(", ")
+            );
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(true)
 }
