@@ -108,6 +108,23 @@ impl EpisodeRecord {
     pub fn total_return(&self) -> f64 {
         self.returns.iter().sum()
     }
+
+    /// One step: its rewards, the joint action applied (`joint`, row-major) and this agent's
+    /// decision that led to it.
+    fn count_step(&mut self, rewards: &[f32], joint: usize, decision: &Decision) {
+        for (i, r) in rewards.iter().enumerate() {
+            self.returns[i] += *r as f64;
+        }
+        self.steps += 1;
+        self.joints.push(joint);
+        self.explored += decision.explored as u64;
+        self.no_pure_nash += (decision.outcome.kind == OutcomeKind::NoPureNash) as u64;
+        let kind = OutcomeKind::ALL.iter().position(|k| *k == decision.outcome.kind).expect("every kind is listed");
+        self.outcomes[kind] += 1;
+        // A running mean, so that the record is whole at every step.
+        self.mean_nash_conv += (decision.nash_conv - self.mean_nash_conv) / self.steps as f64;
+        self.epsilon = decision.epsilon;
+    }
 }
 
 /// A call that does not fit the step order, or a report that contradicts this agent.
@@ -202,7 +219,6 @@ impl AgentStep {
     /// The sim's report of s_t: see the module docs.
     pub fn observe(&mut self, obs: &Observation) -> Result<Need, StepError> {
         let id = self.agent.id();
-        let n = self.n_agents();
         if obs.state.len() != self.agent.spec().state_dim {
             return Err(StepError::Input(format!(
                 "state of episode {} step {} has {} values; {} has state_dim {}",
@@ -214,82 +230,22 @@ impl AgentStep {
             )));
         }
         if obs.step == 0 {
-            match &self.phase {
-                Phase::Idle => {}
-                Phase::Acted(Acted { episode, step, .. }) => {
-                    return Err(StepError::OutOfOrder(format!(
-                        "the sim reset to episode {} while agent {id}'s action for episode {episode} step {step} had no result",
-                        obs.episode
-                    )))
-                }
-                other => return Err(self.out_of_order("the state of step 0", obs, other)),
-            }
-            if self.learning && obs.episode != self.next_episode() {
-                return Err(StepError::OutOfOrder(format!(
-                    "the sim started episode {} but agent {id} expected episode {} (it has completed {})",
-                    obs.episode,
-                    self.next_episode(),
-                    self.next_episode()
-                )));
-            }
-            self.record = Some(EpisodeRecord::new(obs.episode, n));
-            self.loss_sum = 0.0;
-            return Ok(self.after_learning(obs.episode, obs.step, obs.state.to_vec(), obs.done, None));
+            return self.start_episode(obs);
         }
-        let (episode, step) = match &self.phase {
-            Phase::Acted(Acted { episode, step, .. }) => (*episode, *step),
+        let acted = match &self.phase {
+            Phase::Acted(acted) => acted,
             other => return Err(self.out_of_order("a state", obs, other)),
         };
+        let (episode, step) = (acted.episode, acted.step);
         if (episode, step + 1) != (obs.episode, obs.step) {
             return Err(StepError::OutOfOrder(format!(
                 "the sim moved to episode {} step {} but agent {id}'s last action was for episode {episode} step {step}",
                 obs.episode, obs.step
             )));
         }
-        let Phase::Acted(acted) = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
-        // A Q-vector agent computed the whole joint action; an independent one only its own part.
-        let agrees = if self.agent.exchanges() {
-            obs.applied == acted.decision.actions.as_slice()
-        } else {
-            obs.applied.len() == n && obs.applied[id] == acted.decision.own
-        };
-        if !agrees {
-            let e = StepError::Disagreement {
-                agent: id,
-                episode,
-                step,
-                applied: obs.applied.to_vec(),
-                computed: acted.decision.actions.clone(),
-            };
-            self.phase = Phase::Acted(acted);
-            return Err(e);
-        }
-        if obs.rewards.len() != n {
-            self.phase = Phase::Acted(acted);
-            return Err(StepError::Input(format!("{} rewards at episode {episode} step {}; expected one per agent ({n})", obs.rewards.len(), obs.step)));
-        }
-        let Some(applied_joint) = self.agent.space().encode(obs.applied) else {
-            self.phase = Phase::Acted(acted);
-            return Err(StepError::Input(format!(
-                "the sim applied {:?} at episode {episode} step {step}, outside the joint action space {:?}",
-                obs.applied,
-                self.agent.space().sizes()
-            )));
-        };
-        let Acted { state, decision, .. } = acted;
-        let rec = self.record.as_mut().expect("an episode is in progress");
-        for (i, r) in obs.rewards.iter().enumerate() {
-            rec.returns[i] += *r as f64;
-        }
-        rec.steps += 1;
-        rec.joints.push(applied_joint);
-        rec.explored += decision.explored as u64;
-        rec.no_pure_nash += (decision.outcome.kind == OutcomeKind::NoPureNash) as u64;
-        let kind = OutcomeKind::ALL.iter().position(|k| *k == decision.outcome.kind).expect("every kind is listed");
-        rec.outcomes[kind] += 1;
-        // A running mean, so that the record is whole at every step.
-        rec.mean_nash_conv += (decision.nash_conv - rec.mean_nash_conv) / rec.steps as f64;
-        rec.epsilon = decision.epsilon;
+        let applied_joint = self.applied_joint(obs, acted)?;
+        let Phase::Acted(Acted { state, decision, .. }) = std::mem::replace(&mut self.phase, Phase::Idle) else { unreachable!() };
+        self.record.as_mut().expect("an episode is in progress").count_step(obs.rewards, applied_joint, &decision);
         let mut batch = None;
         if self.learning {
             self.agent.observe(Transition {
@@ -310,6 +266,64 @@ impl AgentStep {
             }
             pending => Ok(self.after_learning(obs.episode, obs.step, state, obs.done, pending)),
         }
+    }
+
+    /// The state of step 0: a new episode, between episodes only.
+    fn start_episode(&mut self, obs: &Observation) -> Result<Need, StepError> {
+        let id = self.agent.id();
+        match &self.phase {
+            Phase::Idle => {}
+            Phase::Acted(Acted { episode, step, .. }) => {
+                return Err(StepError::OutOfOrder(format!(
+                    "the sim reset to episode {} while agent {id}'s action for episode {episode} step {step} had no result",
+                    obs.episode
+                )))
+            }
+            other => return Err(self.out_of_order("the state of step 0", obs, other)),
+        }
+        if self.learning && obs.episode != self.next_episode() {
+            return Err(StepError::OutOfOrder(format!(
+                "the sim started episode {} but agent {id} expected episode {} (it has completed {})",
+                obs.episode,
+                self.next_episode(),
+                self.next_episode()
+            )));
+        }
+        self.record = Some(EpisodeRecord::new(obs.episode, self.n_agents()));
+        self.loss_sum = 0.0;
+        Ok(self.after_learning(obs.episode, obs.step, obs.state.to_vec(), obs.done, None))
+    }
+
+    /// The joint action the sim applied after `acted` (its row-major index), checked against the
+    /// one this agent computed, with one reward per agent.
+    fn applied_joint(&self, obs: &Observation, acted: &Acted) -> Result<usize, StepError> {
+        let (id, n) = (self.agent.id(), self.n_agents());
+        let (episode, step) = (acted.episode, acted.step);
+        // A Q-vector agent computed the whole joint action; an independent one only its own part.
+        let agrees = if self.agent.exchanges() {
+            obs.applied == acted.decision.actions.as_slice()
+        } else {
+            obs.applied.len() == n && obs.applied[id] == acted.decision.own
+        };
+        if !agrees {
+            return Err(StepError::Disagreement {
+                agent: id,
+                episode,
+                step,
+                applied: obs.applied.to_vec(),
+                computed: acted.decision.actions.clone(),
+            });
+        }
+        if obs.rewards.len() != n {
+            return Err(StepError::Input(format!("{} rewards at episode {episode} step {}; expected one per agent ({n})", obs.rewards.len(), obs.step)));
+        }
+        self.agent.space().encode(obs.applied).ok_or_else(|| {
+            StepError::Input(format!(
+                "the sim applied {:?} at episode {episode} step {step}, outside the joint action space {:?}",
+                obs.applied,
+                self.agent.space().sizes()
+            ))
+        })
     }
 
     /// Ask for every agent's Q_phi on `batch`'s next states; `then` follows the update. The
