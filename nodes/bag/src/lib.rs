@@ -19,6 +19,9 @@
 //! damaged or truncated file as a [`BagError`] naming the offset; [`Bag::open_lenient`] returns
 //! every message of every complete chunk before the damage; [`recover`] writes those to a fresh,
 //! complete file.
+//!
+//! [`profile`]: what a recording keeps (`recorder --profile`); [`summary`]: what a bag holds,
+//! for people (`bag summary`).
 
 pub mod profile;
 pub mod summary;
@@ -329,110 +332,81 @@ impl Bag {
         let mut bag = Bag { path: path.to_path_buf(), len: buf.len() as u64, ..Default::default() };
         let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
         let mut pos = MAGIC.len();
-        let damage = |offset: usize, detail: String| Some(Damage { offset: offset as u64, detail, truncated: false });
-        loop {
-            if pos == buf.len() {
-                bag.damage = Some(Damage { offset: pos as u64, detail: "file ends without a footer".into(), truncated: true });
-                break;
-            }
-            if buf.len() - pos < 9 {
-                bag.damage = Some(Damage {
-                    offset: pos as u64,
-                    detail: format!("file ends inside a record header ({} bytes left)", buf.len() - pos),
-                    truncated: true,
-                });
-                break;
-            }
-            let op = buf[pos];
-            let len = u64::from_le_bytes(buf[pos + 1..pos + 9].try_into().unwrap());
-            let body_start = pos + 9;
-            if len > (buf.len() - body_start) as u64 {
-                // A record running past the end: the file was cut while it was written.
-                bag.damage = Some(Damage {
-                    offset: pos as u64,
-                    detail: format!(
-                        "record 0x{op:02x} of {len} bytes runs past the end of the file ({} bytes left)",
-                        buf.len() - body_start
-                    ),
-                    truncated: true,
-                });
-                break;
-            }
-            let body = &buf[body_start..body_start + len as usize];
-            if let Err(e) = lengths_fit(op, body) {
-                bag.damage = damage(pos, format!("bad record 0x{op:02x}: {e}"));
-                break;
-            }
-            let record = match mcap::read::parse_record(op, body) {
+        // Record by record, up to the footer or the first damage.
+        bag.damage = loop {
+            let (record, next) = match next_record(buf, pos) {
                 Ok(r) => r,
-                Err(e) => {
-                    bag.damage = damage(pos, format!("bad record 0x{op:02x}: {e}"));
-                    break;
-                }
+                Err(d) => break Some(d),
             };
-            let next = body_start + len as usize;
-            match record {
-                Record::Header(h) => {
-                    bag.profile = h.profile;
-                    bag.library = h.library;
-                }
-                Record::DataEnd(end) => {
-                    // MCAP: the CRC-32 of every byte from the file's start up to this record
-                    // (0 = not computed). It catches damage outside chunks (metadata, schemas)
-                    // that the chunk CRCs cannot see.
-                    let crc = crc32fast::hash(&buf[..pos]);
-                    if end.data_section_crc != 0 && end.data_section_crc != crc {
-                        bag.damage = damage(
-                            pos,
-                            format!("data section CRC mismatch: the file says {:08x}, its bytes give {crc:08x}", end.data_section_crc),
-                        );
-                        break;
-                    }
-                }
-                Record::Footer(_) => {
-                    if buf.len() < next + MAGIC.len() || &buf[next..next + MAGIC.len()] != MAGIC {
-                        bag.damage = Some(Damage { offset: next as u64, detail: "no MCAP magic after the footer".into(), truncated: true });
-                    }
-                    break;
-                }
-                Record::Chunk { header, data } => {
-                    // All of a chunk or nothing of it.
-                    let mut s2 = schemas.clone();
-                    let mut c2 = bag.channels.clone();
-                    let mut msgs = Vec::new();
-                    let mut bad = None;
-                    match chunk_records(&header, &data) {
-                        Err(e) => bad = Some(e),
-                        Ok(records) => {
-                            for r in records {
-                                if let Err(e) = take(r, &mut s2, &mut c2, &mut msgs, &mut bag.metadata) {
-                                    bad = Some(e);
-                                    break;
-                                }
-                            }
-                        }
-                    }
-                    if let Some(b) = bad {
-                        bag.damage = damage(pos, b);
-                        break;
-                    }
-                    schemas = s2;
-                    bag.channels = c2;
-                    bag.messages.extend(msgs);
-                    bag.chunks += 1;
-                }
-                other => {
-                    let mut msgs = Vec::new();
-                    if let Err(e) = take(other, &mut schemas, &mut bag.channels, &mut msgs, &mut bag.metadata) {
-                        bag.damage = damage(pos, e);
-                        break;
-                    }
-                    bag.messages.extend(msgs);
+            match bag.take_record(record, buf, pos, next, &mut schemas) {
+                Ok(true) => pos = next,
+                Ok(false) => break None,
+                Err(d) => break Some(d),
+            }
+        };
+        Ok(bag)
+    }
+
+    /// Takes the record that starts at `pos` of the file `buf` (the next starts at `next`):
+    /// Ok(false) at the footer, the damage for a record that contradicts the file.
+    fn take_record(
+        &mut self,
+        record: Record<'_>,
+        buf: &[u8],
+        pos: usize,
+        next: usize,
+        schemas: &mut BTreeMap<u16, (String, String, Vec<u8>)>,
+    ) -> std::result::Result<bool, Damage> {
+        let damage = |detail: String| Damage { offset: pos as u64, detail, truncated: false };
+        match record {
+            Record::Header(h) => {
+                self.profile = h.profile;
+                self.library = h.library;
+            }
+            Record::DataEnd(end) => {
+                // MCAP: the CRC-32 of every byte from the file's start up to this record
+                // (0 = not computed). It catches damage outside chunks (metadata, schemas)
+                // that the chunk CRCs cannot see.
+                let crc = crc32fast::hash(&buf[..pos]);
+                if end.data_section_crc != 0 && end.data_section_crc != crc {
+                    return Err(damage(format!("data section CRC mismatch: the file says {:08x}, its bytes give {crc:08x}", end.data_section_crc)));
                 }
             }
-            pos = next;
+            Record::Footer(_) => {
+                if buf.len() < next + MAGIC.len() || &buf[next..next + MAGIC.len()] != MAGIC {
+                    return Err(Damage { offset: next as u64, detail: "no MCAP magic after the footer".into(), truncated: true });
+                }
+                return Ok(false);
+            }
+            Record::Chunk { header, data } => self.take_chunk(&header, &data, schemas).map_err(damage)?,
+            other => {
+                let mut msgs = Vec::new();
+                take(other, schemas, &mut self.channels, &mut msgs, &mut self.metadata).map_err(damage)?;
+                self.messages.extend(msgs);
+            }
         }
-        Ok(bag)
+        Ok(true)
+    }
+
+    /// All of a chunk's schemas, channels and messages, or none of them (its metadata records
+    /// are kept up to a bad record).
+    fn take_chunk(
+        &mut self,
+        header: &mcap::records::ChunkHeader,
+        data: &[u8],
+        schemas: &mut BTreeMap<u16, (String, String, Vec<u8>)>,
+    ) -> std::result::Result<(), String> {
+        let mut s2 = schemas.clone();
+        let mut c2 = self.channels.clone();
+        let mut msgs = Vec::new();
+        for r in chunk_records(header, data)? {
+            take(r, &mut s2, &mut c2, &mut msgs, &mut self.metadata)?;
+        }
+        *schemas = s2;
+        self.channels = c2;
+        self.messages.extend(msgs);
+        self.chunks += 1;
+        Ok(())
     }
 
     pub fn channel_of(&self, m: &BagMessage) -> &ChannelInfo {
@@ -463,11 +437,34 @@ impl Bag {
     }
 }
 
-/// Take one record into the accumulators; Err(reason) for a record that contradicts the file.
+/// The record at `pos` of the file `buf` and where the next one starts, or the damage there: a
+/// file that ends (no footer, a record cut off), or a record that does not parse.
+fn next_record(buf: &[u8], pos: usize) -> std::result::Result<(Record<'_>, usize), Damage> {
+    let truncated = |detail: String| Damage { offset: pos as u64, detail, truncated: true };
+    if pos == buf.len() {
+        return Err(truncated("file ends without a footer".into()));
+    }
+    if buf.len() - pos < 9 {
+        return Err(truncated(format!("file ends inside a record header ({} bytes left)", buf.len() - pos)));
+    }
+    let op = buf[pos];
+    let len = u64::from_le_bytes(buf[pos + 1..pos + 9].try_into().unwrap());
+    let body_start = pos + 9;
+    if len > (buf.len() - body_start) as u64 {
+        // A record running past the end: the file was cut while it was written.
+        return Err(truncated(format!("record 0x{op:02x} of {len} bytes runs past the end of the file ({} bytes left)", buf.len() - body_start)));
+    }
+    let body = &buf[body_start..body_start + len as usize];
+    let bad = |e: String| Damage { offset: pos as u64, detail: format!("bad record 0x{op:02x}: {e}"), truncated: false };
+    lengths_fit(op, body).map_err(bad)?;
+    let record = mcap::read::parse_record(op, body).map_err(|e| bad(e.to_string()))?;
+    Ok((record, body_start + len as usize))
+}
+
 /// The records of a chunk: inflated into at most its declared size (bounded by
 /// [`MAX_CHUNK_BYTES`]), checked against its CRC, then split record by record with every length
 /// checked against what is left. (mcap's own chunk reader trusts the size fields: a corrupt one
-/// became an 8 EB allocation.)
+/// would be an 8 EB allocation.)
 fn chunk_records(header: &mcap::records::ChunkHeader, data: &[u8]) -> std::result::Result<Vec<Record<'static>>, String> {
     let n = header.uncompressed_size;
     if n > MAX_CHUNK_BYTES {
@@ -627,6 +624,7 @@ fn lengths_fit(op: u8, body: &[u8]) -> std::result::Result<(), String> {
     }
 }
 
+/// Take one record into the accumulators; Err(reason) for a record that contradicts the file.
 fn take(
     r: Record<'_>,
     schemas: &mut BTreeMap<u16, (String, String, Vec<u8>)>,
