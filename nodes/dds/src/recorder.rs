@@ -140,20 +140,15 @@ struct BagSink {
 impl BagSink {
     /// The bag at `output` with the run's metadata and the run topics' channels, flushed.
     fn create(output: PathBuf, opts: &WriterOptions, meta: BTreeMap<String, String>, topics: Vec<TopicSpec>) -> anyhow::Result<Self> {
-        let written = |e: qvec_bag::BagError| anyhow::anyhow!("cannot write the bag {}: {e}", output.display());
-        let mut bag = BagWriter::create(&output, opts).map_err(written)?;
-        bag.write_metadata(RUN_METADATA, meta).map_err(written)?;
+        let mut bag = BagWriter::create(&output, opts).map_err(written(&output))?;
+        bag.write_metadata(RUN_METADATA, meta).map_err(written(&output))?;
         let mut channels = Vec::new();
         for t in &topics {
             let robot = Topic::of_name(&t.name).is_some_and(|k| k.is_robot());
-            channels.push(if robot { None } else { Some(bag.channel(&t.name, &t.ros_type, t.record_qos()).map_err(written)?) });
+            channels.push(if robot { None } else { Some(bag.channel(&t.name, &t.ros_type, t.record_qos()).map_err(written(&output))?) });
         }
-        bag.flush().map_err(written)?;
+        bag.flush().map_err(written(&output))?;
         Ok(BagSink { bag, output, topics, channels, report: RecordReport::default() })
-    }
-
-    fn written(&self, e: qvec_bag::BagError) -> anyhow::Error {
-        anyhow::anyhow!("cannot write the bag {}: {e}", self.output.display())
     }
 
     /// The sample's wire bytes, on its topic's channel.
@@ -162,12 +157,12 @@ impl BagSink {
             Some(c) => c,
             None => {
                 let t = &self.topics[s.topic];
-                let c = self.bag.channel(&t.name, &t.ros_type, t.record_qos()).map_err(|e| self.written(e))?;
+                let c = self.bag.channel(&t.name, &t.ros_type, t.record_qos()).map_err(written(&self.output))?;
                 self.channels[s.topic] = Some(c);
                 c
             }
         };
-        self.bag.write_raw(ch, s.log_time, s.publish_time, &s.data).map_err(|e| self.written(e))?;
+        self.bag.write_raw(ch, s.log_time, s.publish_time, &s.data).map_err(written(&self.output))?;
         self.report.messages += 1;
         *self.report.per_topic.entry(self.topics[s.topic].name.clone()).or_default() += 1;
         Ok(())
@@ -180,7 +175,7 @@ impl BagSink {
 
     /// Close the chunk in progress.
     fn flush(&mut self) -> anyhow::Result<()> {
-        self.bag.flush().map_err(|e| self.written(e))?;
+        self.bag.flush().map_err(written(&self.output))?;
         self.report.chunks_flushed += 1;
         Ok(())
     }
@@ -195,13 +190,12 @@ impl BagSink {
         m.insert("horizon".into(), c.horizon.to_string());
         m.insert("episodes".into(), c.episodes.to_string());
         m.insert("spec_json".into(), c.spec_json.clone());
-        self.bag.write_metadata(ENV_METADATA, m).map_err(|e| self.written(e))
+        self.bag.write_metadata(ENV_METADATA, m).map_err(written(&self.output))
     }
 
     /// The summary and the index.
     fn finish(self) -> anyhow::Result<RecordReport> {
-        let written = |e: qvec_bag::BagError| anyhow::anyhow!("cannot write the bag {}: {e}", self.output.display());
-        self.bag.finish().map_err(written)?;
+        self.bag.finish().map_err(written(&self.output))?;
         tracing::info!("recorder: {} messages in {}", self.report.messages, self.output.display());
         Ok(self.report)
     }
@@ -214,6 +208,11 @@ enum Kept {
     /// Left out by the profile.
     Skipped,
     Written,
+}
+
+/// The error of a write to the bag at `output`, naming it.
+fn written(output: &std::path::Path) -> impl Fn(qvec_bag::BagError) -> anyhow::Error + '_ {
+    move |e| anyhow::anyhow!("cannot write the bag {}: {e}", output.display())
 }
 
 /// The recorder's side of the run: its announcements on the status topic, and what it heard
