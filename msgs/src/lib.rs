@@ -9,6 +9,9 @@
 //! MCAP storage writes (the type's definition, then each dependency after a `=====` line and
 //! `MSG: pkg/Type`), and [`ALL_TYPES`] lists every type a run publishes. [`cdr`] is the wire
 //! codec and [`topics`] the run's topic table (names, types, QoS depth), both without DDS.
+//! [`discovery`] and [`security`] resolve ROS 2's discovery and DDS Security variables without
+//! DDS, so that the launcher and every node agree; [`vocab`] holds the run's words on the wire
+//! (roles, stop reasons, outcome kinds).
 
 use serde::{Deserialize, Serialize};
 

@@ -1,4 +1,4 @@
-//! How often training samples the cells the operators read (issue 26, item 5).
+//! How often training samples the cells the operators read.
 //!
 //! Max, Nash and Maximin rank a joint action a* by Q^i(s, b, a*_{-i}): agent i deviating to b
 //! while the others play a*. Such a cell is learned only from steps on which exactly that

@@ -21,6 +21,9 @@
 //! - [`step`]: one agent's side of a control step in the paper's order, with no I/O: what the
 //!   runner and the agent node both drive.
 //! - [`runner`]: all agents and an environment in one process: the reference implementation.
+//! - [`checkpoint`]: an agent's whole state in one file, so that a resumed run is bitwise the
+//!   same as one never stopped.
+//! - [`exploration`]: how often a training schedule samples the cells the operators read.
 
 pub mod adam;
 pub mod checkpoint;

@@ -147,7 +147,7 @@ thread_local! {
 /// Pins libtorch to one intra-op thread in the calling thread. libtorch keeps that count per
 /// thread (OpenMP's and MKL's thread-local settings): `set_num_threads` in one thread leaves a
 /// thread that already used torch at the machine's core count, and there a reduction of the same
-/// tensor gives other bits (seen: a 4M-element sum, 1 vs 2 threads). Every entry point that
+/// tensor gives other bits (a 4M-element sum differs between 1 and 2 threads). Every entry point that
 /// computes with an agent's tensors calls this, so an agent computes alike in every thread and
 /// on every machine, whatever ran in that thread before.
 pub fn one_intra_op_thread() {

@@ -67,7 +67,7 @@ pub enum TieBreak {
     /// seed (the leader) picks the one it values most; the per-run order breaks what is left.
     /// With several actions per arm, one equilibrium "the left arm lifts" is several joint
     /// actions (the elbow variants) and which variant the learned Q-values make an equilibrium
-    /// changes from state to state, so a fixed order of joint actions alone switched between
+    /// changes from state to state, so a fixed order of joint actions alone switches between
     /// "left lifts" and "right lifts" along a path. The leader's values tell the two apart by
     /// the cost of a lift, far above the noise between variants.
     Leader,

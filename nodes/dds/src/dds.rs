@@ -1,8 +1,10 @@
-//! DDS wiring in one place: domain, namespace, topic names, QoS, and a node whose subscriptions
-//! all feed one inbox the node's (synchronous) main loop reads with timeouts.
+//! DDS wiring in one place: the QoS of the run's topics (the table itself, names, types and
+//! depths, is [`qvec_msgs::topics`], re-exported here as [`Topic`]), and a node under the run's
+//! namespace whose subscriptions all feed one inbox the node's (synchronous) main loop reads
+//! with timeouts.
 //!
 //! Facts this follows (docs/nodes.md, "DDS"): ros2-client reads no environment, so the
-//! domain comes from `--domain-id` or `ROS_DOMAIN_ID` here, and the discovery range from
+//! domain comes from `--domain-id` or `ROS_DOMAIN_ID` ([`DdsSettings`]), and the discovery range from
 //! [`crate::discovery`] (loopback only unless asked); topics are Reliable + KeepLast (a
 //! KeepAll writer stalls on a SIGKILLed reader); the node's spinner must run (it runs on the
 //! node's executor thread); dropping the node and context on exit tells peers at once.

@@ -1,16 +1,30 @@
-//! DDS nodes of qvec-arms: the wiring every node shares, and the agent and mock-sim programs.
+//! The DDS runtime of qvec-arms and its node roles: the wiring every node shares, the agent,
+//! the sim side of the protocol (the mock sim's and the MuJoCo bridge's), the recorder and the
+//! replay.
 //!
-//! - [`dds`]: domain, namespace, topic names and QoS (defined once), the node and its inbox.
+//! The wiring, from the bottom up:
 //! - [`discovery`]: the discovery range by ROS 2's rules (loopback by default) and the one place
-//!   every DDS participant is built.
-//! - [`inbox`]: message validation, counts of ignored messages, the Q-value store and its ordering.
+//!   every DDS participant is built; [`security`]: DDS Security for it, from a keystore.
+//! - [`dds`]: the QoS of the run's topic table ([`qvec_msgs::topics`]) and a node (one
+//!   participant) whose subscriptions all feed one inbox.
+//! - [`wire`]: raw CDR readers and writers, the bytes as they are on the wire (recorder, replay).
+//! - [`peer`]: who is who in a run: a peer's identity and a DDS participant.
 //! - [`pins`]: which DDS participant may speak for which node of a run (pinned at the start).
+//! - [`inbox`]: message validation, counts of ignored messages, the Q-value store and its ordering.
 //! - [`stop`]: SIGINT/SIGTERM, and the watchdog that ends a node stuck past its grace.
 //! - [`session`]: a node of a run: status/heartbeats, peers, shutdown on SIGINT/SIGTERM, and the
 //!   "gather every agent's Q-values for (run, episode, step, round)" wait with its timeout.
-//! - [`agent`], [`sim`]: the two sides of the lock-step protocol (see `docs/` and each module).
 //!
-//! The binaries in `src/bin/` are thin: argument parsing, then [`agent::run`] / [`sim::run`].
+//! The roles:
+//! - [`agent`], [`sim`]: the two sides of the lock-step protocol (see `docs/` and each module);
+//!   [`sim`] runs any [`qvec_core::Environment`], a matrix game in `mock_sim`, MuJoCo in the
+//!   bridge (`sim_bridge/bridge`).
+//! - [`recorder`]: every topic of a run into one bag; [`replay`]: a bag back onto DDS.
+//!
+//! The binaries in `src/bin/` are thin: argument parsing, then the role's `run`: `agent`
+//! ([`agent::run`]), `mock_sim` ([`sim::exit_with`]), `recorder` ([`recorder::run`]), `replay`
+//! ([`replay::republish`]; `replay resim` hands over to `sim_bridge resim`), and `dds_pingpong`,
+//! the round trip of one acting exchange for the DDS benchmark.
 
 pub mod agent;
 pub mod dds;
@@ -81,7 +95,7 @@ pub fn init_logging(prefix: &str) {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         // A log line that cannot be written (stderr a pipe whose reader is gone: a user's
         // `| tee` killed) is dropped; tracing-subscriber's own report of it would `eprintln!`,
-        // which panics on the same broken pipe and took the node down with its bag unfinished.
+        // which panics on the same broken pipe and would take the node down with its bag unfinished.
         .log_internal_errors(false)
         .try_init();
     tracing::debug!("{prefix} logging started");
