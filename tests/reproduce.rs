@@ -212,7 +212,7 @@ fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
                 failures.push(format!("{file}: {key} = {} now, {} in docs/results/runs/{name}.json", got[key], want[key]));
             }
         }
-        let baseline = qvec_scene::behaviour::is_baseline(&cell);
+        let baseline = cell.parse::<qvec_tools::experiment::Cell>().unwrap_or_else(|e| panic!("{file}: {e}")).spec().expected.is_none();
         if baseline != got["pass"].is_null() {
             failures.push(format!("{file}: pass = {} for a {} cell", got["pass"], if baseline { "baseline" } else { "paper" }));
         }

@@ -198,8 +198,7 @@ pub struct SimBridgeArgs {
     /// --scene-config only its costs apply.
     #[arg(long)]
     pub preset: Option<String>,
-    /// Elevation costs "c1,...,cn" (one per arm of the scene), or a preset name (its costs;
-    /// alone, its whole scene).
+    /// Elevation costs "c1,...,cn", one per arm of the scene, over the scene's.
     #[arg(long, allow_hyphen_values = true)]
     pub costs: Option<String>,
     /// Scene configuration (TOML, qvec_scene::SceneConfig); preset and costs apply on top.

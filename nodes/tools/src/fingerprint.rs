@@ -292,8 +292,8 @@ fn operators(h: &mut Bits) {
 }
 
 /// A MuJoCo scene as `qvec train --costs PRESET` (or `--arms N`) builds it.
-fn scene(preset: Option<&str>, arms: Option<usize>) -> Result<qvec_scene::PotLift> {
-    let cfg = crate::run::scene_of(arms, preset)?;
+fn scene(preset: Option<qvec_scene::Preset>, arms: Option<usize>) -> Result<qvec_scene::PotLift> {
+    let cfg = qvec_scene::SceneChoice { preset, arms, ..Default::default() }.build()?;
     qvec_scene::PotLift::new(cfg, 3).map_err(|e| anyhow!("{e}"))
 }
 
@@ -400,7 +400,7 @@ const SCENE_STEPS: usize = 6;
 
 fn scenes(h: &mut Bits) -> Result<()> {
     // Every preset (two and three arms), then four arms, which has none.
-    let presets = qvec_scene::PRESETS.map(|p| (Some(p), None));
+    let presets = qvec_scene::Preset::ALL.map(|p| (Some(p), None));
     for (preset, arms) in presets.into_iter().chain([(None, Some(4))]) {
         let mut env = scene(preset, arms)?;
         let n = env.arms();
@@ -421,7 +421,7 @@ fn scenes(h: &mut Bits) -> Result<()> {
 
 fn arms(h: &mut Bits, arms_config: &Config) -> Result<()> {
     let cfg = Config { learning_starts: arms_config.batch_size as u64, ..arms_config.clone() };
-    let mut runner = Runner::new(scene(Some("case1"), None)?, &cfg)?;
+    let mut runner = Runner::new(scene(Some(qvec_scene::Preset::Case1), None)?, &cfg)?;
     episode(h, &runner.train_episode()?);
     runner.agents.iter().for_each(|a| h.bytes(&a.weights_bytes()));
     Ok(())

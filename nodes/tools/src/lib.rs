@@ -5,6 +5,7 @@
 
 pub mod launch;
 pub mod agreement;
+pub mod experiment;
 pub mod fingerprint;
 pub mod manifest;
 pub mod plot;
@@ -13,7 +14,6 @@ pub mod render;
 pub mod reproduce;
 pub mod resim;
 pub mod run;
-pub mod slurm;
 pub mod soak;
 pub mod timeline;
 

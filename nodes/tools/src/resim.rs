@@ -13,7 +13,7 @@
 //! whole [`SceneConfig`] as JSON) if present, else `scene_preset` (default case1) with `costs`
 //! ("c1,c2" or a preset name); the seed from `env_seed`, else `seed`. Command-line flags override.
 
-use qvec_scene::{SceneConfig, PotLift};
+use qvec_scene::{PotLift, Preset, SceneChoice, SceneConfig};
 use anyhow::{anyhow, bail, Context, Result};
 use qvec_core::env::Environment;
 use qvec_msgs::SimState;
@@ -62,7 +62,7 @@ pub struct ResimReport {
 }
 
 /// Scene config and seed of a bag's run (see the module docs); `None`s keep the bag's.
-pub fn scene_of(bag: &Bag, preset: Option<&str>, costs: Option<&str>, seed: Option<u64>) -> Result<(SceneConfig, u64)> {
+pub fn scene_of(bag: &Bag, preset: Option<Preset>, costs: Option<&str>, seed: Option<u64>) -> Result<(SceneConfig, u64)> {
     // The run manifest (bags from `qvec train`/`qvec eval`) says everything; flags still win.
     if let (Some(m), None, None) = (crate::manifest::RunManifest::of_bag(bag)?, preset, costs) {
         let (scene, run_seed) = m.scene()?;
@@ -75,12 +75,18 @@ pub fn scene_of(bag: &Bag, preset: Option<&str>, costs: Option<&str>, seed: Opti
         (None, Some(j)) => Some(serde_json::from_str::<SceneConfig>(j).context("bag metadata scene_config_json")?),
         _ => None,
     };
-    let preset = match &base {
-        Some(_) => None,
-        None => Some(preset.or(meta.get("scene_preset").map(String::as_str)).unwrap_or("case1")),
+    // Bags of older runs may spell their preset as their costs ("costs": "case2").
+    let recorded = |k: &str| meta.get(k).map(String::as_str).filter(|_| base.is_none());
+    let recorded_preset = recorded("scene_preset").or(recorded("costs").filter(|c| c.parse::<Preset>().is_ok()));
+    let preset = match (preset, recorded_preset) {
+        (Some(p), _) => Some(p),
+        (None, Some(p)) => Some(p.parse::<Preset>().map_err(|e| anyhow!("bag metadata: {e}"))?),
+        (None, None) if base.is_none() => Some(Preset::Case1),
+        (None, None) => None,
     };
-    let costs = costs.or(if base.is_some() { None } else { meta.get("costs").map(String::as_str) });
-    let cfg = SceneConfig::resolve(base, preset, costs).map_err(|e| anyhow!("{e}"))?;
+    let spell = |p: Preset| p.costs().iter().map(f64::to_string).collect::<Vec<_>>().join(",");
+    let costs = costs.map(str::to_string).or(recorded("costs").map(|c| c.parse::<Preset>().map_or(c.to_string(), spell)));
+    let cfg = SceneChoice { base, preset, arms: None, costs }.build().map_err(|e| anyhow!("{e}"))?;
     let seed = match seed {
         Some(s) => s,
         None => match meta.get("env_seed").or(meta.get("seed")) {

@@ -12,7 +12,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use qvec_core::{Config, Environment};
 use qvec_args::{ConfigArgs, DdsArgs, DdsSettings};
 use qvec_msgs::discovery::DiscoveryRange;
-use qvec_scene::SceneConfig;
+use qvec_scene::SceneChoice;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -24,13 +24,16 @@ pub struct TrainArgs {
     /// file (TOML, qvec_core::games).
     #[arg(long)]
     pub mock: Option<String>,
-    /// Elevation costs "c1,c2" (tables: override the preset's; MuJoCo: the cost vector, one
-    /// per arm), or a MuJoCo preset: case1 (-5,-5) | case2 (0,-5) | table3; three arms
-    /// tri_case1 | tri_case2 | tri_asym.
+    /// MuJoCo: the scene preset, case1 (-5,-5) | case2 (0,-5) | table3; three arms tri_case1 |
+    /// tri_case2 | tri_asym (default case1, or case 1's scene of --arms arms).
+    #[arg(long, value_parser = |s: &str| s.parse::<qvec_scene::Preset>().map_err(|e| e.to_string()))]
+    pub preset: Option<qvec_scene::Preset>,
+    /// Elevation costs "c1,c2,...", over the scene's or the game's (tables: override the
+    /// preset's; MuJoCo: one per arm).
     #[arg(long, allow_hyphen_values = true)]
     pub costs: Option<String>,
-    /// MuJoCo: arms around the pot, one agent each (default 2, or the --costs preset's; 3..=6:
-    /// the generated scenes). Without --costs every arm's cost is -5.
+    /// MuJoCo: arms around the pot, one agent each (default 2, or the --preset's; 3..=6: the
+    /// generated scenes). Without --costs every arm's cost is -5.
     #[arg(long)]
     pub arms: Option<usize>,
     /// Steps per episode (mock; default the game's).
@@ -159,22 +162,6 @@ fn mock_sim(game: &str, costs: Option<&str>, horizon: Option<u64>) -> Result<(Si
     Ok((Sim::Mock { game: label, game_file: text, costs, horizon }, g.spec().n_agents()))
 }
 
-/// The MuJoCo scene of `--arms` and `--costs`.
-pub(crate) fn scene_of(arms: Option<usize>, costs: Option<&str>) -> Result<SceneConfig> {
-    let scene = match arms {
-        None => SceneConfig::resolve(None, None, costs),
-        Some(n) => match costs.filter(|c| qvec_scene::PRESETS.contains(c)) {
-            Some(p) => SceneConfig::preset(p),
-            None => SceneConfig::resolve(Some(SceneConfig::for_arms(n)), None, costs),
-        },
-    }
-    .map_err(|e| anyhow!("--costs: {e}"))?;
-    if let Some(n) = arms.filter(|&n| n != scene.arms) {
-        bail!("--costs {}: a scene of {} arms; --arms is {n}", costs.unwrap_or_default(), scene.arms);
-    }
-    Ok(scene)
-}
-
 /// Rows of a CSV (header excluded); 0 if it does not exist.
 pub fn csv_rows(p: &Path) -> usize {
     std::fs::read_to_string(p).map(|t| t.lines().skip(1).filter(|l| !l.trim().is_empty()).count()).unwrap_or(0)
@@ -251,12 +238,15 @@ pub struct TrainPlan {
 pub fn sim_and_config(a: &TrainArgs, root: &Path) -> Result<(Sim, usize, Config, u64)> {
     let (sim, game_agents, default_config, default_episodes) = match &a.mock {
         Some(g) => {
+            if let Some(p) = a.preset {
+                bail!("--preset {p} is a MuJoCo scene; a matrix game is --mock {g} alone (its costs: --costs c1,c2)");
+            }
             let (sim, n) = mock_sim(g, a.costs.as_deref(), a.horizon)?;
             (sim, n, "nodes/config/mock.toml", 300)
         }
         None => {
             anyhow::ensure!(a.horizon.is_none(), "--horizon applies to the mock sim; the MuJoCo scene's horizon is its configuration's");
-            let scene = scene_of(a.arms, a.costs.as_deref())?;
+            let scene = SceneChoice { base: None, preset: a.preset, arms: a.arms, costs: a.costs.clone() }.build()?;
             let n = scene.arms;
             (Sim::Mujoco { scene }, n, "nodes/config/arms.toml", 1000)
         }

@@ -1,12 +1,12 @@
 //! `sim_bridge_node --preset case1 --episodes N`: the MuJoCo sim side of a run over DDS. Runs
-//! the two-arm pot lift, applies the joint action once it holds every agent's component, and
+//! the pot lift of two or more arms, applies the joint action once it holds every agent's component, and
 //! publishes the next state and each arm's reward: the same topics and protocol as `mock_sim`
 //! (the protocol itself is `qvec_nodes::sim`). Its options: `qvec_args::SimBridgeArgs`.
 use clap::Parser;
 use qvec_args::SimBridgeArgs;
 use qvec_msgs::Role;
 use qvec_nodes::sim::exit_with;
-use qvec_scene::config::SceneConfig;
+use qvec_scene::config::{Preset, SceneChoice, SceneConfig};
 use qvec_scene::env::PotLift;
 use qvec_scene::viewer::Viewed;
 
@@ -15,7 +15,8 @@ fn build(args: &SimBridgeArgs) -> anyhow::Result<Viewed> {
         (Some(text), Some(p)) => Some(toml::from_str::<SceneConfig>(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?),
         _ => None,
     };
-    let cfg = SceneConfig::resolve(file, args.preset.as_deref(), args.costs.as_deref())?;
+    let preset = args.preset.as_deref().map(|p| p.parse::<Preset>().map_err(|e| anyhow::anyhow!("--preset: {e}"))).transpose()?;
+    let cfg = SceneChoice { base: file, preset, arms: None, costs: args.costs.clone() }.build()?;
     Ok(Viewed::new(PotLift::new(cfg, args.seed)?, args.viewer))
 }
 

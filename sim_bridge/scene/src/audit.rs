@@ -17,7 +17,7 @@
 //! an order (every order of the n arms, each switch step drawn per seed), and alternation (the
 //! lifting arm changes every k steps, k drawn per seed, going round the arms).
 //!
-//! Targets (issue 17), checked by [`AuditReport::violations`]: no control step moves the pot more than
+//! Targets, checked by [`AuditReport::violations`]: no control step moves the pot more than
 //! [`MAX_STEP_DISPLACEMENT`]; the pot never leaves the table; grasps held in every episode of the
 //! stay policy and in at least [`MIN_HELD_SHARE`] of the others (two arms; n arms: in every
 //! episode of every policy).

@@ -37,11 +37,9 @@
 //! the earliest episode's), reported with its share ("5/5 both") and the number of dropped
 //! episodes.
 //!
-//! The success rules are [`EXPECTED`] (the paper's Tables I-III and section IV-B, issue 6),
-//! [`TABLE_III`] and [`THREE_ARMS`] (docs/three-arms.md), the tables the reproduction asks
-//! through [`expected`].
+//! Which behaviours pass for which cell is the reproduction's plan (`qvec_tools::experiment`);
+//! a [`Report`] records the [`Expectation`] it was judged against.
 
-use qvec_core::Method;
 use anyhow::{anyhow, bail, Context, Result};
 use qvec_core::env::Environment;
 use std::collections::BTreeMap;
@@ -79,6 +77,35 @@ pub enum Behaviour {
 }
 
 impl Behaviour {
+    /// Two arms: the left arm alone (arm 0, agent 0).
+    pub const LEFT: Behaviour = Behaviour::phases(2, &[0b01]);
+    /// Two arms: the right arm alone.
+    pub const RIGHT: Behaviour = Behaviour::phases(2, &[0b10]);
+    pub const LEFT_THEN_RIGHT: Behaviour = Behaviour::phases(2, &[0b01, 0b10]);
+    pub const RIGHT_THEN_LEFT: Behaviour = Behaviour::phases(2, &[0b10, 0b01]);
+    /// Two arms together, the pot high and level.
+    pub const BOTH: Behaviour = Behaviour::All { arms: 2 };
+
+    /// Arms lifted in these phases, each a set of arms (bit i = arm i), of a scene of `arms`
+    /// arms: a constant form of [`Behaviour::lifts`] for tables of expected behaviours.
+    pub const fn phases(arms: u8, sets: &[ArmSet]) -> Behaviour {
+        let mut p = [0; MAX_ARMS];
+        let mut k = 0;
+        while k < sets.len() {
+            p[k] = sets[k];
+            k += 1;
+        }
+        Behaviour::Lifts { arms, phases: p }
+    }
+
+    /// The arms of the scene it is a class of (None: no arm, dropped: any).
+    pub fn arms(&self) -> Option<usize> {
+        match *self {
+            Behaviour::Lifts { arms, .. } | Behaviour::All { arms } | Behaviour::Uneven { arms } => Some(arms as usize),
+            Behaviour::NoArm | Behaviour::Dropped => None,
+        }
+    }
+
     /// Arms lifted in these phases (each a set of arm indices), of a scene of `arms` arms.
     pub fn lifts(arms: usize, phases: &[&[usize]]) -> Behaviour {
         let mut p = [0; MAX_ARMS];
@@ -421,145 +448,14 @@ pub fn episodes_from_joint_log(path: &Path, cfg: crate::SceneConfig, seed: u64) 
     Ok(out)
 }
 
-/// A cell's expectation: (cell, description, accepted behaviour codes ([`Behaviour::code`])).
-pub type Expectation = (&'static str, &'static str, &'static [&'static str]);
-
-/// The expected behaviours per cell (issue 6, from the paper's Tables I-III and section IV-B).
-pub const EXPECTED: [Expectation; 6] = [
-    ("case1-max", "no arm", &["no_arm"]),
-    ("case1-nash", "one arm (either), or one then the other", &["left", "right", "left_then_right", "right_then_left"]),
-    ("case1-maximin", "both", &["both"]),
-    ("case2-max", "left", &["left"]),
-    ("case2-nash", "left, or left then right", &["left", "left_then_right"]),
-    ("case2-maximin", "both", &["both"]),
-];
-
-/// The Table III cells (issue 12): case 2 costs on the "table3" scene preset, where the one-step
-/// game at the left-lifted states is the paper's Table III. Nash should then lift the left arm
-/// and then the right in some seeds (the paper's Fig. "Nash05_1"; issue 12's bar: 2 of 6), so
-/// only that passes here; Max should still lift the left alone (bar 5 of 6).
-pub const TABLE_III: [Expectation; 2] = [
-    ("table3-nash", "left then right (Table III; bar 2 of 6 seeds)", &["left_then_right"]),
-    ("table3-max", "left", &["left"]),
-];
-
-/// The three-arm cells (issue 26), from the probed one-step games of docs/three-arms.md, written
-/// there before any three-arm training: the picks at the start state and along the lift.
-pub const THREE_ARMS: [Expectation; 9] = [
-    ("tri_case1-max", "no arm (Max holds at every probed state)", &["no_arm"]),
-    (
-        "tri_case1-nash",
-        "one arm (any), or one then one other; never all three",
-        &["arm0", "arm1", "arm2", "arm0_then_arm1", "arm0_then_arm2", "arm1_then_arm0", "arm1_then_arm2", "arm2_then_arm0", "arm2_then_arm1"],
-    ),
-    ("tri_case1-maximin", "all three together, level", &["all"]),
-    ("tri_case2-max", "arm 0 alone", &["arm0"]),
-    ("tri_case2-nash", "arm 0, or arm 0 then one other arm", &["arm0", "arm0_then_arm1", "arm0_then_arm2"]),
-    ("tri_case2-maximin", "all three together, level", &["all"]),
-    ("tri_asym-max", "arms 0 and 1 together (arm 2 holding)", &["arm0+arm1"]),
-    ("tri_asym-nash", "arms 0 and 1 together (arm 2 holding)", &["arm0+arm1"]),
-    ("tri_asym-maximin", "all three together, level", &["all"]),
-];
-
-/// Baseline cells (issue 12): not the paper's, so no behaviour is expected of them; they are
-/// trained and classified as the paper's cells are and reported beside them: (cell, what it is).
-pub const BASELINES: [(&str, &str); 4] = [
-    ("case1-welfare", "baseline: argmax of the summed Q-values (welfare maximum), no expectation"),
-    ("case2-welfare", "baseline: argmax of the summed Q-values (welfare maximum), no expectation"),
-    ("case1-independent", "baseline: independent DQN (own actions only, no Q exchange), no expectation"),
-    ("case2-independent", "baseline: independent DQN (own actions only, no Q exchange), no expectation"),
-];
-
-/// The distribution operators' cells (issue 28, docs/strategies.md) whose behaviour the probed
-/// games predict, written before their training: on case 2 the stage game of constant
-/// policies and the one-step rollout (`qvec probe --preset case2 --rollout ce_utilitarian
-/// --rollout ce_egalitarian --rollout nash_mixed`) both give the left arm alone for every one
-/// of them.
-pub const STRATEGIES: [Expectation; 3] = [
-    ("case2-ce_utilitarian", "left (both probes)", &["left"]),
-    ("case2-ce_egalitarian", "left (both probes)", &["left"]),
-    ("case2-nash_mixed", "left (both probes)", &["left"]),
-];
-
-/// The distribution operators' cells the probes do not predict: on case 1 the stage game of
-/// constant policies gives no arm and the one-step rollout both arms (as it does for Nash,
-/// whose learned behaviour is one arm: the one-step game does not decide case 1).
-pub const STRATEGIES_OPEN: [(&str, &str); 3] = [
-    ("case1-ce_utilitarian", "additional strategy, no expectation (the probes disagree: no arm / both)"),
-    ("case1-ce_egalitarian", "additional strategy, no expectation (the probes disagree: no arm / both)"),
-    ("case1-nash_mixed", "additional strategy, no expectation (the probes disagree: no arm / both)"),
-];
-
-/// Whether `cell` has no expected behaviour and so no pass mark: one of the [`BASELINES`] or
-/// of the [`STRATEGIES_OPEN`].
-pub fn is_baseline(cell: &str) -> bool {
-    BASELINES.iter().chain(STRATEGIES_OPEN.iter()).any(|(c, _)| *c == cell)
-}
-
-/// Every cell with an expectation: [`EXPECTED`], [`TABLE_III`], [`THREE_ARMS`], [`STRATEGIES`].
-pub fn expectations() -> impl Iterator<Item = &'static Expectation> {
-    EXPECTED.iter().chain(TABLE_III.iter()).chain(THREE_ARMS.iter()).chain(STRATEGIES.iter())
-}
-
-/// The expectation of a cell ("case1-max", ...): its description and accepted behaviour codes
-/// (none for a baseline).
-pub fn expected(cell: &str) -> Result<(&'static str, &'static [&'static str])> {
-    expectations()
-        .find(|(c, _, _)| *c == cell)
-        .map(|(_, d, b)| (*d, *b))
-        .or_else(|| BASELINES.iter().chain(STRATEGIES_OPEN.iter()).find(|(c, _)| *c == cell).map(|(_, d)| (*d, &[][..])))
-        .ok_or_else(|| {
-            anyhow!(
-                "unknown cell {cell:?}; expected one of {:?}",
-                expectations().map(|e| e.0).chain(BASELINES.iter().chain(STRATEGIES_OPEN.iter()).map(|b| b.0)).collect::<Vec<_>>()
-            )
-        })
-}
-
-/// A cell of the reproduction: a scene preset ([`crate::PRESETS`]) and a method, written
-/// `PRESET-METHOD` ("case1-nash", "case2-independent"). Parsing checks both parts, so a cell
-/// that names no preset or method is an error where it is given.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub struct Cell {
-    /// The scene preset (its costs and reward weights).
-    pub preset: &'static str,
-    pub method: Method,
-}
-
-impl Cell {
-    /// Whether it is one of the cells this crate knows an expectation (or a baseline) for.
-    pub fn known(&self) -> bool {
-        expected(&self.to_string()).is_ok()
-    }
-
-    /// The arms of its scene preset.
-    pub fn arms(&self) -> usize {
-        crate::SceneConfig::preset(self.preset).map(|c| c.arms).unwrap_or_else(|e| panic!("a preset of PRESETS does not build: {e}"))
-    }
-}
-
-impl std::fmt::Display for Cell {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}-{}", self.preset, self.method)
-    }
-}
-
-impl std::str::FromStr for Cell {
-    type Err = anyhow::Error;
-    fn from_str(s: &str) -> Result<Self> {
-        let (preset, method) = s.trim().split_once('-').ok_or_else(|| anyhow!("cell {s:?}: expected PRESET-METHOD, e.g. case1-nash"))?;
-        let preset = crate::PRESETS
-            .iter()
-            .find(|p| **p == preset)
-            .ok_or_else(|| anyhow!("cell {s:?}: unknown scene preset {preset:?}; expected one of {:?}", crate::PRESETS))?;
-        let method = method.parse::<Method>().map_err(|e| anyhow!("cell {s:?}: {e}"))?;
-        Ok(Cell { preset, method })
-    }
-}
-
-/// Whether `b` is the expected behaviour of `cell` (never, for a baseline).
-pub fn meets(cell: &str, b: Behaviour) -> Result<bool> {
-    Ok(expected(cell)?.1.contains(&b.code().as_str()))
+/// What a run is judged against, as its [`Report`] records it: the cell's name, what is
+/// expected of it in words, and the behaviours that pass (`None`: a cell without a pass mark,
+/// such as a baseline). The reproduction's plan says which cell expects what.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Expectation<'a> {
+    pub cell: &'a str,
+    pub description: &'a str,
+    pub accepts: Option<&'a [Behaviour]>,
 }
 
 /// The run's behaviour over several episodes: the most frequent class, ties to the earliest.
@@ -624,9 +520,8 @@ fn two_arms() -> usize {
     2
 }
 
-/// Classify every episode of an evaluation (see [`Report`]).
-
-pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Result<Report> {
+/// Classify every episode of an evaluation (see [`Report`]), judged against `expect` if given.
+pub fn report(episodes: &[Episode], th: &Thresholds, expect: Option<Expectation>) -> Result<Report> {
     anyhow::ensure!(!episodes.is_empty(), "no episodes to classify");
     let arms = episodes[0].series.arms();
     if let Some(e) = episodes.iter().find(|e| e.series.arms() != arms) {
@@ -642,11 +537,6 @@ pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Resu
     let share = classes.iter().filter(|c| **c == b).count();
     let dropped: Vec<DroppedEpisode> =
         cs.iter().zip(episodes).filter_map(|(c, e)| c.dropped.as_ref().map(|why| DroppedEpisode { episode: e.episode, why: why.clone() })).collect();
-    let (expected_desc, pass) = match cell {
-        Some(cell) if is_baseline(cell) => (Some(expected(cell)?.0.to_string()), None),
-        Some(cell) => (Some(expected(cell)?.0.to_string()), Some(meets(cell, b)?)),
-        None => (None, None),
-    };
     Ok(Report {
         behaviour: b.code().into(),
         label: b.to_string(),
@@ -668,9 +558,9 @@ pub fn report(episodes: &[Episode], th: &Thresholds, cell: Option<&str>) -> Resu
         lift_start_step: cs[0].start_step.clone(),
         lift_finish_step: cs[0].finish_step.clone(),
         thresholds: *th,
-        cell: cell.map(str::to_string),
-        expected: expected_desc,
-        pass,
+        cell: expect.map(|e| e.cell.to_string()),
+        expected: expect.map(|e| e.description.to_string()),
+        pass: expect.and_then(|e| e.accepts).map(|a| a.contains(&b)),
     })
 }
 
@@ -720,11 +610,11 @@ mod tests {
         classify(&series_n(starts, 0.35), &Thresholds::default()).behaviour.code()
     }
 
-    const LEFT: Behaviour = Behaviour::Lifts { arms: 2, phases: [1, 0, 0, 0, 0, 0] };
-    const RIGHT: Behaviour = Behaviour::Lifts { arms: 2, phases: [2, 0, 0, 0, 0, 0] };
-    const LEFT_THEN_RIGHT: Behaviour = Behaviour::Lifts { arms: 2, phases: [1, 2, 0, 0, 0, 0] };
-    const RIGHT_THEN_LEFT: Behaviour = Behaviour::Lifts { arms: 2, phases: [2, 1, 0, 0, 0, 0] };
-    const BOTH: Behaviour = Behaviour::All { arms: 2 };
+    const LEFT: Behaviour = Behaviour::LEFT;
+    const RIGHT: Behaviour = Behaviour::RIGHT;
+    const LEFT_THEN_RIGHT: Behaviour = Behaviour::LEFT_THEN_RIGHT;
+    const RIGHT_THEN_LEFT: Behaviour = Behaviour::RIGHT_THEN_LEFT;
+    const BOTH: Behaviour = Behaviour::BOTH;
 
     #[test]
     fn classes_of_synthetic_series() {
@@ -805,22 +695,10 @@ mod tests {
     }
 
     #[test]
-    fn every_expectation_names_classes_of_its_scene() {
-        for (cell, _, codes) in expectations() {
-            let c: Cell = cell.parse().unwrap();
-            assert!(!codes.is_empty(), "{cell}");
-            for code in *codes {
-                Behaviour::parse(code, c.arms()).unwrap_or_else(|e| panic!("{cell}: {e}"));
-            }
-        }
-        let pass = |cell: &str, starts: &[Option<usize>]| meets(cell, classify(&series_n(starts, 0.35), &Thresholds::default()).behaviour).unwrap();
-        assert!(pass("tri_case1-nash", &[None, Some(30), Some(0)]) && pass("tri_case1-nash", &[Some(0), None, None]));
-        assert!(!pass("tri_case1-nash", &[Some(0), Some(1), None]) && !pass("tri_case1-nash", &[Some(0), Some(1), Some(2)]));
-        assert!(!pass("tri_case1-nash", &[Some(0), Some(30), Some(60)]));
-        assert!(pass("tri_case2-nash", &[Some(0), None, Some(30)]) && pass("tri_case2-nash", &[Some(0), None, None]));
-        assert!(!pass("tri_case2-nash", &[Some(30), None, Some(0)]) && !pass("tri_case2-nash", &[None, Some(0), None]));
-        assert!(pass("tri_asym-max", &[Some(0), Some(1), None]) && !pass("tri_asym-max", &[Some(0), Some(1), Some(2)]));
-        assert!(pass("tri_case1-maximin", &[Some(0), Some(1), Some(2)]));
+    fn constant_classes_are_the_parsed_ones() {
+        assert_eq!(Behaviour::lifts(2, &[&[0], &[1]]), LEFT_THEN_RIGHT);
+        assert_eq!(Behaviour::phases(3, &[0b001, 0b110]), Behaviour::parse("arm0_then_arm1+arm2", 3).unwrap());
+        assert_eq!((LEFT.arms(), Behaviour::phases(3, &[0b100]).arms(), Behaviour::NoArm.arms()), (Some(2), Some(3), None));
     }
 
     #[test]
@@ -868,9 +746,6 @@ mod tests {
             let c = classify(&s, &th);
             assert_eq!(c.behaviour, Behaviour::Dropped, "{why}");
             assert!(c.dropped.as_deref().unwrap().starts_with(why), "{why}: {:?}", c.dropped);
-            for cell in expectations().map(|e| e.0) {
-                assert!(!meets(cell, Behaviour::Dropped).unwrap(), "{cell} accepts a dropped pot");
-            }
         }
         // Just inside every limit: not dropped.
         let mut s = ok.clone();
@@ -889,7 +764,6 @@ mod tests {
         let mut tilted = series(Some(0), Some(0));
         tilted.tilt_deg[30] = 20.0;
         assert_eq!(classify(&tilted, &th).behaviour, Behaviour::Uneven { arms: 2 });
-        assert!(!meets("case1-maximin", Behaviour::Uneven { arms: 2 }).unwrap());
         // One arm alone tilts the pot 31 deg: still "left", not dropped.
         let mut left = series(Some(0), None);
         left.tilt_deg = vec![31.0; 101];
@@ -918,20 +792,12 @@ mod tests {
     }
 
     #[test]
-    fn expectations_and_codes() {
+    fn codes_and_labels() {
         use Behaviour::*;
         for (b, code) in [(NoArm, "no_arm"), (LEFT, "left"), (RIGHT, "right"), (BOTH, "both"), (LEFT_THEN_RIGHT, "left_then_right"), (RIGHT_THEN_LEFT, "right_then_left"), (Uneven { arms: 2 }, "uneven"), (Dropped, "dropped")] {
             assert_eq!(b.code(), code);
             assert_eq!(Behaviour::parse(code, 2).unwrap(), b);
         }
-        let pass = |cell: &str, b| meets(cell, b).unwrap();
-        assert!(pass("case1-max", NoArm) && !pass("case1-max", LEFT));
-        assert!(pass("case1-nash", LEFT) && pass("case1-nash", RIGHT) && pass("case1-nash", RIGHT_THEN_LEFT) && !pass("case1-nash", BOTH));
-        assert!(pass("case1-maximin", BOTH) && !pass("case1-maximin", LEFT_THEN_RIGHT));
-        assert!(pass("case2-max", LEFT) && !pass("case2-max", RIGHT));
-        assert!(pass("case2-nash", LEFT) && pass("case2-nash", LEFT_THEN_RIGHT) && !pass("case2-nash", RIGHT_THEN_LEFT) && !pass("case2-nash", RIGHT));
-        assert!(pass("case2-maximin", BOTH) && !pass("case2-maximin", NoArm));
-        assert!(meets("case3-max", BOTH).is_err());
         assert_eq!(LEFT_THEN_RIGHT.to_string(), "left then right");
         assert_eq!(Uneven { arms: 2 }.to_string(), "both, uneven");
     }
@@ -946,17 +812,22 @@ mod tests {
             .enumerate()
             .map(|(i, s)| Episode { episode: i as u64, series: s, returns: vec![10.0 * i as f64, 1.0] })
             .collect();
-        let v = report(&eps, &Thresholds::default(), Some("case1-maximin")).unwrap();
+        let both = Expectation { cell: "case1-maximin", description: "both", accepts: Some(&[BOTH]) };
+        let v = report(&eps, &Thresholds::default(), Some(both)).unwrap();
         assert_eq!(v.behaviour, "both");
         assert_eq!(v.pass, Some(true));
         assert_eq!(v.returns[0], 10.0);
         assert_eq!(v.per_episode[1], "no_arm");
         assert_eq!(v.share, "2/3");
+        assert_eq!((v.cell.as_deref(), v.expected.as_deref()), (Some("case1-maximin"), Some("both")));
+        let none = Expectation { accepts: None, ..both };
+        assert_eq!(report(&eps, &Thresholds::default(), Some(none)).unwrap().pass, None);
         let back: Report = serde_json::from_str(&serde_json::to_string(&v).unwrap()).unwrap();
         assert_eq!(back, v);
         // Three arms: per-arm vectors of three.
         let eps: Vec<Episode> = (0..2).map(|i| Episode { episode: i, series: series_n(&[Some(0), Some(0), Some(0)], 0.35), returns: vec![1.0, 2.0, 3.0] }).collect();
-        let v = report(&eps, &Thresholds::default(), Some("tri_case2-maximin")).unwrap();
+        let all = Expectation { cell: "tri_case2-maximin", description: "all", accepts: Some(&[Behaviour::All { arms: 3 }]) };
+        let v = report(&eps, &Thresholds::default(), Some(all)).unwrap();
         assert_eq!((v.arms, v.behaviour.as_str(), v.pass, v.returns.len(), v.lift_start_step.len()), (3, "all", Some(true), 3, 3));
         let mixed = vec![eps[0].clone(), Episode { episode: 7, series: series(None, None), returns: vec![0.0; 2] }];
         assert!(report(&mixed, &Thresholds::default(), None).unwrap_err().to_string().contains("episode 7 has 2 arms"));

@@ -188,24 +188,93 @@ impl Default for SceneConfig {
     }
 }
 
-/// The joint-2 soft limit of the scenes of more than two arms, rad (two arms: 0.45). A lone
-/// arm tilts the pot about the line through the other handles, which is closer to it than the
-/// other handle of two arms (0.24 m instead of 0.32 m for three): at 0.45 rad it tilted the pot
-/// 43 deg and lost a grasp in 3 of 6 seeds at its soft limit (`cargo run --example lone_lift
-/// -- 3 0.45`), at 0.35 rad 32 deg (the two-arm scene's lone lift: 30 deg) and none.
-pub const N_ARM_MAX_TRAVEL: f64 = 0.35;
+pub use crate::mjcf::{N_ARM_GRIP_FORCE, N_ARM_MAX_TRAVEL};
 
-/// The grip force of the scenes of more than two arms, N per finger (two arms: the arm file's
-/// 30 N). A lone lifter tilts the pot about its own handle bar, which then turns between the
-/// flat pads. At 30 N the square bar pushed a pad off at 22-29 deg of tilt, for two control
-/// steps (a slip) in 4 of 3,000 lone lifts over 1,000 seeds and for one step in others; at 45 N
-/// every grasp held in all 3,000, and no pad left its bar at those seeds. More friction on the
-/// bars (1.5 and 2 instead of 1) did not stop it (`cargo run -p qvec-scene --example lone_lift`,
-/// docs/three-arms.md).
-pub const N_ARM_GRIP_FORCE: f64 = 45.0;
+/// A scene preset: a whole scene, named. The paper's two cost settings, "case1" c = (-5, -5)
+/// and "case2" c = (0, -5); "table3": case 2 with the delta effect of the paper's Table III, a
+/// levelling reward that grows with the tilt and pays once the pot is up ([`TABLE3_ANGLE_SQ`],
+/// [`TABLE3_ANGLE_SQ_ABOVE`]), so that once the left arm has lifted the pot alone, levelling is
+/// worth more than the right arm's cost of a lift. Three arms (docs/three-arms.md, with the
+/// probed games): "tri_case1" c = (-5, -5, -5), every arm pays for a lift; "tri_case2"
+/// c = (0, -5, -5), arm 0 lifts for free; "tri_asym" c = (0, 0, -5), arms 0 and 1 lift for free.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Preset {
+    Case1,
+    Case2,
+    Table3,
+    TriCase1,
+    TriCase2,
+    TriAsym,
+}
 
-/// Names accepted by [`SceneConfig::preset`]: the two-arm presets, then the three-arm ones.
-pub const PRESETS: [&str; 6] = ["case1", "case2", "table3", "tri_case1", "tri_case2", "tri_asym"];
+impl Preset {
+    /// Every preset: the two-arm ones, then the three-arm ones.
+    pub const ALL: [Preset; 6] = [Preset::Case1, Preset::Case2, Preset::Table3, Preset::TriCase1, Preset::TriCase2, Preset::TriAsym];
+
+    /// The name the command line and the records use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Case1 => "case1",
+            Preset::Case2 => "case2",
+            Preset::Table3 => "table3",
+            Preset::TriCase1 => "tri_case1",
+            Preset::TriCase2 => "tri_case2",
+            Preset::TriAsym => "tri_asym",
+        }
+    }
+
+    /// c = (c^1, ..., c^n): the reward of arm i for a step in which its joint 2 elevates.
+    pub fn costs(self) -> &'static [f64] {
+        match self {
+            Preset::Case1 => &[-5.0, -5.0],
+            Preset::Case2 | Preset::Table3 => &[0.0, -5.0],
+            Preset::TriCase1 => &[-5.0, -5.0, -5.0],
+            Preset::TriCase2 => &[0.0, -5.0, -5.0],
+            Preset::TriAsym => &[0.0, 0.0, -5.0],
+        }
+    }
+
+    /// The arms of its scene, one agent each.
+    pub fn arms(self) -> usize {
+        self.costs().len()
+    }
+
+    /// Its whole scene: the scene of [`SceneConfig::for_arms`] with the preset's costs and, for
+    /// "table3", the levelling reward.
+    pub fn scene(self) -> SceneConfig {
+        let mut cfg = SceneConfig { costs: self.costs().to_vec(), ..SceneConfig::for_arms(self.arms()) };
+        if self == Preset::Table3 {
+            cfg.weights.angle_sq = TABLE3_ANGLE_SQ;
+            cfg.weights.angle_sq_above = TABLE3_ANGLE_SQ_ABOVE;
+        }
+        cfg
+    }
+
+    /// Whether its scene differs from the scene of its arm count in more than the costs.
+    pub fn changes_more_than_costs(self) -> bool {
+        self.scene() != SceneConfig::for_arms(self.arms()).with_costs(self.costs().to_vec())
+    }
+
+    fn names() -> String {
+        Self::ALL.map(Preset::name).join(", ")
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = EnvError;
+    fn from_str(s: &str) -> Result<Self, EnvError> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s.trim())
+            .ok_or_else(|| EnvError::new(format!("unknown scene preset {s:?}; expected one of {}", Self::names())))
+    }
+}
 
 /// The levelling reward of the "table3" preset: tilt-squared weight (reward per rad^2 of tilt,
 /// change form) and the centre height from which it pays, m (`weights.angle_sq`,
@@ -218,64 +287,51 @@ pub const PRESETS: [&str; 6] = ["case1", "case2", "table3", "tri_case1", "tri_ca
 pub const TABLE3_ANGLE_SQ: f64 = 2000.0;
 pub const TABLE3_ANGLE_SQ_ABOVE: f64 = 0.075;
 
-impl SceneConfig {
-    /// The paper's two cost settings: "case1" c = (-5, -5), "case2" c = (0, -5); and "table3":
-    /// case 2 with the delta effect of the paper's Table III: a levelling reward that grows
-    /// with the tilt and pays once the pot is up (`weights.angle_sq`, `angle_sq_above`), so that
-    /// once the left arm has lifted the pot alone, levelling is worth more than the right arm's
-    /// cost of a lift.
-    ///
-    /// Three arms (docs/three-arms.md, with the probed games): "tri_case1" c = (-5, -5, -5),
-    /// every arm pays for a lift; "tri_case2" c = (0, -5, -5), arm 0 lifts for free, the others
-    /// pay; "tri_asym"
-    /// c = (0, 0, -5), arms 0 and 1 lift for free, arm 2 pays.
-    pub fn preset(name: &str) -> Result<Self, EnvError> {
-        let (costs, (angle_sq, angle_sq_above)) = match name {
-            "case1" => (vec![-5.0, -5.0], (0.0, 0.0)),
-            "case2" => (vec![0.0, -5.0], (0.0, 0.0)),
-            "table3" => (vec![0.0, -5.0], (TABLE3_ANGLE_SQ, TABLE3_ANGLE_SQ_ABOVE)),
-            "tri_case1" => (vec![-5.0, -5.0, -5.0], (0.0, 0.0)),
-            "tri_case2" => (vec![0.0, -5.0, -5.0], (0.0, 0.0)),
-            "tri_asym" => (vec![0.0, 0.0, -5.0], (0.0, 0.0)),
-            other => {
-                return Err(EnvError::new(format!(
-                    "unknown scene preset {other:?}; expected one of {PRESETS:?}"
-                )))
-            }
-        };
-        let n = costs.len();
-        let mut cfg = Self { costs, ..Self::for_arms(n) };
-        cfg.weights.angle_sq = angle_sq;
-        cfg.weights.angle_sq_above = angle_sq_above;
-        Ok(cfg)
-    }
+/// What a command line says of the scene: the one way a scene is made from arguments
+/// ([`SceneChoice::build`]). Every option is its own field: a preset is never spelled as costs.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SceneChoice {
+    /// A whole scene (a scene file, or a run's record); a preset's costs apply over it.
+    pub base: Option<SceneConfig>,
+    /// A scene preset: the whole scene, or with `base` its costs.
+    pub preset: Option<Preset>,
+    /// The arms, when neither `base` nor `preset` says (case 1's scene for that many,
+    /// [`SceneConfig::for_arms`]); with them, a check.
+    pub arms: Option<usize>,
+    /// "c1,...,cn", one cost per arm of the scene, over the scene's own.
+    pub costs: Option<String>,
+}
 
-    /// The scene of a command line, the one place it is resolved: `base` (a whole scene, from
-    /// a file or a bag) if given, with the preset's costs over it; else the preset `preset`
-    /// (whole); else case 1's scene, or, when `costs` names a preset, that whole preset. Then
-    /// `costs` over it: "c1,...,cn" (n = the scene's arms), or a preset's name for that preset's
-    /// costs.
-    pub fn resolve(base: Option<SceneConfig>, preset: Option<&str>, costs: Option<&str>) -> Result<Self, EnvError> {
-        let mut cfg = match (base, preset) {
-            (Some(b), None) => b,
-            (Some(b), Some(p)) => b.with_costs(Self::preset(p)?.costs),
-            (None, Some(p)) => Self::preset(p)?,
-            (None, None) => match costs {
-                Some(c) if PRESETS.contains(&c) => Self::preset(c)?,
-                _ => Self::default(),
-            },
+impl SceneChoice {
+    /// The scene: `base`, with `preset`'s costs over it; else `preset`'s scene; else case 1's
+    /// scene of `arms` arms (default 2). Then `costs` over it. Errors name the option and what
+    /// was expected.
+    pub fn build(&self) -> Result<SceneConfig, EnvError> {
+        let mut cfg = match (&self.base, self.preset) {
+            (Some(b), None) => b.clone(),
+            (Some(b), Some(p)) => b.clone().with_costs(p.costs().to_vec()),
+            (None, Some(p)) => p.scene(),
+            (None, None) => SceneConfig::for_arms(self.arms.unwrap_or(2)),
         };
-        if let Some(c) = costs {
-            cfg.costs = if PRESETS.contains(&c) {
-                Self::preset(c)?.costs
-            } else {
-                parse_cost_vector(c, cfg.arms).map_err(|e| {
-                    EnvError::new(format!("{e}; expected a preset ({}) or {} numbers, one per arm", PRESETS.join(", "), cfg.arms))
-                })?
-            };
+        if let Some(n) = self.arms.filter(|&n| n != cfg.arms) {
+            let of = self.preset.map_or("the scene file".to_string(), |p| format!("--preset {p}"));
+            return Err(EnvError::new(format!("--arms {n}: {of} is a scene of {} arms; expected --arms {} or no --arms", cfg.arms, cfg.arms)));
+        }
+        if let Some(c) = &self.costs {
+            if let Ok(p) = c.parse::<Preset>() {
+                return Err(EnvError::new(format!("--costs {c}: that is a scene preset; write --preset {p} (--costs takes {} numbers, one per arm)", cfg.arms)));
+            }
+            cfg.costs = parse_cost_vector(c, cfg.arms)?;
         }
         cfg.validate()?;
         Ok(cfg)
+    }
+}
+
+impl SceneConfig {
+    /// The scene of the preset named `name` ([`Preset`]).
+    pub fn preset(name: &str) -> Result<Self, EnvError> {
+        Ok(name.parse::<Preset>()?.scene())
     }
 
     pub fn with_costs(mut self, costs: Vec<f64>) -> Self {

@@ -22,6 +22,6 @@ pub mod robot;
 pub mod root;
 pub mod viewer;
 
-pub use config::{ControllerGains, RewardWeights, SceneConfig, PRESETS};
+pub use config::{ControllerGains, Preset, RewardWeights, SceneChoice, SceneConfig};
 pub use env::{diagnostics, PotLift, PotReading, Snapshot, ARM_ACTIONS, ARM_DIAGNOSTICS, GRASP_KEY, LIFT, REWARD_TERMS, lifts};
 pub use mjcf::arm_names;

@@ -18,7 +18,22 @@ use std::fmt::Write;
 
 use qvec_core::env::EnvError;
 
-use crate::config::{N_ARM_GRIP_FORCE, N_ARM_MAX_TRAVEL};
+/// The joint-2 soft limit of the scenes of more than two arms, rad (two arms: 0.45). A lone
+/// arm tilts the pot about the line through the other handles, which is closer to it than the
+/// other handle of two arms (0.24 m instead of 0.32 m for three): at 0.45 rad it tilted the pot
+/// 43 deg and lost a grasp in 3 of 6 seeds at its soft limit (`cargo run --example lone_lift
+/// -- 3 0.45`), at 0.35 rad 32 deg (the two-arm scene's lone lift: 30 deg) and none.
+pub const N_ARM_MAX_TRAVEL: f64 = 0.35;
+
+/// The grip force of the scenes of more than two arms, N per finger (two arms: the arm file's
+/// 30 N). A lone lifter tilts the pot about its own handle bar, which then turns between the
+/// flat pads. At 30 N the square bar pushed a pad off at 22-29 deg of tilt, for two control
+/// steps (a slip) in 4 of 3,000 lone lifts over 1,000 seeds and for one step in others; at 45 N
+/// every grasp held in all 3,000, and no pad left its bar at those seeds. More friction on the
+/// bars (1.5 and 2 instead of 1) did not stop it (`cargo run -p qvec-scene --example lone_lift`,
+/// docs/three-arms.md).
+pub const N_ARM_GRIP_FORCE: f64 = 45.0;
+
 
 /// Arm counts the generator writes (more arms leave too little rim for the handles on a pot
 /// of this size; nothing else limits n).

@@ -1,4 +1,4 @@
-//! The physics audit's fast version (issue 17): 50 reset seeds of every policy kind (constant
+//! The physics audit's fast version: 50 reset seeds of every policy kind (constant
 //! lifts, random joint actions with the elbow, one arm then the other, alternation). Fails on any
 //! launch (a control step moving the pot more than 3 cm), drop (the pot leaving the table), lost
 //! grasp, unconverged solver step or reset that is not a resting grasp. The full 1,000-seed audit

@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use qvec_core::env::Environment;
-use qvec_scene::{probe, SceneConfig, PotLift, LIFT};
+use qvec_scene::{probe, PotLift, Preset, SceneChoice, SceneConfig, LIFT};
 
 #[derive(Parser)]
 #[command(name = "qvec", about = "qvec-arms: train, evaluate and reproduce runs of the node system; the MuJoCo scene's probe, physics audit, benchmark, behaviour classification and re-simulation")]
@@ -104,8 +104,8 @@ struct ProbeArgs {
     costs: Option<String>,
     /// Scene preset (case1, case2, table3; three arms tri_case1, tri_case2, tri_asym); --costs
     /// overrides its costs. Default: case 1 of --arms.
-    #[arg(long)]
-    preset: Option<String>,
+    #[arg(long, value_parser = parse_preset)]
+    preset: Option<Preset>,
     /// Arms around the pot (without --preset: every arm's cost -5, then --costs).
     #[arg(long)]
     arms: Option<usize>,
@@ -181,9 +181,9 @@ struct RenderArgs {
 struct ResimArgs {
     bag: std::path::PathBuf,
     /// Scene preset (default: the bag's metadata, else case1).
-    #[arg(long)]
-    preset: Option<String>,
-    /// Costs "c1,...,cn" (one per arm) or a preset name (default: the bag's metadata).
+    #[arg(long, value_parser = parse_preset)]
+    preset: Option<Preset>,
+    /// Costs "c1,...,cn", one per arm (default: the bag's metadata).
     #[arg(long, allow_hyphen_values = true)]
     costs: Option<String>,
     /// Env seed (default: the bag's metadata).
@@ -228,15 +228,19 @@ struct ClassifyArgs {
     /// and --seed (default: the run's settings.env next to it, else case1 and 0).
     #[arg(long, conflicts_with = "bag")]
     joint_log: Option<std::path::PathBuf>,
-    /// Costs "c1,...,cn" (one per arm) or a preset name, for --joint-log.
+    /// Scene preset, for --joint-log (default: the run's settings.env, else case1).
+    #[arg(long, value_parser = parse_preset)]
+    preset: Option<Preset>,
+    /// Costs "c1,...,cn" (one per arm) over the preset's, for --joint-log.
     #[arg(long, allow_hyphen_values = true)]
     costs: Option<String>,
     /// Env seed, for --joint-log.
     #[arg(long)]
     seed: Option<u64>,
-    /// Cell (case1-max, case1-nash, ..., case2-maximin): add the expected behaviour and pass.
+    /// Cell of the reproduction's plan (case1-max, ..., tri_asym-maximin): add its expected
+    /// behaviour and pass.
     #[arg(long)]
-    expect: Option<String>,
+    expect: Option<qvec_tools::experiment::Cell>,
     /// Override a classification threshold (repeatable), e.g. `--threshold both_min_height=0.06`;
     /// the names and defaults are qvec_scene::behaviour::Thresholds (printed in the JSON).
     #[arg(long = "threshold", value_name = "NAME=VALUE")]
@@ -250,8 +254,8 @@ struct ClassifyArgs {
 struct AuditArgs {
     /// Scene presets to audit (repeatable; default: the presets for --arms, or for an arm count
     /// without presets its case-1 scene).
-    #[arg(long = "preset")]
-    presets: Vec<String>,
+    #[arg(long = "preset", value_parser = parse_preset)]
+    presets: Vec<Preset>,
     /// Arms around the pot (2: the paper's scene; 3..=6: the generated scenes, qvec_scene::mjcf).
     #[arg(long, default_value_t = 2)]
     arms: usize,
@@ -290,7 +294,7 @@ struct FingerprintArgs {
 /// per line: CELL<TAB>description<TAB>accepted codes.
 #[derive(clap::Args)]
 struct ExpectArgs {
-    cell: Option<String>,
+    cell: Option<qvec_tools::experiment::Cell>,
 }
 
 /// Deviation samples of a training schedule (qvec_core::exploration).
@@ -320,8 +324,11 @@ struct ExplorationArgs {
 /// and limits every run of that preset uses.
 #[derive(clap::Args)]
 struct SceneConfigArgs {
-    #[arg(long, allow_hyphen_values = true, default_value = "case1")]
-    costs: String,
+    #[arg(long, value_parser = parse_preset, default_value = "case1")]
+    preset: Preset,
+    /// Costs "c1,...,cn" over the preset's.
+    #[arg(long, allow_hyphen_values = true)]
+    costs: Option<String>,
 }
 
 /// Costs and seed of the run a joint log belongs to (runs/NAME/settings.env, written by train.sh).
@@ -340,8 +347,18 @@ fn run_settings(joint_log: &std::path::Path) -> (Option<String>, Option<u64>) {
     (None, None)
 }
 
-fn scene_for(costs: &str) -> Result<SceneConfig> {
-    Ok(SceneConfig::resolve(None, None, Some(costs))?)
+fn parse_preset(s: &str) -> Result<Preset, String> {
+    s.parse().map_err(|e: qvec_core::env::EnvError| e.to_string())
+}
+
+/// The scene of `--preset` (default case1) and `--costs`; settings.env of older runs may name
+/// the preset as its costs.
+fn scene_for(preset: Option<Preset>, costs: Option<String>) -> Result<SceneConfig> {
+    let (preset, costs) = match costs.as_deref().map(str::parse::<Preset>) {
+        Some(Ok(p)) if preset.is_none() => (Some(p), None),
+        _ => (preset.or(Some(Preset::Case1)), costs),
+    };
+    Ok(SceneChoice { preset, costs, ..Default::default() }.build()?)
 }
 
 fn main() -> std::process::ExitCode {
@@ -365,7 +382,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Train(a) => train(a, &root, &stop),
         Cmd::Reproduce(a) => reproduce(a, &root, &stop),
         Cmd::SlurmTask(a) => {
-            let code = qvec_tools::slurm::task(&a.plan, a.index, &root, &stop)?;
+            let code = qvec_tools::reproduce::slurm::task(&a.plan, a.index, &root, &stop)?;
             std::process::exit(code)
         }
         Cmd::Eval(a) => eval(a, &root, &stop),
@@ -463,12 +480,9 @@ fn eval(a: qvec_tools::run::EvalArgs, root: &std::path::Path, stop: &std::sync::
     Ok(())
 }
 
-fn classify(ClassifyArgs { bag, joint_log, costs, seed, expect, thresholds }: ClassifyArgs) -> Result<()> {
+fn classify(ClassifyArgs { bag, joint_log, preset, costs, seed, expect, thresholds }: ClassifyArgs) -> Result<()> {
     use qvec_scene::behaviour;
     let th = behaviour::Thresholds::default().with_overrides(&thresholds)?;
-    if let Some(cell) = &expect {
-        behaviour::expected(cell)?;
-    }
     let (source, episodes) = match (bag, joint_log) {
         (Some(b), _) => {
             let bag = qvec_bag::Bag::open(&b)?;
@@ -476,13 +490,14 @@ fn classify(ClassifyArgs { bag, joint_log, costs, seed, expect, thresholds }: Cl
         }
         (None, Some(log)) => {
             let (run_costs, run_seed) = run_settings(&log);
-            let costs = costs.or(run_costs).unwrap_or_else(|| "case1".into());
+            let costs = if preset.is_some() { costs } else { costs.or(run_costs) };
             let seed = seed.or(run_seed).unwrap_or(0);
-            (log.clone(), behaviour::episodes_from_joint_log(&log, scene_for(&costs)?, seed)?)
+            (log.clone(), behaviour::episodes_from_joint_log(&log, scene_for(preset, costs)?, seed)?)
         }
         (None, None) => anyhow::bail!("classify: give a BAG or --joint-log CSV"),
     };
-    let mut v = serde_json::to_value(behaviour::report(&episodes, &th, expect.as_deref())?)?;
+    let name = expect.map(|c| c.to_string()).unwrap_or_default();
+    let mut v = serde_json::to_value(behaviour::report(&episodes, &th, expect.map(|c| c.spec().expectation(&name)))?)?;
     v["source"] = source.display().to_string().into();
     println!("{v}");
     Ok(())
@@ -492,14 +507,11 @@ fn audit(AuditArgs { presets, arms, seeds, threads, scene, out, json, policies: 
     qvec_scene::mjcf::scene_file(arms)?;
     let mut configs = Vec::new();
     for p in &presets {
-        configs.push((p.clone(), SceneConfig::preset(p)?));
+        configs.push((p.to_string(), p.scene()));
     }
     if presets.is_empty() {
-        for p in qvec_scene::PRESETS {
-            let cfg = SceneConfig::preset(p)?;
-            if cfg.arms == arms {
-                configs.push((p.to_string(), cfg));
-            }
+        for p in Preset::ALL.into_iter().filter(|p| p.arms() == arms) {
+            configs.push((p.to_string(), p.scene()));
         }
         if configs.is_empty() {
             configs.push((format!("{arms} arms, c = -5 each"), SceneConfig::for_arms(arms)));
@@ -643,19 +655,20 @@ fn fingerprint(a: FingerprintArgs, root: &std::path::Path) -> Result<()> {
 }
 
 fn expect(ExpectArgs { cell }: ExpectArgs) -> Result<()> {
+    let codes = |s: &qvec_tools::experiment::CellSpec| s.expected.map_or("-".into(), |e| e.iter().map(|b| b.code()).collect::<Vec<_>>().join(","));
     match cell {
-        Some(c) => println!("{}", qvec_scene::behaviour::expected(&c)?.0),
+        Some(c) => println!("{}", c.spec().description),
         None => {
-            for (c, d, codes) in qvec_scene::behaviour::expectations() {
-                println!("{c}\t{d}\t{}", codes.join(","));
+            for s in qvec_tools::experiment::plan() {
+                println!("{}\t{}\t{}", s.cell, s.description, codes(s));
             }
         }
     }
     Ok(())
 }
 
-fn scene_config(SceneConfigArgs { costs }: SceneConfigArgs) -> Result<()> {
-    let cfg = scene_for(&costs)?;
+fn scene_config(SceneConfigArgs { preset, costs }: SceneConfigArgs) -> Result<()> {
+    let cfg = scene_for(Some(preset), costs)?;
     print!("{}", toml::to_string(&cfg)?);
     Ok(())
 }
@@ -703,7 +716,7 @@ fn agreement(AgreementArgs { bag, states }: AgreementArgs) -> Result<()> {
 
 fn resim(ResimArgs { bag, preset, costs, seed, state_tol, reward_tol, episodes, lenient }: ResimArgs) -> Result<()> {
     let b = if lenient { qvec_bag::Bag::open_lenient(&bag)? } else { qvec_bag::Bag::open(&bag)? };
-    let (cfg, seed) = qvec_tools::resim::scene_of(&b, preset.as_deref(), costs.as_deref(), seed)?;
+    let (cfg, seed) = qvec_tools::resim::scene_of(&b, preset, costs.as_deref(), seed)?;
     let only = (!episodes.is_empty()).then_some(episodes.as_slice());
     let r = qvec_tools::resim::resim(&b, cfg, seed, state_tol, reward_tol, only)?;
     println!(
@@ -725,14 +738,7 @@ fn resim(ResimArgs { bag, preset, costs, seed, state_tol, reward_tol, episodes, 
 }
 
 fn probe(ProbeArgs { costs, preset, arms, seeds, after_left, at, scene, rollout }: ProbeArgs) -> Result<()> {
-    let mut cfg = match (&preset, arms) {
-        (Some(p), _) => SceneConfig::resolve(None, Some(p), costs.as_deref())?,
-        (None, Some(n)) => SceneConfig::resolve(Some(SceneConfig::for_arms(n)), None, costs.as_deref())?,
-        (None, None) => SceneConfig::resolve(None, Some("case1"), costs.as_deref())?,
-    };
-    if let Some(n) = arms.filter(|&n| n != cfg.arms) {
-        anyhow::bail!("--preset {} is a scene of {} arms; --arms is {n}", preset.unwrap_or_default(), cfg.arms);
-    }
+    let mut cfg = SceneChoice { base: None, preset, arms, costs }.build()?;
     if !scene.is_empty() {
         cfg = cfg.patched(&scene)?;
     }

@@ -4,16 +4,18 @@
 //! The submitting `qvec reproduce` writes, per arm count, a plan (the reproduction's arguments
 //! and the runs, by array index) and an sbatch script, submits the script, records the array
 //! beside them (runs/slurm/TAG-STAMP-Narms.json) and waits for it (or returns at once with --no-wait). Each task is
-//! `qvec slurm-task PLAN`: it runs exactly what a local slot runs ([`crate::reproduce`]'s
-//! `run_one`: train or resume, evaluate, classify), on a DDS domain it holds alone on its host,
+//! `qvec slurm-task PLAN`: it runs exactly what a local slot runs ([`super::run`]: train or resume, evaluate, classify), on a DDS domain it holds alone on its host,
 //! and writes the run's result whole or not at all. The results decide, as for local runs: a run
 //! is done when its result exists, failed otherwise, whatever Slurm says of its task; the same
 //! command again attaches to arrays still queued or running and submits only the runs that have
 //! neither a result nor a live task.
 
-use crate::reproduce::{cell_of, run_guarded, verdict_line, write_result, Layout, ReproduceArgs};
+
+use super::args::{ReproduceArgs, SlurmArgs};
+use super::run::{run_guarded, verdict_line};
+use super::store::{write_result, Layout, RunResult};
+use crate::experiment::Cell;
 use anyhow::{anyhow, bail, Context, Result};
-use qvec_scene::behaviour::Cell;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 use std::os::fd::AsRawFd;
@@ -23,96 +25,17 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-/// Where `qvec reproduce` runs its runs.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Launcher {
-    /// Parallel slots on this machine (--jobs), slot k on DDS domain --domain-base + k.
-    #[default]
-    Local,
-    /// One sbatch job array per arm count, one task per run.
-    Slurm,
-}
-
-/// The Slurm options of `qvec reproduce` (used with `--launcher slurm` only).
-#[derive(Clone, Debug, Default, clap::Args, Serialize, Deserialize)]
-pub struct SlurmArgs {
-    /// local (parallel slots here) or slurm (one sbatch job array per arm count, one task per run).
-    #[arg(long, value_enum, default_value_t = Launcher::Local)]
-    pub launcher: Launcher,
-    /// Slurm: the partition (sbatch --partition; default the cluster's default partition).
-    #[arg(long)]
-    pub partition: Option<String>,
-    /// Slurm: the account to charge (sbatch --account).
-    #[arg(long)]
-    pub account: Option<String>,
-    /// Slurm: time limit of one task (sbatch --time: MINUTES, HH:MM:SS, D-HH:MM:SS). Default 30
-    /// minutes plus 10 s per training episode per arm (1:20:00 for 150 two-arm episodes).
-    #[arg(long)]
-    pub time_limit: Option<String>,
-    /// Slurm: CPUs of one task (sbatch --cpus-per-task). Default: one per arm (the sim's physics
-    /// runs beside the agents' updates).
-    #[arg(long)]
-    pub cpus_per_task: Option<u32>,
-    /// Slurm: memory of one task in MB (sbatch --mem). Default 512 per node of the run (the
-    /// agents, the sim, the recorder; each peaks at about 150 MB).
-    #[arg(long)]
-    pub mem_mb: Option<u64>,
-    /// Slurm: an extra sbatch option for every task, e.g. --sbatch=--qos=short or
-    /// --sbatch="--array-throttle" (written as an #SBATCH line; repeatable).
-    #[arg(long = "sbatch", value_name = "OPTION", allow_hyphen_values = true)]
-    pub sbatch: Vec<String>,
-    /// Slurm: at most this many tasks of an array running at once (sbatch's --array=0-N%M).
-    #[arg(long)]
-    pub max_running: Option<u32>,
-    /// Slurm: submit and return; the same command again attaches to the arrays and reports.
-    #[arg(long)]
-    pub no_wait: bool,
-}
-
-impl SlurmArgs {
-    /// Slurm's options without --launcher slurm are a mistake, not something to ignore.
-    pub fn check(&self) -> Result<()> {
-        if self.launcher == Launcher::Slurm {
-            for line in &self.sbatch {
-                anyhow::ensure!(line.starts_with('-') && !line.contains('\n'), "--sbatch {line:?}: expected one sbatch option such as --qos=short");
-            }
-            if let Some(t) = &self.time_limit {
-                anyhow::ensure!(!t.is_empty() && t.chars().all(|c| c.is_ascii_digit() || c == ':' || c == '-'), "--time-limit {t:?}: expected MINUTES, HH:MM:SS or D-HH:MM:SS");
-            }
-            anyhow::ensure!(self.cpus_per_task != Some(0), "--cpus-per-task 0: expected at least 1");
-            anyhow::ensure!(self.mem_mb != Some(0), "--mem-mb 0: expected at least 1");
-            anyhow::ensure!(self.max_running != Some(0), "--max-running 0: expected at least 1");
-            return Ok(());
-        }
-        let given = [
-            ("--partition", self.partition.is_some()),
-            ("--account", self.account.is_some()),
-            ("--time-limit", self.time_limit.is_some()),
-            ("--cpus-per-task", self.cpus_per_task.is_some()),
-            ("--mem-mb", self.mem_mb.is_some()),
-            ("--sbatch", !self.sbatch.is_empty()),
-            ("--max-running", self.max_running.is_some()),
-            ("--no-wait", self.no_wait),
-        ];
-        match given.iter().find(|g| g.1) {
-            Some((flag, _)) => bail!("{flag} is an option of --launcher slurm; add --launcher slurm or leave it out"),
-            None => Ok(()),
-        }
-    }
-
-    /// A task's resources for a run of `arms` arms and `episodes` training episodes.
-    fn resources(&self, arms: usize, episodes: u64) -> Resources {
-        let minutes = 30 + (episodes * arms as u64 * 10).div_ceil(60);
-        Resources {
-            cpus: self.cpus_per_task.unwrap_or(arms as u32),
-            mem_mb: self.mem_mb.unwrap_or(512 * (arms as u64 + 2)),
-            time: self.time_limit.clone().unwrap_or_else(|| format!("{}-{:02}:{:02}:00", minutes / 1440, minutes % 1440 / 60, minutes % 60)),
-        }
+/// A task's resources for a run of `arms` arms and `episodes` training episodes.
+pub(crate) fn resources(s: &SlurmArgs, arms: usize, episodes: u64) -> Resources {
+    let minutes = 30 + (episodes * arms as u64 * 10).div_ceil(60);
+    Resources {
+        cpus: s.cpus_per_task.unwrap_or(arms as u32),
+        mem_mb: s.mem_mb.unwrap_or(512 * (arms as u64 + 2)),
+        time: s.time_limit.clone().unwrap_or_else(|| format!("{}-{:02}:{:02}:00", minutes / 1440, minutes % 1440 / 60, minutes % 60)),
     }
 }
 
-struct Resources {
+pub(crate) struct Resources {
     cpus: u32,
     mem_mb: u64,
     time: String,
@@ -120,7 +43,7 @@ struct Resources {
 
 /// One run of a plan: array task `index` runs `cell` with `seed`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct PlannedRun {
+pub(crate) struct PlannedRun {
     index: usize,
     cell: String,
     seed: u64,
@@ -130,7 +53,7 @@ struct PlannedRun {
 /// What every task of one array reads: the reproduction's arguments, its runs, and where its
 /// DDS domains are taken from.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-struct Plan {
+pub(crate) struct Plan {
     args: ReproduceArgs,
     runs: Vec<PlannedRun>,
     /// Task i starts looking for a free domain at domain_base + (domain_offset + i) % domain_span.
@@ -141,7 +64,7 @@ struct Plan {
 /// A submitted array, as runs/slurm/TAG-STAMP-Narms.json records it (beside its plan and
 /// script; not named by the job id, which another cluster may give again).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-struct Record {
+pub(crate) struct Record {
     job_id: String,
     submitted_utc: String,
     out: PathBuf,
@@ -158,15 +81,15 @@ impl Record {
     }
 }
 
-fn job_name(tag: &str) -> String {
+pub(crate) fn job_name(tag: &str) -> String {
     format!("qvec-{tag}")
 }
 
-fn slurm_dir(l: &Layout) -> PathBuf {
+pub(crate) fn slurm_dir(l: &Layout) -> PathBuf {
     l.root.join("runs/slurm")
 }
 
-fn logs_dir(l: &Layout) -> PathBuf {
+pub(crate) fn logs_dir(l: &Layout) -> PathBuf {
     slurm_dir(l).join("logs")
 }
 
@@ -236,12 +159,12 @@ pub(crate) fn launch(l: &Layout, a: &ReproduceArgs, queue: Vec<(Cell, u64)>, sto
     Ok(Outcome { done, failed, arrays, submitted_only: false })
 }
 
-fn rel(l: &Layout, p: &Path) -> String {
+pub(crate) fn rel(l: &Layout, p: &Path) -> String {
     p.strip_prefix(&l.root).unwrap_or(p).display().to_string()
 }
 
 /// The records of earlier submissions (runs/slurm/*.json), oldest first.
-fn records(l: &Layout) -> Result<Vec<Record>> {
+pub(crate) fn records(l: &Layout) -> Result<Vec<Record>> {
     let mut v = Vec::new();
     for e in std::fs::read_dir(slurm_dir(l))?.flatten() {
         let p = e.path();
@@ -255,16 +178,16 @@ fn records(l: &Layout) -> Result<Vec<Record>> {
 }
 
 /// `base` with `suffix` appended (a tag may hold dots, which `with_extension` would cut at).
-fn with_suffix(base: &Path, suffix: &str) -> PathBuf {
+pub(crate) fn with_suffix(base: &Path, suffix: &str) -> PathBuf {
     PathBuf::from(format!("{}{suffix}", base.display()))
 }
 
-fn shell_quote(s: &str) -> String {
+pub(crate) fn shell_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
 }
 
 /// Writes one array's plan and script, submits it, records it.
-fn submit(l: &Layout, a: &ReproduceArgs, arms: usize, runs: &[(Cell, u64)], domain_offset: usize, domain_span: usize) -> Result<Record> {
+pub(crate) fn submit(l: &Layout, a: &ReproduceArgs, arms: usize, runs: &[(Cell, u64)], domain_offset: usize, domain_span: usize) -> Result<Record> {
     let stamp = format!("{}-{}", crate::manifest::utc_now().replace([':', ' '], "").replace('-', ""), std::process::id());
     let base = slurm_dir(l).join(format!("{}-{stamp}-{arms}arms", l.tag));
     let planned: Vec<PlannedRun> =
@@ -278,7 +201,7 @@ fn submit(l: &Layout, a: &ReproduceArgs, arms: usize, runs: &[(Cell, u64)], doma
     let plan = Plan { args, runs: planned.clone(), domain_offset, domain_span };
     let plan_path = with_suffix(&base, ".plan.json");
     std::fs::write(&plan_path, serde_json::to_string_pretty(&plan)? + "\n").with_context(|| format!("cannot write {}", plan_path.display()))?;
-    let res = a.slurm.resources(arms, a.episodes);
+    let res = resources(&a.slurm, arms, a.episodes);
     let exe = std::env::current_exe().context("the qvec executable's path (every task runs it)")?;
     let mut s = String::new();
     s.push_str("#!/bin/bash\n");
@@ -329,10 +252,10 @@ fn submit(l: &Layout, a: &ReproduceArgs, arms: usize, runs: &[(Cell, u64)], doma
 }
 
 /// How long the Slurm commands may fail in a row before the wait gives up, naming them.
-const SLURM_SILENCE: Duration = Duration::from_secs(300);
+pub(crate) const SLURM_SILENCE: Duration = Duration::from_secs(300);
 
 /// The array's tasks that are queued or running (squeue), with their state.
-fn active_tasks(job_id: &str, tag: &str) -> Result<BTreeMap<usize, String>> {
+pub(crate) fn active_tasks(job_id: &str, tag: &str) -> Result<BTreeMap<usize, String>> {
     let o = Command::new("squeue")
         .args(["-h", "-r", "-j", job_id, "-o", "%F|%K|%T|%j"])
         .output()
@@ -360,7 +283,7 @@ fn active_tasks(job_id: &str, tag: &str) -> Result<BTreeMap<usize, String>> {
 
 /// The end state of an array's ended tasks: scontrol (slurmctld keeps ended jobs for MinJobAge),
 /// else sacct (the accounting database, where there is one). Task index -> (state, exit code).
-fn ended_states(job_id: &str) -> BTreeMap<usize, (String, String)> {
+pub(crate) fn ended_states(job_id: &str) -> BTreeMap<usize, (String, String)> {
     let mut v = BTreeMap::new();
     if let Ok(o) = Command::new("scontrol").args(["show", "job", "-o", job_id]).output() {
         if o.status.success() {
@@ -387,7 +310,7 @@ fn ended_states(job_id: &str) -> BTreeMap<usize, (String, String)> {
 
 /// Waits until every watched task has ended, with a progress display of their states; each
 /// run is then done if its result exists and failed otherwise.
-fn wait(l: &Layout, a: &ReproduceArgs, watched: &[(Record, BTreeSet<usize>)], stop: &AtomicBool) -> Result<(usize, Vec<String>)> {
+pub(crate) fn wait(l: &Layout, a: &ReproduceArgs, watched: &[(Record, BTreeSet<usize>)], stop: &AtomicBool) -> Result<(usize, Vec<String>)> {
     let total: usize = watched.iter().map(|w| w.1.len()).sum();
     let progress = crate::progress::Progress::new("slurm", "runs", total as u64, a.quiet);
     let mut ended: BTreeSet<(String, usize)> = BTreeSet::new();
@@ -417,10 +340,9 @@ fn wait(l: &Layout, a: &ReproduceArgs, watched: &[(Record, BTreeSet<usize>)], st
             for i in newly {
                 ended.insert((r.job_id.clone(), i));
                 let p = &r.runs[i];
-                let cell = cell_of(&p.cell);
-                let result = l.result(&cell.to_string(), p.seed);
+                let result = l.result(&p.cell, p.seed);
                 let (state, code) = states.get(&i).cloned().unwrap_or_else(|| ("(state unknown: not in scontrol or sacct)".into(), "?".into()));
-                match std::fs::read_to_string(&result).ok().and_then(|t| serde_json::from_str::<crate::reproduce::RunResult>(&t).ok()) {
+                match std::fs::read_to_string(&result).ok().and_then(|t| serde_json::from_str::<RunResult>(&t).ok()) {
                     Some(res) => {
                         done += 1;
                         progress.println(&format!("qvec reproduce: {} (Slurm {}_{i} {state})", verdict_line(&res), r.job_id));
@@ -549,16 +471,17 @@ pub fn task(plan_path: &Path, index: Option<usize>, root: &Path, stop: &AtomicBo
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::reproduce::Launcher;
 
     #[test]
     fn default_resources_follow_the_run() {
         let a = SlurmArgs { launcher: Launcher::Slurm, ..Default::default() };
-        let r = a.resources(2, 150);
+        let r = resources(&a, 2, 150);
         assert_eq!((r.cpus, r.mem_mb, r.time.as_str()), (2, 2048, "0-01:20:00"));
-        let r = a.resources(3, 1000);
+        let r = resources(&a, 3, 1000);
         assert_eq!((r.cpus, r.mem_mb, r.time.as_str()), (3, 2560, "0-08:50:00"));
         let given = SlurmArgs { cpus_per_task: Some(8), mem_mb: Some(100), time_limit: Some("2:00:00".into()), ..a };
-        let r = given.resources(2, 150);
+        let r = resources(&given, 2, 150);
         assert_eq!((r.cpus, r.mem_mb, r.time.as_str()), (8, 100, "2:00:00"));
     }
 
@@ -585,3 +508,4 @@ mod tests {
         assert_eq!(claim_domain(231, 232).unwrap().domain, 232);
     }
 }
+
