@@ -95,6 +95,215 @@ struct Stamp {
     recv: i64,
 }
 
+fn stamp(m: &qvec_bag::BagMessage) -> Stamp {
+    Stamp { write: m.publish_time as i64, recv: m.log_time as i64 }
+}
+
+/// The kinds of step, each timed on its own critical path.
+#[derive(Clone, Copy)]
+enum Kind {
+    WithoutUpdate,
+    LearnBeforeActing,
+    LearnDuringPhysics,
+}
+
+impl Kind {
+    /// In the order of the report.
+    const REPORTED: [Kind; 3] = [Kind::LearnBeforeActing, Kind::LearnDuringPhysics, Kind::WithoutUpdate];
+
+    fn index(self) -> usize {
+        self as usize
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Kind::WithoutUpdate => "without an update",
+            Kind::LearnBeforeActing => "with an update (learning before acting)",
+            Kind::LearnDuringPhysics => "with an update (learning during the physics)",
+        }
+    }
+
+    /// The segments of its critical path.
+    fn phases(self) -> &'static [&'static str] {
+        match self {
+            Kind::WithoutUpdate | Kind::LearnBeforeActing => &PHASES,
+            Kind::LearnDuringPhysics => &OVERLAPPED_PHASES,
+        }
+    }
+}
+
+/// The bag's messages of the control protocol, by step: the first write of each (the sim
+/// re-publishes a state whose actions are late) and its receipt at the recorder.
+struct Stamps {
+    states: BTreeMap<(u64, u64), Stamp>,
+    acting: BTreeMap<(u64, u64, u32), Stamp>,
+    /// Training parts: first write, and the last part's write and receipt.
+    training: BTreeMap<(u64, u64, u32), (i64, Stamp)>,
+    actions: BTreeMap<(u64, u64, u32), Stamp>,
+    agents: usize,
+}
+
+impl Stamps {
+    fn read(bag: &Bag) -> Result<Stamps> {
+        let mut states: BTreeMap<(u64, u64), Stamp> = BTreeMap::new();
+        for m in bag.on_topic("sim_state") {
+            let s: SimState = cdr_decode(&m.data)?;
+            let e = states.entry((s.episode, s.step)).or_insert(stamp(m));
+            if (m.publish_time as i64) < e.write {
+                *e = stamp(m);
+            }
+        }
+        let mut acting: BTreeMap<(u64, u64, u32), Stamp> = BTreeMap::new();
+        let mut training: BTreeMap<(u64, u64, u32), (i64, Stamp)> = BTreeMap::new();
+        for m in bag.on_topic("q_values") {
+            let q: QValues = cdr_decode(&m.data)?;
+            let k = (q.episode, q.step, q.agent_id);
+            if q.kind == QValues::KIND_ACTING {
+                acting.entry(k).or_insert(stamp(m));
+            } else {
+                let e = training.entry(k).or_insert((m.publish_time as i64, stamp(m)));
+                e.0 = e.0.min(m.publish_time as i64);
+                if m.publish_time as i64 >= e.1.write {
+                    e.1 = stamp(m);
+                }
+            }
+        }
+        let mut actions: BTreeMap<(u64, u64, u32), Stamp> = BTreeMap::new();
+        for m in bag.on_topic("agent_action") {
+            let a = AgentAction::decode_recorded(&m.data)?;
+            actions.entry((a.episode, a.step, a.agent_id)).or_insert(stamp(m));
+        }
+        let agents = acting.keys().map(|k| k.2).max().map(|a| a as usize + 1).unwrap_or(0);
+        if agents == 0 {
+            bail!("{}: no acting Q-values recorded; not a run's bag?", bag.path.display());
+        }
+        Ok(Stamps { states, acting, training, actions, agents })
+    }
+
+    /// Every agent's message of step (e, t) in `of`, or None if one is missing.
+    fn all<T: Copy>(&self, of: &BTreeMap<(u64, u64, u32), T>, e: u64, t: u64) -> Option<Vec<T>> {
+        (0..self.agents as u32).map(|i| of.get(&(e, t, i)).copied()).collect()
+    }
+
+    /// The pass of step (e, t) through the nodes, if the step is complete (a state, every
+    /// agent's acting Q-values and action, and the next state) and in order.
+    fn pass(&self, e: u64, t: u64, s0: &Stamp) -> Option<Pass> {
+        let s1 = self.states.get(&(e, t + 1))?;
+        let aq = self.all(&self.acting, e, t)?;
+        let act = self.all(&self.actions, e, t)?;
+        let tq = self.all(&self.training, e, t);
+        let c0 = s0.write;
+        let c5 = aq.iter().map(|s| s.write).max().unwrap();
+        let c7 = act.iter().map(|s| s.write).max().unwrap();
+        let c9 = s1.write;
+        let first_action = act.iter().map(|s| s.write).min().unwrap();
+        let (kind, segments, beside_path) = match &tq {
+            None => (Kind::WithoutUpdate, vec![c5 - c0, 0, 0, c7 - c5, c9 - c7], None),
+            // Every agent's training parts after its action (a part before any action means
+            // the paper's order): learning during the physics.
+            Some(tq) if tq.iter().map(|x| x.0).min().unwrap() >= first_action => {
+                let c3 = tq.iter().map(|x| x.1.write).max().unwrap();
+                (Kind::LearnDuringPhysics, vec![c5 - c0, c7 - c5, c9 - c7], Some(c3 - c7))
+            }
+            Some(tq) => {
+                let (c2, c3) = (tq.iter().map(|x| x.0).max().unwrap(), tq.iter().map(|x| x.1.write).max().unwrap());
+                (Kind::LearnBeforeActing, vec![c2 - c0, c3 - c2, c5 - c3, c7 - c5, c9 - c7], None)
+            }
+        };
+        if segments.iter().any(|&d| d < 0) {
+            return None; // a re-published state or a resent message out of order: not one pass
+        }
+        // Per entry of DELIVERIES, the receipts minus the writes.
+        let delay = |s: &Stamp| s.recv - s.write;
+        let deliveries = [
+            vec![delay(s0)],
+            tq.iter().flatten().map(|x| delay(&x.1)).collect(),
+            aq.iter().map(delay).collect(),
+            act.iter().map(delay).collect(),
+        ];
+        Some(Pass { kind, segments, beside_path, deliveries, step: c9 - c0 })
+    }
+}
+
+/// One step's pass through the nodes, ns.
+struct Pass {
+    kind: Kind,
+    /// The critical path's segments ([`Kind::phases`]).
+    segments: Vec<i64>,
+    beside_path: Option<i64>,
+    /// Per entry of [`DELIVERIES`], one per message.
+    deliveries: [Vec<i64>; 4],
+    step: i64,
+}
+
+fn us(ns: i64) -> f64 {
+    ns as f64 / 1e3
+}
+
+/// The passes of one kind of step, us.
+#[derive(Default)]
+struct Samples {
+    /// Per segment of the kind's critical path.
+    segments: Vec<Vec<f64>>,
+    beside_path: Vec<f64>,
+    /// Per entry of [`DELIVERIES`].
+    deliveries: [Vec<f64>; 4],
+    steps: Vec<f64>,
+}
+
+impl Samples {
+    fn add(&mut self, p: &Pass) {
+        self.segments.resize(p.segments.len(), Vec::new());
+        for (v, d) in self.segments.iter_mut().zip(&p.segments) {
+            v.push(us(*d));
+        }
+        self.beside_path.extend(p.beside_path.map(us));
+        for (v, d) in self.deliveries.iter_mut().zip(&p.deliveries) {
+            v.extend(d.iter().map(|&x| us(x)));
+        }
+        self.steps.push(us(p.step));
+    }
+
+    /// The statistics of one kind of step (None without a step of it).
+    fn summary(&self, kind: Kind) -> Option<StepKind> {
+        if self.steps.is_empty() {
+            return None;
+        }
+        let mut steps = self.steps.clone();
+        steps.sort_by(f64::total_cmp);
+        let step_mean = steps.iter().sum::<f64>() / steps.len() as f64;
+        // A step without an update has no training segments (always zero): left out.
+        let without = matches!(kind, Kind::WithoutUpdate);
+        Some(StepKind {
+            kind: kind.name().into(),
+            steps: steps.len(),
+            step_mean_us: step_mean,
+            step_p50_us: percentile(&steps, 0.5),
+            step_p99_us: percentile(&steps, 0.99),
+            phases: kind.phases().iter().zip(&self.segments).filter(|(_, v)| !without || !v.iter().all(|x| *x == 0.0)).map(|(n, v)| stats(n, v, step_mean)).collect(),
+            beside_path: match kind {
+                Kind::LearnDuringPhysics => vec![stats(BESIDE_PATH[0], &self.beside_path, step_mean)],
+                _ => Vec::new(),
+            },
+            deliveries: DELIVERIES.iter().zip(&self.deliveries).filter(|(_, v)| !v.is_empty()).map(|(n, v)| stats(n, v, step_mean)).collect(),
+        })
+    }
+}
+
+fn stats(name: &str, v: &[f64], step_mean: f64) -> PhaseStats {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+    PhaseStats {
+        phase: name.to_string(),
+        mean_us: mean,
+        p50_us: percentile(&v, 0.5),
+        p99_us: percentile(&v, 0.99),
+        max_us: v.last().copied().unwrap_or(0.0),
+        share: mean / step_mean,
+    }
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;
@@ -105,133 +314,18 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 /// The timeline of every complete step of `bag` from episode `from_episode` on (earlier ones
 /// are start-up).
 pub fn timeline(bag: &Bag, from_episode: u64) -> Result<Timeline> {
-    let stamp = |m: &qvec_bag::BagMessage| Stamp { write: m.publish_time as i64, recv: m.log_time as i64 };
-    // Keep the first write of each message (the sim re-publishes a state whose actions are late).
-    let mut states: BTreeMap<(u64, u64), Stamp> = BTreeMap::new();
-    for m in bag.on_topic("sim_state") {
-        let s: SimState = cdr_decode(&m.data)?;
-        let e = states.entry((s.episode, s.step)).or_insert(stamp(m));
-        if (m.publish_time as i64) < e.write {
-            *e = stamp(m);
+    let stamps = Stamps::read(bag)?;
+    let mut samples: [Samples; 3] = Default::default();
+    for (&(e, t), s0) in stamps.states.range((from_episode, 0)..) {
+        if let Some(p) = stamps.pass(e, t, s0) {
+            samples[p.kind.index()].add(&p);
         }
     }
-    let mut acting: BTreeMap<(u64, u64, u32), Stamp> = BTreeMap::new();
-    // Training parts: first write, last write and the last part's receipt.
-    let mut training: BTreeMap<(u64, u64, u32), (i64, Stamp)> = BTreeMap::new();
-    for m in bag.on_topic("q_values") {
-        let q: QValues = cdr_decode(&m.data)?;
-        let k = (q.episode, q.step, q.agent_id);
-        if q.kind == QValues::KIND_ACTING {
-            acting.entry(k).or_insert(stamp(m));
-        } else {
-            let e = training.entry(k).or_insert((m.publish_time as i64, stamp(m)));
-            e.0 = e.0.min(m.publish_time as i64);
-            if m.publish_time as i64 >= e.1.write {
-                e.1 = stamp(m);
-            }
-        }
-    }
-    let mut actions: BTreeMap<(u64, u64, u32), Stamp> = BTreeMap::new();
-    for m in bag.on_topic("agent_action") {
-        let a = AgentAction::decode_recorded(&m.data)?;
-        actions.entry((a.episode, a.step, a.agent_id)).or_insert(stamp(m));
-    }
-    let agents = acting.keys().map(|k| k.2).max().map(|a| a as usize + 1).unwrap_or(0);
-    if agents == 0 {
-        bail!("{}: no acting Q-values recorded; not a run's bag?", bag.path.display());
-    }
-    // Per kind (0: without an update, 1: with one before acting, 2: with one during the
-    // physics): per segment and per delivery, the values (us); and the steps.
-    let names: [&[&str]; 3] = [&PHASES, &PHASES, &OVERLAPPED_PHASES];
-    let mut values: [Vec<Vec<f64>>; 3] = names.map(|n| vec![Vec::new(); n.len()]);
-    // Beside the path (only steps that learn during the physics have it).
-    let mut beside: Vec<f64> = Vec::new();
-    let mut delivered: [Vec<Vec<f64>>; 3] = std::array::from_fn(|_| vec![Vec::new(); DELIVERIES.len()]);
-    let mut totals: [Vec<f64>; 3] = Default::default();
-    let us = |ns: i64| ns as f64 / 1e3;
-    for (&(e, t), s0) in &states {
-        if e < from_episode {
-            continue;
-        }
-        let Some(s1) = states.get(&(e, t + 1)) else { continue };
-        let ids: Vec<u32> = (0..agents as u32).collect();
-        let (Some(aq), Some(act)) = (
-            ids.iter().map(|&i| acting.get(&(e, t, i)).copied()).collect::<Option<Vec<_>>>(),
-            ids.iter().map(|&i| actions.get(&(e, t, i)).copied()).collect::<Option<Vec<_>>>(),
-        ) else {
-            continue;
-        };
-        let tq: Option<Vec<(i64, Stamp)>> = ids.iter().map(|&i| training.get(&(e, t, i)).copied()).collect();
-        let c0 = s0.write;
-        let c5 = aq.iter().map(|s| s.write).max().unwrap();
-        let c7 = act.iter().map(|s| s.write).max().unwrap();
-        let c9 = s1.write;
-        let first_action = act.iter().map(|s| s.write).min().unwrap();
-        let (k, segments, beside_path) = match &tq {
-            None => (0, vec![c5 - c0, 0, 0, c7 - c5, c9 - c7], None),
-            // Every agent's training parts after its action (a part before any action means
-            // the paper's order): learning during the physics.
-            Some(tq) if tq.iter().map(|x| x.0).min().unwrap() >= first_action => {
-                let c3 = tq.iter().map(|x| x.1.write).max().unwrap();
-                (2, vec![c5 - c0, c7 - c5, c9 - c7], Some(c3 - c7))
-            }
-            Some(tq) => {
-                let (c2, c3) = (tq.iter().map(|x| x.0).max().unwrap(), tq.iter().map(|x| x.1.write).max().unwrap());
-                (1, vec![c2 - c0, c3 - c2, c5 - c3, c7 - c5, c9 - c7], None)
-            }
-        };
-        if segments.iter().any(|&d| d < 0) {
-            continue; // a re-published state or a resent message out of order: not one pass
-        }
-        beside.extend(beside_path.map(us));
-        for (v, p) in values[k].iter_mut().zip(&segments) {
-            v.push(us(*p));
-        }
-        let mut d = |i: usize, s: &Stamp| delivered[k][i].push(us(s.recv - s.write));
-        d(0, s0);
-        if let Some(tq) = &tq {
-            tq.iter().for_each(|x| d(1, &x.1));
-        }
-        aq.iter().for_each(|s| d(2, s));
-        act.iter().for_each(|s| d(3, s));
-        totals[k].push(us(c9 - c0));
-    }
-    let stats = |name: &str, v: &[f64], step_mean: f64| {
-        let mut v = v.to_vec();
-        v.sort_by(f64::total_cmp);
-        let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
-        PhaseStats {
-            phase: name.to_string(),
-            mean_us: mean,
-            p50_us: percentile(&v, 0.5),
-            p99_us: percentile(&v, 0.99),
-            max_us: v.last().copied().unwrap_or(0.0),
-            share: mean / step_mean,
-        }
-    };
-    let mut kinds = Vec::new();
-    for k in [1, 2, 0] {
-        if totals[k].is_empty() {
-            continue;
-        }
-        let mut tot = totals[k].clone();
-        tot.sort_by(f64::total_cmp);
-        let step_mean = tot.iter().sum::<f64>() / tot.len() as f64;
-        kinds.push(StepKind {
-            kind: ["without an update", "with an update (learning before acting)", "with an update (learning during the physics)"][k].into(),
-            steps: tot.len(),
-            step_mean_us: step_mean,
-            step_p50_us: percentile(&tot, 0.5),
-            step_p99_us: percentile(&tot, 0.99),
-            phases: names[k].iter().zip(&values[k]).filter(|(_, v)| k > 0 || !v.iter().all(|x| *x == 0.0)).map(|(n, v)| stats(n, v, step_mean)).collect(),
-            beside_path: if k == 2 { vec![stats(BESIDE_PATH[0], &beside, step_mean)] } else { Vec::new() },
-            deliveries: DELIVERIES.iter().zip(&delivered[k]).filter(|(_, v)| !v.is_empty()).map(|(n, v)| stats(n, v, step_mean)).collect(),
-        });
-    }
+    let kinds: Vec<StepKind> = Kind::REPORTED.iter().filter_map(|&k| samples[k.index()].summary(k)).collect();
     if kinds.is_empty() {
         bail!("{}: no complete step (a state, every agent's acting Q-values and action, and the next state)", bag.path.display());
     }
-    Ok(Timeline { bag: bag.path.display().to_string(), agents, kinds })
+    Ok(Timeline { bag: bag.path.display().to_string(), agents: stamps.agents, kinds })
 }
 
 impl Timeline {
@@ -244,17 +338,24 @@ impl Timeline {
                 k.kind, k.steps, k.step_mean_us, k.step_p50_us, k.step_p99_us
             );
             for p in &k.phases {
-                s += &format!("| {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} % |\n", p.phase, p.mean_us, p.p50_us, p.p99_us, p.max_us, 100.0 * p.share);
+                s += &p.row(&p.phase);
             }
             for p in &k.beside_path {
-                s += &format!("| *beside the path:* {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} % |\n", p.phase, p.mean_us, p.p50_us, p.p99_us, p.max_us, 100.0 * p.share);
+                s += &p.row(&format!("*beside the path:* {}", p.phase));
             }
             s += "\nOne-way deliveries, measured at the recorder:\n\n| message | mean (us) | p50 (us) | p99 (us) | max (us) | share of the mean step |\n|---|---|---|---|---|---|\n";
             for p in &k.deliveries {
-                s += &format!("| {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} % |\n", p.phase, p.mean_us, p.p50_us, p.p99_us, p.max_us, 100.0 * p.share);
+                s += &p.row(&p.phase);
             }
             s.push('\n');
         }
         s
+    }
+}
+
+impl PhaseStats {
+    /// Its row of a markdown table, labelled `label`.
+    fn row(&self, label: &str) -> String {
+        format!("| {label} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} % |\n", self.mean_us, self.p50_us, self.p99_us, self.max_us, 100.0 * self.share)
     }
 }
