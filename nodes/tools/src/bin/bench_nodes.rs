@@ -19,15 +19,17 @@
 //! `bench_nodes --arms-scaling` runs the MuJoCo scene with 2, 3 and 4 arms the same way
 //! (`docs/bench/arms_scaling.json`); `--scaling` the n-player matrix game for n = 2..6.
 
+use anyhow::Context;
 use clap::Parser;
+use qvec_args::{AgentArgs, ConfigArgs, GameSource, NodeCommand, RunArgs, SimReport};
 use qvec_core::dqn::{Config, StepOrder};
 use qvec_core::env::Environment;
 use qvec_core::runner::Runner;
+use qvec_tools::launch::{bin_dir, NodeOptions, NodeProc, NodeSpec, RunPaths, SpawnOptions, SIM_REPORT};
+use qvec_tools::manifest::{RunManifest, Sim, Versions};
+use qvec_tools::run::NodeDds;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use anyhow::Context;
-use qvec_args::{AgentArgs, ConfigArgs, DdsArgs, GameSource, MockSimArgs, NodeCommand, RunArgs, SimArgs, SimBridgeArgs, SimReport};
-use qvec_tools::launch::{NodeProc, NodeSpec, SpawnOptions};
 use std::time::Instant;
 
 #[derive(Parser)]
@@ -218,56 +220,164 @@ fn in_process<E: Environment>(env: E, cfg: &Config, episodes: u64) -> anyhow::Re
     Ok((steps, t.elapsed().as_secs_f64().max(1e-9), joints))
 }
 
+/// What one invocation measures: the first of --round-trip, --suite, --security,
+/// --arms-scaling and --scaling that is given, else the single case of the other options.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    RoundTrip,
+    Suite,
+    Security,
+    ArmsScaling,
+    Scaling,
+    Single,
+}
+
+impl Mode {
+    fn of(args: &Args) -> Mode {
+        let flags = [
+            (args.round_trip, Mode::RoundTrip),
+            (args.suite, Mode::Suite),
+            (args.security, Mode::Security),
+            (args.arms_scaling, Mode::ArmsScaling),
+            (args.scaling, Mode::Scaling),
+        ];
+        flags.into_iter().find(|(given, _)| *given).map_or(Mode::Single, |(_, mode)| mode)
+    }
+
+    /// Where its figures go without --json (repository-relative); the single case writes
+    /// them only with --json.
+    fn default_json(self) -> Option<&'static str> {
+        match self {
+            Mode::RoundTrip => Some("docs/bench/round_trip.json"),
+            Mode::Suite => Some("docs/bench/nodes.json"),
+            Mode::Security => Some("docs/bench/security.json"),
+            Mode::ArmsScaling => Some("docs/bench/arms_scaling.json"),
+            Mode::Scaling => Some("docs/bench/scaling.json"),
+            Mode::Single => None,
+        }
+    }
+
+    /// Whether it measures the yardstick of one delivery.
+    fn round_trip(self) -> bool {
+        matches!(self, Mode::RoundTrip | Mode::Suite)
+    }
+}
+
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let root = qvec_tools::launch::repo_root()?;
-    let bin_dir = std::env::current_exe()?.parent().expect("bin dir").to_path_buf();
-    let tmp;
-    let out = match &args.out {
-        Some(p) => {
-            std::fs::create_dir_all(p)?;
-            p.clone()
+    let mode = Mode::of(&args);
+    let bench = Bench::new(args)?;
+    let cases = bench.cases(mode)?;
+    let load_before = qvec_tools::manifest::load_average();
+    // The yardstick first, on an idle machine (the cases below load both cores).
+    let round_trip = if mode.round_trip() { round_trips(&bin_dir(), bench.args.domain_id + 2, &bench.out)? } else { Vec::new() };
+    let mut results = Vec::new();
+    for (k, case) in cases.iter().enumerate() {
+        let dir = bench.out.join(format!("case{k}"));
+        std::fs::create_dir_all(&dir)?;
+        results.push(bench.run_case(case, &dir)?);
+        println!();
+    }
+    let Some(path) = bench.args.json.clone().or_else(|| mode.default_json().map(|p| bench.root.join(p))) else {
+        return Ok(());
+    };
+    let mut doc = bench.header(&load_before);
+    if mode != Mode::RoundTrip {
+        doc["cases"] = serde_json::to_value(&results)?;
+    }
+    if mode.round_trip() {
+        doc["round_trip"] = serde_json::to_value(&round_trip)?;
+    }
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d)?;
+    }
+    std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+/// What every mode works from: the options, the checkout, and the folder of the cases' files.
+struct Bench {
+    args: Args,
+    root: PathBuf,
+    out: PathBuf,
+}
+
+impl Bench {
+    fn new(args: Args) -> anyhow::Result<Bench> {
+        let root = qvec_tools::launch::repo_root()?;
+        let out = args.out.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("qvec-bench-{}", std::process::id())));
+        std::fs::create_dir_all(&out)?;
+        Ok(Bench { args, root, out })
+    }
+
+    /// The figures file's header: what made it, when, from which commit, on what machine.
+    fn header(&self, load_before: &str) -> serde_json::Value {
+        serde_json::json!({
+            "generated_by": std::env::args().collect::<Vec<_>>().join(" "),
+            "generated_at": qvec_tools::manifest::utc_now(),
+            "commit": Versions::current(&self.root).git_commit,
+            "build": if cfg!(debug_assertions) { "dev profile (RustDDS and the other dependencies at opt-level 3)" } else { "release profile" },
+            "machine": {
+                "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+                "load_average_before": load_before,
+                "load_average_after": qvec_tools::manifest::load_average(),
+            },
+        })
+    }
+
+    fn cases(&self, mode: Mode) -> anyhow::Result<Vec<Case>> {
+        match mode {
+            Mode::RoundTrip => Ok(Vec::new()),
+            Mode::Suite => Ok(self.suite()),
+            Mode::Security => self.security(),
+            Mode::ArmsScaling => Ok(self.arms_scaling()),
+            Mode::Scaling => self.scaling(),
+            Mode::Single => Ok(vec![self.single()?]),
         }
-        None => {
-            tmp = std::env::temp_dir().join(format!("qvec-bench-{}", std::process::id()));
-            std::fs::create_dir_all(&tmp)?;
-            tmp
+    }
+
+    /// The mock on --game, --episodes, in-process and over DDS, unsecured.
+    fn mock(&self, name: String) -> Case {
+        Case {
+            name,
+            game: Some(self.args.game.clone()),
+            scene: None,
+            config: self.root.join("nodes/config/mock.toml"),
+            step_order: None,
+            episodes: self.args.episodes,
+            inproc: true,
+            agents: 2,
+            keystore: None,
         }
-    };
-    // The two standard cases (the mock on its game, MuJoCo case 1), each over DDS; `name` tells
-    // the variant apart.
-    let mock = |name: String, step_order: Option<StepOrder>, inproc: bool, keystore: Option<PathBuf>| Case {
-        name,
-        game: Some(args.game.clone()),
-        scene: None,
-        config: root.join("nodes/config/mock.toml"),
-        step_order,
-        episodes: args.episodes,
-        inproc,
-        agents: 2,
-        keystore,
-    };
-    let mujoco = |name: String, step_order: Option<StepOrder>, inproc: bool, keystore: Option<PathBuf>| Case {
-        name,
-        game: None,
-        scene: Some(qvec_scene::SceneConfig::preset("case1").expect("case1 is a preset")),
-        config: root.join("nodes/config/arms.toml"),
-        step_order,
-        episodes: args.mujoco_episodes,
-        inproc,
-        agents: 2,
-        keystore,
-    };
-    let orders = [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics];
-    let cases = if args.suite {
-        let mut v: Vec<Case> = orders.iter().map(|&o| mock(format!("mock {}, {o}", args.game), Some(o), true, None)).collect();
-        v.extend(orders.iter().map(|&o| mujoco(format!("mujoco case1, {o}"), Some(o), true, None)));
-        v
-    } else if args.security {
+    }
+
+    /// MuJoCo case 1, --mujoco-episodes, in-process and over DDS, unsecured.
+    fn mujoco(&self, name: String) -> Case {
+        Case {
+            game: None,
+            scene: Some(qvec_scene::SceneConfig::preset("case1").expect("case1 is a preset")),
+            config: self.root.join("nodes/config/arms.toml"),
+            episodes: self.args.mujoco_episodes,
+            ..self.mock(name)
+        }
+    }
+
+    /// --suite: the mock and MuJoCo case 1, each in each step order.
+    fn suite(&self) -> Vec<Case> {
+        let orders = [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics];
+        let mock = orders.iter().map(|&o| Case { step_order: Some(o), ..self.mock(format!("mock {}, {o}", self.args.game)) });
+        let mujoco = orders.iter().map(|&o| Case { step_order: Some(o), ..self.mujoco(format!("mujoco case1, {o}")) });
+        mock.chain(mujoco).collect()
+    }
+
+    /// --security: the mock and MuJoCo case 1 unsecured, secured without and with payload
+    /// protection, in two rounds, over DDS only; fresh keystores in the run folder.
+    fn security(&self) -> anyhow::Result<Vec<Case>> {
         let mut keystores = Vec::new();
         for payload in ["NONE", "ENCRYPT"] {
-            let ks = out.join(format!("keystore-payload-{}", payload.to_lowercase()));
-            let st = std::process::Command::new(root.join("launch_scripts/keystore.sh")).args(["--force", "--payload", payload]).arg(&ks).status()?;
+            let ks = self.out.join(format!("keystore-payload-{}", payload.to_lowercase()));
+            let st = std::process::Command::new(self.root.join("launch_scripts/keystore.sh")).args(["--force", "--payload", payload]).arg(&ks).status()?;
             anyhow::ensure!(st.success(), "launch_scripts/keystore.sh --payload {payload} {} failed", ks.display());
             keystores.push(ks);
         }
@@ -278,122 +388,69 @@ fn main() -> anyhow::Result<()> {
                     None => "unsecured".to_string(),
                     Some(p) => format!("secured, payload {}", p.to_lowercase()),
                 };
-                v.push(mock(format!("mock {}, {secured}, round {round}", args.game), None, false, keystore.clone()));
-                v.push(mujoco(format!("mujoco case1, {secured}, round {round}"), None, false, keystore));
+                let mock = self.mock(format!("mock {}, {secured}, round {round}", self.args.game));
+                let mujoco = self.mujoco(format!("mujoco case1, {secured}, round {round}"));
+                v.push(Case { inproc: false, keystore: keystore.clone(), ..mock });
+                v.push(Case { inproc: false, keystore, ..mujoco });
             }
         }
-        v
-    } else if args.arms_scaling {
+        Ok(v)
+    }
+
+    /// --arms-scaling: MuJoCo with 2, 3 and 4 arms, every arm's elevation cost -5.
+    fn arms_scaling(&self) -> Vec<Case> {
         (2..=4usize)
             .map(|n| {
                 let scene = qvec_scene::SceneConfig { costs: vec![-5.0; n], ..qvec_scene::SceneConfig::for_arms(n) };
-                Case { name: format!("mujoco {n} arms, costs -5 each"), scene: Some(scene), agents: n, ..mujoco(String::new(), None, true, None) }
+                Case { scene: Some(scene), agents: n, ..self.mujoco(format!("mujoco {n} arms, costs -5 each")) }
             })
             .collect()
-    } else if args.scaling {
-        let base = Config::from_toml_str(&std::fs::read_to_string(root.join("nodes/config/mock.toml"))?)?;
+    }
+
+    /// --scaling: the n-player public-goods game for n = 2, 3, 4, 6 under every operator, the
+    /// games and configs written into the run folder.
+    fn scaling(&self) -> anyhow::Result<Vec<Case>> {
+        let base = Config::from_toml_str(&std::fs::read_to_string(self.root.join("nodes/config/mock.toml"))?)?;
         let mut v = Vec::new();
         for n in [2usize, 3, 4, 6] {
-            let game = out.join(format!("public_goods_{n}.toml"));
+            let game = self.out.join(format!("public_goods_{n}.toml"));
             std::fs::write(&game, public_goods(n))?;
             for op in qvec_core::Operator::ALL {
-                let config = out.join(format!("mock-{n}-{}.toml", op.name()));
+                let config = self.out.join(format!("mock-{n}-{}.toml", op.name()));
                 std::fs::write(&config, Config { method: qvec_core::Method::QVector(op), ..base.clone() }.to_toml_string())?;
-                v.push(Case {
-                    name: format!("public_goods_{n} {}", op.name()),
-                    game: Some(game.display().to_string()),
-                    scene: None,
-                    config,
-                    step_order: None,
-                    episodes: args.episodes,
-                    inproc: true,
-                    agents: n,
-                    keystore: None,
-                });
+                let name = format!("public_goods_{n} {}", op.name());
+                v.push(Case { game: Some(game.display().to_string()), config, agents: n, ..self.mock(name) });
             }
         }
-        v
-    } else {
-        let mock = args.mujoco.is_none();
-        vec![Case {
-            name: match &args.mujoco {
-                None => format!("mock {}", args.game),
-                Some(p) => format!("mujoco {p}"),
-            },
-            game: mock.then(|| args.game.clone()),
-            scene: args.mujoco.as_deref().map(qvec_scene::SceneConfig::preset).transpose()?,
-            config: args.config.clone().unwrap_or_else(|| root.join("nodes/config/mock.toml")),
-            // Parsed as the config key is (`Config::set`), with its error for a bad value.
-            step_order: match args.step_order.as_deref() {
-                Some(o) => {
-                    let mut c = Config::default();
-                    c.set("step_order", o).map_err(|e| anyhow::anyhow!("--step-order: {e}"))?;
-                    Some(c.step_order)
-                }
-                None => None,
-            },
-            episodes: args.episodes,
-            inproc: !args.skip_inproc,
-            agents: 2,
-            keystore: args.keystore.clone(),
-        }]
-    };
-    let load_before = qvec_tools::manifest::load_average();
-    // The yardstick first, on an idle machine (the cases below load both cores).
-    let round_trip = if args.suite || args.round_trip { round_trips(&bin_dir, args.domain_id + 2, &out)? } else { Vec::new() };
-    if args.round_trip {
-        let p = args.json.clone().unwrap_or_else(|| root.join("docs/bench/round_trip.json"));
-        let doc = serde_json::json!({
-            "generated_by": std::env::args().collect::<Vec<_>>().join(" "),
-            "generated_at": qvec_tools::manifest::utc_now(),
-            "commit": qvec_tools::manifest::Versions::current(&root).git_commit,
-            "build": if cfg!(debug_assertions) { "dev profile (RustDDS and the other dependencies at opt-level 3)" } else { "release profile" },
-            "machine": { "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1), "load_average_before": load_before, "load_average_after": qvec_tools::manifest::load_average() },
-            "round_trip": round_trip,
-        });
-        std::fs::write(&p, serde_json::to_string_pretty(&doc)? + "\n")?;
-        println!("wrote {}", p.display());
-        return Ok(());
+        Ok(v)
     }
-    let mut results = Vec::new();
-    for (k, case) in cases.iter().enumerate() {
-        let dir = out.join(format!("case{k}"));
-        std::fs::create_dir_all(&dir)?;
-        results.push(run_case(case, args.domain_id, &bin_dir, &dir)?);
-        println!();
+
+    /// The single case: the mock on --game or MuJoCo on --mujoco, with --config,
+    /// --step-order, --skip-inproc and --keystore.
+    fn single(&self) -> anyhow::Result<Case> {
+        let a = &self.args;
+        let case = match &a.mujoco {
+            None => self.mock(format!("mock {}", a.game)),
+            Some(p) => Case { scene: Some(qvec_scene::SceneConfig::preset(p)?), ..self.mujoco(format!("mujoco {p}")) },
+        };
+        // Parsed as the config key is (`Config::set`), with its error for a bad value.
+        let step_order = match a.step_order.as_deref() {
+            Some(o) => {
+                let mut c = Config::default();
+                c.set("step_order", o).map_err(|e| anyhow::anyhow!("--step-order: {e}"))?;
+                Some(c.step_order)
+            }
+            None => None,
+        };
+        Ok(Case {
+            config: a.config.clone().unwrap_or_else(|| self.root.join("nodes/config/mock.toml")),
+            step_order,
+            episodes: a.episodes,
+            inproc: !a.skip_inproc,
+            keystore: a.keystore.clone(),
+            ..case
+        })
     }
-    let json = args.json.clone().or_else(|| {
-        if args.suite {
-            Some(root.join("docs/bench/nodes.json"))
-        } else if args.security {
-            Some(root.join("docs/bench/security.json"))
-        } else if args.arms_scaling {
-            Some(root.join("docs/bench/arms_scaling.json"))
-        } else {
-            args.scaling.then(|| root.join("docs/bench/scaling.json"))
-        }
-    });
-    if let Some(p) = json {
-        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-        let doc = serde_json::json!({
-            "generated_by": std::env::args().collect::<Vec<_>>().join(" "),
-            "generated_at": qvec_tools::manifest::utc_now(),
-            "commit": qvec_tools::manifest::Versions::current(&root).git_commit,
-            "build": if cfg!(debug_assertions) { "dev profile (RustDDS and the other dependencies at opt-level 3)" } else { "release profile" },
-            "machine": { "cores": cores, "load_average_before": load_before, "load_average_after": qvec_tools::manifest::load_average() },
-            "cases": results,
-        });
-        let mut doc = doc;
-        if args.suite {
-            doc["round_trip"] = serde_json::to_value(&round_trip)?;
-        }
-        if let Some(d) = p.parent() {
-            std::fs::create_dir_all(d)?;
-        }
-        std::fs::write(&p, serde_json::to_string_pretty(&doc)? + "\n")?;
-        println!("wrote {}", p.display());
-    }
-    Ok(())
 }
 
 /// One round-trip measurement of a sample size (us).
@@ -510,65 +567,184 @@ fn round_trips(bin_dir: &Path, domain: u16, out: &Path) -> anyhow::Result<Vec<Ro
     Ok(v)
 }
 
-fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::Result<CaseResult> {
-    let mut cfg = Config::from_toml_str(&std::fs::read_to_string(&case.config)?)?;
-    if let Some(order) = case.step_order {
-        cfg.step_order = order;
+impl Bench {
+    fn run_case(&self, case: &Case, out: &Path) -> anyhow::Result<CaseResult> {
+        let mut cfg = Config::from_toml_str(&std::fs::read_to_string(&case.config)?)?;
+        if let Some(order) = case.step_order {
+            cfg.step_order = order;
+        }
+        // In-process reference, the same config and seed.
+        let (steps, inproc_s, joints) = in_process_reference(case, &cfg)?;
+        let inproc_sps = steps as f64 / inproc_s;
+        let nodes = self.node_commands(case, &cfg, out)?;
+        let report = run_nodes(&nodes, case.episodes, out)?;
+        let node_sps = report.steps_per_s;
+        let node_joints: Vec<usize> = std::fs::read_to_string(out.join("joints.csv"))?
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(',').nth(2)?.parse().ok())
+            .collect();
+
+        println!(
+            "bench_nodes: {}, {} episodes ({} steps), operator {}, {}, hidden {:?}, batch {}, {}, load {}",
+            case.name,
+            case.episodes,
+            report.steps,
+            cfg.method,
+            cfg.step_order,
+            cfg.hidden,
+            cfg.batch_size,
+            if case.keystore.is_some() { "DDS Security" } else { "no DDS Security" },
+            qvec_tools::manifest::load_average()
+        );
+        let sim = nodes.iter().find(|(name, _)| name == "sim").map_or("sim", |(_, c)| c.program());
+        if steps > 0 {
+            println!("in-process runner                  {inproc_sps:>8.1} steps/s ({inproc_s:.2} s)");
+            println!("node system ({sim} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", case.agents, report.wall_s, node_sps / inproc_sps);
+        } else {
+            println!("node system ({sim} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)", case.agents, report.wall_s);
+        }
+        let mut neg = Vec::new();
+        for i in 0..case.agents {
+            neg.extend(read_latencies(&out.join(format!("latency{i}.csv")), 2));
+        }
+        let negotiation = stats("negotiation (acting Q exchange)", neg);
+        let sim_step = stats("sim step (state -> all actions)", read_latencies(&out.join("step_latency.csv"), 2));
+        let identical = (steps > 0).then(|| node_joints == joints);
+        match identical {
+            Some(same) => println!("resends {}; joint actions identical to in-process: {same}", report.resends),
+            None => println!("resends {}", report.resends),
+        }
+        Ok(CaseResult {
+            case: case.name.clone(),
+            agents: case.agents,
+            episodes: case.episodes,
+            steps: report.steps,
+            operator: cfg.method.to_string(),
+            step_order: cfg.step_order.to_string(),
+            in_process_steps_per_s: (steps > 0).then_some(inproc_sps),
+            node_steps_per_s: node_sps,
+            ratio: (steps > 0).then(|| node_sps / inproc_sps),
+            negotiation,
+            sim_step,
+            resends: report.resends,
+            joint_actions_identical: identical,
+            secured: case.keystore.is_some(),
+            payload_protection: case.keystore.as_deref().map(payload_protection).transpose()?,
+        })
     }
-    // The agents read exactly the config the in-process reference ran.
-    let config = out.join("config.toml");
-    std::fs::write(&config, cfg.to_toml_string())?;
-    // In-process reference, the same config and seed.
-    let (steps, inproc_s, joints) = match (&case.game, case.inproc) {
-        (_, false) => (0, 1e-9, Vec::new()),
-        (Some(g), true) => in_process(MockSimArgs::new(GameSource::from_arg(g), SimArgs::default()).game()?, &cfg, case.episodes)?,
+
+    /// The case's nodes, built as every run's are ([`qvec_tools::launch::node_commands`], which
+    /// also writes the config, scene or game file they read into `out`), with the benchmark's
+    /// outputs ([`bench_outputs`]).
+    fn node_commands(&self, case: &Case, cfg: &Config, out: &Path) -> anyhow::Result<Vec<(String, NodeCommand)>> {
+        let sim = match &case.game {
+            Some(g) => mock_sim(g)?,
+            None => Sim::Mujoco { scene: case.scene.clone().context("a MuJoCo case without a scene")? },
+        };
+        // The range the nodes would resolve for themselves (ROS 2's variables, else localhost).
+        let (discovery, _) = qvec_msgs::discovery::Discovery::resolve_env(None).map_err(|e| anyhow::anyhow!(e))?;
+        let run = RunArgs::default();
+        let manifest = RunManifest {
+            name: "bench".into(),
+            run_id: "bench".into(),
+            purpose: "train".into(),
+            eval_of: None,
+            checkpoint: None,
+            agents: case.agents,
+            episodes: case.episodes,
+            start_episode: 0,
+            domain_id: self.args.domain_id,
+            discovery: discovery.range.cli_name().into(),
+            namespace: run.namespace.clone(),
+            record: false,
+            record_profile: Default::default(),
+            created_at: qvec_tools::manifest::utc_now(),
+            fingerprint: None,
+            versions: Versions::current(&self.root),
+            // The agents read exactly the config the in-process reference ran.
+            config: cfg.clone(),
+            sim,
+        };
+        let opts = NodeOptions {
+            peer_timeout_ms: run.peer_timeout_ms,
+            checkpoint_every: AgentArgs::new(0, run, ConfigArgs::default()).checkpoint_every,
+            resume: Vec::new(),
+            eval: false,
+            dds: NodeDds { keystore: case.keystore.clone(), enclave: None },
+            viewer: false,
+            agent_fault: None,
+        };
+        let mut nodes = qvec_tools::launch::node_commands(&manifest, &RunPaths { dir: out.to_path_buf(), bag: None }, &opts)?;
+        for (_, c) in &mut nodes {
+            bench_outputs(c, out);
+        }
+        Ok(nodes)
+    }
+}
+
+/// Trains the case in-process, if it has the reference: (steps, wall s, joint actions), or
+/// no steps.
+fn in_process_reference(case: &Case, cfg: &Config) -> anyhow::Result<(u64, f64, Vec<usize>)> {
+    match (&case.game, case.inproc) {
+        (_, false) => Ok((0, 1e-9, Vec::new())),
+        (Some(g), true) => in_process(qvec_args::MockSimArgs::new(GameSource::from_arg(g), qvec_args::SimArgs::default()).game()?, cfg, case.episodes),
         (None, true) => {
             let scene = case.scene.clone().context("a MuJoCo case without a scene")?;
-            in_process(qvec_scene::PotLift::new(scene, cfg.seed)?, &cfg, case.episodes)?
+            in_process(qvec_scene::PotLift::new(scene, cfg.seed)?, cfg, case.episodes)
         }
-    };
-    let inproc_sps = steps as f64 / inproc_s;
+    }
+}
 
-    // Node system, started as every run's nodes are (qvec_args, qvec_tools::launch).
-    let run = RunArgs {
-        dds: DdsArgs { domain_id: Some(domain_id), keystore: case.keystore.clone(), ..DdsArgs::default() },
-        ..RunArgs::on(domain_id, "bench")
-    };
-    let sim = SimArgs {
-        progress_every: 0,
-        joint_log: Some(out.join("joints.csv")),
-        step_latency_csv: Some(out.join("step_latency.csv")),
-        report: Some(out.join("sim_report.json")),
-        ..SimArgs::new(run.clone(), case.episodes)
-    };
-    let sim = match &case.game {
-        Some(g) => NodeCommand::MockSim(MockSimArgs::new(GameSource::from_arg(g), sim)),
-        // The bridge's reset noise seed: the one the in-process scene got.
-        None => {
-            // The bridge reads the very scene the in-process runner built.
-            let scene = out.join("scene.toml");
-            std::fs::write(&scene, toml::to_string(case.scene.as_ref().context("a MuJoCo case without a scene")?)?)?;
-            NodeCommand::SimBridge(SimBridgeArgs::new(Some(scene), cfg.seed, sim))
+/// A matrix game as a run's manifest holds it: a preset by name, a game file by its text.
+fn mock_sim(game: &str) -> anyhow::Result<Sim> {
+    let (game, game_file) = match GameSource::from_arg(game) {
+        GameSource::Preset(p) => (p, None),
+        GameSource::File(f) => {
+            let text = std::fs::read_to_string(&f).with_context(|| format!("cannot read the game file {}", f.display()))?;
+            (f.file_stem().map_or_else(|| "game".into(), |s| s.to_string_lossy().to_string()), Some(text))
         }
     };
-    for f in ["joints.csv", "sim_report.json"] {
-        let _ = std::fs::remove_file(out.join(f));
+    Ok(Sim::Mock { game, game_file, costs: None, horizon: None })
+}
+
+/// The benchmark's outputs on a run's node command: the latency CSVs it reads (each agent's
+/// negotiation, the sim's step), and none of a training run's logs (returns, reward terms,
+/// TensorBoard, checkpoints), whose writing the measured steps would include and the
+/// in-process reference's not.
+fn bench_outputs(command: &mut NodeCommand, out: &Path) {
+    match command {
+        NodeCommand::Agent(a) => {
+            a.latency_csv = Some(out.join(format!("latency{}.csv", a.agent_id)));
+            (a.csv, a.tensorboard, a.checkpoint_dir) = (None, None, None);
+        }
+        NodeCommand::MockSim(qvec_args::MockSimArgs { sim, .. }) | NodeCommand::SimBridge(qvec_args::SimBridgeArgs { sim, .. }) => {
+            sim.step_latency_csv = Some(out.join("step_latency.csv"));
+            (sim.csv, sim.reward_terms_csv, sim.tensorboard) = (None, None, None);
+        }
+        // The other nodes write nothing the benchmark reads.
+        _ => {}
+    }
+}
+
+/// Starts the nodes (logs `out`/NAME.log), shows the sim's progress from its joint log until
+/// every node has exited, and reads the sim's report.
+fn run_nodes(nodes: &[(String, NodeCommand)], episodes: u64, out: &Path) -> anyhow::Result<SimReport> {
+    // Files an earlier run into the same --out left would pass for this run's.
+    let latency = nodes.iter().filter_map(|(_, c)| match c {
+        NodeCommand::Agent(a) => a.latency_csv.clone(),
+        _ => None,
+    });
+    for f in [out.join("joints.csv"), out.join(SIM_REPORT)].into_iter().chain(latency) {
+        let _ = std::fs::remove_file(f);
     }
     let opts = SpawnOptions::default();
     let mut children = Vec::new();
-    let in_bin_dir = |mut spec: NodeSpec| {
-        spec.program = bin_dir.join(&spec.program).display().to_string();
-        spec
-    };
-    children.push(NodeProc::spawn(&in_bin_dir(NodeSpec::node("sim", &sim)), &out.join("sim.log"), &opts)?);
-    for i in 0..case.agents {
-        let lat = out.join(format!("latency{i}.csv"));
-        let _ = std::fs::remove_file(&lat);
-        let a = AgentArgs { latency_csv: Some(lat), ..AgentArgs::new(i, run.clone(), ConfigArgs::file(&config)) };
-        children.push(NodeProc::spawn(&in_bin_dir(NodeSpec::node(&format!("agent{i}"), &NodeCommand::Agent(a))), &out.join(format!("agent{i}.log")), &opts)?);
+    for (name, command) in nodes {
+        children.push(NodeProc::spawn(&NodeSpec::node(name, command), &out.join(format!("{name}.log")), &opts)?);
     }
     // Progress from the sim's joint log (one row per step; the first column is the episode).
-    let progress = qvec_tools::progress::Progress::new("node system", "episodes", case.episodes, false);
+    let progress = qvec_tools::progress::Progress::new("node system", "episodes", episodes, false);
     let played = || -> u64 {
         std::fs::read_to_string(out.join("joints.csv")).ok().and_then(|t| t.lines().last()?.split(',').next()?.parse::<u64>().ok()).unwrap_or(0)
     };
@@ -581,62 +757,9 @@ fn run_case(case: &Case, domain_id: u16, bin_dir: &Path, out: &Path) -> anyhow::
         };
         anyhow::ensure!(st.success(), "{} failed ({st}); logs in {}", c.name, out.display());
     }
-    progress.set_position(case.episodes);
+    progress.set_position(episodes);
     progress.finish();
-    let report_path = out.join("sim_report.json");
-    let report: SimReport = serde_json::from_str(&std::fs::read_to_string(&report_path).with_context(|| format!("the sim's report {}", report_path.display()))?)
-        .with_context(|| format!("the sim's report {}", report_path.display()))?;
-    let node_sps = report.steps_per_s;
-    let node_joints: Vec<usize> = std::fs::read_to_string(out.join("joints.csv"))?
-        .lines()
-        .skip(1)
-        .filter_map(|l| l.split(',').nth(2)?.parse().ok())
-        .collect();
-
-    println!(
-        "bench_nodes: {}, {} episodes ({} steps), operator {}, {}, hidden {:?}, batch {}, {}, load {}",
-        case.name,
-        case.episodes,
-        report.steps,
-        cfg.method,
-        cfg.step_order,
-        cfg.hidden,
-        cfg.batch_size,
-        if case.keystore.is_some() { "DDS Security" } else { "no DDS Security" },
-        qvec_tools::manifest::load_average()
-    );
-    if steps > 0 {
-        println!("in-process runner                  {inproc_sps:>8.1} steps/s ({inproc_s:.2} s)");
-        println!("node system ({} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", sim.program(), case.agents, report.wall_s, node_sps / inproc_sps);
-    } else {
-        println!("node system ({} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)", sim.program(), case.agents, report.wall_s);
-    }
-    let mut neg = Vec::new();
-    for i in 0..case.agents {
-        neg.extend(read_latencies(&out.join(format!("latency{i}.csv")), 2));
-    }
-    let negotiation = stats("negotiation (acting Q exchange)", neg);
-    let sim_step = stats("sim step (state -> all actions)", read_latencies(&out.join("step_latency.csv"), 2));
-    let identical = (steps > 0).then(|| node_joints == joints);
-    match identical {
-        Some(same) => println!("resends {}; joint actions identical to in-process: {same}", report.resends),
-        None => println!("resends {}", report.resends),
-    }
-    Ok(CaseResult {
-        case: case.name.clone(),
-        agents: case.agents,
-        episodes: case.episodes,
-        steps: report.steps,
-        operator: cfg.method.to_string(),
-        step_order: cfg.step_order.to_string(),
-        in_process_steps_per_s: (steps > 0).then_some(inproc_sps),
-        node_steps_per_s: node_sps,
-        ratio: (steps > 0).then(|| node_sps / inproc_sps),
-        negotiation,
-        sim_step,
-        resends: report.resends,
-        joint_actions_identical: identical,
-        secured: case.keystore.is_some(),
-        payload_protection: case.keystore.as_deref().map(payload_protection).transpose()?,
-    })
+    let report_path = out.join(SIM_REPORT);
+    let text = std::fs::read_to_string(&report_path).with_context(|| format!("the sim's report {}", report_path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("the sim's report {}", report_path.display()))
 }
