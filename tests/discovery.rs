@@ -1,4 +1,4 @@
-//! Discovery range (issue 15): by default nothing of a run leaves the host, and loopback-only
+//! Discovery range: by default nothing of a run leaves the host, and loopback-only
 //! discovery holds more participants per domain than RustDDS's upstream 12.
 //!
 //! - `default_run_sends_nothing_off_host`: a short default run (mock sim, two agents, recorder)

@@ -1,4 +1,4 @@
-//! A run across simulated hosts (issue 11): every node in a Linux network namespace of its own,
+//! A run across simulated hosts: every node in a Linux network namespace of its own,
 //! joined by veth links to a bridge in a further namespace (one LAN, multicast discovery on,
 //! `--discovery subnet`); the test's own namespaces only, named after this process and always
 //! removed. Needs root with `ip` (iproute2) and `nft` (nftables), as CI has

@@ -1,4 +1,4 @@
-//! Smoke test of `launch_scripts/reproduce.sh` (issue 6): one cell, one seed, two training
+//! Smoke test of `launch_scripts/reproduce.sh`: one cell, one seed, two training
 //! episodes on the MuJoCo scene, into a temporary --out; then the same command again must resume,
 //! i.e. find the run's result marker and do nothing but rewrite results.md.
 //!

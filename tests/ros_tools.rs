@@ -22,7 +22,7 @@ use std::process::Command;
 fn train(tag: &str, dom: u16, episodes: u64) -> (tempfile::TempDir, PathBuf, PathBuf) {
     let dir = tempfile::Builder::new().prefix(&format!("qvec-ros-{tag}-")).tempdir().unwrap();
     let mut c = Command::new(bin("qvec"));
-    c.args(["train", "--costs", "case1", "--episodes", &episodes.to_string(), "--name", tag, "--quiet"]);
+    c.args(["train", "--preset", "case1", "--episodes", &episodes.to_string(), "--name", tag, "--quiet"]);
     c.args(["--set", "learning_starts=120", "--set", "batch_size=16", "--seed", "3"]);
     c.args(["--domain-id", &dom.to_string(), "--runs-dir"]).arg(dir.path().join("runs")).arg("--bags-dir").arg(dir.path().join("bags"));
     for k in DDS_ENV {

@@ -1,4 +1,4 @@
-//! `qvec reproduce --launcher slurm` on a real Slurm (issue 29): each test starts a one-host
+//! `qvec reproduce --launcher slurm` on a real Slurm: each test starts a one-host
 //! cluster of its own (`launch_scripts/slurm_cluster.sh`: munge key, slurm.conf, slurmctld and
 //! slurmd in a temporary folder, own ports) and stops it, leaving no daemon, job or task behind.
 //!

@@ -1,4 +1,4 @@
-//! Operator agreement (issue 12): did the networks learn the game their operator needs?
+//! Operator agreement: did the networks learn the game their operator needs?
 //!
 //! For every state a recorded greedy episode visited, the true one-step game is computed by
 //! simulation ([`qvec_scene::probe::one_step_game`]: from that state's full MuJoCo state, one

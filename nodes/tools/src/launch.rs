@@ -11,6 +11,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+/// The DDS Security settings every node of a run is started with.
+#[derive(Clone, Debug, Default)]
+pub struct NodeDds {
+    pub keystore: Option<PathBuf>,
+    pub enclave: Option<String>,
+}
+
 /// The folder of the node binaries: beside the running executable (target/<profile>/), or its
 /// parent for a test binary (target/<profile>/deps/).
 pub fn bin_dir() -> PathBuf {
@@ -191,7 +198,7 @@ pub struct NodeOptions {
     /// Greedy evaluation (no learning).
     pub eval: bool,
     /// DDS Security: the keystore every node joins from (its role's enclave, or the override).
-    pub dds: crate::run::NodeDds,
+    pub dds: NodeDds,
     /// Open MuJoCo's viewer on the sim's scene (MuJoCo runs).
     pub viewer: bool,
     /// A test's fault for the last agent (never in a real run).

@@ -1,7 +1,10 @@
-//! qvec-arms tools that need no DDS: plots of returns, re-simulation of recorded episodes, and
-//! reading recorded evaluations into the scene's behaviour classes. The binaries: `qvec` (the
-//! scene's probe, benchmark, physics audit, behaviour classification, re-simulation), `bag`
-//! (summary, plots, recovery) and `bench_nodes`.
+//! qvec-arms' tools: they start, supervise and record node runs and read what runs leave.
+//! `qvec train` and `qvec eval` ([`run`], [`launch`], [`manifest`]); the reproduction of the
+//! paper's section IV ([`experiment`] its plan, [`reproduce`] its runs, local or on Slurm, and
+//! its results page); the numerics fingerprint ([`fingerprint`]); operator agreement, plots,
+//! headless rendering, re-simulation and the latency timeline of recorded runs; the soak. The
+//! binaries: `qvec` (those, and the scene's probe, physics audit and behaviour classification),
+//! `bag` (summary, plots, recovery) and `bench_nodes`.
 
 pub mod launch;
 pub mod agreement;

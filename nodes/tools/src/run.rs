@@ -6,6 +6,7 @@
 //! start-up does not block its name. `--resume` continues from the newest checkpoint every agent
 //! has, and drops the CSV rows of the episodes played again.
 
+pub use crate::launch::NodeDds;
 use crate::launch::{node_args, NodeOptions, NodeProc, NodeSpec, RunPaths, SpawnOptions};
 use crate::manifest::{utc_now, RunManifest, Sim, Versions};
 use anyhow::{anyhow, bail, Context, Result};
@@ -126,13 +127,6 @@ impl NetArgs {
         let enclave = s.keystore.as_ref().and_then(|k| k.enclave_override.clone());
         Ok((s.domain_id, s.discovery.range.cli_name().to_string(), NodeDds { keystore, enclave }))
     }
-}
-
-/// The DDS Security settings every node of a run is started with.
-#[derive(Clone, Debug, Default)]
-pub struct NodeDds {
-    pub keystore: Option<PathBuf>,
-    pub enclave: Option<String>,
 }
 
 /// How a run ended.

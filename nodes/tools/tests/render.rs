@@ -1,4 +1,4 @@
-//! Headless rendering of a recorded evaluation episode (issue 13). Runs on the CPU through
+//! Headless rendering of a recorded evaluation episode. Runs on the CPU through
 //! Mesa's software EGL, which `launch_scripts/setup.sh` installs; it never skips.
 //!
 //! The episode: the committed evaluation bag of case1-maximin seed 0, whose first episode lifts

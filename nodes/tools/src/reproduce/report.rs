@@ -397,7 +397,7 @@ pub(crate) fn write_settings(md: &mut String, l: &Layout, a: &ReproduceArgs, fir
         None => md.push_str("# (neither the run folder nor the evaluation bag of the first run is on this machine)\n"),
     }
     md.push_str("```\n\n");
-    let _ = writeln!(md, "Scene (`qvec scene-config --costs case1`; case2 differs only in `costs = [0.0, -5.0]`, table3 (the Table III cells) is case2 with `weights.angle_sq = {}`, `weights.angle_sq_above = {}`; the torque limits are the MJCF motors' `ctrlrange`, 150 N m for joints 1-3 and 28 N m for the wrists):\n", qvec_scene::config::TABLE3_ANGLE_SQ, qvec_scene::config::TABLE3_ANGLE_SQ_ABOVE);
+    let _ = writeln!(md, "Scene (`qvec scene-config --preset case1`; case2 differs only in `costs = [0.0, -5.0]`, table3 (the Table III cells) is case2 with `weights.angle_sq = {}`, `weights.angle_sq_above = {}`; the torque limits are the MJCF motors' `ctrlrange`, 150 N m for joints 1-3 and 28 N m for the wrists):\n", qvec_scene::config::TABLE3_ANGLE_SQ, qvec_scene::config::TABLE3_ANGLE_SQ_ABOVE);
     let _ = writeln!(md, "```toml\n{}```\n", toml::to_string(&qvec_scene::Preset::Case1.scene())?);
     Ok(())
 }
