@@ -16,7 +16,7 @@
 //! - [`replay`]: the replay buffer and the shared batch draw.
 //! - [`adam`]: the optimiser, written out.
 //! - [`dqn`]: the agent and its update (section III, steps 1-7).
-//! - [`env`]: the environment trait the runner, the mock sim and the MuJoCo sim implement.
+//! - [`mod@env`]: the environment trait the runner, the mock sim and the MuJoCo sim implement.
 //! - [`games`]: matrix-game environments (the paper's Tables I-III, or any n-player TOML game).
 //! - [`step`]: one agent's side of a control step in the paper's order, with no I/O: what the
 //!   runner and the agent node both drive.

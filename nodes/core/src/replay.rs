@@ -7,7 +7,7 @@ use crate::draw::{DrawKey, Purpose};
 #[derive(Clone, Debug, PartialEq)]
 pub struct Transition {
     pub state: Vec<f32>,
-    /// The action taken, in the space the networks are over ([`Agent::q_space`]): the joint
+    /// The action taken, in the space the networks are over ([`crate::dqn::Agent::q_space`]): the joint
     /// action (Q-vector), or this agent's own (independent).
     pub joint: usize,
     pub reward: f32,

@@ -94,7 +94,7 @@ impl Strategy {
         self.sample(key.unit(Purpose::Mix, 0))
     }
 
-    /// E_sigma[table]: the expected value of one agent's table, summed in joint-action order.
+    /// The expected value under sigma of one agent's `table`, summed in joint-action order.
     pub fn expected(&self, table: &[f32]) -> f64 {
         self.sigma.iter().zip(table).map(|(&p, &v)| p * v as f64).sum()
     }

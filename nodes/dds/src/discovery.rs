@@ -22,7 +22,7 @@
 //!   notion of a subnet; both mean "as DDS normally does").
 //! - OFF: no interface and no same-host announcements, so the participant discovers no one,
 //!   "not even on the same machine" (ROS 2's words). Every participant qvec-arms builds belongs to
-//!   a node that needs peers, so [`Discovery::participant`] refuses OFF with an error instead of
+//!   a node that needs peers, so [`participant`] refuses OFF with an error instead of
 //!   letting the node wait for peers it can never find.
 //! - `ROS_STATIC_PEERS`: RustDDS 0.15 has no list of unicast initial peers (its only unicast
 //!   discovery targets are the 127.0.0.1 ports above), so static peers cannot be honoured; a
