@@ -8,8 +8,9 @@
 //! as docs/results/runs/ records, and pass.
 //!
 //! Uses DDS domains `QVEC_TEST_DOMAIN_BASE` (default 60) + 150 and + 151 (the other system
-//! tests use offsets below 150) and run tags unique to this process; removes its runs/ and bags/
-//! files.
+//! tests use offsets below 150) and run tags unique to this process. A --out other than docs/
+//! is a sandbox: the runs and bags go under it, and the test checks that the repository's runs/
+//! and bags/ got nothing (removing whatever did).
 
 use qvec_system_tests::root;
 use std::path::{Path, PathBuf};
@@ -35,18 +36,25 @@ fn reproduce(out: &Path, tag: &str, extra: &[&str]) -> (bool, String) {
     (o.status.success(), text)
 }
 
-/// Removes the runs/ and bags/ files of every run of tag `.0`.
+/// The files of runs of tag `tag` in the repository's runs/ and bags/ (a sandboxed reproduction
+/// leaves none).
+fn in_repository(tag: &str) -> Vec<PathBuf> {
+    let prefix = format!("{tag}-case1-maximin-");
+    ["runs", "bags"]
+        .iter()
+        .flat_map(|dir| std::fs::read_dir(root().join(dir)).into_iter().flatten().flatten())
+        .filter(|f| f.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|f| f.path())
+        .collect()
+}
+
+/// Removes whatever runs of tag `.0` left in the repository's runs/ and bags/.
 struct Cleanup(String);
 impl Drop for Cleanup {
     fn drop(&mut self) {
-        let prefix = format!("{}-case1-maximin-", self.0);
-        for dir in ["runs", "bags"] {
-            for f in std::fs::read_dir(root().join(dir)).into_iter().flatten().flatten() {
-                if f.file_name().to_string_lossy().starts_with(&prefix) {
-                    let _ = std::fs::remove_dir_all(f.path());
-                    let _ = std::fs::remove_file(f.path());
-                }
-            }
+        for p in in_repository(&self.0) {
+            let _ = std::fs::remove_dir_all(&p);
+            let _ = std::fs::remove_file(&p);
         }
     }
 }
@@ -75,8 +83,10 @@ fn reproduce_one_cell_then_resume() {
     // Operator agreement: every visited state of the evaluation (5 episodes x 100 steps).
     assert_eq!(v["agreement"]["states"], 500, "{v}");
     assert!(md.contains("## Operator agreement") && md.lines().any(|l| l.starts_with("| case1-maximin | 1 | 500 |")), "{md}");
-    assert!(root().join("bags").join(format!("{name}-eval.mcap")).exists(), "no evaluation bag");
-    let trained = std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap();
+    assert!(out.path().join("bags").join(format!("{name}-eval.mcap")).exists(), "no evaluation bag");
+    assert_eq!(v["source"], format!("bags/{name}-eval.mcap"), "the source is relative to --out");
+    assert_eq!(in_repository(&tag), Vec::<PathBuf>::new(), "a reproduction into a scratch --out wrote into the repository");
+    let trained = std::fs::metadata(out.path().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap();
 
     // Again: resumes, nothing to run.
     let t = Instant::now();
@@ -84,9 +94,23 @@ fn reproduce_one_cell_then_resume() {
     assert!(ok, "second reproduce.sh failed:\n{log}");
     assert!(log.contains("1 runs (1 done before), 0 to go"), "{log}");
     assert!(!log.contains("running:"), "the second call ran something:\n{log}");
-    assert_eq!(std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap(), trained);
+    assert_eq!(std::fs::metadata(out.path().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap(), trained);
     assert!(std::fs::read_to_string(out.path().join("results.md")).unwrap().contains("| case1-maximin |"));
     eprintln!("second call: {:.1} s", t.elapsed().as_secs_f64());
+
+    // The run made again from scratch in a scratch folder equals it bit for bit; a result that
+    // says otherwise than its run is named, with the field.
+    let (ok, log) = reproduce(out.path(), &tag, &["--verify-runs", &name]);
+    assert!(ok, "--verify-runs failed:\n{log}");
+    assert!(log.contains(&format!("{name}: bitwise equal")) && log.contains("every run bitwise equal"), "{log}");
+    let text = std::fs::read_to_string(&marker).unwrap();
+    let mut forged: serde_json::Value = serde_json::from_str(&text).unwrap();
+    forged["max_pot_height_m"] = (forged["max_pot_height_m"].as_f64().unwrap() + 1e-6).into();
+    std::fs::write(&marker, serde_json::to_string_pretty(&forged).unwrap()).unwrap();
+    let (ok, log) = reproduce(out.path(), &tag, &["--verify-runs", &name]);
+    assert!(!ok && log.contains(&format!("{name} DIFFERS: result.max_pot_height_m")), "a forged result was not named:\n{log}");
+    std::fs::write(&marker, text).unwrap();
+    assert_eq!(in_repository(&tag), Vec::<PathBuf>::new(), "--verify wrote into the repository");
 
     // Again with another hyper-parameter: the result is not this configuration's, so the run is
     // named, with what differs, and made again.
@@ -94,11 +118,12 @@ fn reproduce_one_cell_then_resume() {
     assert!(ok, "third reproduce.sh failed:\n{log}");
     assert!(log.contains(&format!("{name} was made with other settings (config.gamma: 0.5 -> 0.6); it runs again")), "{log}");
     assert!(log.contains("1 runs (0 done before), 1 to go") && log.contains("1/1 runs done, 0 failed"), "{log}");
-    assert_ne!(std::fs::metadata(root().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap(), trained);
-    let manifest = std::fs::read_to_string(root().join("runs").join(&name).join("run.toml")).unwrap();
+    assert_ne!(std::fs::metadata(out.path().join("runs").join(&name).join("returns.csv")).unwrap().modified().unwrap(), trained);
+    let manifest = std::fs::read_to_string(out.path().join("runs").join(&name).join("run.toml")).unwrap();
     assert!(manifest.contains("gamma = 0.6"), "{manifest}");
     let md = std::fs::read_to_string(out.path().join("results.md")).unwrap();
     assert!(!md.contains("**Outdated**"), "the rerun run is current:\n{md}");
+    assert_eq!(in_repository(&tag), Vec::<PathBuf>::new(), "a reproduction into a scratch --out wrote into the repository");
 }
 
 /// Ctrl-C of a reproduction with runs still queued: the running run stops (it resumes on the
@@ -124,7 +149,7 @@ fn ctrl_c_ends_a_reproduction_with_runs_queued() {
         .spawn()
         .expect("run reproduce.sh");
     // Once seed 0 has played an episode (seed 1 is still queued), Ctrl-C.
-    let returns = root().join("runs").join(format!("{tag}-case1-maximin-s0-e50")).join("returns.csv");
+    let returns = out.path().join("runs").join(format!("{tag}-case1-maximin-s0-e50")).join("returns.csv");
     let playing = || std::fs::read_to_string(&returns).map(|t| t.lines().count() > 1).unwrap_or(false);
     let deadline = Instant::now() + std::time::Duration::from_secs(300);
     while !playing() {
@@ -151,7 +176,7 @@ fn ctrl_c_ends_a_reproduction_with_runs_queued() {
     std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut log).unwrap();
     assert_eq!(status.code(), Some(130), "{log}");
     assert!(log.contains("interrupted; 0/2 runs done"), "{log}");
-    assert!(!root().join("runs").join(format!("{tag}-case1-maximin-s1-e50")).exists(), "the queued run started:\n{log}");
+    assert!(!out.path().join("runs").join(format!("{tag}-case1-maximin-s1-e50")).exists(), "the queued run started:\n{log}");
 }
 
 /// The files of folder `dir` as committed at HEAD, copied out of git into `into` (their names

@@ -58,8 +58,8 @@ impl Drop for Cluster {
     }
 }
 
-/// Removes the runs/, bags/ and runs/slurm/ files of tag `.0`; fails the test if a process of
-/// the tag is still running.
+/// Removes whatever runs of tag `.0` left in the repository's runs/, bags/ and runs/slurm/ (a
+/// reproduction into a scratch --out leaves nothing there).
 struct Cleanup(String);
 impl Drop for Cleanup {
     fn drop(&mut self) {
@@ -132,9 +132,10 @@ fn what_was_learned(mut v: serde_json::Value) -> serde_json::Value {
     v
 }
 
-/// The training returns CSV without its wall-time column.
-fn returns_csv(name: &str) -> Vec<String> {
-    let p = root().join("runs").join(name).join("returns.csv");
+/// The training returns CSV of run `name` of the reproduction into `out`, without its
+/// wall-time column.
+fn returns_csv(out: &Path, name: &str) -> Vec<String> {
+    let p = out.join("runs").join(name).join("returns.csv");
     let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
     text.lines().map(|l| l.rsplit_once(',').map(|(a, _)| a).unwrap_or(l).to_string()).collect()
 }
@@ -162,7 +163,7 @@ fn a_slurm_sweep_equals_the_same_sweep_run_locally() {
     assert!(log.contains("4/4 runs done, 0 failed"), "{log}");
     let job = array_id(&log);
     // The script asked for what the flags said: four tasks, one CPU each.
-    let record = std::fs::read_dir(root().join("runs/slurm")).unwrap().flatten().map(|e| e.path()).find(|p| {
+    let record = std::fs::read_dir(out.path().join("runs/slurm")).unwrap().flatten().map(|e| e.path()).find(|p| {
         let n = p.file_name().unwrap().to_string_lossy().to_string();
         n.starts_with(&format!("{tag}-")) && n.ends_with(".sbatch")
     });
@@ -189,8 +190,8 @@ fn a_slurm_sweep_equals_the_same_sweep_run_locally() {
             assert!(on_slurm["slurm"].as_str().is_some_and(|s| s.starts_with(&format!("job {job}_"))), "{name}: no Slurm task recorded: {on_slurm}");
             assert!(here.get("slurm").is_none(), "{local_name}: {here}");
             assert_eq!(what_was_learned(on_slurm), what_was_learned(here), "{cell} seed {seed}: Slurm vs local");
-            assert_eq!(returns_csv(&name), returns_csv(&local_name), "{cell} seed {seed}: training returns, Slurm vs local");
-            assert!(root().join("bags").join(format!("{name}-eval.mcap")).exists(), "{name}: no evaluation bag");
+            assert_eq!(returns_csv(out.path(), &name), returns_csv(local_out.path(), &local_name), "{cell} seed {seed}: training returns, Slurm vs local");
+            assert!(out.path().join("bags").join(format!("{name}-eval.mcap")).exists(), "{name}: no evaluation bag");
         }
     }
     // The page, rebuilt from the Slurm runs' results alone, has their rows.
@@ -225,7 +226,7 @@ fn a_cancelled_task_fails_and_is_the_only_run_submitted_again() {
     assert!(log.contains("not waiting (--no-wait)"), "{log}");
     let job = array_id(&log);
     // Once seed 1's task has played an episode, cancel that task alone.
-    let returns = root().join("runs").join(name(1)).join("returns.csv");
+    let returns = out.path().join("runs").join(name(1)).join("returns.csv");
     let deadline = Instant::now() + Duration::from_secs(600);
     while std::fs::read_to_string(&returns).map(|t| t.lines().count() < 2).unwrap_or(true) {
         assert!(Instant::now() < deadline, "task {job}_1 played no episode within 600 s");
@@ -255,7 +256,7 @@ fn a_cancelled_task_fails_and_is_the_only_run_submitted_again() {
     assert!(!log.contains("submitted Slurm array"), "it submitted again instead of waiting:\n{log}");
     let failed = log.lines().find(|l| l.contains(&format!("{} failed: Slurm task {job}_1 ended CANCELLED", name(1)))).unwrap_or_else(|| panic!("no failure line for the cancelled task:\n{log}"));
     assert!(failed.contains(&format!("log runs/slurm/logs/{tag}-{job}_1.out")), "{failed}");
-    assert!(root().join(format!("runs/slurm/logs/{tag}-{job}_1.out")).exists(), "{failed}: no such log");
+    assert!(out.path().join(format!("runs/slurm/logs/{tag}-{job}_1.out")).exists(), "{failed}: no such log");
     assert!(log.contains("1/2 runs done, 1 failed"), "{log}");
     assert!(!out.path().join(format!("results/runs/{}.json", name(1))).exists(), "the cancelled run has a result");
     let first = std::fs::metadata(out.path().join(format!("results/runs/{}.json", name(0)))).unwrap().modified().unwrap();

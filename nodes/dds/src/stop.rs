@@ -72,6 +72,12 @@ pub fn on_signals(node: &str) -> std::io::Result<Arc<AtomicBool>> {
     Ok(flag)
 }
 
+/// [`on_signals`] for a node's `main`: the flag, or None once the error has been reported (the
+/// node then exits with failure).
+pub fn on_signals_or_report(node: &str) -> Option<Arc<AtomicBool>> {
+    on_signals(node).map_err(|e| crate::report!("error: cannot install the SIGINT/SIGTERM handlers: {e}")).ok()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

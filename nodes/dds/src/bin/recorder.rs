@@ -4,13 +4,7 @@ use clap::Parser;
 fn main() -> std::process::ExitCode {
     qvec_nodes::init_logging("recorder");
     let args = qvec_nodes::recorder::RecorderArgs::parse();
-    let stop = match qvec_nodes::stop::on_signals("recorder") {
-        Ok(s) => s,
-        Err(e) => {
-            qvec_nodes::report!("error: cannot install the SIGINT/SIGTERM handlers: {e}");
-            return std::process::ExitCode::FAILURE;
-        }
-    };
+    let Some(stop) = qvec_nodes::stop::on_signals_or_report("recorder") else { return std::process::ExitCode::FAILURE };
     match qvec_nodes::recorder::run(args, stop) {
         Ok(r) => {
             let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();

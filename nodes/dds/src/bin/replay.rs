@@ -27,13 +27,7 @@ fn main() -> std::process::ExitCode {
     qvec_nodes::init_logging("replay");
     match Cli::parse().cmd {
         Cmd::Republish(a) => {
-            let stop = match qvec_nodes::stop::on_signals("replay") {
-                Ok(s) => s,
-                Err(e) => {
-                    qvec_nodes::report!("error: cannot install the SIGINT/SIGTERM handlers: {e}");
-                    return std::process::ExitCode::FAILURE;
-                }
-            };
+            let Some(stop) = qvec_nodes::stop::on_signals_or_report("replay") else { return std::process::ExitCode::FAILURE };
             match qvec_nodes::replay::republish(&a, stop) {
                 Ok(r) => {
                     let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();

@@ -22,8 +22,10 @@ pub struct ReproduceArgs {
     /// Runs in parallel (default: the machine's cores).
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// Where results.md, the plots and the per-run results go.
-    #[arg(long, default_value = "docs")]
+    /// Where results.md, the plots and the per-run results go. Any other folder than the
+    /// default is a sandbox: the runs and bags go under it too (DIR/runs, DIR/bags), and
+    /// nothing of the repository is written.
+    #[arg(long, default_value = super::store::DEFAULT_OUT)]
     pub out: PathBuf,
     /// Run-name prefix: runs/TAG-CELL-sSEED-eEPISODES.
     #[arg(long, default_value = "repro")]
@@ -47,6 +49,18 @@ pub struct ReproduceArgs {
     /// Only rebuild OUT/results.md from the per-run results.
     #[arg(long)]
     pub report_only: bool,
+    /// Instead of reproducing: make K of the page's current results again from scratch, in a
+    /// scratch folder, picked at random with a seed it prints, and compare them bit for bit with
+    /// what is recorded (the evaluation bag and the result). Exit status 1 at the first
+    /// difference, which it names.
+    #[arg(long, value_name = "K", conflicts_with_all = ["report_only", "redo"])]
+    pub verify: Option<usize>,
+    /// As --verify, for these runs (comma-separated names, e.g. repro-case1-nash-s3-e150).
+    #[arg(long, value_name = "NAMES", conflicts_with_all = ["verify", "report_only", "redo"])]
+    pub verify_runs: Option<String>,
+    /// The seed that picks --verify's runs (default: from the clock, printed).
+    #[arg(long, value_name = "SEED")]
+    pub verify_seed: Option<u64>,
     #[arg(long)]
     pub quiet: bool,
     /// Where the runs go: local slots (default) or Slurm job arrays (docs/deployment.md).

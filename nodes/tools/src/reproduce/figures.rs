@@ -30,7 +30,7 @@ pub(crate) const PAGE_CAMERA: &str = "close";
 /// and last frame side by side; the front and the side camera: last frame) and plots the course
 /// of its evaluation episodes, into OUT/results/frames/TAG-CELL/.
 pub(crate) fn episode_figures(l: &Layout, cell: &str, r: &RunResult) -> Result<EpisodeFigures> {
-    let bag = qvec_bag::Bag::open(&l.root.join(&r.source))?;
+    let bag = qvec_bag::Bag::open(&l.source(r))?;
     let dir = l.out.join("results/frames").join(format!("{}-{cell}", l.tag));
     let o = crate::render::RenderOptions {
         episode: None,

@@ -18,6 +18,7 @@ pub mod report;
 pub mod run;
 pub mod slurm;
 pub mod store;
+pub mod verify;
 #[cfg(test)]
 mod tests;
 
@@ -41,6 +42,9 @@ pub fn reproduce(a: &ReproduceArgs, root: &Path, stop: &AtomicBool, cmdline: &st
         None => crate::experiment::default_cells(),
         Some(c) => crate::experiment::parse_cells(c).map_err(|e| anyhow!("--cells: {e}"))?,
     };
+    if a.verify.is_some() || a.verify_runs.is_some() {
+        return verify::verify(a, root, stop);
+    }
     let seeds = parse_seeds(&a.seeds)?;
     anyhow::ensure!(a.episodes >= 1 && a.eval_episodes >= 1, "--episodes and --eval-episodes must be at least 1");
     anyhow::ensure!(a.tag.chars().all(|c| c.is_ascii_alphanumeric() || c == '.' || c == '_') && !a.tag.is_empty(), "--tag {:?}: use letters, digits, . _", a.tag);

@@ -65,8 +65,8 @@ pub(crate) fn train_args(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, n
         record_profile: qvec_bag::RecordProfile::Default,
         quiet: true,
         viewer: false,
-        runs_dir: l.root.join("runs"),
-        bags_dir: l.root.join("bags"),
+        runs_dir: l.runs(),
+        bags_dir: l.bags(),
         agent_fault: None,
     }
 }
@@ -123,7 +123,7 @@ pub(crate) fn outdated(l: &Layout, a: &ReproduceArgs, cell: Cell, r: &RunResult,
 /// hyper-parameters, each differing setting as `path: recorded -> now`. Empty when they agree,
 /// or when the bag predates manifests and cannot tell.
 pub(crate) fn settings_diff(l: &Layout, a: &ReproduceArgs, cell: Cell, r: &RunResult) -> Result<Vec<String>> {
-    let bag = qvec_bag::Bag::open(&l.root.join(&r.source)).with_context(|| format!("{}: its evaluation bag", r.name))?;
+    let bag = qvec_bag::Bag::open(&l.source(r)).with_context(|| format!("{}: its evaluation bag", r.name))?;
     let Some(m) = crate::manifest::RunManifest::of_bag(&bag)? else { return Ok(Vec::new()) };
     // Only the sim and the config are compared; the network settings do not make a run.
     let net = NetArgs { dds: Default::default(), peer_timeout_ms: PEER_TIMEOUT_MS };
@@ -161,7 +161,7 @@ pub(crate) fn discard_other_numerics(l: &Layout, name: &str, current: &str) {
     if let Some(why) = numerics_diff(m.fingerprint.as_deref(), current) {
         eprintln!("qvec reproduce: {name} was started by other numerics ({why}); it starts afresh");
         let _ = std::fs::remove_dir_all(&dir);
-        let _ = std::fs::remove_file(l.root.join("bags").join(format!("{name}.mcap")));
+        let _ = std::fs::remove_file(l.bag(name, ""));
     }
 }
 
@@ -180,7 +180,7 @@ pub(crate) struct Queued {
 /// page marks them) until the new run starts; `--redo` queues every one from scratch.
 pub(crate) fn queue_runs(l: &Layout, a: &ReproduceArgs, cells: &[Cell], seeds: &[u64], current: &str) -> Result<Queued> {
     let (mut queue, mut done_before, mut outdated_runs) = (VecDeque::new(), 0, 0);
-    let bag = |name: &str, suffix: &str| l.root.join("bags").join(format!("{name}{suffix}.mcap"));
+    let bag = |name: &str, suffix: &str| l.bag(name, suffix);
     for &cell in cells {
         let c = &cell.to_string();
         for &s in seeds {

@@ -257,6 +257,14 @@ pub(crate) fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult
 
 /// A cell's section: per-seed table, training returns, one evaluation episode drawn.
 pub(crate) fn write_cell(md: &mut String, l: &Layout, spec: &CellSpec, rs: &[&RunResult], old: &Outdated) -> Result<()> {
+    write_seed_table(md, spec, rs, old);
+    write_returns_plot(md, l, spec, rs);
+    write_episode_figures(md, l, spec, rs);
+    Ok(())
+}
+
+/// The cell's heading and one row per seed, then what is outdated among them.
+fn write_seed_table(md: &mut String, spec: &CellSpec, rs: &[&RunResult], old: &Outdated) {
     let (cell, arms) = (&spec.cell.to_string(), spec.cell.arms());
     let names = qvec_scene::arm_names(arms).join(", ");
     let _ = writeln!(md, "## {cell}\n\nExpected: {}.\n", spec.description);
@@ -303,6 +311,11 @@ pub(crate) fn write_cell(md: &mut String, l: &Layout, spec: &CellSpec, rs: &[&Ru
             differ.join(", ")
         );
     }
+}
+
+/// The training returns over the cell's seeds whose run folders are here.
+fn write_returns_plot(md: &mut String, l: &Layout, spec: &CellSpec, rs: &[&RunResult]) {
+    let (cell, arms) = (&spec.cell.to_string(), spec.cell.arms());
     // The runs whose folders are on this machine: a cell run in parts on several machines (or
     // sessions) is plotted from what is here, and the title names those seeds.
     let here: Vec<&RunResult> = rs.iter().copied().filter(|r| l.run_dir(&r.name).join("returns.csv").exists()).collect();
@@ -336,8 +349,12 @@ pub(crate) fn write_cell(md: &mut String, l: &Layout, spec: &CellSpec, rs: &[&Ru
             let _ = writeln!(md, "Plot not drawn: {e:#}\n");
         }
     }
-    // What the behaviour looks like: one evaluation episode of the first seed that passed
-    // (else the first), drawn from its bag, and the course of all its evaluation episodes.
+}
+
+/// What the behaviour looks like: one evaluation episode of the first seed that passed
+/// (else the first), drawn from its bag, and the course of all its evaluation episodes.
+fn write_episode_figures(md: &mut String, l: &Layout, spec: &CellSpec, rs: &[&RunResult]) {
+    let cell = &spec.cell.to_string();
     if let Some(r) = rs.iter().find(|r| r.report.pass == Some(true)).or(rs.first()) {
         match episode_figures(l, cell, r) {
             Ok(f) => {
@@ -364,7 +381,6 @@ pub(crate) fn write_cell(md: &mut String, l: &Layout, spec: &CellSpec, rs: &[&Ru
             }
         }
     }
-    Ok(())
 }
 
 /// The agents' hyper-parameters (the first run's) and the scene.
@@ -377,7 +393,7 @@ pub(crate) fn write_settings(md: &mut String, l: &Layout, a: &ReproduceArgs, fir
     );
     let config = crate::manifest::RunManifest::read(&l.run_dir(&first.name).join(crate::manifest::FILE))
         .or_else(|_| {
-            let bag = qvec_bag::Bag::open(&l.root.join(&first.source))?;
+            let bag = qvec_bag::Bag::open(&l.source(first))?;
             crate::manifest::RunManifest::of_bag(&bag)?.ok_or_else(|| anyhow!("no manifest"))
         })
         .map(|m| m.config)

@@ -23,7 +23,7 @@ pub(crate) fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, doma
     // An outdated result (queued to be made again) goes with its evaluation bag when the new run
     // starts, so that no result ever stands beside another run's bag, nor a bag without its result.
     let _ = std::fs::remove_file(l.result(&cell.to_string(), seed));
-    let _ = std::fs::remove_file(l.root.join("bags").join(format!("{name}-eval.mcap")));
+    let _ = std::fs::remove_file(l.bag(&name, "-eval"));
     let fingerprint = crate::fingerprint::current()?.digest.clone();
     let discovery = a.discovery.as_deref().map(str::parse).transpose().map_err(|e: String| anyhow!("--discovery: {e}"))?;
     let dds = qvec_args::DdsArgs { domain_id: Some(domain), discovery, keystore: a.keystore.clone(), enclave: None };
@@ -49,7 +49,7 @@ pub(crate) fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, doma
         .sum();
     *state.lock().unwrap() = "eval".into();
     let t1 = Instant::now();
-    let bag = l.root.join("bags").join(format!("{name}-eval.mcap"));
+    let bag = l.bag(&name, "-eval");
     let e = EvalArgs {
         name: name.clone(),
         checkpoint: "last".into(),
@@ -58,8 +58,8 @@ pub(crate) fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, doma
         no_record: false,
         quiet: true,
         net,
-        runs_dir: l.root.join("runs"),
-        bags_dir: l.root.join("bags"),
+        runs_dir: l.runs(),
+        bags_dir: l.bags(),
     };
     let (_, _, ended) = eval(&e, &l.root, stop)?;
     match ended {
@@ -82,7 +82,7 @@ pub(crate) fn run_one(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, doma
         train_wall_s: (train_s.max(ep_s) * 10.0).round() / 10.0,
         eval_wall_s: (t1.elapsed().as_secs_f64() * 10.0).round() / 10.0,
         domain,
-        source: bag.strip_prefix(&l.root).unwrap_or(&bag).display().to_string(),
+        source: l.source_of(&bag),
         fingerprint: Some(fingerprint),
         report,
         agreement,
@@ -135,7 +135,7 @@ pub(crate) fn fill_agreement(l: &Layout, runs: &[(String, u64)], jobs: usize, st
                 let Some(path) = queue.lock().unwrap().pop_front() else { return };
                 let done = (|| -> Result<String> {
                     let mut r: RunResult = serde_json::from_str(&std::fs::read_to_string(&path)?)?;
-                    let a = crate::agreement::agreement(&qvec_bag::Bag::open(&l.root.join(&r.source))?)?;
+                    let a = crate::agreement::agreement(&qvec_bag::Bag::open(&l.source(&r))?)?;
                     if let Some(old) = &r.agreement {
                         // Only NashConv and the lift components are new: the agreement itself
                         // must come out as recorded, and NashConv where it was.

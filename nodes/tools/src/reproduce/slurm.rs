@@ -86,7 +86,7 @@ pub(crate) fn job_name(tag: &str) -> String {
 }
 
 pub(crate) fn slurm_dir(l: &Layout) -> PathBuf {
-    l.root.join("runs/slurm")
+    l.runs().join("slurm")
 }
 
 pub(crate) fn logs_dir(l: &Layout) -> PathBuf {
@@ -160,7 +160,7 @@ pub(crate) fn launch(l: &Layout, a: &ReproduceArgs, queue: Vec<(Cell, u64)>, sto
 }
 
 pub(crate) fn rel(l: &Layout, p: &Path) -> String {
-    p.strip_prefix(&l.root).unwrap_or(p).display().to_string()
+    p.strip_prefix(&l.base).unwrap_or(p).display().to_string()
 }
 
 /// The records of earlier submissions (runs/slurm/*.json), oldest first.

@@ -42,9 +42,20 @@ impl RunResult {
     }
 }
 
+/// The default `--out`, relative to the repository: the committed results page.
+pub const DEFAULT_OUT: &str = "docs";
+
+/// Where a reproduction's files go. With the default `--out` (the repository's docs/), the runs
+/// and bags are the repository's runs/ and bags/; with any other `--out DIR`, everything goes
+/// under DIR (DIR/runs, DIR/bags, DIR/results, DIR/results.md) and nothing of the repository is
+/// written: a scratch reproduction cannot overwrite committed bags.
 pub(crate) struct Layout {
+    /// The repository (its code, configs, git commit).
     pub(crate) root: PathBuf,
+    /// Where results/ and results.md go.
     pub(crate) out: PathBuf,
+    /// The folder of runs/ and bags/, which results' `source` is relative to.
+    pub(crate) base: PathBuf,
     pub(crate) tag: String,
     pub(crate) episodes: u64,
 }
@@ -52,7 +63,8 @@ pub(crate) struct Layout {
 impl Layout {
     pub(crate) fn new(a: &ReproduceArgs, root: &Path) -> Layout {
         let out = if a.out.is_absolute() { a.out.clone() } else { root.join(&a.out) };
-        Layout { root: root.to_path_buf(), out, tag: a.tag.clone(), episodes: a.episodes }
+        let base = if out == root.join(DEFAULT_OUT) { root.to_path_buf() } else { out.clone() };
+        Layout { root: root.to_path_buf(), out, base, tag: a.tag.clone(), episodes: a.episodes }
     }
     pub(crate) fn name(&self, cell: &str, seed: u64) -> String {
         format!("{}-{cell}-s{seed}-e{}", self.tag, self.episodes)
@@ -60,8 +72,28 @@ impl Layout {
     pub(crate) fn result(&self, cell: &str, seed: u64) -> PathBuf {
         self.out.join("results/runs").join(format!("{}.json", self.name(cell, seed)))
     }
+    /// The folder of run folders.
+    pub(crate) fn runs(&self) -> PathBuf {
+        self.base.join("runs")
+    }
     pub(crate) fn run_dir(&self, name: &str) -> PathBuf {
-        self.root.join("runs").join(name)
+        self.runs().join(name)
+    }
+    /// The folder of bags.
+    pub(crate) fn bags(&self) -> PathBuf {
+        self.base.join("bags")
+    }
+    /// Run `name`'s training bag (`suffix` "") or evaluation bag ("-eval").
+    pub(crate) fn bag(&self, name: &str, suffix: &str) -> PathBuf {
+        self.bags().join(format!("{name}{suffix}.mcap"))
+    }
+    /// A result's evaluation bag (its `source`).
+    pub(crate) fn source(&self, r: &RunResult) -> PathBuf {
+        self.base.join(&r.source)
+    }
+    /// How a result names its evaluation bag `bag`: relative to [`Layout::base`].
+    pub(crate) fn source_of(&self, bag: &Path) -> String {
+        bag.strip_prefix(&self.base).unwrap_or(bag).display().to_string()
     }
 }
 

@@ -31,7 +31,7 @@ fn current_result(l: &Layout, dir: &std::path::Path) -> RunResult {
 /// [`current_result`] and the manifest its bag holds.
 fn current_result_and_manifest(l: &Layout, dir: &std::path::Path) -> (RunResult, crate::manifest::RunManifest) {
     let mut r = read_result(&l.root.join("docs/results/runs/repro-case1-maximin-s0-e150.json")).unwrap();
-    let mut m = crate::manifest::RunManifest::of_bag(&qvec_bag::Bag::open(&l.root.join(&r.source)).unwrap()).unwrap().unwrap();
+    let mut m = crate::manifest::RunManifest::of_bag(&qvec_bag::Bag::open(&l.source(&r)).unwrap()).unwrap().unwrap();
     let net = crate::run::NetArgs { dds: Default::default(), peer_timeout_ms: super::plan::PEER_TIMEOUT_MS };
     (m.sim, _, m.config, _) = crate::run::sim_and_config(&train_args(l, &args(&[]), r.cell().parse::<crate::experiment::Cell>().unwrap(), r.seed, net), &l.root).unwrap();
     let bag = dir.join(format!("{}-eval.mcap", r.name));
@@ -50,8 +50,10 @@ impl Drop for RunDirs {
     }
 }
 
+/// Results in `out`, runs and bags the repository's (the committed evaluation bags).
 fn layout(out: &std::path::Path, tag: &str) -> Layout {
-    Layout { root: crate::launch::repo_root().unwrap(), out: out.to_path_buf(), tag: tag.into(), episodes: 150 }
+    let root = crate::launch::repo_root().unwrap();
+    Layout { base: root.clone(), root, out: out.to_path_buf(), tag: tag.into(), episodes: 150 }
 }
 
 #[test]
