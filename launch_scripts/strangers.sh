@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Usage: launch_scripts/strangers.sh [--runs N] [--alone K] [--episodes E] [--domain D] [--out DIR]
+# Usage: launch_scripts/strangers.sh [--runs N] [--alone K] [--episodes E] [--domain D] [--out DIR] [--stream-control P]
 #
 # A secured run beside strangers on its domain, N times (default 50), each time beside another
 # mix of them, after K runs alone (default 3) that give the reference (bitwise) and the spread of
@@ -23,10 +23,15 @@
 # stream is one process rather than a process started every 0.3 s: that cost the 2-core host
 # 0.77 of a core in process starts and slowed the run to 65 % of its speed alone, while the
 # run's own CPU grew 11 % (docs/security.md).
-# Not in the test suite: 50 runs take about 20 minutes on 2 cores.
+# --stream-control P: instead of the loop, P pairs of runs beside one Cyclone and one RustDDS
+# stranger and the handshake stream, the stream on the run's domain in one run of a pair and on
+# another domain (D + 1: its CPU on this host, none of its traffic) in the other; it prints the
+# steps/s and the CPU seconds of each run (the launcher and its nodes), so that what the stream's traffic costs the
+# nodes is told apart from what its CPU costs this host.
+# Not in the test suite: 50 runs take about 25 minutes on 2 cores.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-runs=50 alone=3 episodes=300 domain=200 out=""
+runs=50 alone=3 episodes=300 domain=200 out="" control=0
 usage() { sed -n '/^# Usage:/,/^set /p' "$0" | sed '$d; s/^# \{0,1\}//' >&2; exit 2; }
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -35,11 +40,12 @@ while [[ $# -gt 0 ]]; do
     --episodes) episodes="$2"; shift 2 ;;
     --domain) domain="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
+    --stream-control) control="$2"; shift 2 ;;
     -h|--help) usage ;;
     *) echo "strangers.sh: unknown argument $1" >&2; usage ;;
   esac
 done
-for v in runs alone episodes domain; do
+for v in runs alone episodes domain control; do
   [[ "${!v}" =~ ^[0-9]+$ ]] || { echo "strangers.sh: --$v ${!v}: expected a whole number" >&2; exit 2; }
 done
 [[ $alone -ge 1 ]] || { echo "strangers.sh: --alone $alone: the reference needs at least 1 run alone" >&2; exit 2; }
@@ -48,7 +54,11 @@ out="${out:-$(mktemp -d -t qvec-strangers-XXXXXX)}"
 mkdir -p "$out"
 profile="${QVEC_PROFILE:-release}"
 bin="$root/target/$([[ $profile == dev ]] && echo debug || echo "$profile")"
-echo "strangers.sh: $runs runs beside strangers after $alone alone, table1 x $episodes episodes, domain $domain, in $out" >&2
+if (( control > 0 )); then
+  echo "strangers.sh: $control pairs of runs beside the handshake stream on domain $domain and on $((domain + 1)), table1 x $episodes episodes, in $out" >&2
+else
+  echo "strangers.sh: $runs runs beside strangers after $alone alone, table1 x $episodes episodes, domain $domain, in $out" >&2
+fi
 "$root/launch_scripts/setup.sh"
 (cd "$root" && cargo build --quiet --profile "$profile" -p qvec-nodes -p qvec-sim-bridge -p qvec-tools -p qvec-system-tests --bins)
 peer="$("$root/tests/cyclone/build.sh" "$out/cyclone")"
@@ -97,10 +107,11 @@ start_strangers() { # run index; sets pids and mix (not to be called in a subshe
   fi
 }
 
-one_run() { # name -> "steps/s" or a failure line
+one_run() { # name [wrapper command...] -> "steps/s" or a failure line
   local name=$1 dir="$out/runs/$1"
+  shift
   rm -rf "$dir"
-  if ! "$bin/qvec" train --mock table1 --episodes "$episodes" --keystore "$out/ks" --domain-id "$domain" \
+  if ! "$@" "$bin/qvec" train --mock table1 --episodes "$episodes" --keystore "$out/ks" --domain-id "$domain" \
       --name "$name" --quiet --runs-dir "$out/runs" --bags-dir "$out/bags" >"$out/$name.train.log" 2>&1; then
     echo "FAILED: $(tail -n 2 "$out/$name.train.log" | head -n 1)"
     return
@@ -117,6 +128,31 @@ same_as_reference() { # name -> "" or what differs
   done
   echo "$diff"
 }
+
+if (( control > 0 )); then
+  stream() { # domain
+    chrt --idle 0 "$bin/rogue_peer" --domain-id "$1" --run-id stranger --seconds 3600 --keystore "$out/other" \
+      --enclave /qvec/observer --node-name observer --stream-every-ms 300 >>"$out/handshake-stream.log" 2>&1 </dev/null &
+    pids+=($!)
+  }
+  for k in $(seq 1 "$control"); do
+    for where in same other; do
+      chrt --idle 0 "$peer" --domain-id "$domain" --run-id stranger --seconds 3600 --want 100000000 \
+        --enclave "$out/other/enclaves/qvec/observer" >>"$out/cyclone1.log" 2>&1 </dev/null &
+      pids+=($!)
+      rogue rustdds-other-ca "$out/other/enclaves/qvec/observer" 3600 </dev/null &
+      pids+=($!)
+      if [[ $where == same ]]; then stream "$domain"; else stream $((domain + 1)); fi
+      sleep 1
+      name="control-$where-$k"
+      r=$(one_run "$name" /usr/bin/time -f "%U %S" -o "$out/$name.cpu")
+      stop_strangers
+      cpu=$(awk '{printf "%.2f", $1 + $2}' "$out/$name.cpu")
+      echo "$name [stream on $( [[ $where == same ]] && echo "the run's domain" || echo "domain $((domain + 1))" )]: $r steps/s, the run's CPU $cpu s (load $(cut -d' ' -f1 /proc/loadavg))"
+    done
+  done
+  exit 0
+fi
 
 lo="" hi=""
 for k in $(seq 1 "$alone"); do
