@@ -55,14 +55,17 @@ pub fn verify(a: &ReproduceArgs, root: &Path, stop: &AtomicBool) -> Result<usize
         }
     }
     let seed = a.verify_seed.unwrap_or_else(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64 % 1_000_000));
-    let runs = pick(&current, a.verify, a.verify_runs.as_deref(), seed)?;
+    let outdated_count = results.len() - current.len();
+    let runs = pick(&current, a.verify, a.verify_runs.as_deref(), seed).map_err(|e| {
+        anyhow!("{e} ({outdated_count} of its {} results are outdated, and no run of this code can equal them: `qvec reproduce` makes them again)", results.len())
+    })?;
     let scratch = std::env::temp_dir().join(format!("qvec-verify-{}-{seed}", std::process::id()));
     eprintln!(
         "qvec reproduce --verify: {} of the {} current results of {} ({} outdated left out), picked with seed {seed} (--verify-seed {seed} picks them again); made again in {}",
         runs.len(),
         current.len(),
         page.out.display(),
-        results.len() - current.len(),
+        outdated_count,
         scratch.display()
     );
     let again = ReproduceArgs { out: scratch.clone(), ..a.clone() };
