@@ -7,7 +7,8 @@
 # participants of the one before; meanwhile a long mock run trains on domain D+1. A start
 # counts when the run ends with both episodes played; a failed one is listed with the line that
 # says why. With --keystore every run is secured from that keystore. Prints one summary line
-# and exits 1 if any start failed. Not in the test suite: 200 starts take about 15 minutes.
+# and exits 1 if any start failed. Not in the test suite: 200 starts take about 15 minutes
+# (secured: about 33, measured beside the load run at load 3-6).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 starts=200 domain=210 keystore="" out=""
