@@ -63,7 +63,9 @@ pub(crate) struct Layout {
 impl Layout {
     pub(crate) fn new(a: &ReproduceArgs, root: &Path) -> Layout {
         let out = if a.out.is_absolute() { a.out.clone() } else { root.join(&a.out) };
-        let base = if out == root.join(DEFAULT_OUT) { root.to_path_buf() } else { out.clone() };
+        // "docs", "./docs" and the absolute path alike are the default.
+        let plain = |p: &Path| p.components().filter(|c| *c != std::path::Component::CurDir).collect::<PathBuf>();
+        let base = if plain(&out) == plain(&root.join(DEFAULT_OUT)) { root.to_path_buf() } else { out.clone() };
         Layout { root: root.to_path_buf(), out, base, tag: a.tag.clone(), episodes: a.episodes }
     }
     pub(crate) fn name(&self, cell: &str, seed: u64) -> String {

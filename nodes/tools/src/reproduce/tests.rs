@@ -177,3 +177,14 @@ fn wilson_intervals_match_the_formula() {
     }
     assert_eq!(wilson(0, 0), (0.0, 1.0));
 }
+
+#[test]
+fn only_another_out_than_docs_is_a_sandbox() {
+    let root = crate::launch::repo_root().unwrap();
+    let layout = |out: &str| super::store::Layout::new(&args(&["--out", out]), &root);
+    for default in ["docs", "./docs", root.join("docs").to_str().unwrap()] {
+        assert_eq!(layout(default).base, root, "--out {default}");
+    }
+    let scratch = layout("/tmp/qvec-scratch");
+    assert_eq!((scratch.base.as_path(), scratch.runs(), scratch.bags()), (std::path::Path::new("/tmp/qvec-scratch"), "/tmp/qvec-scratch/runs".into(), "/tmp/qvec-scratch/bags".into()));
+}
