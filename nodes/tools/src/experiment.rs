@@ -35,13 +35,6 @@ pub enum Section {
     ThreeArms,
 }
 
-impl Section {
-    /// Whether its cells share the two-arm table (the three-arm section has its own).
-    pub fn two_arms(self) -> bool {
-        self != Section::ThreeArms
-    }
-}
-
 /// One row of the plan: a cell, its section, what is expected of it in words, and the
 /// behaviours that pass (`None`: no pass mark).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -56,11 +49,6 @@ impl CellSpec {
     /// What a run of this cell is judged against.
     pub fn expectation<'a>(&'a self, name: &'a str) -> Expectation<'a> {
         Expectation { cell: name, description: self.description, accepts: self.expected }
-    }
-
-    /// Whether `b` passes (never, for a cell without an expectation).
-    pub fn passes(&self, b: Behaviour) -> bool {
-        self.expected.is_some_and(|e| e.contains(&b))
     }
 }
 
@@ -134,14 +122,9 @@ pub const CELLS: &[CellSpec] = &[
     spec(cell(TriAsym, Maximin), ThreeArms, "all three together, level", &[ALL3]),
 ];
 
-/// Every row of the plan, in the page's order within each section.
-pub fn plan() -> impl Iterator<Item = &'static CellSpec> {
-    CELLS.iter()
-}
-
 /// The cells of one section, in the page's order.
 pub fn section(s: Section) -> impl Iterator<Item = &'static CellSpec> {
-    plan().filter(move |c| c.section == s)
+    CELLS.iter().filter(move |c| c.section == s)
 }
 
 /// The cells `qvec reproduce` runs when none are named: the paper's.
@@ -152,7 +135,7 @@ pub fn default_cells() -> Vec<Cell> {
 impl Cell {
     /// Its row of the plan (every `Cell` made by parsing has one).
     pub fn spec(&self) -> &'static CellSpec {
-        plan().find(|c| c.cell == *self).unwrap_or_else(|| panic!("cell {self} is not in the plan"))
+        CELLS.iter().find(|c| c.cell == *self).unwrap_or_else(|| panic!("cell {self} is not in the plan"))
     }
 
     /// The arms of its scene.
@@ -181,12 +164,12 @@ impl std::fmt::Display for Cell {
 impl std::str::FromStr for Cell {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> Result<Self> {
-        let valid = || plan().map(|c| c.cell.to_string()).collect::<Vec<_>>().join(", ");
+        let valid = || CELLS.iter().map(|c| c.cell.to_string()).collect::<Vec<_>>().join(", ");
         let (preset, method) = s.trim().split_once('-').ok_or_else(|| anyhow!("cell {s:?}: expected PRESET-METHOD; the cells are {}", valid()))?;
         let preset: Preset = preset.parse().map_err(|e| anyhow!("cell {s:?}: {e}"))?;
         let method: Method = method.parse().map_err(|e| anyhow!("cell {s:?}: {e}"))?;
         let cell = Cell { preset, method };
-        anyhow::ensure!(plan().any(|c| c.cell == cell), "cell {s:?} is not in the reproduction's plan; the cells are {}", valid());
+        anyhow::ensure!(CELLS.iter().any(|c| c.cell == cell), "cell {s:?} is not in the reproduction's plan; the cells are {}", valid());
         Ok(cell)
     }
 }
@@ -202,7 +185,7 @@ mod tests {
 
     #[test]
     fn every_cell_once_and_every_expected_class_of_its_scene() {
-        let all: Vec<&CellSpec> = plan().collect();
+        let all: Vec<&CellSpec> = CELLS.iter().collect();
         for (i, c) in all.iter().enumerate() {
             assert!(!all[..i].iter().any(|d| d.cell == c.cell), "{} twice", c.cell);
             assert_eq!(c.cell.to_string().parse::<Cell>().unwrap(), c.cell);
@@ -219,14 +202,14 @@ mod tests {
 
     #[test]
     fn the_paper_s_rules() {
-        let pass = |c: &str, b: Behaviour| c.parse::<Cell>().unwrap().spec().passes(b);
+        let pass = |c: &str, b: Behaviour| c.parse::<Cell>().unwrap().spec().expectation(c).passes(b) == Some(true);
         assert!(pass("case1-max", B::NoArm) && !pass("case1-max", B::LEFT));
         assert!(pass("case1-nash", B::LEFT) && pass("case1-nash", B::RIGHT) && pass("case1-nash", B::RIGHT_THEN_LEFT) && !pass("case1-nash", B::BOTH));
         assert!(pass("case1-maximin", B::BOTH) && !pass("case1-maximin", B::LEFT_THEN_RIGHT) && !pass("case1-maximin", B::Uneven { arms: 2 }));
         assert!(pass("case2-max", B::LEFT) && !pass("case2-max", B::RIGHT));
         assert!(pass("case2-nash", B::LEFT) && pass("case2-nash", B::LEFT_THEN_RIGHT) && !pass("case2-nash", B::RIGHT_THEN_LEFT));
         assert!(pass("case2-maximin", B::BOTH) && !pass("case2-maximin", B::NoArm));
-        assert!(!pass("case1-welfare", B::NoArm) && "case1-welfare".parse::<Cell>().unwrap().spec().expected.is_none());
+        assert_eq!("case1-welfare".parse::<Cell>().unwrap().spec().expectation("case1-welfare").passes(B::NoArm), None);
         let lifts = |p: &[&[usize]]| Behaviour::lifts(3, p);
         assert!(pass("tri_case1-nash", lifts(&[&[1], &[2]])) && pass("tri_case1-nash", lifts(&[&[0]])));
         assert!(!pass("tri_case1-nash", lifts(&[&[0, 1]])) && !pass("tri_case1-nash", ALL3) && !pass("tri_case1-nash", lifts(&[&[0], &[1], &[2]])));

@@ -458,6 +458,13 @@ pub struct Expectation<'a> {
     pub accepts: Option<&'a [Behaviour]>,
 }
 
+impl Expectation<'_> {
+    /// Whether `b` passes: None for a cell without a pass mark.
+    pub fn passes(&self, b: Behaviour) -> Option<bool> {
+        self.accepts.map(|a| a.contains(&b))
+    }
+}
+
 /// The run's behaviour over several episodes: the most frequent class, ties to the earliest.
 pub fn overall(classes: &[Behaviour]) -> Option<Behaviour> {
     let mut best: Option<(usize, Behaviour)> = None;
@@ -560,7 +567,7 @@ pub fn report(episodes: &[Episode], th: &Thresholds, expect: Option<Expectation>
         thresholds: *th,
         cell: expect.map(|e| e.cell.to_string()),
         expected: expect.map(|e| e.description.to_string()),
-        pass: expect.and_then(|e| e.accepts).map(|a| a.contains(&b)),
+        pass: expect.and_then(|e| e.passes(b)),
     })
 }
 

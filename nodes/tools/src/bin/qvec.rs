@@ -659,7 +659,7 @@ fn expect(ExpectArgs { cell }: ExpectArgs) -> Result<()> {
     match cell {
         Some(c) => println!("{}", c.spec().description),
         None => {
-            for s in qvec_tools::experiment::plan() {
+            for s in qvec_tools::experiment::CELLS.iter() {
                 println!("{}\t{}\t{}", s.cell, s.description, codes(s));
             }
         }

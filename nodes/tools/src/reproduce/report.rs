@@ -174,7 +174,7 @@ pub(crate) fn of_cell<'a>(results: &'a [RunResult], cell: Cell) -> Vec<&'a RunRe
 /// The cells of `sections` a table lists: those of the sections in `always`, and the others where
 /// any of their runs has a result.
 pub(crate) fn listed(results: &[RunResult], sections: &[Section], always: &[Section]) -> Vec<&'static CellSpec> {
-    experiment::plan().filter(|c| sections.contains(&c.section) && (always.contains(&c.section) || !of_cell(results, c.cell).is_empty())).collect()
+    experiment::CELLS.iter().filter(|c| sections.contains(&c.section) && (always.contains(&c.section) || !of_cell(results, c.cell).is_empty())).collect()
 }
 
 /// A summary table: one row per cell, "not run" for a listed cell without results.
