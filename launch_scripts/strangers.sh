@@ -83,13 +83,19 @@ rogue() { # name enclave-dir seconds (exec: run in the background, its pid is th
   exec chrt --idle 0 "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds "$3" --keystore "$(dirname "$(dirname "$(dirname "$2")")")" \
     --enclave "/qvec/$(basename "$2")" --node-name observer >>"$out/$1.log" 2>&1
 }
+cyclone() { # number: a Cyclone DDS participant of another CA, in the background, its pid in pids
+  chrt --idle 0 "$peer" --domain-id "$domain" --run-id stranger --seconds 3600 --want 100000000 \
+    --enclave "$out/other/enclaves/qvec/observer" >>"$out/cyclone$1.log" 2>&1 </dev/null &
+  pids+=($!)
+}
+stream() { # domain: the handshake stream of another CA there, in the background, its pid in pids
+  chrt --idle 0 "$bin/rogue_peer" --domain-id "$1" --run-id stranger --seconds 3600 --keystore "$out/other" \
+    --enclave /qvec/observer --node-name observer --stream-every-ms 300 >>"$out/handshake-stream.log" 2>&1 </dev/null &
+  pids+=($!)
+}
 start_strangers() { # run index; sets pids and mix (not to be called in a subshell)
   local i=$1 n=$(( i % 3 + 1 ))
-  for c in $(seq 1 $n); do
-    chrt --idle 0 "$peer" --domain-id "$domain" --run-id stranger --seconds 3600 --want 100000000 \
-      --enclave "$out/other/enclaves/qvec/observer" >>"$out/cyclone$c.log" 2>&1 </dev/null &
-    pids+=($!)
-  done
+  for c in $(seq 1 $n); do cyclone "$c"; done
   mix="cyclone-other-ca x$n"
   rogue rustdds-other-ca "$out/other/enclaves/qvec/observer" 3600 </dev/null &
   pids+=($!); mix="$mix, rustdds-other-ca"
@@ -101,9 +107,7 @@ start_strangers() { # run index; sets pids and mix (not to be called in a subshe
     pids+=($!); mix="$mix, our-ca-other-topics"
   fi
   if (( i % 3 == 0 )); then
-    chrt --idle 0 "$bin/rogue_peer" --domain-id "$domain" --run-id stranger --seconds 3600 --keystore "$out/other" \
-      --enclave /qvec/observer --node-name observer --stream-every-ms 300 >>"$out/handshake-stream.log" 2>&1 </dev/null &
-    pids+=($!); mix="$mix, handshake-stream"
+    stream "$domain"; mix="$mix, handshake-stream"
   fi
 }
 
@@ -130,16 +134,9 @@ same_as_reference() { # name -> "" or what differs
 }
 
 if (( control > 0 )); then
-  stream() { # domain
-    chrt --idle 0 "$bin/rogue_peer" --domain-id "$1" --run-id stranger --seconds 3600 --keystore "$out/other" \
-      --enclave /qvec/observer --node-name observer --stream-every-ms 300 >>"$out/handshake-stream.log" 2>&1 </dev/null &
-    pids+=($!)
-  }
   for k in $(seq 1 "$control"); do
     for where in same other; do
-      chrt --idle 0 "$peer" --domain-id "$domain" --run-id stranger --seconds 3600 --want 100000000 \
-        --enclave "$out/other/enclaves/qvec/observer" >>"$out/cyclone1.log" 2>&1 </dev/null &
-      pids+=($!)
+      cyclone 1
       rogue rustdds-other-ca "$out/other/enclaves/qvec/observer" 3600 </dev/null &
       pids+=($!)
       if [[ $where == same ]]; then stream "$domain"; else stream $((domain + 1)); fi
