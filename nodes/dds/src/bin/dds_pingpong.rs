@@ -10,7 +10,9 @@
 //!
 //! The pinger waits until the ponger answers (discovery), sends `--warmup` pings unmeasured,
 //! then `--samples` measured ones, and prints one JSON line: sample size (CDR bytes), count,
-//! p50, p90, p99, max (us). Step `u64::MAX` tells the ponger to stop.
+//! p50, p90, p99, max (us), and the pinger's CPU per round trip over the measured ones (all its
+//! threads, user and system: the cost of sending one sample and receiving one, with the own
+//! sample each side hears). Step `u64::MAX` tells the ponger to stop.
 
 use clap::Parser;
 use qvec_args::DdsArgs;
@@ -42,6 +44,15 @@ struct Args {
 }
 
 const STOP: u64 = u64::MAX;
+
+/// CPU time of this process so far (every thread, user and system).
+fn process_cpu() -> Duration {
+    // SAFETY: getrusage writes into the struct it is given and reads nothing else.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let tv = |t: libc::timeval| Duration::from_secs(t.tv_sec as u64) + Duration::from_micros(t.tv_usec as u64);
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
 
 fn main() -> anyhow::Result<()> {
     qvec_nodes::init_logging("dds_pingpong");
@@ -76,7 +87,11 @@ fn main() -> anyhow::Result<()> {
             let start = Instant::now();
             let mut step = 0u64;
             let mut rtt_ns = Vec::with_capacity(a.samples as usize);
+            let mut cpu_from = Duration::ZERO;
             while step < a.warmup + a.samples {
+                if step == a.warmup {
+                    cpu_from = process_cpu();
+                }
                 let sent = Instant::now();
                 publish(msg(0, step))?;
                 let deadline = sent + if step == 0 { Duration::from_millis(200) } else { timeout };
@@ -102,6 +117,7 @@ fn main() -> anyhow::Result<()> {
                 }
                 step += 1;
             }
+            let cpu_us_per_round_trip = (process_cpu() - cpu_from).as_secs_f64() * 1e6 / rtt_ns.len().max(1) as f64;
             let _ = publish(msg(0, STOP));
             rtt_ns.sort_unstable();
             let pct = |p: f64| rtt_ns[((p / 100.0) * (rtt_ns.len() - 1) as f64).round() as usize] as f64 / 1e3;
@@ -111,6 +127,7 @@ fn main() -> anyhow::Result<()> {
                 serde_json::json!({
                     "sample_bytes": bytes, "floats": a.floats, "samples": rtt_ns.len(),
                     "p50_us": pct(50.0), "p90_us": pct(90.0), "p99_us": pct(99.0), "max_us": pct(100.0),
+                    "cpu_us_per_round_trip": cpu_us_per_round_trip,
                 })
             );
             // Let the STOP reach the ponger before the participant goes.

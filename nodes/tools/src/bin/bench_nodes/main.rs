@@ -19,6 +19,9 @@
 //! `bench_nodes --arms-scaling` runs the MuJoCo scene with 2, 3 and 4 arms the same way
 //! (`docs/bench/arms_scaling.json`); `--scaling` the n-player matrix game for n = 2..6.
 
+mod cpu;
+mod limit;
+
 use anyhow::Context;
 use clap::Parser;
 use qvec_args::{AgentArgs, ConfigArgs, GameSource, NodeCommand, RunArgs, SimReport};
@@ -64,6 +67,10 @@ struct Args {
     /// MuJoCo episodes of --suite (its first 5 have no update: learning_starts 500).
     #[arg(long, default_value_t = 20)]
     mujoco_episodes: u64,
+    /// Alternating rounds of each case (in-process, then nodes); the median round's ratio
+    /// stands for the case (this machine's speed moves by a fifth from one minute to the next).
+    #[arg(long, default_value_t = 3)]
+    rounds: u32,
     /// Write the figures as JSON (with --suite default docs/bench/nodes.json, with --scaling
     /// docs/bench/scaling.json).
     #[arg(long)]
@@ -82,6 +89,9 @@ struct Args {
     /// ddsperf's, same sample sizes; writes --json (default docs/bench/round_trip.json).
     #[arg(long)]
     round_trip: bool,
+    /// The agents' --training-part-floats (default: the agent's own).
+    #[arg(long)]
+    training_part_floats: Option<u32>,
     /// DDS Security keystore the single case's nodes join from (launch_scripts/keystore.sh).
     #[arg(long)]
     keystore: Option<PathBuf>,
@@ -189,6 +199,28 @@ struct CaseResult {
     secured: bool,
     /// The governance's data_protection_kind (NONE, SIGN, ENCRYPT) when secured.
     payload_protection: Option<String>,
+    /// The limit of the median round's parts (docs/performance.md).
+    limit: Option<limit::Limit>,
+    /// Every round: the steps/s above are the median round's (by ratio), the latencies
+    /// pooled over all rounds.
+    rounds: Vec<Round>,
+}
+
+/// One round of a case: the in-process reference, then the node run.
+#[derive(Clone, Debug, Serialize)]
+struct Round {
+    load: String,
+    in_process_steps_per_s: Option<f64>,
+    node_steps_per_s: f64,
+    ratio: Option<f64>,
+    components: Option<limit::Components>,
+    limit: Option<limit::Limit>,
+    /// Per process and thread, over the node run's steps.
+    cpu: Option<cpu::CpuAccount>,
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
 
 /// The data_protection_kind of a keystore's governance (keystore.sh writes one for all topics).
@@ -204,20 +236,41 @@ fn payload_protection(ks: &Path) -> anyhow::Result<String> {
     }
 }
 
-/// Trains in-process: (steps, wall s, joint actions).
-fn in_process<E: Environment>(env: E, cfg: &Config, episodes: u64) -> anyhow::Result<(u64, f64, Vec<usize>)> {
-    let mut runner = Runner::new(env, cfg)?;
+/// The in-process reference's run.
+struct InProcess {
+    steps: u64,
+    wall_s: f64,
+    joints: Vec<usize>,
+    /// Of the wall time, the environment's steps (the physics).
+    physics_s: f64,
+    /// Updates per agent.
+    updates: u64,
+    /// Forward, operator, batch forward and update of its trained agents, us.
+    parts: (f64, f64, f64, f64),
+    /// Joint actions: the Q-values in an acting sample.
+    joint_actions: usize,
+}
+
+/// Trains in-process, then times the parts of a step on its trained agents.
+fn in_process<E: Environment>(env: E, cfg: &Config, episodes: u64) -> anyhow::Result<InProcess> {
+    let mut runner = Runner::new(limit::Timed::new(env), cfg)?;
     let progress = qvec_tools::progress::Progress::new("in-process", "episodes", episodes, false);
     let t = Instant::now();
-    let (mut steps, mut joints) = (0u64, Vec::new());
+    let (mut steps, mut joints, mut updates) = (0u64, Vec::new(), 0u64);
     for _ in 0..episodes {
         let log = runner.train_episode()?;
         steps += log.record.steps;
+        updates += log.record.updates;
         joints.extend(log.record.joints);
         progress.inc(1);
     }
     progress.finish();
-    Ok((steps, t.elapsed().as_secs_f64().max(1e-9), joints))
+    let wall_s = t.elapsed().as_secs_f64().max(1e-9);
+    let physics_s = runner.env.step_time.as_secs_f64();
+    let state = runner.env.reset(episodes)?;
+    let parts = limit::agent_parts(&mut runner.agents, &state);
+    let joint_actions = runner.agents[0].q_space().len();
+    Ok(InProcess { steps, wall_s, joints, physics_s, updates, parts, joint_actions })
 }
 
 /// What one invocation measures: the first of --round-trip, --suite, --security,
@@ -319,7 +372,7 @@ impl Bench {
             "commit": Versions::current(&self.root).git_commit,
             "build": if cfg!(debug_assertions) { "dev profile (RustDDS and the other dependencies at opt-level 3)" } else { "release profile" },
             "machine": {
-                "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+                "cores": cores(),
                 "load_average_before": load_before,
                 "load_average_after": qvec_tools::manifest::load_average(),
             },
@@ -463,6 +516,9 @@ struct RoundTrip {
     p50_us: f64,
     p99_us: f64,
     max_us: f64,
+    /// Our pinger's CPU per round trip, us (dds_pingpong; none for ddsperf).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    cpu_us_per_round_trip: Option<f64>,
     /// How the figures were formed.
     note: String,
 }
@@ -512,6 +568,7 @@ fn ddsperf(domain: u16, bytes: usize, seconds: u32) -> anyhow::Result<RoundTrip>
         p50_us: p50[p50.len() / 2],
         p99_us: largest("99%"),
         max_us: largest("max"),
+        cpu_us_per_round_trip: None,
         note: format!("Cyclone DDS 0.10 ddsperf ping/pong, reliable keep-last-1, loopback; {} one-second windows after the first: median of their p50, largest p99 and max", lines.len()),
     })
 }
@@ -542,6 +599,7 @@ fn rustdds_pingpong(bin_dir: &Path, domain: u16, floats: usize, samples: u64, ou
         p50_us: num("p50_us")?,
         p99_us: num("p99_us")?,
         max_us: num("max_us")?,
+        cpu_us_per_round_trip: v["cpu_us_per_round_trip"].as_f64(),
         note: format!("RustDDS (vendored) through qvec_nodes::dds::DdsNode, the agents' QoS and wait loop, an acting QValues of {floats} floats each way; every round trip of {samples} after 200 unmeasured"),
     })
 }
@@ -568,69 +626,112 @@ fn round_trips(bin_dir: &Path, domain: u16, out: &Path) -> anyhow::Result<Vec<Ro
 }
 
 impl Bench {
+    /// The case in --rounds alternating rounds of the in-process reference and the node run.
     fn run_case(&self, case: &Case, out: &Path) -> anyhow::Result<CaseResult> {
         let mut cfg = Config::from_toml_str(&std::fs::read_to_string(&case.config)?)?;
         if let Some(order) = case.step_order {
             cfg.step_order = order;
         }
-        // In-process reference, the same config and seed.
-        let (steps, inproc_s, joints) = in_process_reference(case, &cfg)?;
-        let inproc_sps = steps as f64 / inproc_s;
         let nodes = self.node_commands(case, &cfg, out)?;
-        let report = run_nodes(&nodes, case.episodes, out)?;
-        let node_sps = report.steps_per_s;
-        let node_joints: Vec<usize> = std::fs::read_to_string(out.join("joints.csv"))?
-            .lines()
-            .skip(1)
-            .filter_map(|l| l.split(',').nth(2)?.parse().ok())
-            .collect();
-
-        println!(
-            "bench_nodes: {}, {} episodes ({} steps), operator {}, {}, hidden {:?}, batch {}, {}, load {}",
-            case.name,
-            case.episodes,
-            report.steps,
-            cfg.method,
-            cfg.step_order,
-            cfg.hidden,
-            cfg.batch_size,
-            if case.keystore.is_some() { "DDS Security" } else { "no DDS Security" },
-            qvec_tools::manifest::load_average()
-        );
         let sim = nodes.iter().find(|(name, _)| name == "sim").map_or("sim", |(_, c)| c.program());
-        if steps > 0 {
-            println!("in-process runner                  {inproc_sps:>8.1} steps/s ({inproc_s:.2} s)");
-            println!("node system ({sim} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", case.agents, report.wall_s, node_sps / inproc_sps);
-        } else {
-            println!("node system ({sim} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)", case.agents, report.wall_s);
-        }
-        let mut neg = Vec::new();
-        for i in 0..case.agents {
-            neg.extend(read_latencies(&out.join(format!("latency{i}.csv")), 2));
+        let (mut rounds, mut neg, mut sim_steps, mut identical, mut resends, mut steps) = (Vec::new(), Vec::new(), Vec::new(), None, 0, 0);
+        for r in 1..=self.args.rounds.max(1) {
+            println!("bench_nodes: {}, round {r} of {}, load {}", case.name, self.args.rounds.max(1), qvec_tools::manifest::load_average());
+            // In-process reference, the same config and seed, and the parts of its step.
+            let inproc = in_process_reference(case, &cfg)?;
+            let components = inproc.as_ref().map(|ip| self.components(case, ip, out)).transpose()?;
+            let (report, account) = run_nodes(&nodes, case.episodes, out)?;
+            let node_joints: Vec<usize> =
+                std::fs::read_to_string(out.join("joints.csv"))?.lines().skip(1).filter_map(|l| l.split(',').nth(2)?.parse().ok()).collect();
+            let node_sps = report.steps_per_s;
+            let inproc_sps = inproc.as_ref().map(|ip| ip.steps as f64 / ip.wall_s);
+            match inproc_sps {
+                Some(ips) => {
+                    println!("in-process runner                  {ips:>8.1} steps/s");
+                    println!("node system ({sim} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)  ratio {:.2}x", case.agents, report.wall_s, node_sps / ips);
+                }
+                None => println!("node system ({sim} + {} agents)  {node_sps:>8.1} steps/s ({:.2} s)", case.agents, report.wall_s),
+            }
+            let limit = components.as_ref().map(|c| c.limit(cfg.step_order, cores(), Some(node_sps)));
+            if let (Some(c), Some(l)) = (&components, &limit) {
+                c.print(l);
+            }
+            if let Some(a) = &account {
+                a.print();
+            }
+            for i in 0..case.agents {
+                neg.extend(read_latencies(&out.join(format!("latency{i}.csv")), 2));
+            }
+            sim_steps.extend(read_latencies(&out.join("step_latency.csv"), 2));
+            if let Some(ip) = &inproc {
+                identical = Some(identical.unwrap_or(true) && node_joints == ip.joints);
+            }
+            resends += report.resends;
+            steps = report.steps;
+            rounds.push(Round {
+                load: qvec_tools::manifest::load_average(),
+                in_process_steps_per_s: inproc_sps,
+                node_steps_per_s: node_sps,
+                ratio: inproc_sps.map(|ips| node_sps / ips),
+                components,
+                limit,
+                cpu: account,
+            });
         }
         let negotiation = stats("negotiation (acting Q exchange)", neg);
-        let sim_step = stats("sim step (state -> all actions)", read_latencies(&out.join("step_latency.csv"), 2));
-        let identical = (steps > 0).then(|| node_joints == joints);
+        let sim_step = stats("sim step (state -> all actions)", sim_steps);
         match identical {
-            Some(same) => println!("resends {}; joint actions identical to in-process: {same}", report.resends),
-            None => println!("resends {}", report.resends),
+            Some(same) => println!("resends {resends}; joint actions identical to in-process in every round: {same}"),
+            None => println!("resends {resends}"),
+        }
+        // The round of the median ratio (or node rate) stands for the case.
+        let mut order: Vec<usize> = (0..rounds.len()).collect();
+        order.sort_by(|&x, &y| {
+            let key = |r: &Round| r.ratio.unwrap_or(r.node_steps_per_s);
+            key(&rounds[x]).total_cmp(&key(&rounds[y]))
+        });
+        let median = &rounds[order[order.len() / 2]];
+        if rounds.len() > 1 {
+            let ratios: Vec<String> = rounds.iter().filter_map(|r| r.ratio).map(|x| format!("{x:.2}x")).collect();
+            println!("rounds: ratios {}; median round {}", ratios.join(", "), order[order.len() / 2] + 1);
         }
         Ok(CaseResult {
             case: case.name.clone(),
             agents: case.agents,
             episodes: case.episodes,
-            steps: report.steps,
+            steps,
             operator: cfg.method.to_string(),
             step_order: cfg.step_order.to_string(),
-            in_process_steps_per_s: (steps > 0).then_some(inproc_sps),
-            node_steps_per_s: node_sps,
-            ratio: (steps > 0).then(|| node_sps / inproc_sps),
+            in_process_steps_per_s: median.in_process_steps_per_s,
+            node_steps_per_s: median.node_steps_per_s,
+            ratio: median.ratio,
+            limit: median.limit.clone(),
             negotiation,
             sim_step,
-            resends: report.resends,
+            resends,
             joint_actions_identical: identical,
             secured: case.keystore.is_some(),
             payload_protection: case.keystore.as_deref().map(payload_protection).transpose()?,
+            rounds,
+        })
+    }
+
+    /// The parts of the case's step: the in-process run's physics and agents' parts, and one
+    /// delivery of its acting sample through our DDS path, measured now.
+    fn components(&self, case: &Case, ip: &InProcess, out: &Path) -> anyhow::Result<limit::Components> {
+        let rt = rustdds_pingpong(&bin_dir(), self.args.domain_id + 4, ip.joint_actions, 2000, out)?;
+        let (forward_us, operator_us, batch_forward_us, update_us) = ip.parts;
+        Ok(limit::Components {
+            agents: case.agents,
+            physics_us: ip.physics_s * 1e6 / ip.steps.max(1) as f64,
+            forward_us,
+            operator_us,
+            batch_forward_us,
+            update_us,
+            updates_per_step: ip.updates as f64 / ip.steps.max(1) as f64,
+            delivery_us: rt.p50_us / 2.0,
+            delivery_cpu_us: rt.cpu_us_per_round_trip.unwrap_or(0.0),
+            in_process_us_per_step: ip.wall_s * 1e6 / ip.steps.max(1) as f64,
         })
     }
 
@@ -678,20 +779,22 @@ impl Bench {
         let mut nodes = qvec_tools::launch::node_commands(&manifest, &RunPaths { dir: out.to_path_buf(), bag: None }, &opts)?;
         for (_, c) in &mut nodes {
             bench_outputs(c, out);
+            if let (NodeCommand::Agent(a), Some(n)) = (&mut *c, self.args.training_part_floats) {
+                a.training_part_floats = n;
+            }
         }
         Ok(nodes)
     }
 }
 
-/// Trains the case in-process, if it has the reference: (steps, wall s, joint actions), or
-/// no steps.
-fn in_process_reference(case: &Case, cfg: &Config) -> anyhow::Result<(u64, f64, Vec<usize>)> {
+/// Trains the case in-process, if it has the reference.
+fn in_process_reference(case: &Case, cfg: &Config) -> anyhow::Result<Option<InProcess>> {
     match (&case.game, case.inproc) {
-        (_, false) => Ok((0, 1e-9, Vec::new())),
-        (Some(g), true) => in_process(qvec_args::MockSimArgs::new(GameSource::from_arg(g), qvec_args::SimArgs::default()).game()?, cfg, case.episodes),
+        (_, false) => Ok(None),
+        (Some(g), true) => in_process(qvec_args::MockSimArgs::new(GameSource::from_arg(g), qvec_args::SimArgs::default()).game()?, cfg, case.episodes).map(Some),
         (None, true) => {
             let scene = case.scene.clone().context("a MuJoCo case without a scene")?;
-            in_process(qvec_scene::PotLift::new(scene, cfg.seed)?, cfg, case.episodes)
+            in_process(qvec_scene::PotLift::new(scene, cfg.seed)?, cfg, case.episodes).map(Some)
         }
     }
 }
@@ -728,11 +831,14 @@ fn bench_outputs(command: &mut NodeCommand, out: &Path) {
 }
 
 /// Starts the nodes (logs `out`/NAME.log), shows the sim's progress from its joint log until
-/// every node has exited, and reads the sim's report.
-fn run_nodes(nodes: &[(String, NodeCommand)], episodes: u64, out: &Path) -> anyhow::Result<SimReport> {
+/// every node has exited, and reads the sim's report. While every node runs it takes
+/// snapshots of their threads' CPU at the sim's step counts: the account is over the window
+/// from the first snapshot after the first step to the last one before a node began to end.
+fn run_nodes(nodes: &[(String, NodeCommand)], episodes: u64, out: &Path) -> anyhow::Result<(SimReport, Option<cpu::CpuAccount>)> {
     // Files an earlier run into the same --out left would pass for this run's.
     let latency = nodes.iter().filter_map(|(_, c)| match c {
         NodeCommand::Agent(a) => a.latency_csv.clone(),
+        NodeCommand::MockSim(qvec_args::MockSimArgs { sim, .. }) | NodeCommand::SimBridge(qvec_args::SimBridgeArgs { sim, .. }) => sim.step_latency_csv.clone(),
         _ => None,
     });
     for f in [out.join("joints.csv"), out.join(SIM_REPORT)].into_iter().chain(latency) {
@@ -743,17 +849,37 @@ fn run_nodes(nodes: &[(String, NodeCommand)], episodes: u64, out: &Path) -> anyh
     for (name, command) in nodes {
         children.push(NodeProc::spawn(&NodeSpec::node(name, command), &out.join(format!("{name}.log")), &opts)?);
     }
-    // Progress from the sim's joint log (one row per step; the first column is the episode).
-    let progress = qvec_tools::progress::Progress::new("node system", "episodes", episodes, false);
-    let played = || -> u64 {
-        std::fs::read_to_string(out.join("joints.csv")).ok().and_then(|t| t.lines().last()?.split(',').next()?.parse::<u64>().ok()).unwrap_or(0)
+    let pids: Vec<(String, u32)> = children.iter().map(|c| (c.name.clone(), c.pid() as u32)).collect();
+    // The sim's joint log: one row per step, the first column the episode.
+    let joint_log = || -> (u64, u64) {
+        let text = std::fs::read_to_string(out.join("joints.csv")).unwrap_or_default();
+        // Whole lines only (each is one write).
+        let rows = text.matches('\n').count().saturating_sub(1) as u64;
+        let episode = text.lines().last().and_then(|l| l.split(',').next()?.parse::<u64>().ok()).unwrap_or(0);
+        (rows, episode)
     };
+    let progress = qvec_tools::progress::Progress::new("node system", "episodes", episodes, false);
+    let (mut first, mut last) = (None, None);
+    while children.iter_mut().all(|c| c.try_status().is_none()) {
+        let (rows, episode) = joint_log();
+        if rows > 0 {
+            let snap = cpu::snapshot(&pids, rows);
+            match &first {
+                None => first = Some(snap),
+                // Nodes end their DDS threads first when they shut down.
+                Some(f) if snap.keeps_every_thread_of(f) => last = Some(snap),
+                Some(_) => {}
+            }
+        }
+        progress.set_position(episode);
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
     for c in &mut children {
         let st = loop {
             if let Some(st) = c.wait_timeout(std::time::Duration::from_millis(500)) {
                 break st;
             }
-            progress.set_position(played());
+            progress.set_position(joint_log().1);
         };
         anyhow::ensure!(st.success(), "{} failed ({st}); logs in {}", c.name, out.display());
     }
@@ -761,5 +887,6 @@ fn run_nodes(nodes: &[(String, NodeCommand)], episodes: u64, out: &Path) -> anyh
     progress.finish();
     let report_path = out.join(SIM_REPORT);
     let text = std::fs::read_to_string(&report_path).with_context(|| format!("the sim's report {}", report_path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("the sim's report {}", report_path.display()))
+    let report = serde_json::from_str(&text).with_context(|| format!("the sim's report {}", report_path.display()))?;
+    Ok((report, first.zip(last).and_then(|(a, b)| cpu::account(&a, &b))))
 }
