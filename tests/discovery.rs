@@ -267,7 +267,7 @@ fn cyclone_dds_peer_joins_a_default_run() {
 /// Across a link with a 1500-byte MTU (SUBNET discovery; the sim and agent 0 in one namespace,
 /// agent 1 in the other), RustDDS sends samples above ~1.35 KB as 256-byte fragments (see the
 /// next test for what that did to a reliable stream). The agents send their training Q-values in parts of at most
-/// `agent::TRAINING_MSG_FLOATS` floats (1 KB, one datagram each) by default: this run of 2700
+/// 256 floats (1 KB, one datagram each; the default `agent::TRAINING_MSG_FLOATS` is 1024): this run of 2700
 /// updates with batch 256 (4 parts per agent and update) ends cleanly.
 #[test]
 fn training_exchange_across_a_1500_byte_link_does_not_stall() {

@@ -4,9 +4,12 @@ use crate::{ConfigArgs, RunArgs};
 use serde::Serialize;
 use std::path::PathBuf;
 
-/// Values per training Q-value message by default (about 1 KB of f32: one datagram even across a
-/// 1500-byte MTU, so no DDS fragmentation; docs/performance.md).
-pub const TRAINING_MSG_FLOATS: u32 = 256;
+/// Values per training Q-value message by default: 4 KB of f32, so that two arms' batch of 64 x
+/// 16 Q-values goes in one message. Each message costs every agent CPU to send or take, more than
+/// its bytes do (docs/performance.md, "Use of the cores"); on one host it is one datagram, and
+/// across a 1500-byte link RustDDS sends it as fragments, which the vendored copy reassembles
+/// without stalling (tests/discovery.rs).
+pub const TRAINING_MSG_FLOATS: u32 = 1024;
 
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, clap::Parser)]
 #[command(name = "agent", about = "One Q-vector DQN agent (one arm) of a qvec-arms run, over DDS.")]

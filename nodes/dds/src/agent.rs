@@ -3,7 +3,7 @@
 //! The paper's step order is not here: it is [`qvec_core::step::AgentStep`], the routine the
 //! in-process runner drives too. This node moves its messages: per SimState(e, t) of the run it
 //! hands the state to the routine and answers what the routine needs,
-//! - training Q-values (Q^i_phi on the batch's next states, split into ~1 KB messages): publish
+//! - training Q-values (Q^i_phi on the batch's next states, split into messages of at most `--training-part-floats` values): publish
 //!   them, gather every agent's for (run, e, t, update), let the routine learn;
 //! - acting Q-values (Q^i_phi(s_t)): publish, gather every agent's, let the routine decide,
 //!   publish only this agent's component (AgentAction); with `learn_during_physics` the
@@ -158,8 +158,8 @@ fn drop_torn_line(p: &std::path::Path) -> std::io::Result<()> {
     std::fs::OpenOptions::new().write(true).open(p)?.set_len(keep as u64)
 }
 
-/// Batch rows per training Q-values message: `part_floats` Q-values (about 1 KB by default: one
-/// datagram on any link, docs/performance.md), whole rows, at least one.
+/// Batch rows per training Q-values message: at most `part_floats` Q-values
+/// ([`TRAINING_MSG_FLOATS`] by default), whole rows, at least one.
 fn rows_per_part(n_joint: usize, part_floats: u32) -> usize {
     (part_floats as usize / n_joint).max(1)
 }
@@ -443,7 +443,7 @@ impl AgentNode {
         self.step.as_mut().expect("started")
     }
 
-    /// Publish this agent's training Q-values in ~1 KB parts and gather every agent's.
+    /// Publish this agent's training Q-values in parts of at most `--training-part-floats` values and gather every agent's.
     fn exchange_training(&mut self, m: &SimState, update: u64, digest: u64, values: Vec<f32>) -> Result<Vec<QValues>, WaitError> {
         let id = self.id();
         let n_joint = self.routine().agent().q_space().len();

@@ -214,3 +214,45 @@ mod tests {
         assert!(busy.cpu_us_per_step > 20_000.0, "{acc:?}");
     }
 }
+
+/// One SCHED_IDLE thread per core that spins while it lives (`--keep-warm`): a core then never
+/// goes idle, so a node that wakes finds its virtual CPU running and its caches as it left
+/// them. SCHED_IDLE threads run only when nothing else can, and any other thread that wakes
+/// takes the core from them at once; what they cost is the machine's idle time, not the nodes'.
+pub struct KeepWarm {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl KeepWarm {
+    pub fn start(cores: usize) -> anyhow::Result<KeepWarm> {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let mut threads = Vec::new();
+        for core in 0..cores {
+            let stop = stop.clone();
+            threads.push(std::thread::Builder::new().name(format!("keep-warm-{core}")).spawn(move || {
+                // SAFETY: both calls act on the calling thread only, with structs they are given.
+                unsafe {
+                    let param = libc::sched_param { sched_priority: 0 };
+                    libc::sched_setscheduler(0, libc::SCHED_IDLE, &param);
+                    let mut set: libc::cpu_set_t = std::mem::zeroed();
+                    libc::CPU_SET(core, &mut set);
+                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                }
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    std::hint::spin_loop();
+                }
+            })?);
+        }
+        Ok(KeepWarm { stop, threads })
+    }
+}
+
+impl Drop for KeepWarm {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}

@@ -89,6 +89,10 @@ struct Args {
     /// ddsperf's, same sample sizes; writes --json (default docs/bench/round_trip.json).
     #[arg(long)]
     round_trip: bool,
+    /// During the node runs, one SCHED_IDLE spinning thread per core, so that no core of this
+    /// machine goes idle (a measurement of what idle cores cost a node run; docs/performance.md).
+    #[arg(long)]
+    keep_warm: bool,
     /// The agents' --training-part-floats (default: the agent's own).
     #[arg(long)]
     training_part_floats: Option<u32>,
@@ -370,6 +374,7 @@ impl Bench {
             "generated_by": std::env::args().collect::<Vec<_>>().join(" "),
             "generated_at": qvec_tools::manifest::utc_now(),
             "commit": Versions::current(&self.root).git_commit,
+            "keep_warm": self.args.keep_warm,
             "build": if cfg!(debug_assertions) { "dev profile (RustDDS and the other dependencies at opt-level 3)" } else { "release profile" },
             "machine": {
                 "cores": cores(),
@@ -640,7 +645,9 @@ impl Bench {
             // In-process reference, the same config and seed, and the parts of its step.
             let inproc = in_process_reference(case, &cfg)?;
             let components = inproc.as_ref().map(|ip| self.components(case, ip, out)).transpose()?;
+            let warm = self.args.keep_warm.then(|| cpu::KeepWarm::start(cores())).transpose()?;
             let (report, account) = run_nodes(&nodes, case.episodes, out)?;
+            drop(warm);
             let node_joints: Vec<usize> =
                 std::fs::read_to_string(out.join("joints.csv"))?.lines().skip(1).filter_map(|l| l.split(',').nth(2)?.parse().ok()).collect();
             let node_sps = report.steps_per_s;
