@@ -103,6 +103,7 @@ pub fn spawn(name: &str, program: &Path, args: &[String], log: &Path, wrapper: &
         wrapper: wrapper.to_vec(),
         env_remove: DDS_ENV.iter().map(|s| s.to_string()).collect(),
         env: vec![("RUST_LOG".into(), std::env::var("QVEC_TEST_LOG").unwrap_or_else(|_| "info,rustdds=warn,rustdds::discovery::secure_discovery=info,ros2_client=warn".into()))],
+        cores: None,
     };
     NodeProc::spawn(&spec, log, &opts).unwrap_or_else(|e| panic!("cannot start {name}: {e:#}"))
 }

@@ -74,6 +74,50 @@ pub struct SpawnOptions {
     pub env_remove: Vec<String>,
     /// Environment variables to set.
     pub env: Vec<(String, String)>,
+    /// The cores the node may run on (None: wherever the kernel schedules it).
+    pub cores: Option<Vec<usize>>,
+}
+
+/// Which cores a run's node processes may use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Placement {
+    /// Wherever the kernel schedules them.
+    #[default]
+    Shared,
+    /// The sim alone on the first core the launcher may use, every other node on the others:
+    /// the physics, on every step's critical path, never shares its core with an agent's update
+    /// (docs/performance.md, "The use of the cores"). Only for one run at a time on the cores
+    /// the launcher may use: two runs placed so would share their sims' core.
+    SimApart,
+}
+
+impl Placement {
+    /// The cores of node `name` ("sim", "agent0", "recorder", ...) under this placement.
+    pub fn cores(self, name: &str) -> Result<Option<Vec<usize>>> {
+        match self {
+            Placement::Shared => Ok(None),
+            Placement::SimApart => {
+                let allowed = allowed_cores()?;
+                anyhow::ensure!(allowed.len() >= 2, "--placement sim-apart needs at least 2 cores, but this process may use only {allowed:?}");
+                Ok(Some(if name == "sim" { vec![allowed[0]] } else { allowed[1..].to_vec() }))
+            }
+        }
+    }
+
+    /// [`SpawnOptions`] of node `name`.
+    pub fn spawn_options(self, name: &str) -> Result<SpawnOptions> {
+        Ok(SpawnOptions { cores: self.cores(name)?, ..SpawnOptions::default() })
+    }
+}
+
+/// The cores this process may run on (its affinity mask: all of the machine's, or what a
+/// batch system such as Slurm allotted).
+pub fn allowed_cores() -> Result<Vec<usize>> {
+    // SAFETY: sched_getaffinity fills the set it is given, of the size it is told.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    anyhow::ensure!(rc == 0, "sched_getaffinity: {}", std::io::Error::last_os_error());
+    Ok((0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect())
 }
 
 impl NodeProc {
@@ -95,6 +139,23 @@ impl NodeProc {
             }
         };
         cmd.args(&spec.args).stdin(Stdio::null()).stdout(out).stderr(err);
+        if let Some(cores) = opts.cores.clone() {
+            use std::os::unix::process::CommandExt;
+            // SAFETY: between fork and exec the closure only fills a set on the stack and makes
+            // one system call (async-signal-safe).
+            unsafe {
+                cmd.pre_exec(move || {
+                    let mut set: libc::cpu_set_t = std::mem::zeroed();
+                    for &c in &cores {
+                        libc::CPU_SET(c, &mut set);
+                    }
+                    if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                    Ok(())
+                });
+            }
+        }
         for k in &opts.env_remove {
             cmd.env_remove(k);
         }
@@ -203,6 +264,8 @@ pub struct NodeOptions {
     pub viewer: bool,
     /// A test's fault for the last agent (never in a real run).
     pub agent_fault: Option<qvec_args::Fault>,
+    /// The cores of the node processes.
+    pub placement: Placement,
 }
 
 /// The run's nodes, in start order: the recorder (when `paths.bag` is set; the sim then waits
@@ -292,4 +355,43 @@ pub const SIM_REPORT: &str = "sim_report.json";
 
 fn write(p: &Path, text: &str) -> Result<()> {
     std::fs::write(p, text).with_context(|| format!("cannot write {}", p.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The cores a running process may use, as its /proc status lists them ("0", "1-3", "0,2").
+    fn cores_of(pid: i32) -> Vec<usize> {
+        let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+        let list = status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")).unwrap().trim().to_string();
+        list.split(',')
+            .flat_map(|r| {
+                let (a, b) = r.split_once('-').unwrap_or((r, r));
+                a.parse::<usize>().unwrap()..=b.parse::<usize>().unwrap()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn sim_apart_starts_the_sim_alone_on_the_first_core_and_the_others_on_the_rest() {
+        let allowed = allowed_cores().unwrap();
+        assert_eq!(Placement::Shared.cores("sim").unwrap(), None);
+        if allowed.len() < 2 {
+            let e = Placement::SimApart.cores("sim").unwrap_err().to_string();
+            assert!(e.contains("at least 2 cores"), "{e}");
+            return;
+        }
+        assert_eq!(Placement::SimApart.cores("sim").unwrap(), Some(vec![allowed[0]]));
+        assert_eq!(Placement::SimApart.cores("agent1").unwrap(), Some(allowed[1..].to_vec()));
+        let dir = tempfile::tempdir().unwrap();
+        for (name, want) in [("sim", vec![allowed[0]]), ("agent0", allowed[1..].to_vec())] {
+            let spec = NodeSpec { name: name.into(), program: "/bin/sleep".into(), args: vec!["30".into()] };
+            let mut p = NodeProc::spawn(&spec, &dir.path().join(format!("{name}.log")), &Placement::SimApart.spawn_options(name).unwrap()).unwrap();
+            let got = cores_of(p.pid());
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+            assert_eq!(got, want, "{name}");
+        }
+    }
 }

@@ -7,7 +7,7 @@
 //! has, and drops the CSV rows of the episodes played again.
 
 pub use crate::launch::NodeDds;
-use crate::launch::{node_args, NodeOptions, NodeProc, NodeSpec, RunPaths, SpawnOptions};
+use crate::launch::{node_args, NodeOptions, NodeProc, NodeSpec, Placement, RunPaths};
 use crate::manifest::{utc_now, RunManifest, Sim, Versions};
 use anyhow::{anyhow, bail, Context, Result};
 use qvec_core::{Config, Environment};
@@ -76,6 +76,10 @@ pub struct TrainArgs {
     /// is unchanged by it).
     #[arg(long)]
     pub viewer: bool,
+    /// Which cores the nodes may use: shared (the kernel's choice) or sim-apart (the sim alone
+    /// on the first core, the agents and the recorder on the others; one run at a time).
+    #[arg(long, value_enum, default_value_t = Placement::Shared)]
+    pub placement: Placement,
     /// Folder of run folders.
     #[arg(long, default_value = "runs", hide = true)]
     pub runs_dir: PathBuf,
@@ -326,6 +330,7 @@ pub fn plan_train(a: &TrainArgs, root: &Path) -> Result<TrainPlan> {
             dds: node_dds,
             viewer: a.viewer,
             agent_fault: a.agent_fault,
+            placement: a.placement,
         },
         resumed_from: a.resume.then_some(start_episode),
     })
@@ -340,10 +345,10 @@ pub const STOP_GRACE: Duration = Duration::from_secs(3);
 /// signal (`stop`) stops them all cleanly. A node still running [`STOP_GRACE`] after it was told
 /// to stop is killed, and every node that had to be ended so is named on stderr. `progress` is
 /// called about once a second with the node processes.
-pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, stop: &AtomicBool, progress: &mut dyn FnMut(&[NodeProc])) -> Result<Ended> {
+pub fn supervise(specs: &[NodeSpec], paths: &RunPaths, placement: Placement, stop: &AtomicBool, progress: &mut dyn FnMut(&[NodeProc])) -> Result<Ended> {
     let mut procs = Vec::new();
     for s in specs {
-        procs.push(NodeProc::spawn(s, &paths.log(&s.name), &SpawnOptions::default())?);
+        procs.push(NodeProc::spawn(s, &paths.log(&s.name), &placement.spawn_options(&s.name)?)?);
     }
     let mut stopping: Option<Instant> = None;
     let mut failed: Option<String> = None;
@@ -483,7 +488,7 @@ pub fn train(a: &TrainArgs, root: &Path, stop: &AtomicBool) -> Result<(TrainPlan
         dir.join("logs").display()
     );
     let mut progress = EpisodeProgress::new("train", dir.join("returns.csv"), m.start_episode, m.episodes, a.quiet);
-    let ended = supervise(&specs, &plan.paths, stop, &mut |_| progress.show())?;
+    let ended = supervise(&specs, &plan.paths, plan.opts.placement, stop, &mut |_| progress.show())?;
     progress.finish();
     let played = csv_rows(&dir.join("returns.csv"));
     let want = m.episodes as usize;
@@ -571,10 +576,19 @@ pub fn eval(a: &EvalArgs, root: &Path, stop: &AtomicBool) -> Result<(RunManifest
         ..trained
     };
     let paths = RunPaths { dir, bag };
-    let opts = NodeOptions { peer_timeout_ms: a.net.peer_timeout_ms, checkpoint_every: 1, resume: ckpts, eval: true, dds: node_dds, viewer: false, agent_fault: None };
+    let opts = NodeOptions {
+        peer_timeout_ms: a.net.peer_timeout_ms,
+        checkpoint_every: 1,
+        resume: ckpts,
+        eval: true,
+        dds: node_dds,
+        viewer: false,
+        agent_fault: None,
+        placement: Placement::Shared,
+    };
     let specs = node_args(&manifest, &paths, &opts)?;
     let mut progress = EpisodeProgress::new("eval", paths.dir.join("returns.csv"), 0, a.episodes, a.quiet);
-    let ended = supervise(&specs, &paths, stop, &mut |_| progress.show())?;
+    let ended = supervise(&specs, &paths, opts.placement, stop, &mut |_| progress.show())?;
     progress.finish();
     Ok((manifest, paths, ended))
 }

@@ -207,7 +207,7 @@ pub fn soak(a: &SoakArgs, root: &Path, stop: &AtomicBool, command: &str) -> Resu
             }
         }
     };
-    let ended = supervise(&specs, &plan.paths, stop, &mut |procs| {
+    let ended = supervise(&specs, &plan.paths, plan.opts.placement, stop, &mut |procs| {
         if Instant::now() >= next {
             sample(procs, &mut traces);
             next += std::time::Duration::from_secs(a.sample_s.max(1));

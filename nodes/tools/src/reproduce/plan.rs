@@ -68,6 +68,8 @@ pub(crate) fn train_args(l: &Layout, a: &ReproduceArgs, cell: Cell, seed: u64, n
         runs_dir: l.runs(),
         bags_dir: l.bags(),
         agent_fault: None,
+        // Several runs may share the machine (slots, Slurm tasks).
+        placement: crate::launch::Placement::Shared,
     }
 }
 

@@ -28,7 +28,7 @@ use qvec_args::{AgentArgs, ConfigArgs, GameSource, NodeCommand, RunArgs, SimRepo
 use qvec_core::dqn::{Config, StepOrder};
 use qvec_core::env::Environment;
 use qvec_core::runner::Runner;
-use qvec_tools::launch::{bin_dir, NodeOptions, NodeProc, NodeSpec, RunPaths, SpawnOptions, SIM_REPORT};
+use qvec_tools::launch::{bin_dir, NodeOptions, NodeProc, NodeSpec, Placement, RunPaths, SIM_REPORT};
 use qvec_tools::manifest::{RunManifest, Sim, Versions};
 use qvec_tools::run::NodeDds;
 use serde::Serialize;
@@ -93,6 +93,9 @@ struct Args {
     /// machine goes idle (a measurement of what idle cores cost a node run; docs/performance.md).
     #[arg(long)]
     keep_warm: bool,
+    /// Which cores the nodes may use (qvec train --placement).
+    #[arg(long, value_enum, default_value_t = Placement::Shared)]
+    placement: Placement,
     /// The agents' --training-part-floats (default: the agent's own).
     #[arg(long)]
     training_part_floats: Option<u32>,
@@ -181,6 +184,8 @@ struct Case {
     agents: usize,
     /// DDS Security keystore the nodes join from (None: unsecured).
     keystore: Option<PathBuf>,
+    /// The cores of the node processes.
+    placement: Placement,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -201,6 +206,8 @@ struct CaseResult {
     joint_actions_identical: Option<bool>,
     /// Nodes secured with DDS Security (keystore.sh's governance).
     secured: bool,
+    /// The node processes' cores (--placement).
+    placement: String,
     /// The governance's data_protection_kind (NONE, SIGN, ENCRYPT) when secured.
     payload_protection: Option<String>,
     /// The limit of the median round's parts (docs/performance.md).
@@ -375,6 +382,7 @@ impl Bench {
             "generated_at": qvec_tools::manifest::utc_now(),
             "commit": Versions::current(&self.root).git_commit,
             "keep_warm": self.args.keep_warm,
+            "placement": format!("{:?}", self.args.placement),
             "build": if cfg!(debug_assertions) { "dev profile (RustDDS and the other dependencies at opt-level 3)" } else { "release profile" },
             "machine": {
                 "cores": cores(),
@@ -407,6 +415,7 @@ impl Bench {
             inproc: true,
             agents: 2,
             keystore: None,
+            placement: self.args.placement,
         }
     }
 
@@ -421,12 +430,19 @@ impl Bench {
         }
     }
 
-    /// --suite: the mock and MuJoCo case 1, each in each step order.
+    /// --suite: the mock and MuJoCo case 1, each in each step order, and MuJoCo case 1 learning
+    /// during the physics with the sim apart on its own core (`--placement sim-apart`).
     fn suite(&self) -> Vec<Case> {
         let orders = [StepOrder::LearnBeforeActing, StepOrder::LearnDuringPhysics];
         let mock = orders.iter().map(|&o| Case { step_order: Some(o), ..self.mock(format!("mock {}, {o}", self.args.game)) });
         let mujoco = orders.iter().map(|&o| Case { step_order: Some(o), ..self.mujoco(format!("mujoco case1, {o}")) });
-        mock.chain(mujoco).collect()
+        let order = StepOrder::LearnDuringPhysics;
+        let apart = (self.args.placement == Placement::Shared && cores() >= 2).then(|| Case {
+            step_order: Some(order),
+            placement: Placement::SimApart,
+            ..self.mujoco(format!("mujoco case1, {order}, sim apart"))
+        });
+        mock.chain(mujoco).chain(apart).collect()
     }
 
     /// --security: the mock and MuJoCo case 1 unsecured, secured without and with payload
@@ -646,7 +662,7 @@ impl Bench {
             let inproc = in_process_reference(case, &cfg)?;
             let components = inproc.as_ref().map(|ip| self.components(case, ip, out)).transpose()?;
             let warm = self.args.keep_warm.then(|| cpu::KeepWarm::start(cores())).transpose()?;
-            let (report, account) = run_nodes(&nodes, case.episodes, out)?;
+            let (report, account) = run_nodes(&nodes, case.placement, case.episodes, out)?;
             drop(warm);
             let node_joints: Vec<usize> =
                 std::fs::read_to_string(out.join("joints.csv"))?.lines().skip(1).filter_map(|l| l.split(',').nth(2)?.parse().ok()).collect();
@@ -718,6 +734,7 @@ impl Bench {
             resends,
             joint_actions_identical: identical,
             secured: case.keystore.is_some(),
+            placement: format!("{:?}", case.placement),
             payload_protection: case.keystore.as_deref().map(payload_protection).transpose()?,
             rounds,
         })
@@ -782,6 +799,7 @@ impl Bench {
             dds: NodeDds { keystore: case.keystore.clone(), enclave: None },
             viewer: false,
             agent_fault: None,
+            placement: case.placement,
         };
         let mut nodes = qvec_tools::launch::node_commands(&manifest, &RunPaths { dir: out.to_path_buf(), bag: None }, &opts)?;
         for (_, c) in &mut nodes {
@@ -841,7 +859,7 @@ fn bench_outputs(command: &mut NodeCommand, out: &Path) {
 /// every node has exited, and reads the sim's report. While every node runs it takes
 /// snapshots of their threads' CPU at the sim's step counts: the account is over the window
 /// from the first snapshot after the first step to the last one before a node began to end.
-fn run_nodes(nodes: &[(String, NodeCommand)], episodes: u64, out: &Path) -> anyhow::Result<(SimReport, Option<cpu::CpuAccount>)> {
+fn run_nodes(nodes: &[(String, NodeCommand)], placement: Placement, episodes: u64, out: &Path) -> anyhow::Result<(SimReport, Option<cpu::CpuAccount>)> {
     // Files an earlier run into the same --out left would pass for this run's.
     let latency = nodes.iter().filter_map(|(_, c)| match c {
         NodeCommand::Agent(a) => a.latency_csv.clone(),
@@ -851,10 +869,9 @@ fn run_nodes(nodes: &[(String, NodeCommand)], episodes: u64, out: &Path) -> anyh
     for f in [out.join("joints.csv"), out.join(SIM_REPORT)].into_iter().chain(latency) {
         let _ = std::fs::remove_file(f);
     }
-    let opts = SpawnOptions::default();
     let mut children = Vec::new();
     for (name, command) in nodes {
-        children.push(NodeProc::spawn(&NodeSpec::node(name, command), &out.join(format!("{name}.log")), &opts)?);
+        children.push(NodeProc::spawn(&NodeSpec::node(name, command), &out.join(format!("{name}.log")), &placement.spawn_options(name)?)?);
     }
     let pids: Vec<(String, u32)> = children.iter().map(|c| (c.name.clone(), c.pid() as u32)).collect();
     // The sim's joint log: one row per step, the first column the episode.
