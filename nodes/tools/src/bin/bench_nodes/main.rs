@@ -228,6 +228,16 @@ struct Round {
     limit: Option<limit::Limit>,
     /// Per process and thread, over the node run's steps.
     cpu: Option<cpu::CpuAccount>,
+    /// The sim's mean environment step in the node run (its physics beside the agents), us.
+    sim_physics_us: f64,
+    /// The sim's mean wait from publishing a state to holding every action, us.
+    sim_wait_us: f64,
+}
+
+/// The mean of binned durations (bins of [`qvec_args::Durations::BIN_US`], each at its middle).
+fn binned_mean_us(d: &qvec_args::Durations) -> f64 {
+    let bin = qvec_args::Durations::BIN_US as f64;
+    d.bins.iter().map(|(&b, &n)| (b as f64 + 0.5) * bin * n as f64).sum::<f64>() / d.count.max(1) as f64
 }
 
 fn cores() -> usize {
@@ -682,6 +692,7 @@ impl Bench {
             if let Some(a) = &account {
                 a.print();
             }
+            println!("sim: physics {:.0} us a step beside the agents, {:.0} us from a state to every action", binned_mean_us(&report.env_step), binned_mean_us(&report.step));
             for i in 0..case.agents {
                 neg.extend(read_latencies(&out.join(format!("latency{i}.csv")), 2));
             }
@@ -699,6 +710,8 @@ impl Bench {
                 components,
                 limit,
                 cpu: account,
+                sim_physics_us: binned_mean_us(&report.env_step),
+                sim_wait_us: binned_mean_us(&report.step),
             });
         }
         let negotiation = stats("negotiation (acting Q exchange)", neg);
