@@ -16,6 +16,11 @@
 //! acting exchange's sample through our DDS path (`dds_pingpong`) beside Cyclone DDS's own
 //! `ddsperf` ping/pong of the same size on loopback (`round_trip` in the JSON).
 //!
+//! Every case runs in `--rounds` alternating rounds of the two. Each round measures the parts
+//! of a step alone and the limit they set on this machine's cores ([`limit`]), and accounts for
+//! the node run's CPU per process and thread ([`cpu`]); docs/performance.md ("The use of the
+//! cores") explains both.
+//!
 //! `bench_nodes --arms-scaling` runs the MuJoCo scene with 2, 3 and 4 arms the same way
 //! (`docs/bench/arms_scaling.json`); `--scaling` the n-player matrix game for n = 2..6.
 
