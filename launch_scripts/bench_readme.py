@@ -43,9 +43,11 @@ def block(doc):
     for size in sorted({r["sample_bytes"] for r in rt}):
         ours = [r["p50_us"] for r in rt if r["implementation"] == "rustdds" and r["sample_bytes"] == size]
         theirs = [r["p50_us"] for r in rt if r["implementation"] == "ddsperf" and r["sample_bytes"] == size]
+        # The rounds alternate the two, so the k-th of each were measured side by side.
+        ratios = [o / t for o, t in zip(ours, theirs)]
         lines.append(
             f"- one round trip of a {size}-byte acting sample: ours {min(ours):.0f}-{max(ours):.0f} us p50, "
-            f"Cyclone DDS's `ddsperf` {min(theirs):.0f}-{max(theirs):.0f} us ({min(ours) / max(theirs):.1f}-{max(ours) / min(theirs):.1f}x)"
+            f"Cyclone DDS's `ddsperf` {min(theirs):.0f}-{max(theirs):.0f} us ({min(ratios):.1f}-{max(ratios):.1f}x round by round)"
         )
     lines.append(END)
     return "\n".join(lines)
