@@ -215,7 +215,7 @@ mod tests {
     }
 }
 
-/// One SCHED_IDLE thread per core that spins while it lives (`--keep-warm`): a core then never
+/// One SCHED_IDLE thread per allowed core that spins while it lives (`--keep-warm`): a core then never
 /// goes idle, so a node that wakes finds its virtual CPU running and its caches as it left
 /// them. SCHED_IDLE threads run only when nothing else can, and any other thread that wakes
 /// takes the core from them at once; what they cost is the machine's idle time, not the nodes'.
@@ -225,10 +225,11 @@ pub struct KeepWarm {
 }
 
 impl KeepWarm {
-    pub fn start(cores: usize) -> anyhow::Result<KeepWarm> {
+    /// One spinner on each core this process may use.
+    pub fn start() -> anyhow::Result<KeepWarm> {
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let mut threads = Vec::new();
-        for core in 0..cores {
+        for core in qvec_tools::launch::allowed_cores()? {
             let stop = stop.clone();
             threads.push(std::thread::Builder::new().name(format!("keep-warm-{core}")).spawn(move || {
                 // SAFETY: both calls act on the calling thread only, with structs they are given.

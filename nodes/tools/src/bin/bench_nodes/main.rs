@@ -676,7 +676,7 @@ impl Bench {
             // In-process reference, the same config and seed, and the parts of its step.
             let inproc = in_process_reference(case, &cfg)?;
             let components = inproc.as_ref().map(|ip| self.components(case, ip, out)).transpose()?;
-            let warm = self.args.keep_warm.then(|| cpu::KeepWarm::start(cores())).transpose()?;
+            let warm = self.args.keep_warm.then(|| cpu::KeepWarm::start()).transpose()?;
             let (report, account) = run_nodes(&nodes, case.placement, case.episodes, out)?;
             drop(warm);
             let node_joints: Vec<usize> =
