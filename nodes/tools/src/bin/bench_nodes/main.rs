@@ -375,6 +375,9 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Domains after --domain-id that the benchmark's ping-pongs use.
+const PING_DOMAINS: u16 = 4;
+
 /// What every mode works from: the options, the checkout, and the folder of the cases' files.
 struct Bench {
     args: Args,
@@ -384,6 +387,14 @@ struct Bench {
 
 impl Bench {
     fn new(args: Args) -> anyhow::Result<Bench> {
+        // The cases use --domain-id, the round trips +2 and +3, the parts' ping-pong +4.
+        let highest = qvec_msgs::discovery::MAX_DOMAIN_ID - PING_DOMAINS;
+        anyhow::ensure!(
+            args.domain_id <= highest,
+            "--domain-id {}: expected at most {highest} (the benchmark also uses the next {PING_DOMAINS} domains, and the highest is {})",
+            args.domain_id,
+            qvec_msgs::discovery::MAX_DOMAIN_ID
+        );
         let root = qvec_tools::launch::repo_root()?;
         let out = args.out.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("qvec-bench-{}", std::process::id())));
         std::fs::create_dir_all(&out)?;
@@ -761,7 +772,7 @@ impl Bench {
     /// The parts of the case's step: the in-process run's physics and agents' parts, and one
     /// delivery of its acting sample through our DDS path, measured now.
     fn components(&self, case: &Case, ip: &InProcess, out: &Path) -> anyhow::Result<limit::Components> {
-        let rt = rustdds_pingpong(&bin_dir(), self.args.domain_id + 4, ip.joint_actions, 2000, out)?;
+        let rt = rustdds_pingpong(&bin_dir(), self.args.domain_id + PING_DOMAINS, ip.joint_actions, 2000, out)?;
         let (forward_us, operator_us, batch_forward_us, update_us) = ip.parts;
         Ok(limit::Components {
             agents: case.agents,
