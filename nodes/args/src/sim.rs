@@ -111,6 +111,12 @@ impl Durations {
         self.max_us
     }
 
+    /// The mean, each duration taken at the middle of its bin (0 when empty).
+    pub fn mean_us(&self) -> f64 {
+        let bin = Self::BIN_US as f64;
+        self.bins.iter().map(|(&b, &n)| (b as f64 + 0.5) * bin * n as f64).sum::<f64>() / self.count.max(1) as f64
+    }
+
     /// How many took longer than the bin that holds `us` (`us` rounded up to a multiple of
     /// [`Durations::BIN_US`], less one).
     pub fn over(&self, us: u64) -> u64 {
@@ -271,6 +277,9 @@ mod tests {
         assert_eq!(d.over(9_000), 1);
         assert_eq!(d.over(20), 2, "25 shares 20's bin");
         assert_eq!(d.over(19), 3);
+        // Each at its bin's middle: 5, 15, 25, 35, 10,005.
+        assert_eq!(d.mean_us(), (5.0 + 15.0 + 25.0 + 35.0 + 10_005.0) / 5.0);
+        assert_eq!(Durations::default().mean_us(), 0.0);
     }
 
     #[test]

@@ -110,6 +110,23 @@ impl Placement {
     }
 }
 
+/// Confines the calling thread (in a child between fork and exec: the process) to `cores`.
+/// Builds the set on the stack and makes one system call, so it is async-signal-safe.
+pub fn confine_to(cores: &[usize]) -> std::io::Result<()> {
+    // SAFETY: the set is a plain bit array on the stack; sched_setaffinity reads it, of the size
+    // it is told, and acts on the calling thread only.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for &c in cores {
+            libc::CPU_SET(c, &mut set);
+        }
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
 /// The cores this process may run on (its affinity mask: all of the machine's, or what a
 /// batch system such as Slurm allotted).
 pub fn allowed_cores() -> Result<Vec<usize>> {
@@ -141,19 +158,10 @@ impl NodeProc {
         cmd.args(&spec.args).stdin(Stdio::null()).stdout(out).stderr(err);
         if let Some(cores) = opts.cores.clone() {
             use std::os::unix::process::CommandExt;
-            // SAFETY: between fork and exec the closure only fills a set on the stack and makes
-            // one system call (async-signal-safe).
+            // SAFETY: between fork and exec the closure only calls `confine_to`, which is
+            // async-signal-safe.
             unsafe {
-                cmd.pre_exec(move || {
-                    let mut set: libc::cpu_set_t = std::mem::zeroed();
-                    for &c in &cores {
-                        libc::CPU_SET(c, &mut set);
-                    }
-                    if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                        return Err(std::io::Error::last_os_error());
-                    }
-                    Ok(())
-                });
+                cmd.pre_exec(move || confine_to(&cores));
             }
         }
         for k in &opts.env_remove {

@@ -232,13 +232,13 @@ impl KeepWarm {
         for core in qvec_tools::launch::allowed_cores()? {
             let stop = stop.clone();
             threads.push(std::thread::Builder::new().name(format!("keep-warm-{core}")).spawn(move || {
-                // SAFETY: both calls act on the calling thread only, with structs they are given.
-                unsafe {
-                    let param = libc::sched_param { sched_priority: 0 };
-                    libc::sched_setscheduler(0, libc::SCHED_IDLE, &param);
-                    let mut set: libc::cpu_set_t = std::mem::zeroed();
-                    libc::CPU_SET(core, &mut set);
-                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                let param = libc::sched_param { sched_priority: 0 };
+                // SAFETY: acts on the calling thread only, with the struct it is given.
+                let idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
+                // A spinner that is not idle, or not on its core, would take the nodes' time.
+                if !idle || qvec_tools::launch::confine_to(&[core]).is_err() {
+                    eprintln!("bench_nodes --keep-warm: cannot make a SCHED_IDLE spinner on core {core}: {}", std::io::Error::last_os_error());
+                    return;
                 }
                 while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                     std::hint::spin_loop();

@@ -31,12 +31,11 @@ use std::time::{Duration, Instant};
 pub struct Timed<E> {
     pub inner: E,
     pub step_time: Duration,
-    pub steps: u64,
 }
 
 impl<E> Timed<E> {
     pub fn new(inner: E) -> Self {
-        Timed { inner, step_time: Duration::ZERO, steps: 0 }
+        Timed { inner, step_time: Duration::ZERO }
     }
 }
 
@@ -51,7 +50,6 @@ impl<E: Environment> Environment for Timed<E> {
         let t = Instant::now();
         let r = self.inner.step(joint);
         self.step_time += t.elapsed();
-        self.steps += 1;
         r
     }
     fn diagnostics(&self) -> Vec<f64> {

@@ -239,12 +239,6 @@ struct Round {
     sim_wait_us: f64,
 }
 
-/// The mean of binned durations (bins of [`qvec_args::Durations::BIN_US`], each at its middle).
-fn binned_mean_us(d: &qvec_args::Durations) -> f64 {
-    let bin = qvec_args::Durations::BIN_US as f64;
-    d.bins.iter().map(|(&b, &n)| (b as f64 + 0.5) * bin * n as f64).sum::<f64>() / d.count.max(1) as f64
-}
-
 fn cores() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
@@ -708,7 +702,8 @@ impl Bench {
             if let Some(a) = &account {
                 a.print();
             }
-            println!("sim: physics {:.0} us a step beside the agents, {:.0} us from a state to every action", binned_mean_us(&report.env_step), binned_mean_us(&report.step));
+            let (sim_physics_us, sim_wait_us) = (report.env_step.mean_us(), report.step.mean_us());
+            println!("sim: physics {sim_physics_us:.0} us a step beside the agents, {sim_wait_us:.0} us from a state to every action");
             for i in 0..case.agents {
                 neg.extend(read_latencies(&out.join(format!("latency{i}.csv")), 2));
             }
@@ -726,8 +721,8 @@ impl Bench {
                 components,
                 limit,
                 cpu: account,
-                sim_physics_us: binned_mean_us(&report.env_step),
-                sim_wait_us: binned_mean_us(&report.step),
+                sim_physics_us,
+                sim_wait_us,
             });
         }
         let negotiation = stats("negotiation (acting Q exchange)", neg);
