@@ -30,4 +30,8 @@ if [[ $status -ne 0 ]]; then
   echo "qvec.sh: the build failed (cargo build --profile $profile, exit $status); see above" >&2
   exit "$status"
 fi
+# The Python package (docs/python.md) is part of the set-up; the runs do not need it, so a
+# machine without Python's venv still trains.
+QVEC_PROFILE="$profile" "$root/launch_scripts/setup_python.sh" >/dev/null ||
+  echo "qvec.sh: the Python package qvec_arms was not set up (launch_scripts/setup_python.sh, above); the runs do not need it" >&2
 exec "$root/target/$dir/qvec" "$@"

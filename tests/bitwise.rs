@@ -298,7 +298,7 @@ fn mujoco_preset_case(preset: &str, method: &str, order: &str, dom: u16) {
     let reference = in_process(env, &cfg, 2);
     let mut run = Run::new(dom, &format!("bitwise-mujoco-{preset}-{method}-{order}"));
     let config = run.write_config(&cfg.to_toml_string());
-    let sim = SimBridgeArgs { preset: Some(preset.into()), ..SimBridgeArgs::new(None, 1, run.sim_args(2, 20_000)) };
+    let sim = SimBridgeArgs { preset: Some(preset.parse().unwrap()), ..SimBridgeArgs::new(None, 1, run.sim_args(2, 20_000)) };
     run.start_node("sim_bridge_node", &NodeCommand::SimBridge(sim));
     for i in 0..n {
         run.start_agent(i, &config, 20_000, |_| {});

@@ -25,8 +25,9 @@ pub struct RecorderArgs {
     #[command(flatten)]
     #[serde(flatten)]
     pub cfg: ConfigArgs,
-    /// Costs or scene preset of the run (metadata), e.g. "-5,-5" or "case1".
-    #[arg(long, allow_hyphen_values = true)]
+    /// Elevation costs of the run (metadata), "c1,...,cn", e.g. "-5,-5"; a scene preset is
+    /// `--meta scene_preset=case1`.
+    #[arg(long, allow_hyphen_values = true, value_parser = cost_list)]
     pub costs: Option<String>,
     /// The run's manifest (runs/NAME/run.toml, written by `qvec train`/`qvec eval`): stored
     /// whole in the metadata as `run_manifest`, so that every tool can re-create the run.
@@ -74,6 +75,15 @@ impl RecorderArgs {
     }
 }
 
+/// `--costs`: finite numbers, comma-separated (any count: the recorder does not know the scene).
+fn cost_list(s: &str) -> Result<String, String> {
+    if s.parse::<qvec_core::env::Preset>().is_ok() {
+        return Err(format!("{s:?} is a scene preset; write --meta scene_preset={s} (--costs takes the numbers c1,...,cn)"));
+    }
+    let n = s.split(',').count();
+    qvec_core::env::parse_cost_vector(s, n).map(|_| s.to_string()).map_err(|e| e.to_string())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -99,5 +109,15 @@ mod tests {
         };
         crate::assert_round_trip("recorder", &r);
         crate::assert_round_trip("recorder", &RecorderArgs::new(DdsArgs::default(), "run", "x.mcap".into()));
+    }
+
+    #[test]
+    fn costs_are_numbers_never_a_preset() {
+        use clap::Parser;
+        let e = RecorderArgs::try_parse_from(["recorder", "--costs", "case1"]).unwrap_err().to_string();
+        assert!(e.contains("scene preset") && e.contains("--meta scene_preset=case1"), "{e}");
+        let e = RecorderArgs::try_parse_from(["recorder", "--costs", "-5,x"]).unwrap_err().to_string();
+        assert!(e.contains("\"x\" is not a number"), "{e}");
+        assert_eq!(RecorderArgs::try_parse_from(["recorder", "--costs", "0,-5,-5"]).unwrap().costs.as_deref(), Some("0,-5,-5"));
     }
 }

@@ -203,7 +203,7 @@ pub struct SimBridgeArgs {
     /// (-5,-5,-5), tri_case2 (0,-5,-5), tri_asym (0,0,-5) (docs/three-arms.md); with
     /// --scene-config only its costs apply.
     #[arg(long)]
-    pub preset: Option<String>,
+    pub preset: Option<qvec_core::env::Preset>,
     /// Elevation costs "c1,...,cn", one per arm of the scene, over the scene's.
     #[arg(long, allow_hyphen_values = true)]
     pub costs: Option<String>,
@@ -259,9 +259,17 @@ mod tests {
         let m = MockSimArgs { costs: Some("-5,-2.5".into()), horizon: Some(3), game: Some("table3".into()), ..MockSimArgs::new(GameSource::Preset("pd".into()), sim()) };
         crate::assert_round_trip("mock_sim", &m);
         crate::assert_round_trip("mock_sim", &MockSimArgs::new(GameSource::File("g.toml".into()), sim()));
-        let b = SimBridgeArgs { preset: Some("table3".into()), costs: Some("0,-5".into()), viewer: true, ..SimBridgeArgs::new(Some("s.toml".into()), 5, sim()) };
+        let b = SimBridgeArgs { preset: Some(qvec_core::env::Preset::Table3), costs: Some("0,-5".into()), viewer: true, ..SimBridgeArgs::new(Some("s.toml".into()), 5, sim()) };
         crate::assert_round_trip("sim_bridge_node", &b);
         crate::assert_round_trip("sim_bridge_node", &SimBridgeArgs::new(None, 0, SimArgs::default()));
+    }
+
+    #[test]
+    fn an_unknown_preset_is_refused_naming_the_presets() {
+        use clap::Parser;
+        let e = SimBridgeArgs::try_parse_from(["sim_bridge_node", "--preset", "case3"]).unwrap_err().to_string();
+        assert!(e.contains("\"case3\"") && e.contains("tri_asym"), "{e}");
+        assert_eq!(SimBridgeArgs::try_parse_from(["sim_bridge_node", "--preset", "tri_case2"]).unwrap().preset, Some(qvec_core::env::Preset::TriCase2));
     }
 
     #[test]

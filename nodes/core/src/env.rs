@@ -167,3 +167,87 @@ pub fn parse_cost_vector(s: &str, n: usize) -> Result<Vec<f64>, EnvError> {
     }
     Ok(v)
 }
+
+/// A scene preset: a whole MuJoCo scene, named; its name and costs here, where the command lines
+/// and the records read them, its scene in `qvec_scene::config::PresetScene`. The paper's two cost
+/// settings, "case1" c = (-5, -5) and "case2" c = (0, -5); "table3": case 2 with the delta effect
+/// of the paper's Table III, a levelling reward that grows with the tilt and pays once the pot is
+/// up (`qvec_scene::config::TABLE3_ANGLE_SQ`), so that once the left arm has lifted the pot alone, levelling is
+/// worth more than the right arm's cost of a lift. Three arms (docs/three-arms.md, with the
+/// probed games): "tri_case1" c = (-5, -5, -5), every arm pays for a lift; "tri_case2"
+/// c = (0, -5, -5), arm 0 lifts for free; "tri_asym" c = (0, 0, -5), arms 0 and 1 lift for free.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Preset {
+    Case1,
+    Case2,
+    Table3,
+    TriCase1,
+    TriCase2,
+    TriAsym,
+}
+
+impl Preset {
+    /// Every preset: the two-arm ones, then the three-arm ones.
+    pub const ALL: [Preset; 6] = [Preset::Case1, Preset::Case2, Preset::Table3, Preset::TriCase1, Preset::TriCase2, Preset::TriAsym];
+
+    /// The name the command line and the records use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Case1 => "case1",
+            Preset::Case2 => "case2",
+            Preset::Table3 => "table3",
+            Preset::TriCase1 => "tri_case1",
+            Preset::TriCase2 => "tri_case2",
+            Preset::TriAsym => "tri_asym",
+        }
+    }
+
+    /// c = (c^1, ..., c^n): the reward of arm i for a step in which its joint 2 elevates.
+    pub fn costs(self) -> &'static [f64] {
+        match self {
+            Preset::Case1 => &[-5.0, -5.0],
+            Preset::Case2 | Preset::Table3 => &[0.0, -5.0],
+            Preset::TriCase1 => &[-5.0, -5.0, -5.0],
+            Preset::TriCase2 => &[0.0, -5.0, -5.0],
+            Preset::TriAsym => &[0.0, 0.0, -5.0],
+        }
+    }
+
+    /// The arms of its scene, one agent each.
+    pub fn arms(self) -> usize {
+        self.costs().len()
+    }
+
+    /// Every name, for messages.
+    pub fn names() -> String {
+        Self::ALL.map(Preset::name).join(", ")
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = EnvError;
+    fn from_str(s: &str) -> Result<Self, EnvError> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s.trim())
+            .ok_or_else(|| EnvError::new(format!("unknown scene preset {s:?}; expected one of {}", Self::names())))
+    }
+}
+
+impl Serialize for Preset {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for Preset {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        String::deserialize(d)?.parse().map_err(serde::de::Error::custom)
+    }
+}

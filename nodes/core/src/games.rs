@@ -99,7 +99,7 @@ impl StageGame {
         Self { name: name.to_string(), space, payoffs, action_labels: labels }
     }
 
-    /// Presets: "table1" (c = (-5,-5)), "table2" (c = (0,-5)), "table3" (c = (0,-5), delta = 5:
+    /// Presets ([`PRESETS`]): "table1" (c = (-5,-5)), "table2" (c = (0,-5)), "table3" (c = (0,-5), delta = 5:
     /// p1 - delta < p2 - 5 and p1 + delta > p2), "pd" (prisoner's dilemma), "pennies" (matching
     /// pennies, no pure equilibrium).
     pub fn preset(name: &str) -> Result<Self, EnvError> {
@@ -111,9 +111,7 @@ impl StageGame {
             "pd" => Self::from_rows(name, &[2, 2], &[[3.0, 3.0], [0.0, 5.0], [5.0, 0.0], [1.0, 1.0]])?,
             "pennies" => Self::from_rows(name, &[2, 2], &[[1.0, -1.0], [-1.0, 1.0], [-1.0, 1.0], [1.0, -1.0]])?,
             other => {
-                return Err(EnvError(format!(
-                    "unknown game preset {other:?}; expected table1, table2, table3, pd, pennies or a .toml game file"
-                )))
+                return Err(EnvError(format!("unknown game preset {other:?}; expected {} or a .toml game file", PRESETS.join(", "))))
             }
         })
     }
@@ -179,6 +177,9 @@ pub struct MatrixGame {
 }
 
 pub const DEFAULT_HORIZON: u64 = 10;
+
+/// The preset games' names ([`StageGame::preset`]).
+pub const PRESETS: [&str; 5] = ["table1", "table2", "table3", "pd", "pennies"];
 
 /// Whether a game argument (`qvec train --mock`, the tests) names a game file rather than a
 /// preset: it ends in `.toml` or holds a `/`.

@@ -9,7 +9,7 @@
 use anyhow::{anyhow, Result};
 use qvec_core::{Method, Operator};
 use qvec_scene::behaviour::{ArmSet, Behaviour, Expectation};
-use qvec_scene::Preset;
+use qvec_scene::{Preset, PresetScene};
 
 /// A cell of the reproduction: a scene preset and a method, written `PRESET-METHOD`
 /// ("case1-nash", "tri_asym-maximin"). [`Cell::from_str`](std::str::FromStr) accepts only the

@@ -75,17 +75,13 @@ pub fn scene_of(bag: &Bag, preset: Option<Preset>, costs: Option<&str>, seed: Op
         (None, Some(j)) => Some(serde_json::from_str::<SceneConfig>(j).context("bag metadata scene_config_json")?),
         _ => None,
     };
-    // Bags of older runs may spell their preset as their costs ("costs": "case2").
-    let recorded = |k: &str| meta.get(k).map(String::as_str).filter(|_| base.is_none());
-    let recorded_preset = recorded("scene_preset").or(recorded("costs").filter(|c| c.parse::<Preset>().is_ok()));
-    let preset = match (preset, recorded_preset) {
-        (Some(p), _) => Some(p),
-        (None, Some(p)) => Some(p.parse::<Preset>().map_err(|e| anyhow!("bag metadata: {e}"))?),
-        (None, None) if base.is_none() => Some(Preset::Case1),
-        (None, None) => None,
+    // A bag's own preset and costs, unless its whole scene is recorded.
+    let recorded = match base {
+        None => SceneChoice::of_record(meta.get("scene_preset").map(String::as_str), meta.get("costs").map(String::as_str)).map_err(|e| anyhow!("bag metadata: {e}"))?,
+        Some(_) => SceneChoice::default(),
     };
-    let spell = |p: Preset| p.costs().iter().map(f64::to_string).collect::<Vec<_>>().join(",");
-    let costs = costs.map(str::to_string).or(recorded("costs").map(|c| c.parse::<Preset>().map_or(c.to_string(), spell)));
+    let preset = preset.or(recorded.preset).or(base.is_none().then_some(Preset::Case1));
+    let costs = costs.map(str::to_string).or(recorded.costs);
     let cfg = SceneChoice { base, preset, arms: None, costs }.build().map_err(|e| anyhow!("{e}"))?;
     let seed = match seed {
         Some(s) => s,

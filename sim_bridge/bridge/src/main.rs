@@ -6,7 +6,7 @@ use clap::Parser;
 use qvec_args::SimBridgeArgs;
 use qvec_msgs::Role;
 use qvec_nodes::sim::exit_with;
-use qvec_scene::config::{Preset, SceneChoice, SceneConfig};
+use qvec_scene::config::{SceneChoice, SceneConfig};
 use qvec_scene::env::PotLift;
 use qvec_scene::viewer::Viewed;
 
@@ -15,8 +15,7 @@ fn build(args: &SimBridgeArgs) -> anyhow::Result<Viewed> {
         (Some(text), Some(p)) => Some(toml::from_str::<SceneConfig>(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?),
         _ => None,
     };
-    let preset = args.preset.as_deref().map(|p| p.parse::<Preset>().map_err(|e| anyhow::anyhow!("--preset: {e}"))).transpose()?;
-    let cfg = SceneChoice { base: file, preset, arms: None, costs: args.costs.clone() }.build()?;
+    let cfg = SceneChoice { base: file, preset: args.preset, arms: None, costs: args.costs.clone() }.build()?;
     Ok(Viewed::new(PotLift::new(cfg, args.seed)?, args.viewer))
 }
 

@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+pub use qvec_core::env::Preset;
 use qvec_core::env::EnvError;
 use serde::{Deserialize, Serialize};
 
@@ -190,58 +191,18 @@ impl Default for SceneConfig {
 
 pub use crate::mjcf::{N_ARM_GRIP_FORCE, N_ARM_MAX_TRAVEL};
 
-/// A scene preset: a whole scene, named. The paper's two cost settings, "case1" c = (-5, -5)
-/// and "case2" c = (0, -5); "table3": case 2 with the delta effect of the paper's Table III, a
-/// levelling reward that grows with the tilt and pays once the pot is up ([`TABLE3_ANGLE_SQ`],
-/// [`TABLE3_ANGLE_SQ_ABOVE`]), so that once the left arm has lifted the pot alone, levelling is
-/// worth more than the right arm's cost of a lift. Three arms (docs/three-arms.md, with the
-/// probed games): "tri_case1" c = (-5, -5, -5), every arm pays for a lift; "tri_case2"
-/// c = (0, -5, -5), arm 0 lifts for free; "tri_asym" c = (0, 0, -5), arms 0 and 1 lift for free.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Preset {
-    Case1,
-    Case2,
-    Table3,
-    TriCase1,
-    TriCase2,
-    TriAsym,
-}
-
-impl Preset {
-    /// Every preset: the two-arm ones, then the three-arm ones.
-    pub const ALL: [Preset; 6] = [Preset::Case1, Preset::Case2, Preset::Table3, Preset::TriCase1, Preset::TriCase2, Preset::TriAsym];
-
-    /// The name the command line and the records use.
-    pub fn name(self) -> &'static str {
-        match self {
-            Preset::Case1 => "case1",
-            Preset::Case2 => "case2",
-            Preset::Table3 => "table3",
-            Preset::TriCase1 => "tri_case1",
-            Preset::TriCase2 => "tri_case2",
-            Preset::TriAsym => "tri_asym",
-        }
-    }
-
-    /// c = (c^1, ..., c^n): the reward of arm i for a step in which its joint 2 elevates.
-    pub fn costs(self) -> &'static [f64] {
-        match self {
-            Preset::Case1 => &[-5.0, -5.0],
-            Preset::Case2 | Preset::Table3 => &[0.0, -5.0],
-            Preset::TriCase1 => &[-5.0, -5.0, -5.0],
-            Preset::TriCase2 => &[0.0, -5.0, -5.0],
-            Preset::TriAsym => &[0.0, 0.0, -5.0],
-        }
-    }
-
-    /// The arms of its scene, one agent each.
-    pub fn arms(self) -> usize {
-        self.costs().len()
-    }
-
+/// The scene a [`Preset`] names: implemented here, where scenes are made (the preset itself, its
+/// name and costs, is a word of the command lines and the records: [`qvec_core::env::Preset`]).
+pub trait PresetScene {
     /// Its whole scene: the scene of [`SceneConfig::for_arms`] with the preset's costs and, for
     /// "table3", the levelling reward.
-    pub fn scene(self) -> SceneConfig {
+    fn scene(self) -> SceneConfig;
+    /// Whether its scene differs from the scene of its arm count in more than the costs.
+    fn changes_more_than_costs(self) -> bool;
+}
+
+impl PresetScene for Preset {
+    fn scene(self) -> SceneConfig {
         let mut cfg = SceneConfig { costs: self.costs().to_vec(), ..SceneConfig::for_arms(self.arms()) };
         if self == Preset::Table3 {
             cfg.weights.angle_sq = TABLE3_ANGLE_SQ;
@@ -250,29 +211,8 @@ impl Preset {
         cfg
     }
 
-    /// Whether its scene differs from the scene of its arm count in more than the costs.
-    pub fn changes_more_than_costs(self) -> bool {
+    fn changes_more_than_costs(self) -> bool {
         self.scene() != SceneConfig::for_arms(self.arms()).with_costs(self.costs().to_vec())
-    }
-
-    fn names() -> String {
-        Self::ALL.map(Preset::name).join(", ")
-    }
-}
-
-impl std::fmt::Display for Preset {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Preset {
-    type Err = EnvError;
-    fn from_str(s: &str) -> Result<Self, EnvError> {
-        Self::ALL
-            .into_iter()
-            .find(|p| p.name() == s.trim())
-            .ok_or_else(|| EnvError::new(format!("unknown scene preset {s:?}; expected one of {}", Self::names())))
     }
 }
 
@@ -325,6 +265,17 @@ impl SceneChoice {
         }
         cfg.validate()?;
         Ok(cfg)
+    }
+}
+
+impl SceneChoice {
+    /// What a record of a run says of its scene: its `scene_preset` and `costs` entries as
+    /// written (bag metadata, settings.env). Records of older runs spell the preset as their costs
+    /// ("costs": "case2"); that is read as the preset. Errors name the entry.
+    pub fn of_record(preset: Option<&str>, costs: Option<&str>) -> Result<SceneChoice, EnvError> {
+        let spelled = costs.and_then(|c| c.parse::<Preset>().ok());
+        let named = preset.map(|p| p.parse::<Preset>().map_err(|e| EnvError::new(format!("recorded scene_preset: {e}")))).transpose()?;
+        Ok(SceneChoice { base: None, preset: named.or(spelled), arms: None, costs: costs.filter(|_| spelled.is_none()).map(str::to_string) })
     }
 }
 

@@ -168,6 +168,28 @@ fn bad_configuration_is_a_clear_error() {
     assert!(bad.unwrap_err().to_string().contains("horizonn"));
 }
 
+/// A preset is its own option, never costs; records of older runs that spell it as their costs
+/// are still read as that preset.
+#[test]
+fn a_preset_is_never_costs_except_in_older_records() {
+    use qvec_scene::{Preset, PresetScene, SceneChoice};
+    let e = SceneChoice { costs: Some("case2".into()), ..Default::default() }.build().unwrap_err().to_string();
+    assert!(e.contains("write --preset case2"), "{e}");
+    let old = SceneChoice::of_record(None, Some("case2")).unwrap();
+    assert_eq!((old.preset, old.costs.as_deref()), (Some(Preset::Case2), None));
+    assert_eq!(old.build().unwrap(), Preset::Case2.scene());
+    let now = SceneChoice::of_record(Some("table3"), Some("0,-4")).unwrap();
+    assert_eq!((now.preset, now.costs.as_deref()), (Some(Preset::Table3), Some("0,-4")));
+    assert_eq!(now.build().unwrap().costs, vec![0.0, -4.0]);
+    let e = SceneChoice::of_record(Some("case9"), None).unwrap_err().to_string();
+    assert!(e.contains("scene_preset") && e.contains("\"case9\""), "{e}");
+    assert!(Preset::Table3.changes_more_than_costs() && !Preset::Case2.changes_more_than_costs());
+    for p in Preset::ALL {
+        assert_eq!(serde_json::to_string(&p).unwrap(), format!("\"{p}\""));
+        assert_eq!(serde_json::from_str::<Preset>(&format!("\"{p}\"")).unwrap(), p);
+    }
+}
+
 /// The torque limits come from the motors' `ctrlrange` in the MJCF. A run record written while
 /// they were a config field still loads when it agrees with the MJCF and is refused when not.
 #[test]

@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use qvec_core::env::Environment;
-use qvec_scene::{probe, PotLift, Preset, SceneChoice, SceneConfig, LIFT};
+use qvec_scene::{probe, PotLift, Preset, PresetScene, SceneChoice, SceneConfig, LIFT};
 
 #[derive(Parser)]
 #[command(name = "qvec", about = "qvec-arms: train, evaluate and reproduce runs of the node system; the MuJoCo scene's probe, physics audit, benchmark, behaviour classification and re-simulation")]
@@ -351,16 +351,6 @@ fn parse_preset(s: &str) -> Result<Preset, String> {
     s.parse().map_err(|e: qvec_core::env::EnvError| e.to_string())
 }
 
-/// The scene of `--preset` (default case1) and `--costs`; settings.env of older runs may name
-/// the preset as its costs.
-fn scene_for(preset: Option<Preset>, costs: Option<String>) -> Result<SceneConfig> {
-    let (preset, costs) = match costs.as_deref().map(str::parse::<Preset>) {
-        Some(Ok(p)) if preset.is_none() => (Some(p), None),
-        _ => (preset.or(Some(Preset::Case1)), costs),
-    };
-    Ok(SceneChoice { preset, costs, ..Default::default() }.build()?)
-}
-
 fn main() -> std::process::ExitCode {
     // Errors are for people: one line with its causes, no backtrace; status 2 for bad input.
     match run(Cli::parse()) {
@@ -489,10 +479,15 @@ fn classify(ClassifyArgs { bag, joint_log, preset, costs, seed, expect, threshol
             (b, qvec_tools::episodes_from_bag(&bag)?)
         }
         (None, Some(log)) => {
+            // The options, or else what the run recorded (settings.env); case 1 without either.
             let (run_costs, run_seed) = run_settings(&log);
-            let costs = if preset.is_some() { costs } else { costs.or(run_costs) };
+            let choice = match (preset, costs) {
+                (None, None) => SceneChoice::of_record(None, run_costs.as_deref())?,
+                (preset, costs) => SceneChoice { preset, costs, ..Default::default() },
+            };
+            let choice = SceneChoice { preset: choice.preset.or(choice.costs.is_none().then_some(Preset::Case1)), ..choice };
             let seed = seed.or(run_seed).unwrap_or(0);
-            (log.clone(), behaviour::episodes_from_joint_log(&log, scene_for(preset, costs)?, seed)?)
+            (log.clone(), behaviour::episodes_from_joint_log(&log, choice.build()?, seed)?)
         }
         (None, None) => anyhow::bail!("classify: give a BAG or --joint-log CSV"),
     };
@@ -668,7 +663,7 @@ fn expect(ExpectArgs { cell }: ExpectArgs) -> Result<()> {
 }
 
 fn scene_config(SceneConfigArgs { preset, costs }: SceneConfigArgs) -> Result<()> {
-    let cfg = scene_for(Some(preset), costs)?;
+    let cfg = SceneChoice { preset: Some(preset), costs, ..Default::default() }.build()?;
     print!("{}", toml::to_string(&cfg)?);
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! OUT/results.md from the per-run results: one writer, driven by the plan's sections
 //! ([`crate::experiment::Section`]).
 
+use qvec_scene::PresetScene;
 use super::agreement_tables::{own_agreement, write_agreement};
 use super::args::ReproduceArgs;
 use super::figures::episode_figures;

@@ -1,0 +1,28 @@
+"""qvec-arms for Python: the scenes as PettingZoo environments and the Q-vector operators.
+
+    from qvec_arms import pot_lift_env, matrix_game_env, operators
+    env = pot_lift_env(preset="case1")            # a pettingzoo.ParallelEnv of 2 arms
+    obs, infos = env.reset(seed=0)                 # run seed 0's episode 0
+    choice = operators.nash(q, operators.acting_key(seed=0, episode=0, step=0))
+
+Built from the Rust crates by maturin (nodes/python; launch_scripts/setup_python.sh installs it
+into the project's environment, .deps/venv).
+"""
+
+import os
+from pathlib import Path
+
+# The scenes load the repository's MJCF (qvec_scene::root: $QVEC_ROOT, else the folders above the
+# executable, which for Python is the interpreter's). The package installed into the checkout's
+# .deps/venv has the checkout above it.
+if "QVEC_ROOT" not in os.environ:
+    for _up in Path(__file__).resolve().parents:
+        if (_up / "assets" / "two_arm_lift.xml").is_file():
+            os.environ["QVEC_ROOT"] = str(_up)
+            break
+
+from . import operators  # noqa: E402
+from ._native import __version__, game_names, preset_names  # noqa: E402
+from .env import QvecParallelEnv, matrix_game_env, pot_lift_env  # noqa: E402
+
+__all__ = ["QvecParallelEnv", "pot_lift_env", "matrix_game_env", "operators", "preset_names", "game_names", "__version__"]

@@ -1,0 +1,179 @@
+//! The Python package `qvec_arms` (nodes/python), built and installed into the project's
+//! environment by `launch_scripts/setup_python.sh` (the suite's profile), checked by its pytest
+//! suite (nodes/python/tests) against cases this test writes from the Rust crates:
+//! - `operators.json`: random games of 2-4 agents (1,200 of them), with each operator's choice
+//!   (joint action, kind, candidates) and each distribution operator's sigma, as the core computes
+//!   them for a drawn key, tie-break leader and tolerance;
+//! - `rollouts.json`: every scene preset (and four arms) stepped by the Rust scene under fixed
+//!   joint actions, and episodes of committed evaluation bags (the states, rewards, reward terms
+//!   and diagnostics the sim recorded), each with its scene and seed.
+//!
+//! Python must give the same numbers bit for bit (f32 as their bits, f64 exactly), besides
+//! PettingZoo's own API, seed and render tests on every scene and game.
+
+use qvec_core::draw::{splitmix64, DrawKey};
+use qvec_core::env::{Environment, Preset};
+use qvec_core::operators::{self, Operator};
+use qvec_core::JointSpace;
+use qvec_scene::{PotLift, PresetScene, SceneConfig};
+use qvec_system_tests::{cargo_profile, outside_cargo_test, root};
+use serde_json::{json, Value};
+use std::process::Command;
+
+/// A deterministic stream of draws for the random games.
+struct Stream(u64);
+
+impl Stream {
+    fn next(&mut self) -> u64 {
+        self.0 = splitmix64(self.0);
+        self.0
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+/// Random games as the core's proptests draw them: 2-4 agents, 1-4 actions each (at most 64
+/// joint actions), values either on a coarse grid (ties, several equilibria) or continuous.
+fn operator_cases(games: usize) -> Value {
+    let mut s = Stream(0x5059_5448_4f4e); // "PYTHON"
+    let mut cases = Vec::new();
+    while cases.len() < games {
+        let n = 2 + s.below(3) as usize;
+        let sizes: Vec<usize> = (0..n).map(|_| 1 + s.below(4) as usize).collect();
+        let space = JointSpace::new(&sizes).unwrap();
+        if space.len() > 64 {
+            continue;
+        }
+        let grid = s.below(2) == 0;
+        let q: Vec<Vec<f32>> = (0..n)
+            .map(|_| {
+                (0..space.len())
+                    .map(|_| if grid { s.below(5) as f32 - 2.0 } else { ((s.next() >> 40) as f32 / (1u64 << 24) as f32) * 20.0 - 10.0 })
+                    .collect()
+            })
+            .collect();
+        let tables: Vec<&[f32]> = q.iter().map(Vec::as_slice).collect();
+        let key = DrawKey { seed: s.next(), episode: s.below(1000), step: s.below(100), sample: s.below(4) };
+        let sample_key = DrawKey::acting(key.seed, key.episode, key.step + 1);
+        let leader = (s.below(3) == 0).then(|| s.below(n as u64) as usize);
+        let tolerance = if s.below(4) == 0 { 0.5 } else { 0.0 };
+        let mut choices = serde_json::Map::new();
+        for op in Operator::EVERY {
+            if op.max_agents().is_some_and(|m| n > m) {
+                continue;
+            }
+            let o = operators::select_sampled(op, &space, &tables, key, sample_key, tolerance, leader);
+            let mut c = json!({"joint": o.joint, "kind": o.kind, "candidates": o.candidates});
+            if let Some(st) = operators::strategy(op, &space, &tables, key) {
+                c["sigma_bits"] = json!(st.sigma.iter().map(|p| p.to_bits()).collect::<Vec<_>>());
+                c["tied"] = json!(st.tied);
+            } else {
+                c["choices"] = json!(operators::choices(op, &space, &tables, tolerance));
+            }
+            choices.insert(op.name().into(), c);
+        }
+        cases.push(json!({
+            "sizes": sizes,
+            "q_bits": q.iter().map(|t| t.iter().map(|v| v.to_bits()).collect::<Vec<_>>()).collect::<Vec<_>>(),
+            "key": [key.seed, key.episode, key.step, key.sample],
+            "sample_key": [sample_key.seed, sample_key.episode, sample_key.step, sample_key.sample],
+            "leader": leader,
+            "tolerance": tolerance,
+            "choices": choices,
+        }));
+    }
+    Value::Array(cases)
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// One step as the Python side must see it again.
+fn step_json(actions: &[usize], state: &[f32], rewards: &[f32], terms: &[Vec<f32>], diagnostics: &[f64], truncated: bool) -> Value {
+    json!({
+        "actions": actions,
+        "state_bits": bits(state),
+        "reward_bits": bits(rewards),
+        "reward_term_bits": terms.iter().map(|t| bits(t)).collect::<Vec<_>>(),
+        "diagnostics": diagnostics,
+        "truncated": truncated,
+    })
+}
+
+/// The Rust scene under a fixed pattern of joint actions (lifts, holds and elbow moves of every
+/// arm), one episode of `steps` steps.
+fn fixed_rollout(name: &str, cfg: SceneConfig, seed: u64, episode: u64, steps: u64) -> Value {
+    let toml_text = toml::to_string(&cfg).unwrap();
+    let mut env = PotLift::new(cfg, seed).unwrap();
+    let s0 = env.reset(episode).unwrap();
+    let arms = env.arms();
+    let mut out = Vec::new();
+    for t in 0..steps {
+        let actions: Vec<usize> = (0..arms).map(|i| ((t / 7 + i as u64 * 3 + t * (i as u64 + 1)) % 4) as usize).collect();
+        let r = env.step(&actions).unwrap();
+        out.push(step_json(&actions, &r.state, &r.rewards, &r.reward_terms, &r.diagnostics, r.truncated));
+    }
+    json!({"name": name, "scene_toml": toml_text, "seed": seed, "episode": episode, "reset_state_bits": bits(&s0), "steps": out})
+}
+
+/// The first `episodes` episodes of a committed evaluation bag, as the sim recorded them.
+fn bag_rollouts(bag_name: &str, episodes: usize) -> Vec<Value> {
+    let path = root().join("bags").join(bag_name);
+    let bag = qvec_bag::Bag::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let (cfg, seed) = qvec_tools::resim::scene_of(&bag, None, None, None).unwrap();
+    let toml_text = toml::to_string(&cfg).unwrap();
+    let states = qvec_bag::summary::sim_states(&bag).unwrap();
+    let by_ep = qvec_tools::resim::states_by_episode(&states);
+    by_ep
+        .iter()
+        .take(episodes)
+        .map(|(&e, steps)| {
+            let s0 = steps.get(&0).expect("a reset state");
+            let out: Vec<Value> = steps
+                .iter()
+                .filter(|(&t, _)| t > 0)
+                .map(|(_, s)| {
+                    let actions: Vec<usize> = s.applied_actions.iter().map(|&a| a as usize).collect();
+                    let n = s.rewards.len();
+                    let per = s.reward_terms.len() / n.max(1);
+                    let terms: Vec<Vec<f32>> = s.reward_terms.chunks(per.max(1)).map(<[f32]>::to_vec).collect();
+                    step_json(&actions, &s.observation, &s.rewards, &terms, &s.diagnostics, s.truncated)
+                })
+                .collect();
+            json!({"name": format!("{bag_name} episode {e}"), "scene_toml": toml_text, "seed": seed, "episode": e, "reset_state_bits": bits(&s0.observation), "steps": out})
+        })
+        .collect()
+}
+
+#[test]
+fn the_python_package_passes_pettingzoo_and_equals_the_rust_crates() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("operators.json"), operator_cases(1200).to_string()).unwrap();
+    let mut rollouts: Vec<Value> = Preset::ALL.iter().map(|&p| fixed_rollout(p.name(), p.scene(), 7, 3, 40)).collect();
+    rollouts.push(fixed_rollout("four arms", SceneConfig::for_arms(4), 11, 0, 25));
+    for bag in ["repro-case1-welfare-s0-e150-eval.mcap", "repro-table3-nash-s2-e150-eval.mcap", "repro-tri_case2-nash-s0-e150-eval.mcap"] {
+        rollouts.extend(bag_rollouts(bag, 2));
+    }
+    std::fs::write(dir.path().join("rollouts.json"), Value::Array(rollouts).to_string()).unwrap();
+
+    let mut setup = Command::new(root().join("launch_scripts/setup_python.sh"));
+    setup.env("QVEC_PROFILE", cargo_profile());
+    outside_cargo_test(&mut setup);
+    let out = setup.output().expect("run launch_scripts/setup_python.sh");
+    assert!(out.status.success(), "setup_python.sh failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let python = String::from_utf8(out.stdout).unwrap().trim().to_string();
+
+    let out = Command::new(&python)
+        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "nodes/python/tests"])
+        .current_dir(root())
+        .env("QVEC_PY_CASES", dir.path())
+        .env("EGL_PLATFORM", "surfaceless")
+        .output()
+        .expect("run pytest");
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    println!("{text}");
+    assert!(out.status.success(), "pytest nodes/python/tests failed:\n{text}");
+    assert!(!text.contains(" skipped"), "the suite runs every Python test; some were skipped:\n{text}");
+}
