@@ -27,7 +27,7 @@ pub struct TrainArgs {
     pub mock: Option<String>,
     /// MuJoCo: the scene preset, case1 (-5,-5) | case2 (0,-5) | table3; three arms tri_case1 |
     /// tri_case2 | tri_asym (default case1, or case 1's scene of --arms arms).
-    #[arg(long, value_parser = |s: &str| s.parse::<qvec_scene::Preset>().map_err(|e| e.to_string()))]
+    #[arg(long)]
     pub preset: Option<qvec_scene::Preset>,
     /// Elevation costs "c1,c2,...", over the scene's or the game's (tables: override the
     /// preset's; MuJoCo: one per arm).

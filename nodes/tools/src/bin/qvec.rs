@@ -104,7 +104,7 @@ struct ProbeArgs {
     costs: Option<String>,
     /// Scene preset (case1, case2, table3; three arms tri_case1, tri_case2, tri_asym); --costs
     /// overrides its costs. Default: case 1 of --arms.
-    #[arg(long, value_parser = parse_preset)]
+    #[arg(long)]
     preset: Option<Preset>,
     /// Arms around the pot (without --preset: every arm's cost -5, then --costs).
     #[arg(long)]
@@ -181,7 +181,7 @@ struct RenderArgs {
 struct ResimArgs {
     bag: std::path::PathBuf,
     /// Scene preset (default: the bag's metadata, else case1).
-    #[arg(long, value_parser = parse_preset)]
+    #[arg(long)]
     preset: Option<Preset>,
     /// Costs "c1,...,cn", one per arm (default: the bag's metadata).
     #[arg(long, allow_hyphen_values = true)]
@@ -229,7 +229,7 @@ struct ClassifyArgs {
     #[arg(long, conflicts_with = "bag")]
     joint_log: Option<std::path::PathBuf>,
     /// Scene preset, for --joint-log (default: the run's settings.env, else case1).
-    #[arg(long, value_parser = parse_preset)]
+    #[arg(long)]
     preset: Option<Preset>,
     /// Costs "c1,...,cn" (one per arm) over the preset's, for --joint-log.
     #[arg(long, allow_hyphen_values = true)]
@@ -254,7 +254,7 @@ struct ClassifyArgs {
 struct AuditArgs {
     /// Scene presets to audit (repeatable; default: the presets for --arms, or for an arm count
     /// without presets its case-1 scene).
-    #[arg(long = "preset", value_parser = parse_preset)]
+    #[arg(long = "preset")]
     presets: Vec<Preset>,
     /// Arms around the pot (2: the paper's scene; 3..=6: the generated scenes, qvec_scene::mjcf).
     #[arg(long, default_value_t = 2)]
@@ -324,7 +324,7 @@ struct ExplorationArgs {
 /// and limits every run of that preset uses.
 #[derive(clap::Args)]
 struct SceneConfigArgs {
-    #[arg(long, value_parser = parse_preset, default_value = "case1")]
+    #[arg(long, default_value = "case1")]
     preset: Preset,
     /// Costs "c1,...,cn" over the preset's.
     #[arg(long, allow_hyphen_values = true)]
@@ -345,10 +345,6 @@ fn run_settings(joint_log: &std::path::Path) -> (Option<String>, Option<u64>) {
         }
     }
     (None, None)
-}
-
-fn parse_preset(s: &str) -> Result<Preset, String> {
-    s.parse().map_err(|e: qvec_core::env::EnvError| e.to_string())
 }
 
 fn main() -> std::process::ExitCode {
