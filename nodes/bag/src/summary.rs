@@ -19,11 +19,40 @@ pub struct EpisodeRow {
     pub complete: bool,
 }
 
-/// The distinct SimStates of a bag by (episode, step): the first copy of each.
+/// The distinct SimStates of the bag's own run by (episode, step): the first copy of each.
+///
+/// A recorder keeps every message of its namespace, whatever its run id, so another run on the
+/// same domain and namespace (a stranger, a test beside a reproduction) is in the bag too. Its
+/// states are not this run's, and one of them with the same (episode, step) would otherwise
+/// take this run's place: only the run the bag's metadata names (`run_id`) is kept. A bag whose
+/// metadata names none keeps every state. [`foreign_states`] counts the others, and the
+/// summary shows them.
 pub fn sim_states(bag: &Bag) -> Result<BTreeMap<(u64, u64), SimState>> {
+    let own = own_run_id(bag);
     let mut out = BTreeMap::new();
     for (_, s) in bag.decode_all::<SimState>("sim_state")? {
+        if own.is_some_and(|r| r != s.run_id) {
+            continue;
+        }
         out.entry((s.episode, s.step)).or_insert(s);
+    }
+    Ok(out)
+}
+
+/// The run id the bag's metadata names (`qvec_run`'s `run_id`).
+pub fn own_run_id(bag: &Bag) -> Option<&str> {
+    bag.metadata_named(RUN_METADATA).and_then(|m| m.get("run_id")).map(String::as_str)
+}
+
+/// The SimStates of other runs than the bag's own ([`sim_states`]), counted by their run id.
+pub fn foreign_states(bag: &Bag) -> Result<BTreeMap<String, usize>> {
+    let mut out = BTreeMap::new();
+    if let Some(own) = own_run_id(bag) {
+        for (_, s) in bag.decode_all::<SimState>("sim_state")? {
+            if s.run_id != own {
+                *out.entry(s.run_id).or_insert(0) += 1;
+            }
+        }
     }
     Ok(out)
 }
@@ -94,6 +123,9 @@ pub fn render(bag: &Bag) -> Result<String> {
         }
     }
     let rows = episodes(bag)?;
+    for (run, count) in foreign_states(bag)? {
+        let _ = writeln!(o, "other run: {count} states of run {run:?} (not this run's {:?}: left out of the episodes below)", own_run_id(bag).unwrap_or_default());
+    }
     let n = rows.iter().map(|r| r.returns.len()).max().unwrap_or(0);
     let steps: u64 = rows.iter().map(|r| r.steps).sum();
     let _ = writeln!(o, "episodes:  {} ({} steps)", rows.len(), steps);

@@ -85,6 +85,32 @@ fn round_trip_and_rosbag2_conventions() {
     let _ = AgentAction::ros_name();
 }
 
+/// Another run on the same domain and namespace (a test beside a reproduction) is recorded too;
+/// its states, even where they come first with the same (episode, step), are not the run's.
+#[test]
+fn another_runs_states_in_the_bag_are_left_out_and_shown() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("mixed.mcap");
+    let mut w = BagWriter::create(&p, &WriterOptions { chunk_size: 1 << 20, compress: false }).unwrap();
+    w.write_metadata(bag::RUN_METADATA, BTreeMap::from([("run_id".to_string(), "t".to_string())])).unwrap();
+    let mut t_ns = 1_000_000_000u64;
+    for t in 0..=3u64 {
+        let stranger = SimState { run_id: "other".into(), rewards: if t == 0 { vec![] } else { vec![-9.0, -9.0] }, ..state(0, t, [0.0, 0.0], t == 3) };
+        w.write_message("/qvec/sim_state", &stranger, t_ns, t_ns).unwrap();
+        w.write_message("/qvec/sim_state", &state(0, t, [1.0, 2.0], t == 3), t_ns + 1, t_ns + 1).unwrap();
+        t_ns += 1_000_000;
+    }
+    w.finish().unwrap();
+    let b = Bag::open(&p).unwrap();
+    let states = bag::summary::sim_states(&b).unwrap();
+    assert_eq!(states.len(), 4);
+    assert!(states.values().all(|s| s.run_id == "t"));
+    assert_eq!(bag::summary::episodes(&b).unwrap()[0].returns, vec![3.0, 6.0]);
+    assert_eq!(bag::summary::foreign_states(&b).unwrap(), BTreeMap::from([("other".to_string(), 4)]));
+    let text = bag::summary::render(&b).unwrap();
+    assert!(text.contains("other run: 4 states of run \"other\""), "{text}");
+}
+
 #[test]
 fn truncated_bag_is_a_clear_error_and_recovers_complete_chunks() {
     let dir = tempfile::tempdir().unwrap();

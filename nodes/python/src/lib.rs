@@ -301,6 +301,12 @@ fn game_names() -> Vec<&'static str> {
     qvec_core::games::PRESETS.to_vec()
 }
 
+/// The checkout this module was built from (where its scenes' MJCF was, at build time).
+#[pyfunction]
+fn built_from() -> String {
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../..").to_string()
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Env>()?;
@@ -315,6 +321,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
         wrap_pyfunction!(operator_names, m)?,
         wrap_pyfunction!(preset_names, m)?,
         wrap_pyfunction!(game_names, m)?,
+        wrap_pyfunction!(built_from, m)?,
     ] {
         m.add_function(f)?;
     }

@@ -12,11 +12,14 @@ into the project's environment, .deps/venv).
 import os
 from pathlib import Path
 
+from . import _native  # noqa: E402
+
 # The scenes load the repository's MJCF (qvec_scene::root: $QVEC_ROOT, else the folders above the
 # executable, which for Python is the interpreter's). The package installed into the checkout's
-# .deps/venv has the checkout above it.
+# .deps/venv has the checkout above it; one installed elsewhere uses the checkout it was built
+# from, if that is still there.
 if "QVEC_ROOT" not in os.environ:
-    for _up in Path(__file__).resolve().parents:
+    for _up in list(Path(__file__).resolve().parents) + [Path(_native.built_from())]:
         if (_up / "assets" / "two_arm_lift.xml").is_file():
             os.environ["QVEC_ROOT"] = str(_up)
             break

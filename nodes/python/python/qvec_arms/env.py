@@ -45,6 +45,9 @@ class QvecParallelEnv(ParallelEnv):
             a: Box(low=-np.inf, high=np.inf, shape=(self._spec["state_dim"],), dtype=np.float32) for a in self.possible_agents
         }
         self._spaces_act = {a: Discrete(k) for a, k in zip(self.possible_agents, self._spec["action_sizes"])}
+        # The global state (PettingZoo's state(), a centralised critic's or mixer's input): the
+        # same joint state every agent observes.
+        self.state_space = Box(low=-np.inf, high=np.inf, shape=(self._spec["state_dim"],), dtype=np.float32)
         self._seed = 0
         self._episode = None
         self._step = 0
