@@ -98,7 +98,7 @@ def test_rollouts_equal_the_rust_scene_and_the_recorded_bags():
             where = f"{r['name']}, step {t}"
             assert all(f32_bits(o) == s["state_bits"] for o in obs.values()), f"{where}: the state"
             assert f32_bits([rewards[a] for a in env.possible_agents]) == s["reward_bits"], f"{where}: the rewards"
-            terms = [[infos[a]["reward_terms"][k] for k in env.spec_dict["reward_terms"]] for a in env.possible_agents]
+            terms = [[infos[a][f"reward_{k}"] for k in env.spec_dict["reward_terms"]] for a in env.possible_agents]
             assert [f32_bits(t_) for t_ in terms] == s["reward_term_bits"], f"{where}: the reward terms"
             diag = [infos["agent_0"][k] for k in env.spec_dict["diagnostics"]]
             assert diag == s["diagnostics"], f"{where}: the diagnostics"

@@ -66,15 +66,17 @@ def test_the_horizon_is_a_truncation_and_the_infos_carry_the_diagnostics():
     env = pot_lift_env(preset="case2")
     obs, infos = env.reset(seed=3)
     assert obs["agent_0"].dtype == np.float32 and obs["agent_0"].shape == (12,)
-    assert {"pot_height", "tilt_deg", "left_grasp", "right_grasp"} <= set(infos["agent_0"])
+    assert {"pot_height", "tilt_deg", "left_grasp", "right_grasp", "reward_height"} <= set(infos["agent_0"])
+    keys = set(infos["agent_0"])
     steps = 0
     while env.agents:
         obs, rewards, term, trunc, infos = env.step({a: 2 for a in env.agents})
         steps += 1
         assert not any(term.values())
-        terms = infos["agent_1"]["reward_terms"]
-        assert set(terms) == {"height", "angle", "gripper", "action"}
-        assert np.float32(sum(np.float32(v) for v in terms.values())) == pytest.approx(rewards["agent_1"], abs=1e-4)
+        terms = [infos["agent_1"][f"reward_{k}"] for k in ("height", "angle", "gripper", "action")]
+        assert np.float32(sum(np.float32(v) for v in terms)) == pytest.approx(rewards["agent_1"], abs=1e-4)
+        assert all(isinstance(v, (int, float)) for info in infos.values() for v in info.values())
+        assert all(set(info) == keys for info in infos.values())
     assert steps == 100 and all(trunc.values())
     assert env.state_space.contains(env.state()) and np.array_equal(env.state(), obs["agent_0"])
     assert infos["agent_0"]["pot_height"] > 0.05  # both arms lifted

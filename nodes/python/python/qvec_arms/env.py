@@ -13,7 +13,8 @@ own, bit for bit.
   same seed, so a sequence of resets reproduces the reset noise of a run's episodes.
   ``options={"episode": e}`` starts episode e of the current seed.
 - ``infos[agent]`` holds the diagnostics (pot height, tilt, per-arm grasp, travel, ...), the
-  agent's reward terms, the episode and the step.
+  agent's reward terms of the step (``reward_height``, ``reward_angle``, ...; 0 at the reset),
+  the episode and the step: flat numbers, the same keys at every step.
 - ``render_mode="rgb_array"``: MuJoCo's offscreen renderer (EGL; no display needed).
 """
 
@@ -76,8 +77,10 @@ class QvecParallelEnv(ParallelEnv):
         infos = {}
         for i, a in enumerate(self.possible_agents):
             info = dict(base)
-            if reward_terms is not None:
-                info["reward_terms"] = dict(zip(self._spec["reward_terms"], (float(v) for v in reward_terms[i])))
+            # Flat numbers with the same keys at the reset (no reward yet: 0) and at every step, as
+            # TorchRL's and RLlib's wrappers turn infos into arrays of a fixed spec.
+            terms = reward_terms[i] if reward_terms is not None else [0.0] * len(self._spec["reward_terms"])
+            info.update((f"reward_{k}", float(v)) for k, v in zip(self._spec["reward_terms"], terms))
             infos[a] = info
         return infos
 
