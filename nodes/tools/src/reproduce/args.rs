@@ -30,8 +30,10 @@ pub struct ReproduceArgs {
     /// Run-name prefix: runs/TAG-CELL-sSEED-eEPISODES.
     #[arg(long, default_value = "repro")]
     pub tag: String,
-    /// DDS domain of run slot 0 (slot k: base + k; each run its own domain).
-    #[arg(long, default_value_t = 100)]
+    /// DDS domain of run slot 0 (slot k: base + k; each run its own domain). The default keeps
+    /// the slots below the test suite's domains (60-230), so the suite can run beside a
+    /// reproduction.
+    #[arg(long, default_value_t = 10)]
     pub domain_base: u16,
     /// localhost (default) | subnet: every run's discovery range.
     #[arg(long)]
