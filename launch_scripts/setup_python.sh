@@ -9,12 +9,25 @@
 # The venv holds maturin, numpy, gymnasium, pettingzoo and pytest from PyPI. QVEC_PROFILE picks
 # the cargo profile of the build (default release; the test suite gives dev, to reuse its build).
 # Prints the venv's python.
+#
+#   launch_scripts/setup_python.sh --peers    # also PyTorch and BenchMARL, for the MARL peers
+#
+# --peers adds torch 2.13.0 (PyPI's only Linux build, with its CUDA libraries: about 4 GB, though
+# the peers train on the CPU), torchvision 0.28.0, and BenchMARL 1.5.2 with the TorchRL it takes
+# (torchrl 0.11.1, tensordict 0.11.0; BenchMARL 1.5.2 needs torchrl < 0.12).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/launch_scripts/setup.sh"
 venv="$root/.deps/venv"
 py="$venv/bin/python"
 profile="${QVEC_PROFILE:-release}"
+peers=0
+for arg in "$@"; do
+  case "$arg" in
+    --peers) peers=1 ;;
+    *) echo "setup_python.sh: unknown option $arg (expected --peers or nothing)" >&2; exit 2 ;;
+  esac
+done
 mkdir -p "$root/.deps"
 # Tests run in parallel: one installer at a time.
 exec 9> "$root/.deps/.venv.lock"
@@ -26,6 +39,13 @@ if [[ ! -f "$stamp" ]]; then
   python3 -m venv "$venv"
   "$py" -m pip install --quiet --disable-pip-version-check "maturin==1.16.*" "numpy>=1.24,<3" "gymnasium>=1.0,<2" "pettingzoo==1.27.*" "pytest>=8,<10" >&2
   touch "$stamp"
+fi
+peers_stamp="$venv/.installed-peers-torch-2.13.0-benchmarl-1.5.2"
+if [[ $peers -eq 1 && ! -f "$peers_stamp" ]]; then
+  echo "setup_python.sh: installing PyTorch 2.13.0 and BenchMARL 1.5.2 into $venv (about 4 GB, once)" >&2
+  "$py" -m pip install --quiet --disable-pip-version-check "torch==2.13.0" "torchvision==0.28.0" \
+    "torchrl==0.11.1" "tensordict==0.11.0" "benchmarl==1.5.2" >&2
+  touch "$peers_stamp"
 fi
 # Built again only when a source it is made of changed since the last install.
 built="$venv/.qvec_arms-built-$profile"

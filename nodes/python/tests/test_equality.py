@@ -62,6 +62,19 @@ def test_the_operators_equal_the_rust_core_on_random_games():
     assert compared > 6000
 
 
+@needs_cases
+def test_the_operators_take_torch_tensors():
+    torch = pytest.importorskip("torch", reason="torch is not installed (launch_scripts/setup_python.sh --peers installs it)")
+    for c in load("operators.json")[:300]:
+        sizes = tuple(c["sizes"])
+        q = f32(c["q_bits"]).reshape((len(sizes),) + sizes)
+        for op, want in c["choices"].items():
+            got = operators.select(op, torch.from_numpy(q.copy()), c["key"], tolerance=c["tolerance"], leader=c["leader"], sample_key=c["sample_key"])
+            assert (got.joint, got.kind, got.candidates) == (want["joint"], want["kind"], want["candidates"]), f"{sizes} {op}"
+        flat = torch.from_numpy(q.reshape(len(sizes), -1).copy()).requires_grad_(True)
+        assert operators.max(flat, c["key"], sizes=sizes).joint == c["choices"]["max"]["joint"]
+
+
 def test_keys_are_the_agents_keys():
     # DrawKey::acting, ::training, ::per_run (qvec_core::draw), as the agents make them.
     assert operators.acting_key(5, 2, 9) == (5, 2, 9, 0)
