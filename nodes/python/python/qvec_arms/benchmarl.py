@@ -63,23 +63,21 @@ class QvecTaskClass(TaskClass):
     def action_mask_spec(self, env: EnvBase) -> Optional[Composite]:
         return None
 
-    def observation_spec(self, env: EnvBase) -> Composite:
+    def _group_entry(self, env: EnvBase, keep: str) -> Composite:
+        """The wrapper's observation spec with only each group's entry `keep`."""
         spec = env.observation_spec.clone()
         for group in self.group_map(env):
             for key in list(spec[group].keys()):
-                if key != "observation":
+                if key != keep:
                     del spec[group][key]
         del spec["state"]
         return spec
 
+    def observation_spec(self, env: EnvBase) -> Composite:
+        return self._group_entry(env, "observation")
+
     def info_spec(self, env: EnvBase) -> Optional[Composite]:
-        spec = env.observation_spec.clone()
-        for group in self.group_map(env):
-            for key in list(spec[group].keys()):
-                if key != "info":
-                    del spec[group][key]
-        del spec["state"]
-        return spec
+        return self._group_entry(env, "info")
 
     def action_spec(self, env: EnvBase) -> Composite:
         return env.full_action_spec
