@@ -475,13 +475,13 @@ fn classify(ClassifyArgs { bag, joint_log, preset, costs, seed, expect, threshol
             (b, qvec_tools::episodes_from_bag(&bag)?)
         }
         (None, Some(log)) => {
-            // The options, or else what the run recorded (settings.env); case 1 without either.
+            // The options, or else what the run recorded (settings.env); without either, build()
+            // gives case 1's scene.
             let (run_costs, run_seed) = run_settings(&log);
             let choice = match (preset, costs) {
                 (None, None) => SceneChoice::of_record(None, run_costs.as_deref())?,
                 (preset, costs) => SceneChoice { preset, costs, ..Default::default() },
             };
-            let choice = SceneChoice { preset: choice.preset.or(choice.costs.is_none().then_some(Preset::Case1)), ..choice };
             let seed = seed.or(run_seed).unwrap_or(0);
             (log.clone(), behaviour::episodes_from_joint_log(&log, choice.build()?, seed)?)
         }
