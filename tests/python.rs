@@ -180,3 +180,52 @@ fn the_python_package_passes_pettingzoo_and_equals_the_rust_crates() {
     let other_skips: Vec<&str> = text.lines().filter(|l| l.starts_with("SKIPPED") && !l.contains("setup_python.sh --peers")).collect();
     assert!(other_skips.is_empty(), "the suite runs every Python test; these were skipped:\n{}\n{text}", other_skips.join("\n"));
 }
+
+/// The artefacts (file names carry cargo's hash of the features and the profile) of one cargo
+/// invocation's compiled units, with each unit's package and features.
+fn cargo_units(args: &[&str]) -> Vec<(String, String, String)> {
+    let mut c = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    c.args(args).args(["--message-format=json", "--quiet"]).current_dir(root());
+    outside_cargo_test(&mut c);
+    let out = c.output().unwrap_or_else(|e| panic!("run cargo {args:?}: {e}"));
+    assert!(out.status.success(), "cargo {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|m| m["reason"] == "compiler-artifact")
+        .filter_map(|m| {
+            let file = m["filenames"][0].as_str()?.rsplit('/').next()?.to_string();
+            let package = m["package_id"].as_str()?.rsplit('#').next()?.to_string();
+            let features: Vec<&str> = m["features"].as_array()?.iter().filter_map(Value::as_str).collect();
+            Some((package, features.join(","), file))
+        })
+        .collect()
+}
+
+/// maturin builds the package alone (`-p qvec-py`), where cargo resolves features for that
+/// crate's graph only. Unless nodes/python/Cargo.toml asks for what the rest of the workspace
+/// turns on, every crate whose features differ (and all above it: torch-sys, MuJoCo, the GL
+/// stack) is compiled a second time, minutes of a fresh clone's suite.
+#[test]
+fn the_python_package_reuses_the_suites_build() {
+    let profile = cargo_profile();
+    // `cargo test`'s own default (the test profile, on dev) unless the suite runs another.
+    let mut suite = vec!["test", "--workspace", "--no-run"];
+    if profile != "dev" {
+        suite.extend(["--profile", &profile]);
+    }
+    let workspace: std::collections::HashSet<String> = cargo_units(&suite).into_iter().map(|u| u.2).collect();
+    let own = |p: &str| p.starts_with("pyo3") || p.starts_with("target-lexicon@") || p.starts_with("qvec-py@");
+    let apart: Vec<String> = cargo_units(&["build", "-p", "qvec-py", "--features", "pyo3/extension-module", "--profile", &profile])
+        .into_iter()
+        .filter(|(p, _, f)| !own(p) && !f.starts_with("build-script") && !workspace.contains(f))
+        .map(|(p, features, _)| format!("{p} [{features}]"))
+        .collect();
+    assert!(
+        apart.is_empty(),
+        "the Python package's build compiles these crates apart from the suite's build (other features, or a profile for build scripts only): {}; \
+         give nodes/python/Cargo.toml the features the workspace turns on in them (compare `cargo test --workspace --no-run \
+         --message-format=json` with `cargo build -p qvec-py --message-format=json`)",
+        apart.join(", ")
+    );
+}

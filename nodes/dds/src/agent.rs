@@ -242,11 +242,12 @@ impl AgentNode {
                 Some(_) => {}
                 None => {
                     return Err(WaitError::Timeout(format!(
-                        "timed out after {:.1} s waiting for the sim's START on {} (run {:?}, domain {})",
+                        "timed out after {:.1} s waiting for the sim's START on {} (run {:?}, domain {}); {}",
                         self.s.args.start_timeout().as_secs_f64(),
                         self.s.dds.topic_name(Topic::EpisodeControl),
                         self.s.args.run_id,
-                        self.s.dds.domain_id
+                        self.s.dds.domain_id,
+                        self.s.heard()
                     )))
                 }
             }
@@ -334,9 +335,10 @@ impl AgentNode {
             }
             if Instant::now() >= deadline {
                 return Err(WaitError::Timeout(format!(
-                    "timed out after {:.1} s waiting for agents {missing:?} to appear on {}",
+                    "timed out after {:.1} s waiting for agents {missing:?} to appear on {}; {}",
                     self.s.args.start_timeout().as_secs_f64(),
-                    self.s.dds.topic_name(Topic::NodeStatus)
+                    self.s.dds.topic_name(Topic::NodeStatus),
+                    self.s.heard()
                 )));
             }
         }

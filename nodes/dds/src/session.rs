@@ -104,6 +104,19 @@ impl Session {
         self.shutdown.load(Ordering::Relaxed)
     }
 
+    /// What this node has heard so far, for a start timeout's message: a peer silent altogether
+    /// (discovery) reads differently from one whose status came but not the awaited topic.
+    pub fn heard(&self) -> String {
+        let peers: Vec<String> = self.peers.iter().map(|(p, i)| format!("{p} ({})", NodeStatus::state_name(i.status.state))).collect();
+        let c = self.counters;
+        format!(
+            "heard the statuses of {}; ignored {} samples of other runs and {} foreign",
+            if peers.is_empty() { "no peer".to_string() } else { peers.join(", ") },
+            c.other_run_ignored,
+            c.foreign_ignored
+        )
+    }
+
     /// Publish the status now (with the current counters).
     pub fn publish_status(&mut self) {
         let c = self.counters;

@@ -173,12 +173,13 @@ impl<'a> SimNode<'a> {
                     missing.push("the recorder (--wait-for-recorder)".into());
                 }
                 return Err(WaitError::Timeout(format!(
-                    "timed out after {:.1} s waiting for {} to report ready on {} (run {:?}, domain {})",
+                    "timed out after {:.1} s waiting for {} to report ready on {} (run {:?}, domain {}); {}",
                     self.s.args.start_timeout().as_secs_f64(),
                     missing.join(", "),
                     self.s.dds.topic_name(Topic::NodeStatus),
                     self.s.args.run_id,
-                    self.s.dds.domain_id
+                    self.s.dds.domain_id,
+                    self.s.heard()
                 )));
             }
         }

@@ -255,6 +255,24 @@ impl RunPaths {
     pub fn checkpoints(&self) -> PathBuf {
         self.dir.join("checkpoints")
     }
+    /// The last `lines` lines of every node's log, for a failure's message: what each node was
+    /// doing when the run ended, without opening the folder (or when it is a test's, gone after).
+    pub fn log_tails(&self, lines: usize) -> String {
+        let Ok(dir) = std::fs::read_dir(self.dir.join("logs")) else { return String::new() };
+        let mut logs: Vec<PathBuf> = dir.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "log")).collect();
+        logs.sort();
+        let mut out = String::new();
+        for p in logs {
+            let text = std::fs::read_to_string(&p).unwrap_or_default();
+            let all: Vec<&str> = text.lines().collect();
+            let name = p.file_name().unwrap_or_default().to_string_lossy();
+            out += &format!("--- {name}, its last {} of {} lines:\n", lines.min(all.len()), all.len());
+            for l in &all[all.len().saturating_sub(lines)..] {
+                out += &format!("    {l}\n");
+            }
+        }
+        out
+    }
 }
 
 /// Options of a run's nodes beyond the manifest.

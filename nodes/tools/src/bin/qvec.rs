@@ -414,7 +414,7 @@ fn train(a: qvec_tools::run::TrainArgs, root: &std::path::Path, stop: &std::sync
             std::process::exit(130);
         }
         Ended::Failed(why) => {
-            eprintln!("qvec train: run {} failed: {why}\nqvec train: see {}/logs/", plan.manifest.name, dir);
+            eprintln!("qvec train: run {} failed: {why}\nqvec train: see {}/logs/\n{}", plan.manifest.name, dir, plan.paths.log_tails(8));
             std::process::exit(1);
         }
     }
@@ -458,7 +458,7 @@ fn eval(a: qvec_tools::run::EvalArgs, root: &std::path::Path, stop: &std::sync::
         Ended::Finished => {}
         Ended::Stopped => std::process::exit(130),
         Ended::Failed(why) => {
-            eprintln!("qvec eval: evaluation of {} failed: {why}\nqvec eval: see {}/logs/", a.name, paths.dir.display());
+            eprintln!("qvec eval: evaluation of {} failed: {why}\nqvec eval: see {}/logs/\n{}", a.name, paths.dir.display(), paths.log_tails(8));
             std::process::exit(1);
         }
     }
