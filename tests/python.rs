@@ -142,9 +142,38 @@ fn bag_rollouts(bag_name: &str, episodes: usize) -> Vec<Value> {
                     step_json(&actions, &s.observation, &s.rewards, &terms, &s.diagnostics, s.truncated)
                 })
                 .collect();
-            json!({"name": format!("{bag_name} episode {e}"), "scene_toml": toml_text, "seed": seed, "episode": e, "reset_state_bits": bits(&s0.observation), "steps": out})
+            json!({"name": format!("{bag_name} episode {e}"), "bag": bag_name, "scene_toml": toml_text, "seed": seed, "episode": e, "reset_state_bits": bits(&s0.observation), "steps": out})
         })
         .collect()
+}
+
+/// Committed evaluation bags of 2 and 3 arms whose first episodes Python replays.
+const BAGS: [&str; 3] = ["repro-case1-welfare-s0-e150-eval.mcap", "repro-table3-nash-s2-e150-eval.mcap", "repro-tri_case2-nash-s0-e150-eval.mcap"];
+
+/// The bag Python recorded while replaying `bag`'s first two episodes holds, for every step,
+/// the committed bag's state bit for bit (all but the run id and the stamps), and a robot state
+/// per SimState.
+fn assert_recorded_replay_equals(recorded: &std::path::Path, bag: &str) {
+    use qvec_bag::summary::sim_states;
+    let mine = qvec_bag::Bag::open(recorded).unwrap_or_else(|e| panic!("the bag Python recorded, {}: {e}", recorded.display()));
+    let theirs = qvec_bag::Bag::open(&root().join("bags").join(bag)).unwrap();
+    let (m, t) = (sim_states(&mine).unwrap(), sim_states(&theirs).unwrap());
+    assert_eq!(m.len(), 2 * 101, "{bag}: two episodes of 100 steps and their resets");
+    for ((e, step), s) in &m {
+        let o = t.get(&(*e, *step)).unwrap_or_else(|| panic!("{bag}: episode {e} step {step} is not in the committed bag"));
+        let at = format!("{bag}, episode {e} step {step}");
+        assert_eq!(bits(&s.observation), bits(&o.observation), "{at}: the state");
+        assert_eq!(bits(&s.rewards), bits(&o.rewards), "{at}: the rewards");
+        assert_eq!(bits(&s.reward_terms), bits(&o.reward_terms), "{at}: the reward terms");
+        assert_eq!(s.diagnostics.iter().map(|d| d.to_bits()).collect::<Vec<_>>(), o.diagnostics.iter().map(|d| d.to_bits()).collect::<Vec<_>>(), "{at}: the diagnostics");
+        assert_eq!((&s.applied_actions, s.applied_joint_index), (&o.applied_actions, o.applied_joint_index), "{at}: the joint action");
+        assert_eq!((s.done, s.terminal, s.truncated), (o.done, o.terminal, o.truncated), "{at}: the flags");
+        assert_eq!((&s.reward_term_names, &s.diagnostic_names, &s.joint_state.name), (&o.reward_term_names, &o.diagnostic_names, &o.joint_state.name), "{at}: the names");
+        assert_eq!(s.joint_state.position, o.joint_state.position, "{at}: the joint state");
+    }
+    assert_eq!(mine.on_topic("joint_states").count(), m.len(), "{bag}: a /joint_states per SimState");
+    assert_eq!(mine.on_topic("tf").count(), m.len(), "{bag}: a /tf per SimState");
+    assert_eq!(mine.on_topic("robot_description").count(), 1, "{bag}: the URDF once");
 }
 
 #[test]
@@ -153,7 +182,7 @@ fn the_python_package_passes_pettingzoo_and_equals_the_rust_crates() {
     std::fs::write(dir.path().join("operators.json"), operator_cases(1200).to_string()).unwrap();
     let mut rollouts: Vec<Value> = Preset::ALL.iter().map(|&p| fixed_rollout(p.name(), p.scene(), 7, 3, 40)).collect();
     rollouts.push(fixed_rollout("four arms", SceneConfig::for_arms(4), 11, 0, 25));
-    for bag in ["repro-case1-welfare-s0-e150-eval.mcap", "repro-table3-nash-s2-e150-eval.mcap", "repro-tri_case2-nash-s0-e150-eval.mcap"] {
+    for bag in BAGS {
         rollouts.extend(bag_rollouts(bag, 2));
     }
     std::fs::write(dir.path().join("rollouts.json"), Value::Array(rollouts).to_string()).unwrap();
@@ -179,6 +208,9 @@ fn the_python_package_passes_pettingzoo_and_equals_the_rust_crates() {
     // peers' set-up, 4 GB the suite does not need): any other skip is a failure.
     let other_skips: Vec<&str> = text.lines().filter(|l| l.starts_with("SKIPPED") && !l.contains("setup_python.sh --peers")).collect();
     assert!(other_skips.is_empty(), "the suite runs every Python test; these were skipped:\n{}\n{text}", other_skips.join("\n"));
+    for bag in BAGS {
+        assert_recorded_replay_equals(&dir.path().join(format!("recorded-{bag}")), bag);
+    }
 }
 
 /// The artefacts (file names carry cargo's hash of the features and the profile) of one cargo

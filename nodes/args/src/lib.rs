@@ -19,6 +19,7 @@ pub mod dds;
 pub mod recorder;
 pub mod replay;
 pub mod sim;
+pub mod sim_msgs;
 
 pub use agent::{AgentArgs, Fault};
 

@@ -13,12 +13,9 @@ use crate::inbox::{validate_action, Shape};
 use crate::peer::PeerId;
 use crate::session::{Session, WaitError};
 use crate::{Incoming, Topic};
-use qvec_core::env::{EnvSpec, Environment, FramePose, RobotState};
+use qvec_core::env::{EnvSpec, Environment, RobotState};
 use qvec_core::space::JointSpace;
-use qvec_msgs::{
-    AgentAction, EpisodeControl, Header, JointState, NodeStatus, Quaternion, Role, RosString, SimState, StopReason, TFMessage, Transform,
-    TransformStamped, Vector3,
-};
+use qvec_msgs::{AgentAction, EpisodeControl, Header, JointState, NodeStatus, Role, RosString, SimState, StopReason, TFMessage};
 use crate::dds::Pub;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -26,6 +23,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 pub use qvec_args::{Durations, SimArgs, SimReport};
+use qvec_args::sim_msgs::SimStates;
 
 pub struct SimNode<'a> {
     args: SimArgs,
@@ -34,6 +32,7 @@ pub struct SimNode<'a> {
     space: JointSpace,
     shape: Shape,
     state_pub: Pub<SimState>,
+    states: SimStates,
     control_pub: Pub<EpisodeControl>,
     /// The logs beside DDS: per step and per episode.
     sinks: SimSinks,
@@ -68,6 +67,7 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
     s.dds.subscribe::<EpisodeControl>(Topic::EpisodeControl, Incoming::Control)?;
     let sinks = SimSinks::open(&args, &spec)?;
     let robot = RobotTopics::start(&mut s, &*env)?;
+    let states = SimStates::new(&args.run.run_id, &spec);
     let mut node = SimNode {
         floor: (args.start_episode, 0),
         args,
@@ -77,6 +77,7 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
         shape,
         s,
         state_pub,
+        states,
         control_pub,
         sinks,
         actions: BTreeMap::new(),
@@ -199,16 +200,6 @@ impl<'a> SimNode<'a> {
         announced && self.s.dds.subscription_count(Topic::SimState) > self.shape.n_agents
     }
 
-    fn joint_state(&self, obs: &[f32]) -> JointState {
-        JointState {
-            header: Header::now(),
-            name: self.spec.state_names.clone(),
-            position: obs.iter().map(|&x| x as f64).collect(),
-            velocity: Vec::new(),
-            effort: Vec::new(),
-        }
-    }
-
     /// Episode `e` of the protocol: RESET, then a state per step until it is done, each step's
     /// joint action gathered from the agents and applied.
     fn episode(&mut self, e: u64) -> Result<(), WaitError> {
@@ -216,18 +207,7 @@ impl<'a> SimNode<'a> {
         self.publish_control(c)?;
         let obs = self.env.reset(e).map_err(|err| WaitError::Fatal(format!("reset of episode {e}: {err}")))?;
         let mut sums = EpisodeSums::new(self.shape.n_agents, self.spec.reward_terms.len());
-        let mut msg = SimState {
-            header: Header::now(),
-            run_id: self.s.args.run_id.clone(),
-            episode: e,
-            step: 0,
-            joint_state: self.joint_state(&obs),
-            observation: obs,
-            reward_term_names: self.spec.reward_terms.clone(),
-            diagnostic_names: self.spec.diagnostics.clone(),
-            diagnostics: self.env.diagnostics(),
-            ..Default::default()
-        };
+        let mut msg = self.states.reset(e, obs, self.env.diagnostics());
         let mut step = 0u64;
         loop {
             self.s.status.episode = e;
@@ -258,7 +238,7 @@ impl<'a> SimNode<'a> {
             self.s.status.steps_total = self.steps_total;
             sums.add(&result);
             self.sinks.joint(e, step - 1, index, &joint, &result.rewards)?;
-            msg = self.next_state(e, step, &joint, index, result);
+            msg = self.states.after(e, step, &joint, index, result);
             if !disagreeing.is_empty() {
                 // Let the agents see what was applied (they stop on it), then stop the run.
                 self.publish_state(msg)?;
@@ -270,29 +250,6 @@ impl<'a> SimNode<'a> {
             }
         }
         self.sinks.episode_end(e, step, &sums, self.steps_total, self.started)
-    }
-
-    /// SimState(e, step) after `joint` (number `index`) was applied with `result`.
-    fn next_state(&self, e: u64, step: u64, joint: &[usize], index: usize, result: qvec_core::env::StepResult) -> SimState {
-        let done = result.done() || step >= self.spec.horizon;
-        SimState {
-            header: Header::now(),
-            run_id: self.s.args.run_id.clone(),
-            episode: e,
-            step,
-            joint_state: self.joint_state(&result.state),
-            observation: result.state,
-            applied_actions: joint.iter().map(|&a| a as u32).collect(),
-            applied_joint_index: index as u64,
-            rewards: result.rewards,
-            reward_term_names: self.spec.reward_terms.clone(),
-            reward_terms: result.reward_terms.into_iter().flatten().collect(),
-            done,
-            terminal: result.terminal,
-            truncated: done && !result.terminal,
-            diagnostic_names: self.spec.diagnostics.clone(),
-            diagnostics: result.diagnostics,
-        }
     }
 
     fn publish_state(&mut self, msg: SimState) -> Result<(), WaitError> {
@@ -625,16 +582,6 @@ struct RobotTopics {
     _description: Pub<RosString>,
 }
 
-fn transform(header: &Header, f: FramePose) -> TransformStamped {
-    let [w, x, y, z] = f.rotation;
-    let [tx, ty, tz] = f.translation;
-    TransformStamped {
-        header: Header { stamp: header.stamp, frame_id: f.parent },
-        child_frame_id: f.child,
-        transform: Transform { translation: Vector3 { x: tx, y: ty, z: tz }, rotation: Quaternion { x, y, z, w } },
-    }
-}
-
 impl RobotTopics {
     fn start(s: &mut Session, env: &dyn Environment) -> anyhow::Result<Option<RobotTopics>> {
         let Some(model) = env.robot_model().map_err(|e| anyhow::anyhow!("the robot model of {}: {e}", env.spec().name))? else {
@@ -642,11 +589,10 @@ impl RobotTopics {
         };
         let description = s.dds.publisher::<RosString>(Topic::RobotDescription)?;
         let tf_static = s.dds.publisher::<TFMessage>(Topic::TfStatic)?;
-        let header = Header::now();
+        let (urdf, fixed) = qvec_args::sim_msgs::robot_static(model);
         description
-            .publish(RosString { data: model.urdf })
+            .publish(urdf)
             .map_err(|e| anyhow::anyhow!("cannot publish on {}: {e:?}", s.dds.topic_name(Topic::RobotDescription)))?;
-        let fixed = TFMessage { transforms: model.fixed_frames.into_iter().map(|f| transform(&header, f)).collect() };
         tf_static.publish(fixed).map_err(|e| anyhow::anyhow!("cannot publish on {}: {e:?}", s.dds.topic_name(Topic::TfStatic)))?;
         Ok(Some(RobotTopics {
             joints: s.dds.publisher::<JointState>(Topic::JointStates)?,
@@ -657,15 +603,8 @@ impl RobotTopics {
     }
 
     fn publish_state(&self, header: &Header, state: RobotState) -> Result<(), String> {
-        let joints = JointState {
-            header: Header { stamp: header.stamp, frame_id: String::new() },
-            name: state.joint_names,
-            position: state.position,
-            velocity: state.velocity,
-            effort: Vec::new(),
-        };
+        let (joints, tf) = qvec_args::sim_msgs::robot_state(header, state);
         self.joints.publish(joints).map_err(|e| format!("cannot publish on /joint_states: {e:?}"))?;
-        let tf = TFMessage { transforms: state.frames.into_iter().map(|f| transform(header, f)).collect() };
         self.tf.publish(tf).map_err(|e| format!("cannot publish on /tf: {e:?}"))
     }
 }

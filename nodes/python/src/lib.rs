@@ -9,6 +9,10 @@
 //!   draws' keys ([`DrawKey`] as a 4-tuple). `qvec_arms.operators` takes numpy arrays or torch
 //!   tensors and calls these.
 //!
+//! - [`Env::record`]: the episodes an `Env` plays, written as an evaluation bag of our MCAP
+//!   layout (the sim's SimStates and robot topics, built by `qvec_args::sim_msgs` as the sim node
+//!   builds them), and [`classify`]: a bag's behaviour classes, by the reproduction's classifier.
+//!
 //! Errors are Python `ValueError`s naming the value and what was expected.
 
 use pyo3::exceptions::PyValueError;
@@ -21,6 +25,10 @@ use qvec_core::operators::{self, Operator, OutcomeKind, TieBreak};
 use qvec_core::JointSpace;
 use qvec_scene::render::SceneRenderer;
 use qvec_scene::{PotLift, SceneChoice, SceneConfig};
+use qvec_args::sim_msgs::{self, SimStates};
+use qvec_bag::{now_ns, BagWriter, WriterOptions, ENV_METADATA, RUN_METADATA};
+use qvec_msgs::{RosMessage, SimState, Topic, DEFAULT_NAMESPACE};
+use std::collections::BTreeMap;
 
 fn bad(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
@@ -54,6 +62,39 @@ pub struct Env {
     inner: Inner,
     /// The scene's renderers, by (camera, width, height): opening one costs an OpenGL context.
     renderers: Vec<((String, u32, u32), SceneRenderer)>,
+    recording: Option<Recording>,
+}
+
+/// An evaluation bag being written: every reset and step of the `Env` from [`Env::record`] on.
+struct Recording {
+    bag: BagWriter,
+    states: SimStates,
+    space: JointSpace,
+    run_id: String,
+    /// The episode and step of the last state written (none before the first reset).
+    at: Option<(u64, u64)>,
+    episodes: u64,
+}
+
+impl Recording {
+    fn write<T: RosMessage>(&mut self, topic: Topic, msg: &T) -> PyResult<()> {
+        let ch = self.bag.channel(&topic.full_name(DEFAULT_NAMESPACE), &T::ros_name(), topic.qos()).map_err(bad)?;
+        let t = now_ns();
+        self.bag.write_raw(ch, t, t, &qvec_msgs::cdr_encode(msg)).map_err(bad)
+    }
+
+    /// A state and, for the scene, its robot topics stamped alike.
+    fn state(&mut self, msg: SimState, robot: Option<qvec_core::env::RobotState>) -> PyResult<()> {
+        self.at = Some((msg.episode, msg.step));
+        if let Some(r) = robot {
+            let (joints, tf) = sim_msgs::robot_state(&msg.header, r);
+            self.write(Topic::SimState, &msg)?;
+            self.write(Topic::JointStates, &joints)?;
+            self.write(Topic::Tf, &tf)
+        } else {
+            self.write(Topic::SimState, &msg)
+        }
+    }
 }
 
 #[pymethods]
@@ -69,7 +110,7 @@ impl Env {
         let base = scene_toml.map(|t| toml::from_str::<SceneConfig>(t).map_err(|e| bad(format!("scene_toml: {e}")))).transpose()?;
         let cfg = SceneChoice { base, preset, arms, costs }.build().map_err(bad)?;
         let env = PotLift::new(cfg, seed).map_err(bad)?;
-        Ok(Self { inner: Inner::Scene(Box::new(env)), renderers: Vec::new() })
+        Ok(Self { inner: Inner::Scene(Box::new(env)), renderers: Vec::new(), recording: None })
     }
 
     /// A matrix game, repeated: a preset (table1, table2, table3, pd, pennies) or the text of a
@@ -79,7 +120,7 @@ impl Env {
     #[pyo3(signature = (game="table1", game_toml=None, costs=None, horizon=None))]
     fn matrix_game(game: &str, game_toml: Option<&str>, costs: Option<(f32, f32)>, horizon: Option<u64>) -> PyResult<Self> {
         let g = build_game(game, game_toml, costs.map(|(a, b)| [a, b]), horizon).map_err(bad)?;
-        Ok(Self { inner: Inner::Game(g), renderers: Vec::new() })
+        Ok(Self { inner: Inner::Game(g), renderers: Vec::new(), recording: None })
     }
 
     /// The environment's description: name, action_sizes, action_labels, state_dim,
@@ -112,13 +153,25 @@ impl Env {
 
     /// Starts episode `episode` and returns s_0.
     fn reset(&mut self, episode: u64) -> PyResult<Vec<f32>> {
-        self.inner.env().reset(episode).map_err(bad)
+        let obs = self.inner.env().reset(episode).map_err(bad)?;
+        if let Some(r) = &mut self.recording {
+            let env = self.inner.env_ref();
+            r.episodes += 1;
+            r.state(r.states.reset(episode, obs.clone(), env.diagnostics()), env.robot_state())?;
+        }
+        Ok(obs)
     }
 
     /// One control step of the joint action (one action per agent): a dict of state, rewards,
     /// reward_terms (per agent, in spec's reward_terms order), terminal, truncated, diagnostics.
     fn step<'py>(&mut self, py: Python<'py>, joint: Vec<usize>) -> PyResult<Bound<'py, PyDict>> {
         let r = self.inner.env().step(&joint).map_err(bad)?;
+        if let Some(rec) = &mut self.recording {
+            let Some((e, t)) = rec.at else { return Err(bad("step while recording, before any reset: reset the env first")) };
+            let index = rec.space.encode(&joint).ok_or_else(|| bad(format!("joint action {joint:?} outside the joint space")))?;
+            let env = self.inner.env_ref();
+            rec.state(rec.states.after(e, t + 1, &joint, index, r.clone()), env.robot_state())?;
+        }
         let d = PyDict::new(py);
         d.set_item("state", r.state)?;
         d.set_item("rewards", r.rewards)?;
@@ -127,6 +180,55 @@ impl Env {
         d.set_item("truncated", r.truncated)?;
         d.set_item("diagnostics", r.diagnostics)?;
         Ok(d)
+    }
+
+    /// Record every later reset and step into the MCAP bag `path` (replaced), as the recorder
+    /// records a run's evaluation: SimStates on /qvec/sim_state (run id `run_id`), and for the
+    /// scene /robot_description, /tf_static, /joint_states and /tf. `metadata` (str to str) goes
+    /// into the bag's run metadata beside the run id; give the scene (scene_preset, costs), the
+    /// seed and who acted (e.g. algorithm=qmix). [`Env::finish_recording`] closes the bag.
+    #[pyo3(signature = (path, run_id, metadata=None))]
+    fn record(&mut self, path: &str, run_id: &str, metadata: Option<BTreeMap<String, String>>) -> PyResult<()> {
+        if self.recording.is_some() {
+            return Err(bad("record: a recording is in progress; finish_recording() first"));
+        }
+        let mut meta = metadata.unwrap_or_default();
+        meta.insert("run_id".into(), run_id.into());
+        meta.insert("qvec_version".into(), env!("CARGO_PKG_VERSION").into());
+        meta.insert("recorder".into(), format!("qvec_arms {} (Python, no DDS)", env!("CARGO_PKG_VERSION")));
+        meta.insert("recorded_at_ns".into(), now_ns().to_string());
+        let env = self.inner.env_ref();
+        let spec = env.spec().clone();
+        let mut bag = BagWriter::create(std::path::Path::new(path), &WriterOptions::default()).map_err(bad)?;
+        bag.write_metadata(RUN_METADATA, meta).map_err(bad)?;
+        let space = JointSpace::new(&spec.action_sizes).map_err(bad)?;
+        let mut rec = Recording { bag, states: SimStates::new(run_id, &spec), space, run_id: run_id.into(), at: None, episodes: 0 };
+        if let Some(model) = env.robot_model().map_err(bad)? {
+            let (urdf, fixed) = sim_msgs::robot_static(model);
+            rec.write(Topic::RobotDescription, &urdf)?;
+            rec.write(Topic::TfStatic, &fixed)?;
+        }
+        self.recording = Some(rec);
+        Ok(())
+    }
+
+    /// Close the bag of [`Env::record`] (with the environment's metadata: its spec, the number
+    /// of episodes) and return how many messages it holds.
+    fn finish_recording(&mut self) -> PyResult<u64> {
+        let Some(mut r) = self.recording.take() else { return Err(bad("finish_recording: nothing is being recorded (call record first)")) };
+        let spec = self.inner.env_ref().spec();
+        let mut m = BTreeMap::new();
+        m.insert("run_id".to_string(), r.run_id.clone());
+        m.insert("env_name".into(), spec.name.clone());
+        m.insert("action_sizes".into(), format!("{:?}", spec.action_sizes));
+        m.insert("state_dim".into(), spec.state_dim.to_string());
+        m.insert("horizon".into(), spec.horizon.to_string());
+        m.insert("episodes".into(), r.episodes.to_string());
+        m.insert("spec_json".into(), serde_json::to_string(spec).map_err(bad)?);
+        r.bag.write_metadata(ENV_METADATA, m).map_err(bad)?;
+        let n = r.bag.messages;
+        r.bag.finish().map_err(bad)?;
+        Ok(n)
     }
 
     /// The diagnostics of the current state (spec's diagnostics order).
@@ -302,6 +404,16 @@ fn game_names() -> Vec<&'static str> {
 }
 
 /// The checkout this module was built from (where its scenes' MJCF was, at build time).
+/// The behaviour classes of a bag's episodes (an evaluation bag, ours or [`Env::record`]'s) by
+/// the reproduction's classifier (`qvec classify BAG`, default thresholds): its report as JSON.
+#[pyfunction]
+fn classify(bag: &str) -> PyResult<String> {
+    let b = qvec_bag::Bag::open(std::path::Path::new(bag)).map_err(|e| bad(format!("{bag}: {e}")))?;
+    let episodes = qvec_tools::episodes_from_bag(&b).map_err(|e| bad(format!("{e:#}")))?;
+    let report = qvec_scene::behaviour::report(&episodes, &qvec_scene::behaviour::Thresholds::default(), None).map_err(|e| bad(format!("{bag}: {e:#}")))?;
+    serde_json::to_string(&report).map_err(bad)
+}
+
 #[pyfunction]
 fn built_from() -> String {
     concat!(env!("CARGO_MANIFEST_DIR"), "/../..").to_string()
@@ -322,6 +434,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
         wrap_pyfunction!(preset_names, m)?,
         wrap_pyfunction!(game_names, m)?,
         wrap_pyfunction!(built_from, m)?,
+        wrap_pyfunction!(classify, m)?,
     ] {
         m.add_function(f)?;
     }

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qvec_arms import operators, pot_lift_env
+from qvec_arms import classify, operators, pot_lift_env
 
 CASES = os.environ.get("QVEC_PY_CASES")
 needs_cases = pytest.mark.skipif(CASES is None, reason="the cases come from the Rust crates: cargo test --test python")
@@ -116,3 +116,32 @@ def test_rollouts_equal_the_rust_scene_and_the_recorded_bags():
             diag = [infos["agent_0"][k] for k in env.spec_dict["diagnostics"]]
             assert diag == s["diagnostics"], f"{where}: the diagnostics"
             assert all(v == s["truncated"] for v in trunc.values()), f"{where}: the truncation"
+
+
+@needs_cases
+def test_a_recorded_replay_of_a_committed_bag_classifies_as_it():
+    """Each committed bag's episodes, replayed under their joint actions with recording on: the
+    bag Python writes classifies as the committed bag's episodes did. tests/python.rs then
+    compares its states with the committed bag's, bit for bit."""
+    by_bag = {}
+    for r in load("rollouts.json"):
+        if "bag" in r:
+            by_bag.setdefault(r["bag"], []).append(r)
+    assert len(by_bag) >= 3
+    repo = Path(__file__).resolve().parents[3]
+    for bag, rs in by_bag.items():
+        env = pot_lift_env(scene_toml=rs[0]["scene_toml"])
+        env.reset(seed=rs[0]["seed"])
+        out = Path(CASES, f"recorded-{bag}")
+        env.record(out, f"python-replay-{bag}", {"seed": rs[0]["seed"], "replayed_from": bag})
+        for r in rs:
+            env.reset(options={"episode": r["episode"]})
+            for s in r["steps"]:
+                env.step({a: x for a, x in zip(env.possible_agents, s["actions"])})
+        assert env.finish_recording() > 0
+        mine, theirs = classify(out), classify(repo / "bags" / bag)
+        episodes = [r["episode"] for r in rs]
+        assert mine["per_episode"] == [theirs["per_episode"][e] for e in episodes], bag
+        assert mine["returns"] != [] and mine["episodes"] == len(rs)
+    with pytest.raises(ValueError, match="finish_recording: nothing is being recorded"):
+        env.finish_recording()

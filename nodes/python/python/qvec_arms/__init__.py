@@ -24,8 +24,19 @@ if "QVEC_ROOT" not in os.environ:
             os.environ["QVEC_ROOT"] = str(_up)
             break
 
+import json as _json  # noqa: E402
+
 from . import operators  # noqa: E402
 from ._native import __version__, game_names, preset_names  # noqa: E402
 from .env import QvecParallelEnv, matrix_game_env, pot_lift_env  # noqa: E402
 
-__all__ = ["QvecParallelEnv", "pot_lift_env", "matrix_game_env", "operators", "preset_names", "game_names", "__version__"]
+
+
+def classify(bag):
+    """The behaviour classes of an evaluation bag's episodes (one of the runs', or one that
+    ``QvecParallelEnv.record`` wrote) by the reproduction's classifier, as ``qvec classify BAG``
+    prints them: a dict with the per-episode classes and the bag's behaviour."""
+    return _json.loads(_native.classify(str(bag)))
+
+
+__all__ = ["classify", "QvecParallelEnv", "pot_lift_env", "matrix_game_env", "operators", "preset_names", "game_names", "__version__"]

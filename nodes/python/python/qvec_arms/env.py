@@ -16,6 +16,9 @@ own, bit for bit.
   agent's reward terms of the step (``reward_height``, ``reward_angle``, ...; 0 at the reset),
   the episode and the step: flat numbers, the same keys at every step.
 - ``render_mode="rgb_array"``: MuJoCo's offscreen renderer (EGL; no display needed).
+- ``record(path, run_id, metadata)`` writes every later reset and step into an MCAP bag of the
+  runs' evaluation layout (``qvec classify``, ``bag summary``, ``qvec resim`` and Foxglove read
+  it as one of ours); ``finish_recording()`` closes it.
 """
 
 import functools
@@ -140,6 +143,18 @@ class QvecParallelEnv(ParallelEnv):
             raise ValueError("render: a matrix game has no scene to draw")
         raw = self._native.render(self._camera, self._width, self._height)
         return np.frombuffer(raw, dtype=np.uint8).reshape(self._height, self._width, 3)
+
+    def record(self, path, run_id, metadata=None):
+        """Record every later reset and step into the MCAP bag ``path`` (replaced) with run id
+        ``run_id``: the sim's SimStates (and for the scene its robot topics) as a run's
+        evaluation bag holds them. ``metadata`` (str to str) goes into the bag's run metadata:
+        give the scene (``scene_preset``, ``costs``), the ``seed`` and who acted."""
+        meta = {str(k): str(v) for k, v in (metadata or {}).items()}
+        self._native.record(str(path), str(run_id), meta)
+
+    def finish_recording(self):
+        """Close the bag of :meth:`record`; returns the number of messages in it."""
+        return self._native.finish_recording()
 
     def close(self):
         pass
