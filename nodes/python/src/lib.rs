@@ -405,12 +405,18 @@ fn game_names() -> Vec<&'static str> {
 
 /// The checkout this module was built from (where its scenes' MJCF was, at build time).
 /// The behaviour classes of a bag's episodes (an evaluation bag, ours or [`Env::record`]'s) by
-/// the reproduction's classifier (`qvec classify BAG`, default thresholds): its report as JSON.
+/// the reproduction's classifier (`qvec classify BAG [--expect CELL]`, default thresholds): its
+/// report as JSON; with `expect` (a cell of the reproduction's plan, e.g. case1-nash) also that
+/// cell's expected behaviour and whether the episodes meet it.
 #[pyfunction]
-fn classify(bag: &str) -> PyResult<String> {
+#[pyo3(signature = (bag, expect=None))]
+fn classify(bag: &str, expect: Option<&str>) -> PyResult<String> {
+    let cell = expect.map(str::parse::<qvec_tools::experiment::Cell>).transpose().map_err(|e| bad(format!("expect: {e}")))?;
     let b = qvec_bag::Bag::open(std::path::Path::new(bag)).map_err(|e| bad(format!("{bag}: {e}")))?;
     let episodes = qvec_tools::episodes_from_bag(&b).map_err(|e| bad(format!("{e:#}")))?;
-    let report = qvec_scene::behaviour::report(&episodes, &qvec_scene::behaviour::Thresholds::default(), None).map_err(|e| bad(format!("{bag}: {e:#}")))?;
+    let name = cell.map(|c| c.to_string()).unwrap_or_default();
+    let expectation = cell.map(|c| c.spec().expectation(&name));
+    let report = qvec_scene::behaviour::report(&episodes, &qvec_scene::behaviour::Thresholds::default(), expectation).map_err(|e| bad(format!("{bag}: {e:#}")))?;
     serde_json::to_string(&report).map_err(bad)
 }
 

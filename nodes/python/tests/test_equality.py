@@ -140,6 +140,10 @@ def test_a_recorded_replay_of_a_committed_bag_classifies_as_it():
                 env.step({a: x for a, x in zip(env.possible_agents, s["actions"])})
         assert env.finish_recording() > 0
         mine, theirs = classify(out), classify(repo / "bags" / bag)
+        # The committed result's verdict against its cell's prediction, through the binding.
+        result = json.loads((repo / "docs/results/runs" / bag.replace("-eval.mcap", ".json")).read_text())
+        verdict = classify(repo / "bags" / bag, expect=result["cell"])
+        assert (verdict["expected"], verdict.get("pass")) == (result["expected"], result.get("pass")), bag
         episodes = [r["episode"] for r in rs]
         assert mine["per_episode"] == [theirs["per_episode"][e] for e in episodes], bag
         assert mine["returns"] != [] and mine["episodes"] == len(rs)

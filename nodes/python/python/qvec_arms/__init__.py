@@ -32,11 +32,13 @@ from .env import QvecParallelEnv, matrix_game_env, pot_lift_env  # noqa: E402
 
 
 
-def classify(bag):
+def classify(bag, expect=None):
     """The behaviour classes of an evaluation bag's episodes (one of the runs', or one that
     ``QvecParallelEnv.record`` wrote) by the reproduction's classifier, as ``qvec classify BAG``
-    prints them: a dict with the per-episode classes and the bag's behaviour."""
-    return _json.loads(_native.classify(str(bag)))
+    prints them: a dict with the per-episode classes and the bag's behaviour. ``expect``: a cell
+    of the reproduction's plan (``"case1-nash"``): the report adds its ``expected`` behaviour and
+    whether the episodes ``pass``."""
+    return _json.loads(_native.classify(str(bag), expect))
 
 
 __all__ = ["classify", "QvecParallelEnv", "pot_lift_env", "matrix_game_env", "operators", "preset_names", "game_names", "__version__"]

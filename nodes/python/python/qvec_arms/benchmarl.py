@@ -98,16 +98,20 @@ class QvecTask(Task):
         return QvecTaskClass
 
 
-def experiment_config(frames: int, save_folder: str, episodes_per_batch: int = 10, optimizer_steps: int = 100) -> ExperimentConfig:
+def experiment_config(frames: int, save_folder: str, episodes_per_batch: int = 10, optimizer_steps: Optional[int] = None) -> ExperimentConfig:
     """BenchMARL's default experiment config, on the CPU, with what a budget of ``frames``
     control steps needs: batches of ``episodes_per_batch`` episodes of 100 steps from one
     environment (the defaults' 6,000 frames from 10 would be the whole budget in under 3
-    batches), ``optimizer_steps`` updates per batch, exploration annealed over the whole budget,
-    one greedy evaluation of 5 episodes at the end, CSV logs only."""
+    batches), ``optimizer_steps`` updates per batch (default: the defaults' ratio, 1,000 updates
+    per 6,000 frames), exploration annealed over the whole budget (the default anneals over a
+    budget of millions), one greedy evaluation of 5 episodes at the end, CSV logs only."""
     cfg = ExperimentConfig.get_from_yaml()
+    frames_per_batch = episodes_per_batch * 100
+    if optimizer_steps is None:
+        optimizer_steps = round(cfg.off_policy_n_optimizer_steps * frames_per_batch / cfg.off_policy_collected_frames_per_batch)
     cfg.sampling_device = cfg.train_device = cfg.buffer_device = "cpu"
     cfg.max_n_frames = frames
-    cfg.off_policy_collected_frames_per_batch = cfg.on_policy_collected_frames_per_batch = episodes_per_batch * 100
+    cfg.off_policy_collected_frames_per_batch = cfg.on_policy_collected_frames_per_batch = frames_per_batch
     cfg.off_policy_n_envs_per_worker = cfg.on_policy_n_envs_per_worker = 1
     cfg.off_policy_n_optimizer_steps = optimizer_steps
     cfg.exploration_anneal_frames = frames

@@ -11,7 +11,8 @@ own, bit for bit.
 - The horizon is a truncation, never a termination (none of the scenes has a terminal state).
 - ``reset(seed=s)`` gives run seed s's episode 0; each later ``reset()`` the next episode of the
   same seed, so a sequence of resets reproduces the reset noise of a run's episodes.
-  ``options={"episode": e}`` starts episode e of the current seed.
+  ``options={"episode": e}`` starts episode e of the current seed; ``set_next_episode(e)`` makes
+  the next plain ``reset()`` start episode e (for wrappers that pass no options, as TorchRL's).
 - ``infos[agent]`` holds the diagnostics (pot height, tilt, per-arm grasp, travel, ...), the
   agent's reward terms of the step (``reward_height``, ``reward_angle``, ...; 0 at the reset),
   the episode and the step: flat numbers, the same keys at every step.
@@ -108,6 +109,12 @@ class QvecParallelEnv(ParallelEnv):
         self._step = 0
         self.agents = list(self.possible_agents)
         return self._observations(), self._infos(self._native.diagnostics(), None)
+
+    def set_next_episode(self, episode):
+        """The next ``reset()`` without a seed or options starts ``episode`` (then e+1, ...)."""
+        if not isinstance(episode, (int, np.integer)) or episode < 0:
+            raise ValueError(f"set_next_episode({episode!r}): expected an integer >= 0")
+        self._episode = int(episode) - 1
 
     def step(self, actions):
         if not self.agents:
