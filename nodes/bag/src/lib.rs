@@ -43,6 +43,21 @@ pub const MESSAGE_ENCODING: &str = "cdr";
 pub const RUN_METADATA: &str = "qvec_run";
 /// Metadata record with the environment spec of the run's START message.
 pub const ENV_METADATA: &str = "qvec_env";
+
+/// The [`ENV_METADATA`] record of a run: its environment's name, action sizes, state size,
+/// horizon, number of episodes and spec (JSON), as the recorder writes it from the sim's START
+/// and the Python package from the environment it steps.
+pub fn env_metadata(run_id: &str, env_name: &str, action_sizes: &[u32], state_dim: u32, horizon: u64, episodes: u64, spec_json: &str) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("run_id".into(), run_id.to_string());
+    m.insert("env_name".into(), env_name.to_string());
+    m.insert("action_sizes".into(), format!("{action_sizes:?}"));
+    m.insert("state_dim".into(), state_dim.to_string());
+    m.insert("horizon".into(), horizon.to_string());
+    m.insert("episodes".into(), episodes.to_string());
+    m.insert("spec_json".into(), spec_json.to_string());
+    m
+}
 const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 /// Default uncompressed chunk size: small enough that a chunk closes every second or so of a
 /// training run, large enough to compress well.

@@ -182,14 +182,7 @@ impl BagSink {
 
     /// The environment's metadata, from the sim's START.
     fn write_env(&mut self, c: &EpisodeControl) -> anyhow::Result<()> {
-        let mut m = BTreeMap::new();
-        m.insert("run_id".into(), c.run_id.clone());
-        m.insert("env_name".into(), c.env_name.clone());
-        m.insert("action_sizes".into(), format!("{:?}", c.action_sizes));
-        m.insert("state_dim".into(), c.state_dim.to_string());
-        m.insert("horizon".into(), c.horizon.to_string());
-        m.insert("episodes".into(), c.episodes.to_string());
-        m.insert("spec_json".into(), c.spec_json.clone());
+        let m = qvec_bag::env_metadata(&c.run_id, &c.env_name, &c.action_sizes, c.state_dim, c.horizon, c.episodes, &c.spec_json);
         self.bag.write_metadata(ENV_METADATA, m).map_err(written(&self.output))
     }
 

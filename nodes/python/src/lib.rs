@@ -217,14 +217,9 @@ impl Env {
     fn finish_recording(&mut self) -> PyResult<u64> {
         let Some(mut r) = self.recording.take() else { return Err(bad("finish_recording: nothing is being recorded (call record first)")) };
         let spec = self.inner.env_ref().spec();
-        let mut m = BTreeMap::new();
-        m.insert("run_id".to_string(), r.run_id.clone());
-        m.insert("env_name".into(), spec.name.clone());
-        m.insert("action_sizes".into(), format!("{:?}", spec.action_sizes));
-        m.insert("state_dim".into(), spec.state_dim.to_string());
-        m.insert("horizon".into(), spec.horizon.to_string());
-        m.insert("episodes".into(), r.episodes.to_string());
-        m.insert("spec_json".into(), serde_json::to_string(spec).map_err(bad)?);
+        let sizes: Vec<u32> = spec.action_sizes.iter().map(|&k| k as u32).collect();
+        let spec_json = serde_json::to_string(spec).map_err(bad)?;
+        let m = qvec_bag::env_metadata(&r.run_id, &spec.name, &sizes, spec.state_dim as u32, spec.horizon, r.episodes, &spec_json);
         r.bag.write_metadata(ENV_METADATA, m).map_err(bad)?;
         let n = r.bag.messages;
         r.bag.finish().map_err(bad)?;
