@@ -6,7 +6,8 @@
 //!   them for a drawn key, tie-break leader and tolerance;
 //! - `rollouts.json`: every scene preset (and four arms) stepped by the Rust scene under fixed
 //!   joint actions, and episodes of committed evaluation bags (the states, rewards, reward terms
-//!   and diagnostics the sim recorded), each with its scene and seed.
+//!   and diagnostics the sim recorded), each with its scene and seed; the bags and their results
+//!   are copied beside the cases as committed at HEAD.
 //!
 //! Python must give the same numbers bit for bit (f32 as their bits, f64 exactly), besides
 //! PettingZoo's own API, seed and render tests on every scene and game.
@@ -16,7 +17,7 @@ use qvec_core::env::{Environment, Preset};
 use qvec_core::operators::{self, Operator};
 use qvec_core::JointSpace;
 use qvec_scene::{PotLift, PresetScene, SceneConfig};
-use qvec_system_tests::{cargo_profile, outside_cargo_test, root};
+use qvec_system_tests::{cargo_profile, committed, outside_cargo_test, root};
 use serde_json::{json, Value};
 use std::process::Command;
 
@@ -118,9 +119,10 @@ fn fixed_rollout(name: &str, cfg: SceneConfig, seed: u64, episode: u64, steps: u
     json!({"name": name, "scene_toml": toml_text, "seed": seed, "episode": episode, "reset_state_bits": bits(&s0), "steps": out})
 }
 
-/// The first `episodes` episodes of a committed evaluation bag, as the sim recorded them.
-fn bag_rollouts(bag_name: &str, episodes: usize) -> Vec<Value> {
-    let path = root().join("bags").join(bag_name);
+/// The first `episodes` episodes of a committed evaluation bag (copied from HEAD into `dir`), as
+/// the sim recorded them.
+fn bag_rollouts(dir: &std::path::Path, bag_name: &str, episodes: usize) -> Vec<Value> {
+    let path = dir.join(bag_name);
     let bag = qvec_bag::Bag::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let (cfg, seed) = qvec_tools::resim::scene_of(&bag, None, None, None).unwrap();
     let toml_text = toml::to_string(&cfg).unwrap();
@@ -153,10 +155,11 @@ const BAGS: [&str; 3] = ["repro-case1-welfare-s0-e150-eval.mcap", "repro-table3-
 /// The bag Python recorded while replaying `bag`'s first two episodes holds, for every step,
 /// the committed bag's state bit for bit (all but the run id and the stamps), and a robot state
 /// per SimState.
-fn assert_recorded_replay_equals(recorded: &std::path::Path, bag: &str) {
+fn assert_recorded_replay_equals(dir: &std::path::Path, bag: &str) {
     use qvec_bag::summary::sim_states;
-    let mine = qvec_bag::Bag::open(recorded).unwrap_or_else(|e| panic!("the bag Python recorded, {}: {e}", recorded.display()));
-    let theirs = qvec_bag::Bag::open(&root().join("bags").join(bag)).unwrap();
+    let recorded = dir.join(format!("recorded-{bag}"));
+    let mine = qvec_bag::Bag::open(&recorded).unwrap_or_else(|e| panic!("the bag Python recorded, {}: {e}", recorded.display()));
+    let theirs = qvec_bag::Bag::open(&dir.join(bag)).unwrap();
     let (m, t) = (sim_states(&mine).unwrap(), sim_states(&theirs).unwrap());
     assert_eq!(m.len(), 2 * 101, "{bag}: two episodes of 100 steps and their resets");
     for ((e, step), s) in &m {
@@ -182,8 +185,12 @@ fn the_python_package_passes_pettingzoo_and_equals_the_rust_crates() {
     std::fs::write(dir.path().join("operators.json"), operator_cases(1200).to_string()).unwrap();
     let mut rollouts: Vec<Value> = Preset::ALL.iter().map(|&p| fixed_rollout(p.name(), p.scene(), 7, 3, 40)).collect();
     rollouts.push(fixed_rollout("four arms", SceneConfig::for_arms(4), 11, 0, 25));
+    // The committed bags and their results as at HEAD: a reproduction beside the suite rewrites
+    // the working tree's.
     for bag in BAGS {
-        rollouts.extend(bag_rollouts(bag, 2));
+        committed(&format!("bags/{bag}"), dir.path());
+        committed(&format!("docs/results/runs/{}", bag.replace("-eval.mcap", ".json")), dir.path());
+        rollouts.extend(bag_rollouts(dir.path(), bag, 2));
     }
     std::fs::write(dir.path().join("rollouts.json"), Value::Array(rollouts).to_string()).unwrap();
 
@@ -209,7 +216,7 @@ fn the_python_package_passes_pettingzoo_and_equals_the_rust_crates() {
     let other_skips: Vec<&str> = text.lines().filter(|l| l.starts_with("SKIPPED") && !l.contains("setup_python.sh --peers")).collect();
     assert!(other_skips.is_empty(), "the suite runs every Python test; these were skipped:\n{}\n{text}", other_skips.join("\n"));
     for bag in BAGS {
-        assert_recorded_replay_equals(&dir.path().join(format!("recorded-{bag}")), bag);
+        assert_recorded_replay_equals(dir.path(), bag);
     }
 }
 

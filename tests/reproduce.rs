@@ -12,7 +12,7 @@
 //! is a sandbox: the runs and bags go under it, and the test checks that the repository's runs/
 //! and bags/ got nothing (removing whatever did).
 
-use qvec_system_tests::root;
+use qvec_system_tests::{committed, root};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -182,25 +182,6 @@ fn ctrl_c_ends_a_reproduction_with_runs_queued() {
 /// The files of folder `dir` as committed at HEAD, copied out of git into `into` (their names
 /// kept): what a reproduction running beside the test adds, rewrites or removes in the working
 /// tree is not what this test checks.
-fn committed(dir: &str, into: &Path) -> Vec<PathBuf> {
-    let git = |args: &[&str]| {
-        let o = Command::new("git").arg("-C").arg(root()).args(args).output().expect("run git");
-        assert!(o.status.success(), "git {} failed (this test reads the committed results from git): {}", args.join(" "), String::from_utf8_lossy(&o.stderr));
-        o.stdout
-    };
-    let names = git(&["ls-tree", "-z", "--name-only", "HEAD", &format!("{dir}/")]);
-    names
-        .split(|b| *b == 0)
-        .filter(|n| !n.is_empty())
-        .map(|n| {
-            let path = String::from_utf8_lossy(n).to_string();
-            let to = into.join(Path::new(&path).file_name().unwrap());
-            std::fs::write(&to, git(&["show", &format!("HEAD:{path}")])).unwrap();
-            to
-        })
-        .collect()
-}
-
 /// The committed evaluation bags of docs/results.md (`bags/repro-CELL-sSEED-eEPISODES-eval.mcap`,
 /// one per result in docs/results/runs: the paper's cells and the baselines), classified again
 /// with the rule of their cell: the class of every episode, the run's class, its expectation and
@@ -213,11 +194,11 @@ fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
     let (bag_dir, run_dir) = (tmp.path().join("bags"), tmp.path().join("runs"));
     std::fs::create_dir_all(&bag_dir).unwrap();
     std::fs::create_dir_all(&run_dir).unwrap();
-    let bags: Vec<PathBuf> = committed("bags", &bag_dir)
+    let bags: Vec<PathBuf> = committed("bags/", &bag_dir)
         .into_iter()
         .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("repro-") && p.to_string_lossy().ends_with("-e150-eval.mcap"))
         .collect();
-    let results = committed("docs/results/runs", &run_dir).iter().filter(|p| p.to_string_lossy().ends_with("-e150.json")).count();
+    let results = committed("docs/results/runs/", &run_dir).iter().filter(|p| p.to_string_lossy().ends_with("-e150.json")).count();
     assert!(results >= 36, "expected at least the 36 results of 6 cells x 6 seeds in docs/results/runs, found {results}");
     assert_eq!(bags.len(), results, "one committed evaluation bag per result in docs/results/runs");
     let qvec = qvec_system_tests::bin("qvec");

@@ -8,7 +8,7 @@
 //! No wall-clock assertions: every wait is on an event, with a generous timeout that only bounds
 //! a hang (the machine may be loaded).
 
-use qvec_system_tests::{bin, counter as count, domain, error_line, read_joints, reference_of, spawn, table1_reference as reference, tail, Fault, Run, TEST_CONFIG};
+use qvec_system_tests::{bin, counter as count, domain, error_line, read_joints, reference_of, spawn, table1_reference as reference, tail, wait_for_line, Fault, Run, TEST_CONFIG};
 use std::time::{Duration, Instant};
 
 /// Bounds a hang, not a speed.
@@ -256,6 +256,10 @@ fn start_beside_rogue(dom: u16, run_id: &str, rogue_args: &[&str], unpinned: boo
     run.extra.push(spawn("rogue", std::path::Path::new(env!("CARGO_BIN_EXE_rogue_peer")), &args, &run.path("rogue.log"), &[]));
     let _ = bin("agent");
     run.start_sim("table1", 20, 10_000, |s| s.sim.run.unpinned = unpinned);
+    // The run lasts 200 steps, a second or two: the rogue must be in it from its start, so
+    // the agents start once the rogue has heard the sim (under load its discovery took longer
+    // than the whole run, and nothing of it was heard).
+    wait_for_line(&run.extra[0], "rogue_peer: heard the sim's START", HANG);
     for i in 0..2 {
         run.start_agent(i, &config, 10_000, |a| a.run.unpinned = unpinned);
     }

@@ -395,3 +395,41 @@ pub fn rtps_user_data_frags(pcap: &[u8]) -> (usize, usize) {
     }
     (messages, frags)
 }
+
+/// The files of `pathspec` (a file, or a folder with a trailing `/`) as committed at HEAD,
+/// written into `into` under their file names: what a test reads of the committed results stays
+/// the same while a reproduction beside it rewrites the working tree's.
+pub fn committed(pathspec: &str, into: &Path) -> Vec<PathBuf> {
+    let git = |args: &[&str]| {
+        let o = Command::new("git").arg("-C").arg(root()).args(args).output().expect("run git");
+        assert!(o.status.success(), "git {} failed (this test reads the committed results from git): {}", args.join(" "), String::from_utf8_lossy(&o.stderr));
+        o.stdout
+    };
+    let names = git(&["ls-tree", "-z", "--name-only", "HEAD", pathspec]);
+    let out: Vec<PathBuf> = names
+        .split(|b| *b == 0)
+        .filter(|n| !n.is_empty())
+        .map(|n| {
+            let path = String::from_utf8_lossy(n).to_string();
+            let to = into.join(Path::new(&path).file_name().unwrap());
+            std::fs::write(&to, git(&["show", &format!("HEAD:{path}")])).unwrap();
+            to
+        })
+        .collect();
+    assert!(!out.is_empty(), "nothing committed at HEAD under {pathspec}");
+    out
+}
+
+/// Wait until `p`'s output (its log) has a line starting with `text`; panics after `timeout`
+/// naming the process and showing its output.
+pub fn wait_for_line(p: &Proc, text: &str, timeout: Duration) {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let out = p.output();
+        if out.lines().any(|l| l.starts_with(text)) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "{} did not print {text:?} within {:.0} s:\n{}", p.name, timeout.as_secs_f64(), out);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

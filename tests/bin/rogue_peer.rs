@@ -10,6 +10,8 @@
 //! one line counting what it received and sent: "rogue_peer: received N sim states, sent M
 //! messages".
 //!
+//! It prints "rogue_peer: heard the sim's START" at the first START of its run.
+//!
 //! With `--stream-every-ms N` it is instead a stream of handshakes: every N ms it makes a new
 //! participant (a new GUID, so every secured node of the run gets new handshake requests and
 //! must refuse them again), keeps each for `--stream-keep-ms`, and ends with "rogue_peer: N
@@ -98,9 +100,20 @@ fn main() -> anyhow::Result<()> {
     let action_pub = allowed(Topic::AgentAction, node.publisher::<AgentAction>(Topic::AgentAction));
     let status_pub = allowed(Topic::NodeStatus, node.publisher::<NodeStatus>(Topic::NodeStatus));
     node.subscribe::<qvec_msgs::SimState>(Topic::SimState, Incoming::Sim)?;
-    let (mut sent, mut states) = (0u64, 0u64);
+    node.subscribe::<qvec_msgs::EpisodeControl>(Topic::EpisodeControl, Incoming::Control)?;
+    let (mut sent, mut states, mut heard_start) = (0u64, 0u64, false);
     while Instant::now() < end && !TERM.load(Ordering::Relaxed) {
-        let Some(Incoming::Sim(s)) = node.recv_until(Instant::now() + Duration::from_millis(200)) else { continue };
+        let s = match node.recv_until(Instant::now() + Duration::from_millis(200)) {
+            Some(Incoming::Sim(s)) => s,
+            // The event a test waits for before it starts the run's agents: this peer and the
+            // sim have found each other.
+            Some(Incoming::Control(c)) if !heard_start && c.run_id == a.run_id && c.command == qvec_msgs::EpisodeControl::START => {
+                heard_start = true;
+                eprintln!("rogue_peer: heard the sim's START");
+                continue;
+            }
+            _ => continue,
+        };
         states += 1;
         if s.done {
             continue;

@@ -27,6 +27,10 @@ impl SimStates {
         }
     }
 
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
     /// The joint state as ROS's JointState (the observation's named coordinates).
     fn joint_state(&self, obs: &[f32]) -> JointState {
         JointState {

@@ -70,7 +70,6 @@ struct Recording {
     bag: BagWriter,
     states: SimStates,
     space: JointSpace,
-    run_id: String,
     /// The episode and step of the last state written (none before the first reset).
     at: Option<(u64, u64)>,
     episodes: u64,
@@ -86,14 +85,13 @@ impl Recording {
     /// A state and, for the scene, its robot topics stamped alike.
     fn state(&mut self, msg: SimState, robot: Option<qvec_core::env::RobotState>) -> PyResult<()> {
         self.at = Some((msg.episode, msg.step));
+        self.write(Topic::SimState, &msg)?;
         if let Some(r) = robot {
             let (joints, tf) = sim_msgs::robot_state(&msg.header, r);
-            self.write(Topic::SimState, &msg)?;
             self.write(Topic::JointStates, &joints)?;
-            self.write(Topic::Tf, &tf)
-        } else {
-            self.write(Topic::SimState, &msg)
+            self.write(Topic::Tf, &tf)?;
         }
+        Ok(())
     }
 }
 
@@ -202,7 +200,7 @@ impl Env {
         let mut bag = BagWriter::create(std::path::Path::new(path), &WriterOptions::default()).map_err(bad)?;
         bag.write_metadata(RUN_METADATA, meta).map_err(bad)?;
         let space = JointSpace::new(&spec.action_sizes).map_err(bad)?;
-        let mut rec = Recording { bag, states: SimStates::new(run_id, &spec), space, run_id: run_id.into(), at: None, episodes: 0 };
+        let mut rec = Recording { bag, states: SimStates::new(run_id, &spec), space, at: None, episodes: 0 };
         if let Some(model) = env.robot_model().map_err(bad)? {
             let (urdf, fixed) = sim_msgs::robot_static(model);
             rec.write(Topic::RobotDescription, &urdf)?;
@@ -219,7 +217,7 @@ impl Env {
         let spec = self.inner.env_ref().spec();
         let sizes: Vec<u32> = spec.action_sizes.iter().map(|&k| k as u32).collect();
         let spec_json = serde_json::to_string(spec).map_err(bad)?;
-        let m = qvec_bag::env_metadata(&r.run_id, &spec.name, &sizes, spec.state_dim as u32, spec.horizon, r.episodes, &spec_json);
+        let m = qvec_bag::env_metadata(r.states.run_id(), &spec.name, &sizes, spec.state_dim as u32, spec.horizon, r.episodes, &spec_json);
         r.bag.write_metadata(ENV_METADATA, m).map_err(bad)?;
         let n = r.bag.messages;
         r.bag.finish().map_err(bad)?;

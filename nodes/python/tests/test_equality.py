@@ -128,7 +128,6 @@ def test_a_recorded_replay_of_a_committed_bag_classifies_as_it():
         if "bag" in r:
             by_bag.setdefault(r["bag"], []).append(r)
     assert len(by_bag) >= 3
-    repo = Path(__file__).resolve().parents[3]
     for bag, rs in by_bag.items():
         env = pot_lift_env(scene_toml=rs[0]["scene_toml"])
         env.reset(seed=rs[0]["seed"])
@@ -139,10 +138,11 @@ def test_a_recorded_replay_of_a_committed_bag_classifies_as_it():
             for s in r["steps"]:
                 env.step({a: x for a, x in zip(env.possible_agents, s["actions"])})
         assert env.finish_recording() > 0
-        mine, theirs = classify(out), classify(repo / "bags" / bag)
+        # The committed bag and its result, as tests/python.rs copied them from HEAD.
+        mine, theirs = classify(out), classify(Path(CASES, bag))
         # The committed result's verdict against its cell's prediction, through the binding.
-        result = json.loads((repo / "docs/results/runs" / bag.replace("-eval.mcap", ".json")).read_text())
-        verdict = classify(repo / "bags" / bag, expect=result["cell"])
+        result = json.loads(Path(CASES, bag.replace("-eval.mcap", ".json")).read_text())
+        verdict = classify(Path(CASES, bag), expect=result["cell"])
         assert (verdict["expected"], verdict.get("pass")) == (result["expected"], result.get("pass")), bag
         episodes = [r["episode"] for r in rs]
         assert mine["per_episode"] == [theirs["per_episode"][e] for e in episodes], bag
