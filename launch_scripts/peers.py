@@ -365,12 +365,13 @@ def main():
         for a, p, s in plan:
             n = run_name(a, p, s, args.frames)
             r = results.get(n)
-            if r is None or r.get("settings_digest") != digest(settings_of(args, a)):
-                todo.append((a, p, s, n))
+            settings = settings_of(args, a)
+            if r is None or r.get("settings_digest") != digest(settings):
+                todo.append((a, p, s, n, settings))
         print(f"peers: {len(plan)} runs, {len(plan) - len(todo)} done, {len(todo)} to run", file=sys.stderr)
-        for i, (a, p, s, n) in enumerate(todo, 1):
+        for i, (a, p, s, n, settings) in enumerate(todo, 1):
             print(f"peers: [{i}/{len(todo)}] {n}", file=sys.stderr)
-            r = train_and_evaluate(args, a, p, s, n, settings_of(args, a))
+            r = train_and_evaluate(args, a, p, s, n, settings)
             (folder / f"{n}.json").write_text(json.dumps(r, indent=1) + "\n")
             results[n] = r
             print(f"peers: {n}: {r['label']} {r['share']}, returns {fmt_returns(r['returns'])}, "
