@@ -22,7 +22,7 @@ if [[ ! -x "$root/target/$dir/qvec" ]]; then
   echo "qvec.sh: first build of the nodes and the qvec launcher ($profile, about 400 crates: 20-30 minutes on 2 cores, once; later only what changed)" >&2
 fi
 set +e
-(cd "$root" && cargo build --profile "$profile" --color never -p qvec-nodes -p qvec-sim-bridge -p qvec-tools --bins 2>&1) |
+(cd "$root" && cargo build --profile "$profile" --color never --workspace --bins 2>&1) |
   grep --line-buffered -vE '^ *(Finished|Fresh) ' >&2
 status=${PIPESTATUS[0]}
 set -e

@@ -30,7 +30,7 @@ mkdir -p "$out"
 profile="${QVEC_PROFILE:-release}"
 bin="$root/target/$([[ $profile == dev ]] && echo debug || echo "$profile")"
 "$root/launch_scripts/setup.sh"
-(cd "$root" && cargo build --quiet --profile "$profile" -p qvec-nodes -p qvec-sim-bridge -p qvec-tools --bins)
+(cd "$root" && cargo build --quiet --profile "$profile" --workspace --bins)
 secure=()
 [[ -z $keystore ]] || secure=(--keystore "$keystore")
 train() { "$bin/qvec" train --mock table1 --quiet --no-record --runs-dir "$out/runs" --bags-dir "$out/bags" "${secure[@]}" "$@"; }

@@ -60,7 +60,7 @@ else
   echo "strangers.sh: $runs runs beside strangers after $alone alone, table1 x $episodes episodes, domain $domain, in $out" >&2
 fi
 "$root/launch_scripts/setup.sh"
-(cd "$root" && cargo build --quiet --profile "$profile" -p qvec-nodes -p qvec-sim-bridge -p qvec-tools -p qvec-system-tests --bins)
+(cd "$root" && cargo build --quiet --profile "$profile" --workspace --bins)
 peer="$("$root/tests/cyclone/build.sh" "$out/cyclone")"
 
 # Our keystore, another CA's, and an enclave of ours with permissions for other topics.

@@ -203,14 +203,27 @@ fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
     assert_eq!(bags.len(), results, "one committed evaluation bag per result in docs/results/runs");
     let qvec = qvec_system_tests::bin("qvec");
     let mut failures = Vec::new();
+    let first = bags.iter().min().expect("at least one bag");
     for bag in &bags {
         let file = bag.file_name().unwrap().to_string_lossy().to_string();
         let name = file.trim_end_matches("-eval.mcap");
         // repro-case1-maximin-s3-e150: the cell is between "repro-" and "-s<seed>".
-        let cell = name.trim_start_matches("repro-").rsplitn(3, '-').nth(2).unwrap().to_string();
-        let o = Command::new(&qvec).arg("classify").arg(bag).args(["--expect", &cell]).output().expect("run qvec classify");
-        assert!(o.status.success(), "qvec classify {file} failed: {}", String::from_utf8_lossy(&o.stderr));
-        let got: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{file}: not JSON ({e})"));
+        let cell_name = name.trim_start_matches("repro-").rsplitn(3, '-').nth(2).unwrap().to_string();
+        let cell: qvec_tools::experiment::Cell = cell_name.parse().unwrap_or_else(|e| panic!("{file}: {e}"));
+        // `qvec classify` computes this; a process start each (libtorch loads in half a second)
+        // cost two minutes for 200 bags, so one bag goes through the command and is compared.
+        let episodes = qvec_tools::episodes_from_bag(&qvec_bag::Bag::open(bag).unwrap_or_else(|e| panic!("{file}: {e}")))
+            .unwrap_or_else(|e| panic!("{file}: {e}"));
+        let report = qvec_scene::behaviour::report(&episodes, &qvec_scene::behaviour::Thresholds::default(), Some(cell.spec().expectation(&cell_name)))
+            .unwrap_or_else(|e| panic!("{file}: {e}"));
+        let got = serde_json::to_value(report).unwrap();
+        if bag == first {
+            let o = Command::new(&qvec).arg("classify").arg(bag).args(["--expect", &cell_name]).output().expect("run qvec classify");
+            assert!(o.status.success(), "qvec classify {file} failed: {}", String::from_utf8_lossy(&o.stderr));
+            let mut cli: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{file}: not JSON ({e})"));
+            cli.as_object_mut().unwrap().remove("source");
+            assert_eq!(cli, got, "{file}: qvec classify printed other than its library computes");
+        }
         let marker = run_dir.join(format!("{name}.json"));
         let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&marker).unwrap_or_else(|e| panic!("docs/results/runs/{name}.json: {e}"))).unwrap();
         for key in ["behaviour", "per_episode", "share", "dropped_episodes", "expected", "pass"] {
@@ -218,14 +231,13 @@ fn committed_evaluation_bags_classify_as_the_reproduction_recorded() {
                 failures.push(format!("{file}: {key} = {} now, {} in docs/results/runs/{name}.json", got[key], want[key]));
             }
         }
-        let baseline = cell.parse::<qvec_tools::experiment::Cell>().unwrap_or_else(|e| panic!("{file}: {e}")).spec().expected.is_none();
+        let baseline = cell.spec().expected.is_none();
         if baseline != got["pass"].is_null() {
             failures.push(format!("{file}: pass = {} for a {} cell", got["pass"], if baseline { "baseline" } else { "paper" }));
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
     // The agreement of one committed run, computed again from its bag, is the recorded one.
-    let first = bags.iter().min().expect("at least one bag");
     let name = first.file_name().unwrap().to_string_lossy().trim_end_matches("-eval.mcap").to_string();
     let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join(format!("{name}.json"))).unwrap()).unwrap();
     let o = Command::new(&qvec).arg("agreement").arg(first).output().expect("run qvec agreement");

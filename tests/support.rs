@@ -57,21 +57,26 @@ pub fn pytools(args: &[&str]) -> String {
 }
 
 /// Path of a node binary (`agent`, `mock_sim`, `recorder`, `sim_bridge_node`, ...), built on
-/// first use.
+/// first use (launch_scripts/test.sh builds them beforehand).
+///
+/// The build selects the whole workspace, as `cargo test --workspace` does: cargo unifies
+/// features over the selected packages only, so `-p qvec-nodes -p ...` gave regex, syn and their
+/// dependents other features and a fresh clone's suite compiled RustDDS, the core and the nodes
+/// a second time inside its first system test.
 pub fn bin(name: &str) -> PathBuf {
     static BUILT: OnceLock<Result<(), String>> = OnceLock::new();
     let dir = profile_dir();
     let built = BUILT.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
-        cmd.args(["build", "--quiet", "-p", "qvec-nodes", "-p", "qvec-sim-bridge", "-p", "qvec-tools", "--bins"]);
+        cmd.args(["build", "--quiet", "--workspace", "--bins"]);
         cmd.args(["--profile", &cargo_profile()]);
         outside_cargo_test(&mut cmd);
         let status = cmd.current_dir(root()).status().map_err(|e| format!("cannot run cargo: {e}"))?;
         if status.success() {
             Ok(())
         } else {
-            Err(format!("cargo build -p qvec-nodes -p qvec-sim-bridge -p qvec-tools --bins failed: {status}"))
+            Err(format!("cargo build --workspace --bins failed: {status}"))
         }
     });
     if let Err(e) = built {

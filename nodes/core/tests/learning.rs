@@ -46,16 +46,41 @@ fn predicted(game: &StageGame, op: Operator) -> Vec<usize> {
 
 const EPISODES: usize = 250; // 2,500 environment steps
 
-#[test]
-fn learns_each_operators_joint_action_on_tables_one_and_two() {
-    learns_each_operators_joint_action(StepOrder::LearnBeforeActing, &Operator::EVERY, 0..3);
+// One test per operator and step order, so that the harness spreads them over the cores.
+macro_rules! learns {
+    ($($name:ident: $order:ident $op:ident;)*) => {
+        $(#[test]
+        fn $name() {
+            learns_each_operators_joint_action(StepOrder::$order, &[Operator::$op], 0..3);
+        })*
+        /// The operators each step order's tests cover.
+        fn tested(order: StepOrder) -> Vec<Operator> {
+            [$((StepOrder::$order, Operator::$op)),*].into_iter().filter(|(o, _)| *o == order).map(|(_, op)| op).collect()
+        }
+    };
 }
 
-/// The step order changes when an update happens, not what an operator computes: the
-/// one-joint-action operators suffice here (the distribution operators' LPs are the cost).
+learns! {
+    learns_max: LearnBeforeActing Max;
+    learns_nash: LearnBeforeActing Nash;
+    learns_maximin: LearnBeforeActing Maximin;
+    learns_welfare: LearnBeforeActing Welfare;
+    learns_ce_utilitarian: LearnBeforeActing CeUtilitarian;
+    learns_ce_egalitarian: LearnBeforeActing CeEgalitarian;
+    learns_nash_mixed: LearnBeforeActing NashMixed;
+    // The step order changes when an update happens, not what an operator computes: the
+    // one-joint-action operators suffice here (the distribution operators' LPs are the cost).
+    learns_max_learning_during_the_physics: LearnDuringPhysics Max;
+    learns_nash_learning_during_the_physics: LearnDuringPhysics Nash;
+    learns_maximin_learning_during_the_physics: LearnDuringPhysics Maximin;
+    learns_welfare_learning_during_the_physics: LearnDuringPhysics Welfare;
+}
+
+/// A new operator fails here until it has its learning tests above.
 #[test]
-fn learns_each_operators_joint_action_learning_during_the_physics() {
-    learns_each_operators_joint_action(StepOrder::LearnDuringPhysics, &Operator::ALL, 0..3);
+fn every_operator_is_learnt_in_both_step_orders() {
+    assert_eq!(tested(StepOrder::LearnBeforeActing), Operator::EVERY.to_vec(), "add the missing operators to learns! {{...}}");
+    assert_eq!(tested(StepOrder::LearnDuringPhysics), Operator::ALL.to_vec(), "add the missing operators to learns! {{...}}");
 }
 
 /// More seeds of both orders (`cargo test --release -p qvec-core --test learning -- --ignored`).

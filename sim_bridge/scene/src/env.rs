@@ -1,5 +1,6 @@
 //! The pot lift for n arms as a [`qvec_core::env::Environment`] (n = 2: the paper's scene).
 
+use std::path::Path;
 use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
@@ -143,6 +144,74 @@ fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, EnvError> 
         .ok_or_else(|| EnvError::new(format!("scene model has no {kind:?} named {name:?}")))
 }
 
+/// One arm's joints, motors, fingers, sites and geoms in the model, with its torque limits (the
+/// motors' ctrlrange); with `grip_force`, its finger servos' force limit is set to it.
+fn arm_index(model: &mut MjModel, arm: &str, grip_force: Option<f64>, path: &Path) -> Result<ArmIndex, EnvError> {
+    let mut ix = ArmIndex {
+        qpos: [0; 6],
+        dof: [0; 6],
+        motor: [0; 6],
+        torque_limit: [0.0; 6],
+        fingers: [0; 2],
+        finger_qpos: [0; 2],
+        grip_site: id(model, MjtObjBase::mjOBJ_SITE, &format!("{arm}_grip"))?,
+        handle_site: id(model, MjtObjBase::mjOBJ_SITE, &format!("handle_{arm}"))?,
+        pads: [
+            id(model, MjtObjBase::mjOBJ_GEOM, &format!("{arm}_pad_a"))?,
+            id(model, MjtObjBase::mjOBJ_GEOM, &format!("{arm}_pad_b"))?,
+        ],
+        handle_geom: id(model, MjtObjBase::mjOBJ_GEOM, &format!("handle_{arm}"))?,
+    };
+    for (j, joint) in ARM_JOINTS.iter().enumerate() {
+        let jid = id(model, MjtObjBase::mjOBJ_JOINT, &format!("{arm}_{joint}"))?;
+        ix.qpos[j] = model.jnt_qposadr()[jid] as usize;
+        ix.dof[j] = model.jnt_dofadr()[jid] as usize;
+        ix.motor[j] = id(model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{joint}"))?;
+        let [lo, hi] = model.actuator_ctrlrange()[ix.motor[j]];
+        if !(model.actuator_ctrllimited()[ix.motor[j]] && hi > 0.0 && lo == -hi) {
+            return Err(EnvError::new(format!(
+                "scene {}: motor {arm}_{joint} has ctrlrange [{lo}, {hi}]; expected a limited, symmetric range (the torque limit)",
+                path.display()
+            )));
+        }
+        ix.torque_limit[j] = hi;
+    }
+    for (f, finger) in ["finger_a", "finger_b"].iter().enumerate() {
+        ix.fingers[f] = id(model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{finger}"))?;
+        let jid = id(model, MjtObjBase::mjOBJ_JOINT, &format!("{arm}_{finger}"))?;
+        ix.finger_qpos[f] = model.jnt_qposadr()[jid] as usize;
+        if let Some(force) = grip_force {
+            // The servo is commanded past closed, so its force limit is the grip.
+            if !model.actuator_forcelimited()[ix.fingers[f]] {
+                return Err(EnvError::new(format!(
+                    "scene {}: finger servo {arm}_{finger} has no forcerange; grip_force = {force} N needs a force-limited servo",
+                    path.display()
+                )));
+            }
+            model.actuator_forcerange_mut()[ix.fingers[f]] = [-force, force];
+        }
+    }
+    Ok(ix)
+}
+
+/// The spaces and names of the pot lift for these arms.
+fn spec(names: &[String], horizon: u64) -> EnvSpec {
+    let n = names.len();
+    let labels: Vec<String> = ARM_ACTIONS.iter().map(|(a, b)| format!("({a}, {b})")).collect();
+    let state_names =
+        names.iter().flat_map(|arm| ARM_JOINTS.iter().map(move |j| format!("{arm}_{j}"))).collect();
+    EnvSpec {
+        name: scene_name(n),
+        action_sizes: vec![ARM_ACTIONS.len(); n],
+        action_labels: vec![labels; n],
+        state_dim: 6 * n,
+        state_names,
+        horizon,
+        reward_terms: REWARD_TERMS.iter().map(|s| s.to_string()).collect(),
+        diagnostics: diagnostics(n),
+    }
+}
+
 impl PotLift {
     pub fn new(cfg: SceneConfig, seed: u64) -> Result<Self, EnvError> {
         cfg.validate()?;
@@ -151,54 +220,10 @@ impl PotLift {
             .map_err(|e| EnvError::new(format!("cannot load scene {}: {e}", path.display())))?;
         let n = cfg.arms;
         let names = arm_names(n);
-        let mut arms = Vec::new();
-        for arm in &names {
-            let mut ix = ArmIndex {
-                qpos: [0; 6],
-                dof: [0; 6],
-                motor: [0; 6],
-                torque_limit: [0.0; 6],
-                fingers: [0; 2],
-                finger_qpos: [0; 2],
-                grip_site: id(&model, MjtObjBase::mjOBJ_SITE, &format!("{arm}_grip"))?,
-                handle_site: id(&model, MjtObjBase::mjOBJ_SITE, &format!("handle_{arm}"))?,
-                pads: [
-                    id(&model, MjtObjBase::mjOBJ_GEOM, &format!("{arm}_pad_a"))?,
-                    id(&model, MjtObjBase::mjOBJ_GEOM, &format!("{arm}_pad_b"))?,
-                ],
-                handle_geom: id(&model, MjtObjBase::mjOBJ_GEOM, &format!("handle_{arm}"))?,
-            };
-            for (j, joint) in ARM_JOINTS.iter().enumerate() {
-                let jid = id(&model, MjtObjBase::mjOBJ_JOINT, &format!("{arm}_{joint}"))?;
-                ix.qpos[j] = model.jnt_qposadr()[jid] as usize;
-                ix.dof[j] = model.jnt_dofadr()[jid] as usize;
-                ix.motor[j] = id(&model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{joint}"))?;
-                let [lo, hi] = model.actuator_ctrlrange()[ix.motor[j]];
-                if !(model.actuator_ctrllimited()[ix.motor[j]] && hi > 0.0 && lo == -hi) {
-                    return Err(EnvError::new(format!(
-                        "scene {}: motor {arm}_{joint} has ctrlrange [{lo}, {hi}]; expected a limited, symmetric range (the torque limit)",
-                        path.display()
-                    )));
-                }
-                ix.torque_limit[j] = hi;
-            }
-            for (f, finger) in ["finger_a", "finger_b"].iter().enumerate() {
-                ix.fingers[f] = id(&model, MjtObjBase::mjOBJ_ACTUATOR, &format!("{arm}_{finger}"))?;
-                let jid = id(&model, MjtObjBase::mjOBJ_JOINT, &format!("{arm}_{finger}"))?;
-                ix.finger_qpos[f] = model.jnt_qposadr()[jid] as usize;
-                if let Some(force) = cfg.grip_force {
-                    // The servo is commanded past closed, so its force limit is the grip.
-                    if !model.actuator_forcelimited()[ix.fingers[f]] {
-                        return Err(EnvError::new(format!(
-                            "scene {}: finger servo {arm}_{finger} has no forcerange; grip_force = {force} N needs a force-limited servo",
-                            path.display()
-                        )));
-                    }
-                    model.actuator_forcerange_mut()[ix.fingers[f]] = [-force, force];
-                }
-            }
-            arms.push(ix);
-        }
+        let arms = names
+            .iter()
+            .map(|arm| arm_index(&mut model, arm, cfg.grip_force, &path))
+            .collect::<Result<Vec<_>, _>>()?;
         if let Some(old) = cfg.gains.torque_limit {
             if arms.iter().any(|ix| ix.torque_limit != old) {
                 return Err(EnvError::new(format!(
@@ -223,19 +248,7 @@ impl PotLift {
         let model = Arc::new(model);
         let data = MjData::new(model.clone());
         let kin = std::sync::Mutex::new(MjData::new(model));
-        let labels: Vec<String> = ARM_ACTIONS.iter().map(|(a, b)| format!("({a}, {b})")).collect();
-        let state_names =
-            names.iter().flat_map(|arm| ARM_JOINTS.iter().map(move |j| format!("{arm}_{j}"))).collect();
-        let spec = EnvSpec {
-            name: scene_name(n),
-            action_sizes: vec![ARM_ACTIONS.len(); n],
-            action_labels: vec![labels; n],
-            state_dim: 6 * n,
-            state_names,
-            horizon: cfg.horizon,
-            reward_terms: REWARD_TERMS.iter().map(|s| s.to_string()).collect(),
-            diagnostics: diagnostics(n),
-        };
+        let spec = spec(&names, cfg.horizon);
         Ok(Self {
             cfg,
             seed,

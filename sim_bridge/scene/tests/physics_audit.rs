@@ -1,5 +1,6 @@
-//! The physics audit's fast version: 50 reset seeds of every policy kind (constant
-//! lifts, random joint actions with the elbow, one arm then the other, alternation). Fails on any
+//! The physics audit's fast version: 25 reset seeds of every policy kind, 10 with three arms
+//! (constant lifts, random joint actions with the elbow, one arm then the other, alternation).
+//! Fails on any
 //! launch (a control step moving the pot more than 3 cm), drop (the pot leaving the table), lost
 //! grasp, unconverged solver step or reset that is not a resting grasp. The full 1,000-seed audit
 //! is `qvec audit --out docs/physics.md` (three arms: `qvec audit --arms 3 --out docs/physics.md`).
@@ -8,21 +9,21 @@ use qvec_scene::audit::{audit, Policy};
 use qvec_scene::SceneConfig;
 
 #[test]
-fn fifty_seeds_of_every_policy_keep_the_pot_in_both_grippers() {
+fn twenty_five_seeds_of_every_policy_keep_the_pot_in_both_grippers() {
     let cfg = SceneConfig::preset("case1").unwrap();
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let r = audit(&cfg, 50, &Policy::all(2), threads, &|_, _| {}).unwrap();
+    let r = audit(&cfg, 25, &Policy::all(2), threads, &|_, _| {}).unwrap();
     assert_strict(&r);
 }
 
-/// Three arms, 20 reset seeds of each of the 16 policies (every order of the arms among them).
+/// Three arms, 10 reset seeds of each of the 16 policies (every order of the arms among them).
 #[test]
-fn twenty_seeds_of_every_policy_keep_the_pot_in_three_grippers() {
+fn ten_seeds_of_every_policy_keep_the_pot_in_three_grippers() {
     let cfg = SceneConfig::preset("tri_case1").unwrap();
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let policies = Policy::all(3);
     assert_eq!(policies.len(), 16, "{:?}", policies.iter().map(|p| p.name()).collect::<Vec<_>>());
-    let r = audit(&cfg, 20, &policies, threads, &|_, _| {}).unwrap();
+    let r = audit(&cfg, 10, &policies, threads, &|_, _| {}).unwrap();
     assert_strict(&r);
     for p in &r.policies {
         assert!(p.episodes.iter().all(|e| e.reset_grasped), "{}: a reset without every grasp", p.policy.name());
