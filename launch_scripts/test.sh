@@ -78,8 +78,8 @@ EOF
   [[ -s "$work/plan" ]] || { echo "test.sh: the build listed no test binaries" | tee -a "$log"; status=1; }
 fi
 
-run_one() { # n name shown pkg exe source
-  local n="$1" pkg="$4" exe="$5"
+run_one() { # n pkg exe
+  local n="$1" pkg="$2" exe="$3"
   (cd "$pkg" && CARGO="$cargo" CARGO_MANIFEST_DIR="$pkg" exec "$root/$exe" "${test_args[@]}") >"$work/$n.out" 2>&1
   echo $? >"$work/$n.rc"
 }
@@ -101,11 +101,11 @@ flush() { # prints every binary that has ended, once
 }
 if [[ $status -eq 0 ]]; then
   n=0
-  while IFS=$'\t' read -r name shown pkg exe source; do
+  while IFS=$'\t' read -r _name shown pkg exe source; do
     while [[ $(jobs -rp | wc -l) -ge $jobs ]]; do wait -n; flush; done
     n=$((n + 1))
     shown_of[$n]="$shown ($exe)" source_of[$n]="$source"
-    run_one "$n" "$name" "$shown" "$pkg" "$exe" &
+    run_one "$n" "$pkg" "$exe" &
   done <"$work/plan"
   if [[ $doc -eq 1 ]]; then
     while [[ $(jobs -rp | wc -l) -ge $jobs ]]; do wait -n; flush; done
