@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Usage: launch_scripts/strangers.sh [--runs N] [--alone K] [--episodes E] [--domain D] [--out DIR] [--stream-control P]
+# Usage: launch_scripts/strangers.sh [--runs N] [--alone K] [--every M] [--episodes E] [--domain D] [--out DIR] [--stream-control P]
 #
 # A secured run beside strangers on its domain, N times (default 50), each time beside another
 # mix of them, after K runs alone (default 3) that give the reference (bitwise) and the spread of
@@ -15,8 +15,12 @@
 #     and is refused by each), every third run.
 # A run passes if it finishes, its joint actions (joints.csv), returns (returns.csv without the
 # wall time) and the agents' final checkpoints equal the reference byte for byte, and its
-# steps/s lies within the run-alone spread (min-max, widened by 10 %: the strangers cost the
-# nodes a little CPU). One line per run; a summary and exit status 1 if any run failed.
+# steps/s lies within the spread of the runs alone around it (min-max, widened by 10 %: the
+# strangers cost the nodes a little CPU). The runs alone: K before the first run beside
+# strangers, then one after every M (default 5), since this machine's speed drifts within the
+# hour; a block of M runs is judged against the two runs alone that enclose it, and its lines
+# are printed then. A summary (with how many runs were below and above their band) and exit
+# status 1 if any run failed.
 # The strangers run under SCHED_IDLE (chrt --idle), standing in for processes on other hosts:
 # their traffic reaches the run's nodes, their own CPU comes out of the run's as little as one
 # host allows (a node that wakes preempts them at once; nice 19 does not promise that). The
@@ -28,15 +32,16 @@
 # another domain (D + 1: its CPU on this host, none of its traffic) in the other; it prints the
 # steps/s and the CPU seconds of each run (the launcher and its nodes), so that what the stream's traffic costs the
 # nodes is told apart from what its CPU costs this host.
-# Not in the test suite: 50 runs take about 25 minutes on 2 cores.
+# Not in the test suite: 50 runs and 13 alone take about 30 minutes on 2 cores.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-runs=50 alone=3 episodes=300 domain=200 out="" control=0
+runs=50 alone=3 every=5 episodes=300 domain=200 out="" control=0
 usage() { sed -n '/^# Usage:/,/^set /p' "$0" | sed '$d; s/^# \{0,1\}//' >&2; exit 2; }
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --runs) runs="$2"; shift 2 ;;
     --alone) alone="$2"; shift 2 ;;
+    --every) every="$2"; shift 2 ;;
     --episodes) episodes="$2"; shift 2 ;;
     --domain) domain="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
@@ -45,10 +50,11 @@ while [[ $# -gt 0 ]]; do
     *) echo "strangers.sh: unknown argument $1" >&2; usage ;;
   esac
 done
-for v in runs alone episodes domain control; do
+for v in runs alone every episodes domain control; do
   [[ "${!v}" =~ ^[0-9]+$ ]] || { echo "strangers.sh: --$v ${!v}: expected a whole number" >&2; exit 2; }
 done
 [[ $alone -ge 1 ]] || { echo "strangers.sh: --alone $alone: the reference needs at least 1 run alone" >&2; exit 2; }
+[[ $every -ge 1 ]] || { echo "strangers.sh: --every $every: expected at least 1 (a run alone after every M runs beside strangers)" >&2; exit 2; }
 [[ $domain -le 230 ]] || { echo "strangers.sh: --domain $domain: expected 0-230 (the keystore's domains)" >&2; exit 2; }
 out="${out:-$(mktemp -d -t qvec-strangers-XXXXXX)}"
 mkdir -p "$out"
@@ -151,35 +157,60 @@ if (( control > 0 )); then
   exit 0
 fi
 
-lo="" hi=""
-for k in $(seq 1 "$alone"); do
-  r=$(one_run "alone-$k")
-  [[ $r == FAILED* ]] && { echo "strangers.sh: run alone-$k $r" >&2; exit 1; }
-  d=$(same_as_reference "alone-$k")
-  [[ -z $d ]] || { echo "strangers.sh: run alone-$k differs from alone-1 in$d: the runs alone are not deterministic" >&2; exit 1; }
-  lo=$(python3 -c "print(min(float('$r'), float('${lo:-$r}')))"); hi=$(python3 -c "print(max(float('$r'), float('${hi:-$r}')))")
-  echo "alone-$k: $r steps/s" >&2
-done
-low=$(python3 -c "print('%.1f' % ($lo * 0.9))"); high=$(python3 -c "print('%.1f' % ($hi * 1.1))")
-echo "strangers.sh: alone $lo-$hi steps/s; a run beside strangers passes within $low-$high (load $(cut -d' ' -f1-3 /proc/loadavg))" >&2
+# This machine's speed drifts by a third within an hour (docs/security.md), so the reference
+# speed is measured beside the runs, not once before them: K runs alone first, then one more
+# after every EVERY runs beside strangers, and each run is judged against the runs alone just
+# before and just after its block.
+alone_speeds=()
+alone_run() { # index -> appends its steps/s to alone_speeds, or ends the script
+  local r d
+  r=$(one_run "alone-$1")
+  [[ $r == FAILED* ]] && { echo "strangers.sh: run alone-$1 $r" >&2; exit 1; }
+  d=$(same_as_reference "alone-$1")
+  [[ -z $d ]] || { echo "strangers.sh: run alone-$1 differs from alone-1 in$d: the runs alone are not deterministic" >&2; exit 1; }
+  alone_speeds+=("$r")
+  echo "alone-$1: $r steps/s (load $(cut -d' ' -f1 /proc/loadavg))" >&2
+}
+band() { # speeds... -> "low high": their min-max, widened by 10 %
+  python3 -c 'import sys; v=[float(x) for x in sys.argv[1:]]; print("%.1f %.1f" % (min(v) * 0.9, max(v) * 1.1))' "$@"
+}
+for k in $(seq 1 "$alone"); do alone_run "$k"; done
+echo "strangers.sh: alone ${alone_speeds[*]} steps/s; one run alone more after every $every runs beside strangers (load $(cut -d' ' -f1-3 /proc/loadavg))" >&2
 
-passed=0 failed=0
+passed=0 failed=0 slower=0 faster=0 block=() na=$alone
+judge() { # the block's runs against the runs alone before and after it
+  local low high
+  read -r low high < <(band "${alone_speeds[@]: -2}")
+  for line in "${block[@]}"; do
+    local i mixed r load diff why=()
+    IFS=$'\t' read -r i mixed r load diff <<<"$line"
+    [[ -n $diff ]] && why+=("$diff")
+    if [[ $r != FAILED* ]]; then
+      if python3 -c "import sys; sys.exit(0 if $r < $low else 1)"; then why+=("steps/s below $low-$high"); slower=$((slower + 1)); fi
+      if python3 -c "import sys; sys.exit(0 if $r > $high else 1)"; then why+=("steps/s above $low-$high"); faster=$((faster + 1)); fi
+    fi
+    local verdict=ok
+    if [[ ${#why[@]} -eq 0 ]]; then passed=$((passed + 1)); else failed=$((failed + 1)); verdict="FAILED: $(IFS=';'; echo "${why[*]}")"; fi
+    echo "with-$i [$mixed]: ${r} steps/s: $verdict (band $low-$high from the runs alone around it; load $load)"
+  done
+  block=()
+}
 for i in $(seq 1 "$runs"); do
   start_strangers "$i"
   sleep 1 # the strangers are up and announcing before the run's nodes start
   r=$(one_run "with-$i")
   stop_strangers
-  why=()
+  diff=""
   if [[ $r == FAILED* ]]; then
-    why+=("$r")
+    diff="$r"
   else
     d=$(same_as_reference "with-$i")
-    [[ -z $d ]] || why+=("differs from the run alone in$d")
-    python3 -c "import sys; sys.exit(0 if $low <= $r <= $high else 1)" || why+=("steps/s outside $low-$high")
+    [[ -z $d ]] || diff="differs from the run alone in$d"
   fi
-  verdict=ok
-  if [[ ${#why[@]} -eq 0 ]]; then passed=$((passed + 1)); else failed=$((failed + 1)); verdict="FAILED: $(IFS=';'; echo "${why[*]}")"; fi
-  echo "with-$i [$mix]: ${r} steps/s: $verdict (load $(cut -d' ' -f1 /proc/loadavg))"
+  block+=("$(printf '%s\t%s\t%s\t%s\t%s' "$i" "$mix" "$r" "$(cut -d' ' -f1 /proc/loadavg)" "$diff")")
+  if (( i % every == 0 || i == runs )); then
+    na=$((na + 1)); alone_run "$na"; judge
+  fi
 done
-echo "strangers.sh: $passed passed, $failed failed (of $runs runs beside strangers; alone $lo-$hi steps/s)"
+echo "strangers.sh: $passed passed, $failed failed (of $runs runs beside strangers; $slower below the band, $faster above it; alone ${alone_speeds[*]} steps/s)"
 [[ $failed -eq 0 ]]
