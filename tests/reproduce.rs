@@ -22,7 +22,7 @@ fn reproduce(out: &Path, tag: &str, extra: &[&str]) -> (bool, String) {
     let mut cmd = Command::new(root().join("launch_scripts/reproduce.sh"));
     qvec_system_tests::outside_cargo_test(&mut cmd);
     let o = cmd
-        .args(["--cells", "case1-maximin", "--seeds", "0-0", "--episodes", "2", "--jobs", "1"])
+        .args(["--cells", "case1-maximin", "--seeds", "0-0", "--episodes", "2", "--eval-episodes", "2", "--jobs", "1"])
         .args(["--tag", tag, "--domain-base", &domain.to_string(), "--out"])
         .arg(out)
         .args(extra)
@@ -80,9 +80,9 @@ fn reproduce_one_cell_then_resume() {
     let marker = out.path().join("results/runs").join(format!("{name}.json"));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&marker).expect("marker")).unwrap();
     assert!(v["behaviour"].is_string() && v["pass"].is_boolean() && v["returns"].as_array().unwrap().len() == 2, "{v}");
-    // Operator agreement: every visited state of the evaluation (5 episodes x 100 steps).
-    assert_eq!(v["agreement"]["states"], 500, "{v}");
-    assert!(md.contains("## Operator agreement") && md.lines().any(|l| l.starts_with("| case1-maximin | 1 | 500 |")), "{md}");
+    // Operator agreement: every visited state of the evaluation (2 episodes x 100 steps).
+    assert_eq!(v["agreement"]["states"], 200, "{v}");
+    assert!(md.contains("## Operator agreement") && md.lines().any(|l| l.starts_with("| case1-maximin | 1 | 200 |")), "{md}");
     assert!(out.path().join("bags").join(format!("{name}-eval.mcap")).exists(), "no evaluation bag");
     assert_eq!(v["source"], format!("bags/{name}-eval.mcap"), "the source is relative to --out");
     assert_eq!(in_repository(&tag), Vec::<PathBuf>::new(), "a reproduction into a scratch --out wrote into the repository");

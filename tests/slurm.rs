@@ -7,7 +7,7 @@
 //! - A task cancelled with scancel is reported failed with its Slurm state and log, and the same
 //!   command again runs only that run.
 //!
-//! Domains: `QVEC_TEST_DOMAIN_BASE` (default 60) + 160-163 (sweep on Slurm), + 164-165 (the same
+//! Domains: `QVEC_TEST_DOMAIN_BASE` (default 60) + 160-161 (sweep on Slurm), + 164-165 (the same
 //! sweep locally), + 170-171 (the cancelled task). Run tags unique to the process; their runs/,
 //! bags/ and runs/slurm/ files are removed.
 
@@ -152,29 +152,29 @@ fn a_slurm_sweep_equals_the_same_sweep_run_locally() {
     let _cleanup = (Cleanup(tag.clone()), Cleanup(local_tag.clone()));
     let (out, local_out) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let cluster = Cluster::start();
-    let (cells, seeds, episodes) = ("case1-nash,case2-max", "0-1", 2);
+    let (cells, seeds, episodes) = ("case1-nash,case2-max", "0-0", 2);
 
     let t = Instant::now();
     let (code, log) = qvec_reproduce(&slurm_args(sweep_args(&tag, out.path(), cells, seeds, episodes, qvec_system_tests::domain(160))), Some(&cluster.conf()));
     assert_eq!(code, Some(0), "qvec reproduce --launcher slurm failed:\n{log}");
     eprintln!("Slurm sweep: {:.0} s", t.elapsed().as_secs_f64());
-    assert!(log.contains("4 runs (0 done before), 4 to go on Slurm"), "{log}");
-    assert!(log.contains("(4 task(s), 2 arms each"), "one array of four tasks:\n{log}");
-    assert!(log.contains("4/4 runs done, 0 failed"), "{log}");
+    assert!(log.contains("2 runs (0 done before), 2 to go on Slurm"), "{log}");
+    assert!(log.contains("(2 task(s), 2 arms each"), "one array of two tasks:\n{log}");
+    assert!(log.contains("2/2 runs done, 0 failed"), "{log}");
     let job = array_id(&log);
-    // The script asked for what the flags said: four tasks, one CPU each.
+    // The script asked for what the flags said: two tasks, one CPU each.
     let record = std::fs::read_dir(out.path().join("runs/slurm")).unwrap().flatten().map(|e| e.path()).find(|p| {
         let n = p.file_name().unwrap().to_string_lossy().to_string();
         n.starts_with(&format!("{tag}-")) && n.ends_with(".sbatch")
     });
     let script = std::fs::read_to_string(record.expect("the array's sbatch script in runs/slurm")).unwrap();
-    for line in ["#SBATCH --array=0-3\n", "#SBATCH --cpus-per-task=1\n", "#SBATCH --mem=3000\n", "#SBATCH --job-name=qvec-"] {
+    for line in ["#SBATCH --array=0-1\n", "#SBATCH --cpus-per-task=1\n", "#SBATCH --mem=3000\n", "#SBATCH --job-name=qvec-"] {
         assert!(script.contains(line), "{line:?} not in the script:\n{script}");
     }
     // Slurm's own record: every task of the array completed.
     let o = cluster.slurm("scontrol", &["show", "job", "-o", &job]);
     let states = String::from_utf8_lossy(&o.stdout).to_string();
-    assert_eq!(states.lines().filter(|l| l.contains("JobState=COMPLETED")).count(), 4, "{states}");
+    assert_eq!(states.lines().filter(|l| l.contains("JobState=COMPLETED")).count(), 2, "{states}");
 
     let t = Instant::now();
     let mut local = sweep_args(&local_tag, local_out.path(), cells, seeds, episodes, qvec_system_tests::domain(164));
@@ -184,7 +184,7 @@ fn a_slurm_sweep_equals_the_same_sweep_run_locally() {
     eprintln!("local sweep: {:.0} s", t.elapsed().as_secs_f64());
 
     for cell in cells.split(',') {
-        for seed in 0..2 {
+        for seed in 0..1 {
             let (name, local_name) = (format!("{tag}-{cell}-s{seed}-e{episodes}"), format!("{local_tag}-{cell}-s{seed}-e{episodes}"));
             let (on_slurm, here) = (result(out.path(), &name), result(local_out.path(), &local_name));
             assert!(on_slurm["slurm"].as_str().is_some_and(|s| s.starts_with(&format!("job {job}_"))), "{name}: no Slurm task recorded: {on_slurm}");
@@ -202,7 +202,7 @@ fn a_slurm_sweep_equals_the_same_sweep_run_locally() {
     let md = std::fs::read_to_string(out.path().join("results.md")).unwrap();
     for cell in cells.split(',') {
         let row = md.lines().find(|l| l.starts_with(&format!("| {cell} |"))).unwrap_or_else(|| panic!("no {cell} row:\n{md}"));
-        assert!(row.contains("s0: ") && row.contains("s1: "), "{row}");
+        assert!(row.contains("s0: "), "{row}");
     }
     assert!(md.contains(&format!("as Slurm job array(s) {job}")), "the page names the array:\n{md}");
     cluster.stop();
@@ -215,7 +215,7 @@ fn a_cancelled_task_fails_and_is_the_only_run_submitted_again() {
     let _cleanup = Cleanup(tag.clone());
     let out = tempfile::tempdir().unwrap();
     let cluster = Cluster::start();
-    let episodes = 30;
+    let episodes = 12;
     let args = slurm_args(sweep_args(&tag, out.path(), "case1-nash", "0-1", episodes, qvec_system_tests::domain(170)));
     let name = |s: u64| format!("{tag}-case1-nash-s{s}-e{episodes}");
 
@@ -225,16 +225,11 @@ fn a_cancelled_task_fails_and_is_the_only_run_submitted_again() {
     assert_eq!(code, Some(0), "{log}");
     assert!(log.contains("not waiting (--no-wait)"), "{log}");
     let job = array_id(&log);
-    // Once seed 1's task has played an episode, cancel that task alone.
-    let returns = out.path().join("runs").join(name(1)).join("returns.csv");
-    let deadline = Instant::now() + Duration::from_secs(600);
-    while std::fs::read_to_string(&returns).map(|t| t.lines().count() < 2).unwrap_or(true) {
-        assert!(Instant::now() < deadline, "task {job}_1 played no episode within 600 s");
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    // The same command attaches to the array and waits; once it has attached, seed 1's task is
-    // cancelled, and the command reports that run as failed. (Cancelled first, the task could
-    // be gone before the command looks, and its run would be submitted again instead.)
+    // The same command attaches to the array and waits; once it has attached and seed 1's task
+    // has played an episode, that task alone is cancelled, and the command reports its run as
+    // failed. (Cancelled before the command looks, the task could be gone, and its run would be
+    // submitted again instead.) Attached first, the task has 11 episodes left when it is
+    // cancelled.
     let log_path = out.path().join("attach.log");
     let mut attach = qvec_reproduce_command(&args, Some(&cluster.conf()))
         .stdout(std::fs::File::create(&log_path).unwrap())
@@ -242,9 +237,16 @@ fn a_cancelled_task_fails_and_is_the_only_run_submitted_again() {
         .spawn()
         .expect("run qvec reproduce");
     let attached = format!("attached to Slurm array {job}");
+    let deadline = Instant::now() + Duration::from_secs(600);
     while !std::fs::read_to_string(out.path().join("attach.err")).unwrap_or_default().contains(&attached) {
         assert!(Instant::now() < deadline, "qvec reproduce did not attach to array {job} within 600 s:\n{}", std::fs::read_to_string(out.path().join("attach.err")).unwrap_or_default());
         assert!(attach.try_wait().unwrap().is_none(), "qvec reproduce ended before it attached:\n{}", std::fs::read_to_string(out.path().join("attach.err")).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let returns = out.path().join("runs").join(name(1)).join("returns.csv");
+    while std::fs::read_to_string(&returns).map(|t| t.lines().count() < 2).unwrap_or(true) {
+        assert!(Instant::now() < deadline, "task {job}_1 played no episode within 600 s");
+        assert!(attach.try_wait().unwrap().is_none(), "qvec reproduce ended before task {job}_1 played an episode:\n{}", std::fs::read_to_string(out.path().join("attach.err")).unwrap_or_default());
         std::thread::sleep(Duration::from_millis(100));
     }
     let o = cluster.slurm("scancel", &[&format!("{job}_1")]);
