@@ -3,7 +3,7 @@
 robosuite's TwoArmLift for scale, measured side by side in one invocation (a benchmark, never a
 timed test).
 
-    .deps/venv/bin/python launch_scripts/bench_python.py [--episodes 20] [--rounds 3] [--robosuite] [--out docs/bench/python.json]
+    .deps/venv/bin/python launch_scripts/bench_python.py [--episodes 20] [--rounds 7] [--robosuite] [--out docs/bench/python.json]
 
 Each round times, in turn, the same work in both: `qvec bench --episodes N` (the Rust env: N
 episodes of 100 control steps with both arms lifting, the scene's busiest contact set; resets
@@ -75,26 +75,46 @@ def rust_rate(episodes):
     return float(m.group(1))
 
 
+class _Timed:
+    """The native env with its step timed: what of a Python step is the Rust scene's own."""
+
+    def __init__(self, native):
+        self._native, self.seconds = native, 0.0
+
+    def step(self, joint):
+        t = time.perf_counter()
+        r = self._native.step(joint)
+        self.seconds += time.perf_counter() - t
+        return r
+
+    def __getattr__(self, name):
+        return getattr(self._native, name)
+
+
 def python_rate(episodes):
+    """Control steps/s of the PettingZoo env, and the share of its step time spent outside the
+    native step (the Python wrapper: the action checks, the dictionaries, the observations)."""
     from qvec_arms import pot_lift_env
 
     env = pot_lift_env(preset="case1")
-    stepping, steps = 0.0, 0
+    native = env._native = _Timed(env._native)
+    stepping, inside, steps = 0.0, 0.0, 0
     for e in range(episodes):
         env.reset(seed=0, options={"episode": e})
         actions = {a: LIFT for a in env.possible_agents}
-        t = time.perf_counter()
+        native.seconds, t = 0.0, time.perf_counter()
         while env.agents:
             env.step(actions)
             steps += 1
         stepping += time.perf_counter() - t
-    return steps / stepping
+        inside += native.seconds
+    return steps / stepping, 1.0 - inside / stepping
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--robosuite", action="store_true", help="time robosuite's TwoArmLift too (.deps/robosuite-venv)")
     ap.add_argument("--robosuite-python", help="a Python interpreter with robosuite installed (implies --robosuite)")
     ap.add_argument("--robosuite-steps", type=int, default=2000)
@@ -102,16 +122,22 @@ def main():
     a = ap.parse_args()
     if a.episodes < 1 or a.rounds < 1:
         raise SystemExit(f"--episodes {a.episodes}, --rounds {a.rounds}: expected at least 1 each")
-    if not (ROOT / "target/release/qvec").exists():
-        raise SystemExit("target/release/qvec is missing: build it first (launch_scripts/qvec.sh --help builds it)")
+    # Both sides in the release build of this checkout: the Rust env's binary, and the module,
+    # which the test suite leaves installed in its dev build (setup_python.sh installs the
+    # release one again, or does nothing when it is installed).
+    print("bench_python.py: the release build of qvec and of qvec_arms", file=sys.stderr, flush=True)
+    subprocess.run(["cargo", "build", "--quiet", "--release", "--workspace", "--bins"], cwd=ROOT, check=True)
+    subprocess.run([str(ROOT / "launch_scripts/setup_python.sh")], env={**os.environ, "QVEC_PROFILE": "release"}, check=True, stdout=subprocess.DEVNULL)
     load_before = os.getloadavg()
     rounds = []
     for r in range(a.rounds):
         rust = rust_rate(a.episodes)
-        py = python_rate(a.episodes)
-        rounds.append({"rust_steps_per_s": rust, "python_steps_per_s": py, "ratio": py / rust})
-        print(f"round {r + 1}: Rust {rust:.1f} control steps/s, Python {py:.1f}: {py / rust:.3f}x", flush=True)
+        py, wrapper = python_rate(a.episodes)
+        rounds.append({"rust_steps_per_s": rust, "python_steps_per_s": py, "ratio": py / rust, "python_wrapper_share": wrapper})
+        print(f"round {r + 1}: Rust {rust:.1f} control steps/s, Python {py:.1f}: {py / rust:.3f}x; the Python wrapper {100 * wrapper:.1f} % of a step", flush=True)
     ratio = statistics.median(x["ratio"] for x in rounds)
+    wrapper = statistics.median(x["python_wrapper_share"] for x in rounds)
+    print(f"the Python wrapper's share of a step (median): {100 * wrapper:.1f} %: the rest is the native step, the Rust scene's", flush=True)
     report = {
         "command": " ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
         "git_commit": subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip(),
@@ -120,7 +146,9 @@ def main():
         "episodes": a.episodes,
         "rounds": rounds,
         "median_ratio_python_over_rust": ratio,
+        "median_python_wrapper_share": wrapper,
         "target": ">= 0.9x the Rust env",
+        "build": "release (target/release/qvec; qvec_arms by setup_python.sh with QVEC_PROFILE=release)",
     }
     if a.robosuite or a.robosuite_python:
         rs_py = a.robosuite_python or robosuite_python()
