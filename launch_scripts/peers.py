@@ -333,7 +333,34 @@ def write_page(args, results):
             if rs:
                 lines.append(f"| {preset} | BenchMARL {a} | {len(rs)} | " + " | ".join(
                     f"{sum(op in r['meets'] for r in rs)}/{len(rs)}" for op in RULES) + f" | {mean([r['train_wall_s'] for r in rs]):.0f} |")
-    lines.append("")
+    lines += ["", "In words (from the table above):", ""]
+    for preset in args.presets:
+        ours_rows = ours(preset)
+        for a in args.algorithms:
+            rs = [results[n] for n in (run_name(a, preset, s, args.frames) for s in args.seeds) if n in results]
+            if not rs:
+                continue
+            met = {op: sum(op in r["meets"] for r in rs) for op in RULES}
+            best = max(RULES, key=lambda op: met[op])
+            wall = mean([r["train_wall_s"] for r in rs])
+            if met[best] * 2 <= len(rs):
+                lines.append(f"- {preset}, {a}: meets no rule's prediction in most seeds ({behaviours(rs)}); {wall:.0f} s of training a seed.")
+                continue
+            mine = ours_rows.get(best, [])
+            cost = (f"{wall:.0f} s of training a seed, against {mean([r['train_wall_s'] for r in mine]):.0f} s for our {best} cell"
+                    if mine else f"{wall:.0f} s of training a seed")
+            lines.append(f"- {preset}, {a}: the outcome that {best} predicts in {met[best]}/{len(rs)} seeds ({behaviours(rs)}); {cost}.")
+    lines += [
+        "",
+        "## Commands",
+        "",
+        "```sh",
+        "launch_scripts/peers.sh                  # every run not yet in docs/peers/runs, then this page",
+        f"launch_scripts/peers.sh --algorithms {','.join(args.algorithms)} --presets {','.join(args.presets)} --seeds {args.seeds[0]}-{args.seeds[-1]}",
+        "launch_scripts/peers.sh --report-only    # this page from the results there",
+        "```",
+        "",
+    ]
     out = ROOT / args.page
     out.write_text("\n".join(lines))
     print(f"peers: wrote {out} ({len(done)} of {len(want)} runs)", file=sys.stderr)
