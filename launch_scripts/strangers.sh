@@ -202,7 +202,7 @@ for i in $(seq 1 "$runs"); do
   stop_strangers
   diff=""
   if [[ $r == FAILED* ]]; then
-    diff="$r"
+    diff="did not finish"
   else
     d=$(same_as_reference "with-$i")
     [[ -z $d ]] || diff="differs from the run alone in$d"
