@@ -188,7 +188,7 @@ fn localhost_discovery_holds_more_than_twelve_participants() {
     let qos = QosPolicyBuilder::new().reliability(policy::Reliability::Reliable { max_blocking_time: DdsDuration::from_millis(100) }).build();
     let mut keep = Vec::new();
     for _ in 0..N {
-        let dp = qvec_nodes::discovery::participant(&d, dom, None).expect("participant");
+        let dp = qvec_nodes::discovery::participant(&d, dom, None, &[]).expect("participant");
         let topic = dp.create_topic("qvec_discovery_probe".into(), "std_msgs::msg::dds_::String_".into(), &qos, TopicKind::NoKey).unwrap();
         let publisher = dp.create_publisher(&qos).unwrap();
         let writer = publisher.create_datawriter_no_key_cdr::<String>(&topic, None).unwrap();

@@ -196,7 +196,7 @@ fn a_sample_outlives_its_writer() {
     let dds = DdsArgs { domain_id: Some(domain(9)), ..DdsArgs::default() }.resolve().unwrap();
     let spec = TopicSpec::other("/outlive/episode_control", "qvec_msgs/msg/EpisodeControl", 8);
     let qos = QosPolicies::from(&spec.qos);
-    let ctx = qvec_nodes::discovery::context(&dds, "recorder").unwrap();
+    let ctx = qvec_nodes::discovery::context(&dds, "recorder", &[]).unwrap();
     let topic = ctx.create_topic(format!("rt{}", spec.name), message_type_name(&spec.ros_type).unwrap(), &spec.qos).unwrap();
     let subscriber = ctx.domain_participant().create_subscriber(&qos).unwrap();
     let reader = subscriber.create_simple_datareader_no_key::<qvec_nodes::wire::RawCdr, RawAdapter>(&topic, Some(qos)).unwrap();

@@ -105,6 +105,11 @@ impl Topic {
         format!("{}/{}", namespace.trim_end_matches('/'), self.base_name())
     }
 
+    /// The DDS topic name under `namespace` (ROS 2's mapping: "rt" + the full name).
+    pub fn dds_name(self, namespace: &str) -> String {
+        format!("rt{}", self.full_name(namespace))
+    }
+
     /// The namespace a node creates this topic's writer and reader in ("/" for the robot topics).
     pub fn namespace<'a>(self, run_namespace: &'a str) -> &'a str {
         if self.is_robot() {

@@ -80,7 +80,7 @@ fn main() -> anyhow::Result<()> {
                 alive.pop_front();
             }
             if Instant::now() >= next {
-                let mut n = DdsNode::new(&dds, &a.namespace, &a.node_name)?;
+                let mut n = DdsNode::new(&dds, &a.namespace, &a.node_name, &[])?;
                 n.subscribe::<qvec_msgs::SimState>(Topic::SimState, Incoming::Sim)?;
                 alive.push_back((Instant::now(), n));
                 made += 1;
@@ -92,7 +92,7 @@ fn main() -> anyhow::Result<()> {
         eprintln!("rogue_peer: {made} participants in a handshake stream");
         return Ok(());
     }
-    let mut node = DdsNode::new(&dds, &a.namespace, &a.node_name)?;
+    let mut node = DdsNode::new(&dds, &a.namespace, &a.node_name, &[])?;
     fn allowed<T>(topic: Topic, p: anyhow::Result<T>) -> Option<T> {
         p.map_err(|e| eprintln!("rogue_peer: denied publisher on {}: {e:#}", topic.full_name("/qvec"))).ok()
     }

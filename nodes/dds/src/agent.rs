@@ -70,7 +70,7 @@ pub enum AgentExit {
 /// Run an agent node to the end of the run. Errors carry the reason (also published).
 pub fn run(args: AgentArgs) -> anyhow::Result<AgentExit> {
     let cfg = args.cfg.load()?;
-    let mut s = Session::new(args.run.clone(), PeerId::agent(args.agent_id))?;
+    let mut s = Session::new(args.run.clone(), PeerId::agent(args.agent_id), &[Topic::QValues])?;
     s.status.config_digest = digest_hex(cfg.to_toml_string().as_bytes());
     let q_pub = s.dds.publisher::<QValues>(Topic::QValues)?;
     let action_pub = s.dds.publisher::<AgentAction>(Topic::AgentAction)?;
@@ -474,8 +474,8 @@ impl AgentNode {
     }
 
     fn publish_q(&mut self, msg: QValues) -> Result<(), WaitError> {
-        // Our own message goes into our store directly (DDS may or may not echo it back; the
-        // echo is then a duplicate).
+        // Our own message goes into our store directly: our participant does not match our own
+        // writer on this topic (Session::new), so no echo costs a delivery.
         self.q_pub
             .publish(msg.clone())
             .map_err(|e| WaitError::Fatal(format!("cannot publish Q-values on {}: {e:?}", self.s.dds.topic_name(Topic::QValues))))?;
@@ -620,6 +620,7 @@ impl AgentNode {
     /// written (exit checkpoint, weights, the CSVs' last rows) fails the node, naming the file:
     /// nothing it had to keep is lost silently.
     fn finish(mut self, result: &Result<(), WaitError>) -> anyhow::Result<AgentExit> {
+        let saving = crate::stop::doing("writing its exit checkpoint and files", "");
         let mut saved: Result<(), String> = self.flush_csvs();
         let agent = self.step.as_ref().map(|s| s.agent());
         if let (Some(agent), false) = (agent, self.args.eval) {
@@ -635,6 +636,7 @@ impl AgentNode {
                 saved = saved.and(Err(format!("cannot write the weights: {e}")));
             }
         }
+        drop(saving);
         let (state, reason, out) = match (result, saved) {
             (Ok(()), Ok(())) => (NodeStatus::STATE_STOPPED, StopReason::Finished, Ok(AgentExit::Finished)),
             (Err(WaitError::Interrupted), Ok(())) => (NodeStatus::STATE_STOPPED, StopReason::Interrupted, Ok(AgentExit::Interrupted)),
@@ -659,6 +661,7 @@ impl AgentNode {
         }
         self.s.set_state(state, &reason.wire());
         self.s.linger();
+        let _closing = crate::stop::doing("closing its DDS endpoints", "");
         drop(self);
         out
     }

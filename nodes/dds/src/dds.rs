@@ -154,12 +154,14 @@ impl<T: RosMessage> Inbound for Sub<T> {
 }
 
 impl DdsNode {
-    /// A node named `name` in `namespace`, on the domain and discovery range of `dds`.
-    pub fn new(dds: &DdsSettings, namespace: &str, name: &str) -> anyhow::Result<Self> {
+    /// A node named `name` in `namespace`, on the domain and discovery range of `dds`. On the
+    /// `unechoed` topics the node never hears its own samples (it files them itself).
+    pub fn new(dds: &DdsSettings, namespace: &str, name: &str, unechoed: &[Topic]) -> anyhow::Result<Self> {
         anyhow::ensure!(namespace.starts_with('/'), "namespace {namespace:?} must start with '/'");
         let domain_id = dds.domain_id;
         let _doing = stop::doing("creating its DDS participant", "");
-        let context = crate::discovery::context(dds, name)?;
+        let unechoed: Vec<String> = unechoed.iter().map(|t| t.dds_name(namespace)).collect();
+        let context = crate::discovery::context(dds, name, &unechoed)?;
         let node_name = NodeName::new(namespace, name)
             .map_err(|e| anyhow::anyhow!("bad node name {namespace:?}/{name:?}: {e:?}"))?;
         let mut node = context

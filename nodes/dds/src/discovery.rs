@@ -44,13 +44,16 @@ pub const SAME_HOST_PARTICIPANT_SLOTS: u16 = 120;
 /// The DDS participant of a node on `domain_id` with the discovery range `d`. Every node, the
 /// recorder and the replay tool build theirs here.
 /// With `enclave`, the participant is secured from it (DDS Security, [`crate::security`]).
+/// On the `unechoed` DDS topics its readers never match its own writers: the node files its own
+/// samples there directly, so their echo would only cost it CPU.
 pub fn participant(
     d: &Discovery,
     domain_id: u16,
     enclave: Option<&crate::security::Enclave>,
+    unechoed: &[String],
 ) -> anyhow::Result<ros2_client::dds::rustdds::DomainParticipant> {
     use ros2_client::dds::rustdds::DomainParticipantBuilder;
-    let builder = DomainParticipantBuilder::new(domain_id);
+    let builder = DomainParticipantBuilder::new(domain_id).unechoed_topics(unechoed.iter().cloned());
     let builder = match enclave {
         None => builder,
         Some(e) => crate::security::secure(builder, e)?,
@@ -79,10 +82,10 @@ pub fn participant(
 /// A ros2-client context over a participant built by [`participant`] from resolved DDS settings;
 /// logs the discovery range (every node says at start how far it looks for peers). Secured
 /// from the node's enclave when there is a keystore (`who`: the node name, which picks the
-/// enclave by role).
-pub fn context(settings: &DdsSettings, who: &str) -> anyhow::Result<ros2_client::Context> {
+/// enclave by role). `unechoed`: as [`participant`].
+pub fn context(settings: &DdsSettings, who: &str, unechoed: &[String]) -> anyhow::Result<ros2_client::Context> {
     let enclave = settings.keystore.as_ref().map(|k| k.enclave(who));
-    let dp = participant(&settings.discovery, settings.domain_id, enclave.as_ref())?;
+    let dp = participant(&settings.discovery, settings.domain_id, enclave.as_ref(), unechoed)?;
     let secured = match &enclave {
         Some(e) => format!(", DDS Security from enclave {} ({})", e.name, e.dir.display()),
         None => ", no DDS Security".into(),
@@ -149,7 +152,7 @@ mod tests {
     #[test]
     fn off_is_refused_when_building_a_participant() {
         let d = Discovery { range: DiscoveryRange::Off, source: "--discovery" };
-        let e = participant(&d, 200, None).map(|_| ()).unwrap_err().to_string();
+        let e = participant(&d, 200, None, &[]).map(|_| ()).unwrap_err().to_string();
         assert!(e.contains("OFF") && e.contains("localhost"), "{e}");
     }
 }

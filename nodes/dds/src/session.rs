@@ -55,14 +55,16 @@ pub struct Session {
 }
 
 impl Session {
-    pub fn new(args: RunArgs, me: PeerId) -> anyhow::Result<Self> {
+    /// The session of node `me`; on the `unechoed` topics it never hears its own samples
+    /// ([`DdsNode::new`]).
+    pub fn new(args: RunArgs, me: PeerId, unechoed: &[Topic]) -> anyhow::Result<Self> {
         let node_name = me.role.node_name(me.agent);
         let node_name = node_name.as_str();
         let agent_id = me.agent.map_or(-1, |i| i as i32);
         let shutdown = crate::stop::on_signals(node_name).map_err(|e| anyhow::anyhow!("{node_name}: cannot install the SIGINT/SIGTERM handlers: {e}"))?;
         let settings = args.dds.resolve()?;
         let domain = settings.domain_id;
-        let mut dds = DdsNode::new(&settings, &args.namespace, node_name)?;
+        let mut dds = DdsNode::new(&settings, &args.namespace, node_name, unechoed)?;
         let status_pub = dds.publisher::<NodeStatus>(Topic::NodeStatus)?;
         dds.subscribe::<NodeStatus>(Topic::NodeStatus, Incoming::Status)?;
         let status = NodeStatus {
@@ -346,6 +348,7 @@ impl Session {
 
     /// Give the last reliable messages a moment to leave before the node is dropped.
     pub fn linger(&mut self) {
+        let _doing = crate::stop::doing("lingering after its last status", "");
         std::thread::sleep(Duration::from_millis(100));
     }
 }

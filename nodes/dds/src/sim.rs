@@ -57,7 +57,7 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
     let spec = env.spec().clone();
     let space = JointSpace::new(&spec.action_sizes).map_err(|e| anyhow::anyhow!("{e}"))?;
     let shape = Shape::new(&spec.action_sizes, spec.state_dim);
-    let mut s = Session::new(args.run.clone(), PeerId::node(role))?;
+    let mut s = Session::new(args.run.clone(), PeerId::node(role), &[])?;
     // EpisodeControl claims the sim: this sim hears its own, and a supervisor's STOP from any
     // participant stops the run (only DDS Security's permissions restrict who may send it).
     s.pins.leave_open(crate::pins::Claim::Sim);
@@ -401,6 +401,7 @@ impl<'a> SimNode<'a> {
         );
         self.s.linger();
         let interrupted = matches!(result, Err(WaitError::Interrupted));
+        let _closing = crate::stop::doing("closing its DDS endpoints", "");
         drop(self);
         out.map(|()| if interrupted { None } else { Some(report) })
     }

@@ -162,7 +162,7 @@ pub struct RawReaders {
 
 impl RawReaders {
     pub fn new(dds: &DdsSettings, topics: Vec<TopicSpec>) -> anyhow::Result<Self> {
-        let context = crate::discovery::context(dds, qvec_msgs::Role::Recorder.wire())?;
+        let context = crate::discovery::context(dds, qvec_msgs::Role::Recorder.wire(), &[])?;
         let subscriber = context
             .domain_participant()
             .create_subscriber(&QosPolicies::from(&topics.first().map(|t| t.qos.clone()).unwrap_or_else(QosProfile::publisher_default)))
@@ -263,7 +263,7 @@ pub struct RawWriters {
 
 impl RawWriters {
     pub fn new(dds: &DdsSettings, topics: Vec<TopicSpec>) -> anyhow::Result<Self> {
-        let context = crate::discovery::context(dds, qvec_msgs::Role::Replay.wire())?;
+        let context = crate::discovery::context(dds, qvec_msgs::Role::Replay.wire(), &[])?;
         let publisher = context
             .domain_participant()
             .create_publisher(&QosPolicies::from(&topics.first().map(|t| t.qos.clone()).unwrap_or_else(QosProfile::publisher_default)))

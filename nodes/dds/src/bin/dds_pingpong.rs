@@ -58,7 +58,7 @@ fn main() -> anyhow::Result<()> {
     qvec_nodes::init_logging("dds_pingpong");
     let a = Args::parse();
     let dds = a.dds.resolve()?;
-    let mut node = DdsNode::new(&dds, &a.namespace, &format!("pingpong_{}", a.role))?;
+    let mut node = DdsNode::new(&dds, &a.namespace, &format!("pingpong_{}", a.role), &[Topic::QValues])?;
     let publisher = node.publisher::<QValues>(Topic::QValues)?;
     node.subscribe::<QValues>(Topic::QValues, Incoming::Q)?;
     let timeout = Duration::from_secs_f64(a.timeout_s);
