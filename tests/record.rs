@@ -197,7 +197,7 @@ fn a_sample_outlives_its_writer() {
     let spec = TopicSpec::other("/outlive/episode_control", "qvec_msgs/msg/EpisodeControl", 8);
     let qos = QosPolicies::from(&spec.qos);
     let ctx = qvec_nodes::discovery::context(&dds, "recorder", &[]).unwrap();
-    let topic = ctx.create_topic(format!("rt{}", spec.name), message_type_name(&spec.ros_type).unwrap(), &spec.qos).unwrap();
+    let topic = ctx.create_topic(qvec_msgs::topics::dds_topic_name(&spec.name), message_type_name(&spec.ros_type).unwrap(), &spec.qos).unwrap();
     let subscriber = ctx.domain_participant().create_subscriber(&qos).unwrap();
     let reader = subscriber.create_simple_datareader_no_key::<qvec_nodes::wire::RawCdr, RawAdapter>(&topic, Some(qos)).unwrap();
     let stop = EpisodeControl { run_id: "outlive".into(), command: EpisodeControl::STOP, reason: "finished".into(), ..Default::default() };

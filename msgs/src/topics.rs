@@ -45,6 +45,12 @@ impl Qos {
     }
 }
 
+/// The DDS topic name of the fully qualified ROS 2 topic `full_name` (ROS 2's mapping: "rt" + the
+/// name, so "/qvec/q_values" is "rt/qvec/q_values").
+pub fn dds_topic_name(full_name: &str) -> String {
+    format!("rt{full_name}")
+}
+
 impl Topic {
     /// The run's protocol, under its namespace.
     pub const RUN: [Topic; 5] = [Topic::SimState, Topic::AgentAction, Topic::QValues, Topic::EpisodeControl, Topic::NodeStatus];
@@ -105,9 +111,9 @@ impl Topic {
         format!("{}/{}", namespace.trim_end_matches('/'), self.base_name())
     }
 
-    /// The DDS topic name under `namespace` (ROS 2's mapping: "rt" + the full name).
+    /// The DDS topic name under `namespace` ([`dds_topic_name`]).
     pub fn dds_name(self, namespace: &str) -> String {
-        format!("rt{}", self.full_name(namespace))
+        dds_topic_name(&self.full_name(namespace))
     }
 
     /// The namespace a node creates this topic's writer and reader in ("/" for the robot topics).

@@ -146,7 +146,7 @@ pub struct RawSample {
 
 fn dds_topic(ctx: &Context, t: &TopicSpec) -> anyhow::Result<rustdds::Topic> {
     anyhow::ensure!(t.name.starts_with('/'), "topic {:?} must be absolute", t.name);
-    ctx.create_topic(format!("rt{}", t.name), message_type_name(&t.ros_type)?, &t.qos)
+    ctx.create_topic(qvec_msgs::topics::dds_topic_name(&t.name), message_type_name(&t.ros_type)?, &t.qos)
         .map_err(|e| anyhow::anyhow!("cannot create topic {}: {e:?}{}", t.name, crate::dds::permission_hint(&t.name, &format!("{e:?}"))))
 }
 
@@ -285,7 +285,7 @@ impl RawWriters {
     pub fn matched(&self, i: usize) -> usize {
         let Some(ctx) = &self.context else { return 0 };
         let dp = ctx.domain_participant();
-        let (own, name) = (rustdds::RTPSEntity::guid(&dp).prefix, format!("rt{}", self.topics[i].name));
+        let (own, name) = (rustdds::RTPSEntity::guid(&dp).prefix, qvec_msgs::topics::dds_topic_name(&self.topics[i].name));
         dp.discovered_readers()
             .iter()
             .filter(|r| r.subscription_topic_data.topic_name == name && r.reader_proxy.remote_reader_guid.prefix != own)
