@@ -18,6 +18,7 @@ pub mod report;
 pub mod run;
 pub mod slurm;
 pub mod store;
+pub mod three_arms_page;
 pub mod verify;
 #[cfg(test)]
 mod tests;

@@ -534,6 +534,7 @@ pub(crate) fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, co
     }
     let path = l.out.join("results.md");
     std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
+    super::three_arms_page::update(l, &results, &old)?;
     eprintln!("qvec reproduce: wrote {}; {}", path.display(), old.summary(results.len()));
     Ok(())
 }
