@@ -11,6 +11,7 @@
 
 pub mod agreement_tables;
 pub mod args;
+pub mod changes;
 pub mod figures;
 pub mod local;
 pub mod plan;

@@ -91,6 +91,12 @@ pub(crate) struct Summary {
     returns: Vec<f64>,
 }
 
+/// What the page marks beside the results: the outdated ones and those a rerun changed.
+pub(crate) struct Marks {
+    pub(crate) old: Outdated,
+    pub(crate) changes: Vec<super::changes::Change>,
+}
+
 /// The finished runs that are outdated ([`outdated`]: made by other numerics, or with other
 /// settings than their cell has now), by run name; the page marks them until they are rerun.
 pub(crate) struct Outdated(pub(crate) std::collections::BTreeMap<String, Stale>);
@@ -179,7 +185,7 @@ pub(crate) fn listed(results: &[RunResult], sections: &[Section], always: &[Sect
 }
 
 /// A summary table: one row per cell, "not run" for a listed cell without results.
-pub(crate) fn write_summary_table(md: &mut String, results: &[RunResult], cells: &[&CellSpec], arms: usize, old: &Outdated) {
+pub(crate) fn write_summary_table(md: &mut String, results: &[RunResult], cells: &[&CellSpec], arms: usize, marks: &Marks) {
     let _ = writeln!(md, "| cell | c | operator | expected | observed per seed (share of episodes) | success | 95 % interval | operator agreement | dropped episodes | final pot height (m) | final tilt (deg) | {} |", returns_header(arms));
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|{}", if arms == 2 { "---|---|" } else { "---|" });
     for spec in cells {
@@ -194,7 +200,7 @@ pub(crate) fn write_summary_table(md: &mut String, results: &[RunResult], cells:
             let _ = writeln!(md, "| {cell} | {costs} | {method} | {exp} | not run | - | - | - | - | - | - | {} |", if arms == 2 { "- | -" } else { "-" });
             continue;
         }
-        let row = Summary::of(&rs, arms, spec.expected.is_none(), old);
+        let row = Summary::of(&rs, arms, spec.expected.is_none(), &marks.old);
         let _ = writeln!(
             md,
             "| {cell} | {costs} | {method} | {exp} | {} | {} | {} | {} | {} | {:.3} | {:.1} | {} |",
@@ -212,7 +218,7 @@ pub(crate) fn write_summary_table(md: &mut String, results: &[RunResult], cells:
 }
 
 /// A table's operator agreement and then each of its cells' own section.
-pub(crate) fn write_agreement_and_cells(md: &mut String, l: &Layout, results: &[RunResult], cells: &[&CellSpec], arms: usize, old: &Outdated) -> Result<()> {
+pub(crate) fn write_agreement_and_cells(md: &mut String, l: &Layout, results: &[RunResult], cells: &[&CellSpec], arms: usize, marks: &Marks) -> Result<()> {
     let names: Vec<String> = cells.iter().map(|c| c.cell.to_string()).collect();
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
     if arms == 2 || results.iter().any(|r| names.contains(&r.cell()) && r.agreement.is_some()) {
@@ -221,7 +227,7 @@ pub(crate) fn write_agreement_and_cells(md: &mut String, l: &Layout, results: &[
     for spec in cells {
         let rs = of_cell(results, spec.cell);
         if !rs.is_empty() {
-            write_cell(md, l, spec, &rs, old)?;
+            write_cell(md, l, spec, &rs, marks)?;
         }
     }
     Ok(())
@@ -229,14 +235,14 @@ pub(crate) fn write_agreement_and_cells(md: &mut String, l: &Layout, results: &[
 
 /// The two-arm sections: the paper's cells always, the Table III cells, baselines and
 /// distribution operators where run; one table, its agreement, then each cell.
-pub(crate) fn write_two_arms(md: &mut String, l: &Layout, results: &[RunResult], old: &Outdated) -> Result<()> {
+pub(crate) fn write_two_arms(md: &mut String, l: &Layout, results: &[RunResult], marks: &Marks) -> Result<()> {
     let cells = listed(results, &[Section::Paper, Section::TableIii, Section::Baselines, Section::Strategies], &[Section::Paper]);
-    write_summary_table(md, results, &cells, 2, old);
-    write_agreement_and_cells(md, l, results, &cells, 2, old)
+    write_summary_table(md, results, &cells, 2, marks);
+    write_agreement_and_cells(md, l, results, &cells, 2, marks)
 }
 
 /// The three-arm section: its own summary and cells, where any was run.
-pub(crate) fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult], old: &Outdated) -> Result<()> {
+pub(crate) fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult], marks: &Marks) -> Result<()> {
     if listed(results, &[Section::ThreeArms], &[]).is_empty() {
         return Ok(());
     }
@@ -252,20 +258,20 @@ pub(crate) fn write_three_arms(md: &mut String, l: &Layout, results: &[RunResult
          of one of its choices (both below).\n"
     );
     let cells = listed(results, &[Section::ThreeArms], &[Section::ThreeArms]);
-    write_summary_table(md, results, &cells, 3, old);
-    write_agreement_and_cells(md, l, results, &cells, 3, old)
+    write_summary_table(md, results, &cells, 3, marks);
+    write_agreement_and_cells(md, l, results, &cells, 3, marks)
 }
 
 /// A cell's section: per-seed table, training returns, one evaluation episode drawn.
-pub(crate) fn write_cell(md: &mut String, l: &Layout, spec: &CellSpec, rs: &[&RunResult], old: &Outdated) -> Result<()> {
-    write_seed_table(md, spec, rs, old);
+pub(crate) fn write_cell(md: &mut String, l: &Layout, spec: &CellSpec, rs: &[&RunResult], marks: &Marks) -> Result<()> {
+    write_seed_table(md, spec, rs, marks);
     write_returns_plot(md, l, spec, rs);
     write_episode_figures(md, l, spec, rs);
     Ok(())
 }
 
 /// The cell's heading and one row per seed, then what is outdated among them.
-fn write_seed_table(md: &mut String, spec: &CellSpec, rs: &[&RunResult], old: &Outdated) {
+fn write_seed_table(md: &mut String, spec: &CellSpec, rs: &[&RunResult], marks: &Marks) {
     let (cell, arms) = (&spec.cell.to_string(), spec.cell.arms());
     let names = qvec_scene::arm_names(arms).join(", ");
     let _ = writeln!(md, "## {cell}\n\nExpected: {}.\n", spec.description);
@@ -283,7 +289,7 @@ fn write_seed_table(md: &mut String, spec: &CellSpec, rs: &[&RunResult], old: &O
             md,
             "| {}{} | {} | {} | {} | {} | {dropped} | {:.3} | {:.1} | {:.1} | {} | {} | {} | {:.0} s | {:.0} s |",
             r.seed,
-            if old.0.contains_key(&r.name) { " †" } else { "" },
+            if marks.old.0.contains_key(&r.name) { " †" } else { "" },
             p.label,
             p.share,
             p.per_episode.join(" "),
@@ -303,7 +309,7 @@ fn write_seed_table(md: &mut String, spec: &CellSpec, rs: &[&RunResult], old: &O
         );
     }
     md.push('\n');
-    let differ: Vec<String> = rs.iter().filter_map(|r| old.0.get(&r.name).map(|d| format!("seed {} ({})", r.seed, d.reasons().join("; ")))).collect();
+    let differ: Vec<String> = rs.iter().filter_map(|r| marks.old.0.get(&r.name).map(|d| format!("seed {} ({})", r.seed, d.reasons().join("; ")))).collect();
     if !differ.is_empty() {
         let _ = writeln!(
             md,
@@ -312,6 +318,7 @@ fn write_seed_table(md: &mut String, spec: &CellSpec, rs: &[&RunResult], old: &O
             differ.join(", ")
         );
     }
+    super::changes::write_cell_changes(md, &marks.changes, rs);
 }
 
 /// The training returns over the cell's seeds whose run folders are here.
@@ -513,7 +520,10 @@ pub(crate) fn write_intro(md: &mut String, l: &Layout, a: &ReproduceArgs) {
 pub(crate) fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, commit): (Instant, &str), cmdline: &str) -> Result<()> {
     let results = load_results(l)?;
     let fingerprint = crate::fingerprint::current()?;
-    let old = Outdated::of(l, a, &results, &fingerprint.digest);
+    let marks = Marks { old: Outdated::of(l, a, &results, &fingerprint.digest), changes: super::changes::load(l)? };
+    for w in super::changes::check(&marks.changes, &results) {
+        eprintln!("qvec reproduce: {w}");
+    }
     // The invocations are recorded before the page is written, so that the page names this one.
     let invocations = record_invocation(l, a, &ran, (started, commit), cmdline, !results.is_empty())?;
     let mut md = String::new();
@@ -523,18 +533,27 @@ pub(crate) fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, co
         "**{}**, marked † in the tables. This code's numerics fingerprint (`qvec fingerprint`) is `{}`: a result that records \
          another (made by code that computes other numbers) or none (made before fingerprints), or whose evaluation bag records \
          other settings than its cell has now, is outdated, and `qvec reproduce` of its cells runs it again.\n",
-        old.summary(results.len()),
+        marks.old.summary(results.len()),
         fingerprint.short()
     );
-    write_two_arms(&mut md, l, &results, &old)?;
-    write_three_arms(&mut md, l, &results, &old)?;
+    let changed = results.iter().filter(|r| marks.changes.iter().any(|c| c.name == r.name)).count();
+    if changed > 0 {
+        let _ = writeln!(
+            md,
+            "**{changed} runs changed class** when they were made again at these numerics: each cell's section says which, from what \
+             and why (`{}`).\n",
+            super::changes::FILE
+        );
+    }
+    write_two_arms(&mut md, l, &results, &marks)?;
+    write_three_arms(&mut md, l, &results, &marks)?;
     if let Some(first) = results.first() {
         write_settings(&mut md, l, a, first)?;
         write_machine(&mut md, l, a, &results, &invocations, cmdline);
     }
     let path = l.out.join("results.md");
     std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
-    super::three_arms_page::update(l, &results, &old)?;
-    eprintln!("qvec reproduce: wrote {}; {}", path.display(), old.summary(results.len()));
+    super::three_arms_page::update(l, &results, &marks)?;
+    eprintln!("qvec reproduce: wrote {}; {}", path.display(), marks.old.summary(results.len()));
     Ok(())
 }

@@ -3,7 +3,7 @@
 //! around the markers (why a cell reaches its expectation or not) is written by hand.
 
 use super::agreement_tables::{agreement_op, pooled_agreement, pooled_lift_agreement, share};
-use super::report::{listed, of_cell, wilson, Outdated};
+use super::report::{listed, of_cell, wilson, Marks};
 use super::store::{Layout, RunResult};
 use crate::experiment::Section;
 use anyhow::{anyhow, Context, Result};
@@ -15,7 +15,7 @@ pub(crate) const END: &str = "<!-- qvec reproduce writes up to here -->";
 
 /// Rewrite OUT/three-arms.md's generated part from `results`. A sandbox OUT starts from the
 /// repository's page, which it leaves as it is.
-pub(crate) fn update(l: &Layout, results: &[RunResult], old: &Outdated) -> Result<()> {
+pub(crate) fn update(l: &Layout, results: &[RunResult], marks: &Marks) -> Result<()> {
     let cells = listed(results, &[Section::ThreeArms], &[]);
     if cells.is_empty() {
         return Ok(());
@@ -23,7 +23,7 @@ pub(crate) fn update(l: &Layout, results: &[RunResult], old: &Outdated) -> Resul
     let path = l.out.join(PAGE);
     let source = if path.exists() { path.clone() } else { l.root.join(super::store::DEFAULT_OUT).join(PAGE) };
     let page = std::fs::read_to_string(&source).with_context(|| format!("cannot read {}", source.display()))?;
-    let block = block(results, &cells, old);
+    let block = block(results, &cells, marks);
     let new = splice(&page, &block).map_err(|e| anyhow!("{}: {e}", source.display()))?;
     if new != page || source != path {
         std::fs::write(&path, new).with_context(|| format!("cannot write {}", path.display()))?;
@@ -49,7 +49,7 @@ pub(crate) fn splice(page: &str, block: &str) -> Result<String, String> {
 
 /// The table of every three-arm cell's runs, the count of those that reach their expectation,
 /// and the agreement on which arms lift, pooled per cell.
-fn block(results: &[RunResult], cells: &[&crate::experiment::CellSpec], old: &Outdated) -> String {
+fn block(results: &[RunResult], cells: &[&crate::experiment::CellSpec], marks: &Marks) -> String {
     let mut md = String::new();
     let seeds = |rs: &[&RunResult]| rs.iter().map(|r| r.seed.to_string()).collect::<Vec<_>>().join(", ");
     let _ = writeln!(md, "| cell | expected | reached (95 % interval) | class per seed (share of the evaluation episodes) | dropped episodes |");
@@ -66,7 +66,7 @@ fn block(results: &[RunResult], cells: &[&crate::experiment::CellSpec], old: &Ou
                 // "5/5" goes without saying; "3/5" is said.
                 let full = r.report.share.split_once('/').is_some_and(|(k, n)| k == n);
                 let share = if full { String::new() } else { format!(" ({})", r.report.share) };
-                format!("s{}: {}{share}{mark}{}", r.seed, r.report.label, if old.0.contains_key(&r.name) { " †" } else { "" })
+                format!("s{}: {}{share}{mark}{}", r.seed, r.report.label, if marks.old.0.contains_key(&r.name) { " †" } else { "" })
             })
             .collect::<Vec<_>>()
             .join(", ");
@@ -76,7 +76,7 @@ fn block(results: &[RunResult], cells: &[&crate::experiment::CellSpec], old: &Ou
         reached += k;
         dropped += d;
         episodes += rs.iter().map(|r| r.report.per_episode.len()).sum::<usize>();
-        stale += rs.iter().filter(|r| old.0.contains_key(&r.name)).count();
+        stale += rs.iter().filter(|r| marks.old.0.contains_key(&r.name)).count();
     }
     let _ = writeln!(
         md,
@@ -84,6 +84,13 @@ fn block(results: &[RunResult], cells: &[&crate::experiment::CellSpec], old: &Ou
          ✗ marks a run that misses, † one that is outdated ({stale} of {runs}: made by other numerics or settings than the code's; \
          docs/results.md says what differs). Written by `qvec reproduce` from docs/results/runs/*.json.\n"
     );
+    for spec in cells {
+        let rs = of_cell(results, spec.cell);
+        if rs.iter().any(|r| marks.changes.iter().any(|c| c.name == r.name)) {
+            let _ = writeln!(md, "{}:\n", spec.cell);
+            super::changes::write_cell_changes(&mut md, &marks.changes, &rs);
+        }
+    }
     let rows: Vec<String> = cells
         .iter()
         .filter_map(|spec| {
