@@ -616,19 +616,20 @@ const SIM_FRAME: &str = "sim";
 
 /// The end of a sim binary's `main`: run the protocol on the environment it built. Exit code 2
 /// for an environment that could not be built (bad configuration), 1 for a failed run.
-pub fn exit_with<E: Environment>(role: Role, args: SimArgs, env: anyhow::Result<E>) -> std::process::ExitCode {
+pub fn exit_with<E: Environment>(role: Role, args: SimArgs, env: anyhow::Result<E>) -> ! {
     let mut env = match env {
         Ok(e) => e,
         Err(e) => {
             crate::report!("error: {e:#}");
-            return std::process::ExitCode::from(2);
+            crate::stop::end(2);
         }
     };
-    match run(args, &mut env, role) {
-        Ok(_) => std::process::ExitCode::SUCCESS,
+    let code = match run(args, &mut env, role) {
+        Ok(_) => 0,
         Err(e) => {
             crate::report!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            1
         }
-    }
+    };
+    crate::stop::end(code)
 }

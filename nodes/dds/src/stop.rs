@@ -4,6 +4,8 @@
 //! return, say) would ignore the signal for ever and hold up whoever stopped it. So a watchdog
 //! thread, started with the flag, gives the node [`GRACE`] after the signal; if the process is
 //! still there then, it says what the node was doing ([`doing`]) and exits with [`EXIT_STUCK`].
+//! A node that has closed everything ends its process with [`end`], which skips the C++ static
+//! destructors that alone could outlast the grace on a loaded machine.
 //!
 //! What the node is doing is kept as two `&'static str` (an activity and its object, such as
 //! "publishing" and a topic's name) behind a mutex no other thread holds for long: marking it
@@ -70,6 +72,21 @@ pub fn on_signals(node: &str) -> std::io::Result<Arc<AtomicBool>> {
         unsafe { libc::_exit(EXIT_STUCK) }
     })?;
     Ok(flag)
+}
+
+/// Ends a node's process with `code` once it has saved, synced and closed all it owns: stdout
+/// and stderr are flushed, and then the process ends at once, without the C++ static
+/// destructors a normal exit runs. libtorch's deregister every operator of its dispatcher, which
+/// `perf record` of an agent's exit put at 0.5-0.7 s on the main thread after its DDS
+/// participant had closed (load 6); on a loaded machine that alone held stopping agents past
+/// [`GRACE`]. They free only memory, which the kernel reclaims anyway.
+pub fn end(code: u8) -> ! {
+    use std::io::Write as _;
+    *lock() = ("ending the process", "");
+    let _ = std::io::stdout().flush();
+    let _ = std::io::stderr().flush();
+    // SAFETY: _exit ends the process; nothing of the node's is left unwritten (see above).
+    unsafe { libc::_exit(code as i32) }
 }
 
 /// [`on_signals`] for a node's `main`: the flag, or None once the error has been reported (the

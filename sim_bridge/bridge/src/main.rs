@@ -19,7 +19,7 @@ fn build(args: &SimBridgeArgs) -> anyhow::Result<Viewed> {
     Ok(Viewed::new(PotLift::new(cfg, args.seed)?, args.viewer))
 }
 
-fn main() -> std::process::ExitCode {
+fn main() {
     qvec_nodes::init_logging("sim_bridge");
     let args = SimBridgeArgs::parse();
     let env = build(&args);

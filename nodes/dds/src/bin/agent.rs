@@ -2,14 +2,14 @@
 use clap::Parser;
 use qvec_nodes::agent::{run, AgentArgs, AgentExit};
 
-fn main() -> std::process::ExitCode {
+fn main() {
     qvec_nodes::init_logging("agent");
     let args = AgentArgs::parse();
-    match run(args) {
-        Ok(AgentExit::Finished) | Ok(AgentExit::Interrupted) => std::process::ExitCode::SUCCESS,
+    qvec_nodes::stop::end(match run(args) {
+        Ok(AgentExit::Finished) | Ok(AgentExit::Interrupted) => 0,
         Err(e) => {
             qvec_nodes::report!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            1
         }
-    }
+    })
 }

@@ -6,7 +6,7 @@ use qvec_args::MockSimArgs;
 use qvec_msgs::Role;
 use qvec_nodes::sim::exit_with;
 
-fn main() -> std::process::ExitCode {
+fn main() {
     qvec_nodes::init_logging("mock_sim");
     let args = MockSimArgs::parse();
     let env = args.game();

@@ -1,11 +1,11 @@
 //! `recorder --output bags/RUN.mcap`: record every topic of a run (see `qvec_nodes::recorder`).
 use clap::Parser;
 
-fn main() -> std::process::ExitCode {
+fn main() {
     qvec_nodes::init_logging("recorder");
     let args = qvec_nodes::recorder::RecorderArgs::parse();
-    let Some(stop) = qvec_nodes::stop::on_signals_or_report("recorder") else { return std::process::ExitCode::FAILURE };
-    match qvec_nodes::recorder::run(args, stop) {
+    let Some(stop) = qvec_nodes::stop::on_signals_or_report("recorder") else { qvec_nodes::stop::end(1) };
+    qvec_nodes::stop::end(match qvec_nodes::recorder::run(args, stop) {
         Ok(r) => {
             let topics: Vec<String> = r.per_topic.iter().map(|(t, n)| format!("{t} {n}")).collect();
             let skipped: Vec<String> = r.skipped.iter().map(|(t, n)| format!("{t} {n}")).collect();
@@ -16,11 +16,11 @@ fn main() -> std::process::ExitCode {
                 if skipped.is_empty() { String::new() } else { format!("; left out by the profile: {}", skipped.join(", ")) },
                 if r.interrupted { ", stopped by signal" } else { "" }
             );
-            std::process::ExitCode::SUCCESS
+            0
         }
         Err(e) => {
             qvec_nodes::report!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            1
         }
-    }
+    })
 }
