@@ -71,6 +71,8 @@ pub enum AgentExit {
 pub fn run(args: AgentArgs) -> anyhow::Result<AgentExit> {
     let cfg = args.cfg.load()?;
     let mut s = Session::new(args.run.clone(), PeerId::agent(args.agent_id), &[Topic::QValues])?;
+    // What the watchdog names where no DDS call or stage is marked.
+    let _running = crate::stop::doing("running (between its DDS calls)", "");
     s.status.config_digest = digest_hex(cfg.to_toml_string().as_bytes());
     let q_pub = s.dds.publisher::<QValues>(Topic::QValues)?;
     let action_pub = s.dds.publisher::<AgentAction>(Topic::AgentAction)?;

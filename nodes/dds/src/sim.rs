@@ -58,6 +58,8 @@ pub fn run(args: SimArgs, env: &mut dyn Environment, role: Role) -> anyhow::Resu
     let space = JointSpace::new(&spec.action_sizes).map_err(|e| anyhow::anyhow!("{e}"))?;
     let shape = Shape::new(&spec.action_sizes, spec.state_dim);
     let mut s = Session::new(args.run.clone(), PeerId::node(role), &[])?;
+    // What the watchdog names where no DDS call or stage is marked.
+    let _running = crate::stop::doing("running (between its DDS calls)", "");
     // EpisodeControl claims the sim: this sim hears its own, and a supervisor's STOP from any
     // participant stops the run (only DDS Security's permissions restrict who may send it).
     s.pins.leave_open(crate::pins::Claim::Sim);
