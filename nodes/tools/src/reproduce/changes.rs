@@ -42,6 +42,11 @@ pub(crate) fn load(l: &Layout) -> Result<Vec<Change>> {
     Ok(f.run)
 }
 
+/// The entry of run `name`, if it has one.
+pub(crate) fn of<'a>(changes: &'a [Change], name: &str) -> Option<&'a Change> {
+    changes.iter().find(|c| c.name == name)
+}
+
 /// A run's class as the tables and changes.toml write it.
 pub(crate) fn class(r: &RunResult) -> String {
     format!("{} {}", r.report.label, r.report.share)
@@ -64,7 +69,7 @@ pub(crate) fn write_cell_changes(md: &mut String, changes: &[Change], rs: &[&Run
     let lines: Vec<String> = rs
         .iter()
         .filter_map(|r| {
-            let c = changes.iter().find(|c| c.name == r.name)?;
+            let c = of(changes, &r.name)?;
             // Runs of the cell whose class (its label, whatever its share) is that of `k`.
             let count = |k: &str| rs.iter().filter(|x| x.report.label == label_of(k)).count();
             let stale = if class(r) != c.now { format!(" ⚠ the entry says \"{}\": the run changed again since", c.now) } else { String::new() };

@@ -536,7 +536,7 @@ pub(crate) fn write_report(l: &Layout, a: &ReproduceArgs, ran: Ran, (started, co
         marks.old.summary(results.len()),
         fingerprint.short()
     );
-    let changed = results.iter().filter(|r| marks.changes.iter().any(|c| c.name == r.name)).count();
+    let changed = results.iter().filter(|r| super::changes::of(&marks.changes, &r.name).is_some()).count();
     if changed > 0 {
         let _ = writeln!(
             md,

@@ -86,7 +86,7 @@ fn block(results: &[RunResult], cells: &[&crate::experiment::CellSpec], marks: &
     );
     for spec in cells {
         let rs = of_cell(results, spec.cell);
-        if rs.iter().any(|r| marks.changes.iter().any(|c| c.name == r.name)) {
+        if rs.iter().any(|r| super::changes::of(&marks.changes, &r.name).is_some()) {
             let _ = writeln!(md, "{}:\n", spec.cell);
             super::changes::write_cell_changes(&mut md, &marks.changes, &rs);
         }
